@@ -1,0 +1,335 @@
+"""The versioned artifact store that every stage writes through.
+
+Layout: ``<root>/<stage>/<name>/v<N>/`` holding the stage's files and ``manifest.json``. A build happens in a
+hidden temporary folder beside the versions and becomes ``v<N>`` by one atomic rename, so an error or Ctrl-C
+never leaves a partial version. A finished version is never modified.
+
+Reuse: each build has a *fingerprint*, the sha256 of the stage, its parameters, the sha256 of every input and
+the identity of every upstream artifact. When a version with the same fingerprint exists the build is skipped
+and that version returned (``force=True`` rebuilds).
+
+Typical use from a stage function::
+
+    build = store.begin("graph", "default", params=asdict(cfg), inputs={"relationships": path})
+    if build.existing is not None and not force:
+        return build.existing
+    with build as workdir:            # a temporary folder
+        np.save(workdir / "adjacency.npy", adj)
+        build.extra["stats"] = stats  # copied into the manifest
+    artifact = build.artifact         # the finished version
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from kgtool import __version__
+from kgtool.errors import KgtoolError
+
+MANIFEST = "manifest.json"
+DEFAULT_ROOT = Path("outputs")
+_HASH_CACHE = ".hash-cache.json"
+_hash_lock = threading.Lock()
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """One finished version of a stage's output."""
+
+    stage: str
+    name: str
+    version: int
+    path: Path
+
+    @property
+    def ref(self) -> str:
+        return f"{self.stage}/{self.name}/v{self.version}"
+
+    @property
+    def manifest(self) -> dict[str, Any]:
+        return read_manifest(self.path)
+
+    def file(self, relative: str) -> Path:
+        """Path of a file inside the version folder; a clear error when it is missing."""
+        p = self.path / relative
+        if not p.exists():
+            raise KgtoolError(f"artifact {self.ref} has no {relative} ({self.path})")
+        return p
+
+    def identity(self) -> dict[str, Any]:
+        """How a downstream manifest names this artifact."""
+        return {
+            "stage": self.stage, "name": self.name, "version": self.version, "path": str(self.path),
+            "fingerprint": self.manifest.get("fingerprint"),
+        }
+
+
+def read_manifest(version_dir: Path) -> dict[str, Any]:
+    path = Path(version_dir) / MANIFEST
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KgtoolError(f"{version_dir}: not an artifact version (no {MANIFEST})") from None
+    except json.JSONDecodeError as exc:
+        raise KgtoolError(f"{path}: corrupt manifest ({exc.msg} at line {exc.lineno})") from None
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def canonical_json(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def _git_commit() -> str | None:
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=False
+        )
+        if out.returncode == 0:
+            commit = out.stdout.strip()
+            dirty = subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+                text=True, timeout=5, check=False,
+            ).stdout.strip()
+            return commit + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return None
+
+
+class ArtifactStore:
+    """All artifact versions under one root folder (``outputs/`` by default)."""
+
+    def __init__(self, root: Path | str = DEFAULT_ROOT):
+        self.root = Path(root)
+
+    # ----- reading -----
+    def versions(self, stage: str, name: str) -> list[Artifact]:
+        folder = self.root / stage / name
+        found = []
+        if folder.is_dir():
+            for child in folder.iterdir():
+                if child.is_dir() and child.name.startswith("v") and child.name[1:].isdigit():
+                    if (child / MANIFEST).is_file():
+                        found.append(Artifact(stage, name, int(child.name[1:]), child))
+        return sorted(found, key=lambda a: a.version)
+
+    def names(self, stage: str) -> list[str]:
+        folder = self.root / stage
+        if not folder.is_dir():
+            return []
+        return sorted(c.name for c in folder.iterdir() if c.is_dir() and not c.name.startswith("."))
+
+    def list(self, stage: str | None = None) -> list[Artifact]:
+        stages = [stage] if stage else sorted(
+            c.name for c in self.root.iterdir() if c.is_dir() and not c.name.startswith(".")
+        ) if self.root.is_dir() else []
+        return [a for s in stages for n in self.names(s) for a in self.versions(s, n)]
+
+    def latest(self, stage: str, name: str | None = None) -> Artifact:
+        """The newest version of ``stage/name``; with no name, the newest version across the stage's names."""
+        candidates = self.versions(stage, name) if name else self.list(stage)
+        if not candidates:
+            what = f"{stage}/{name}" if name else stage
+            raise KgtoolError(f"no {what} artifact under {self.root}; run the stage that builds it first")
+        if name:
+            return candidates[-1]
+        return max(candidates, key=lambda a: (a.manifest.get("created", ""), a.version))
+
+    def resolve(self, ref: str | Path | None, stage: str, default_name: str | None = None) -> Artifact:
+        """Resolve a reference to a finished version.
+
+        Accepted forms: ``None`` (latest of ``stage/default_name``, or of the stage), ``name``, ``name/vN``,
+        ``stage/name``, ``stage/name/vN``, ``stage/name/latest``, or a path to a version folder.
+        """
+        if ref is None:
+            return self.latest(stage, default_name)
+        text = str(ref)
+        as_path = Path(text)
+        if (as_path / MANIFEST).is_file():
+            m = read_manifest(as_path)
+            if m.get("stage") != stage:
+                raise KgtoolError(f"{as_path} is a {m.get('stage')} artifact, expected {stage}")
+            return Artifact(m["stage"], m["name"], int(m["version"]), as_path)
+        parts = [p for p in text.strip("/").split("/") if p]
+        if parts and parts[0] == stage:
+            parts = parts[1:]
+        if not parts or len(parts) > 2:
+            raise KgtoolError(f"cannot read artifact reference {text!r}; use NAME, NAME/vN or a version folder")
+        name = parts[0]
+        if len(parts) == 1 or parts[1] == "latest":
+            return self.latest(stage, name)
+        if not (parts[1].startswith("v") and parts[1][1:].isdigit()):
+            raise KgtoolError(f"cannot read artifact version {parts[1]!r} in {text!r}; use vN")
+        version = int(parts[1][1:])
+        for a in self.versions(stage, name):
+            if a.version == version:
+                return a
+        raise KgtoolError(f"no artifact {stage}/{name}/v{version} under {self.root}")
+
+    # ----- writing -----
+    def begin(
+        self,
+        stage: str,
+        name: str,
+        params: Mapping[str, Any],
+        inputs: Mapping[str, Path | str | None] | None = None,
+        upstream: list[Artifact] | None = None,
+    ) -> "Build":
+        """Prepare a build: hash the inputs, compute the fingerprint, look for a reusable version."""
+        for part in (stage, name):
+            if not part or "/" in part or part.startswith("."):
+                raise KgtoolError(f"invalid artifact stage/name {part!r}")
+        input_records = {}
+        for role, p in (inputs or {}).items():
+            if p is None:
+                continue
+            input_records[role] = self.describe_input(Path(p))
+        upstream = list(upstream or [])
+        fingerprint = hashlib.sha256(
+            canonical_json(
+                {
+                    "stage": stage,
+                    "params": dict(params),
+                    "inputs": {k: v["sha256"] for k, v in input_records.items()},
+                    "upstream": [u.manifest.get("fingerprint") or u.ref for u in upstream],
+                }
+            ).encode()
+        ).hexdigest()
+        existing = None
+        for a in reversed(self.versions(stage, name)):
+            if a.manifest.get("fingerprint") == fingerprint:
+                existing = a
+                break
+        return Build(self, stage, name, dict(params), input_records, upstream, fingerprint, existing)
+
+    def describe_input(self, path: Path) -> dict[str, Any]:
+        """Path, size and sha256 of an input file, or of a folder (hash over its files' names and hashes)."""
+        if not path.exists():
+            raise KgtoolError(f"{path}: input not found")
+        if path.is_dir():
+            h = hashlib.sha256()
+            size = 0
+            for f in sorted(p for p in path.rglob("*") if p.is_file()):
+                rel = f.relative_to(path).as_posix()
+                digest = self._cached_sha256(f)
+                size += f.stat().st_size
+                h.update(f"{rel}\0{digest}\n".encode())
+            return {"path": str(path), "kind": "folder", "size": size, "sha256": h.hexdigest()}
+        return {"path": str(path), "size": path.stat().st_size, "sha256": self._cached_sha256(path)}
+
+    def _cached_sha256(self, path: Path) -> str:
+        """sha256 of a file, cached by (absolute path, size, mtime) so multi-GB inputs hash once."""
+        st = path.stat()
+        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+        cache_path = self.root / _HASH_CACHE
+        with _hash_lock:
+            cache: dict[str, str] = {}
+            if cache_path.is_file():
+                try:
+                    cache = json.loads(cache_path.read_text())
+                except (json.JSONDecodeError, OSError):
+                    cache = {}
+            if key in cache:
+                return cache[key]
+        try:
+            digest = sha256_file(path)
+        except OSError as exc:
+            raise KgtoolError(f"{path}: cannot read ({exc.strerror})") from None
+        if st.st_size >= 1 << 20:  # only worth remembering for large files
+            with _hash_lock:
+                try:
+                    self.root.mkdir(parents=True, exist_ok=True)
+                    cache[key] = digest
+                    tmp = cache_path.with_suffix(f".{os.getpid()}.tmp")
+                    tmp.write_text(json.dumps(cache))
+                    os.replace(tmp, cache_path)
+                except OSError:
+                    pass
+        return digest
+
+
+@dataclass
+class Build:
+    """A version being built. Use as a context manager; the body writes into the yielded folder."""
+
+    store: ArtifactStore
+    stage: str
+    name: str
+    params: dict[str, Any]
+    inputs: dict[str, Any]
+    upstream: list[Artifact]
+    fingerprint: str
+    existing: Artifact | None
+    extra: dict[str, Any] = field(default_factory=dict)
+    artifact: Artifact | None = None
+    _tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        parent = self.store.root / self.stage / self.name
+        parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=".building-", dir=parent))
+        return self._tmp
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        assert self._tmp is not None
+        if exc_type is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            return False
+        try:
+            self.artifact = self._finish(self._tmp)
+        except BaseException:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            raise
+        return False
+
+    def _finish(self, tmp: Path) -> Artifact:
+        outputs = {}
+        for f in sorted(p for p in tmp.rglob("*") if p.is_file()):
+            rel = f.relative_to(tmp).as_posix()
+            if rel == MANIFEST:
+                continue
+            outputs[rel] = {"size": f.stat().st_size, "sha256": sha256_file(f)}
+        parent = tmp.parent
+        while True:
+            version = max([a.version for a in self.store.versions(self.stage, self.name)] + [0]) + 1
+            manifest = {
+                "stage": self.stage,
+                "name": self.name,
+                "version": version,
+                "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                "kgtool_version": __version__,
+                "git_commit": _git_commit(),
+                "fingerprint": self.fingerprint,
+                "params": self.params,
+                "inputs": self.inputs,
+                "upstream": [u.identity() for u in self.upstream],
+                "outputs": outputs,
+                **self.extra,
+            }
+            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=str) + "\n", encoding="utf-8")
+            target = parent / f"v{version}"
+            try:
+                os.rename(tmp, target)  # atomic; fails if another build took this number first
+            except OSError:
+                if target.exists():
+                    continue
+                raise
+            return Artifact(self.stage, self.name, version, target)

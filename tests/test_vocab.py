@@ -1,0 +1,72 @@
+import json
+
+import pytest
+
+from kgtool.errors import KgtoolError
+from kgtool.vocab import (
+    DEFAULT_ROOMS, DEFAULT_VOCABULARY, floorplan_number, load_rooms, load_vocabulary, room_by_name,
+    room_of_floorplan,
+)
+
+from conftest import shared_path
+
+
+def test_default_vocabulary_is_mjolnir_order():
+    assert len(DEFAULT_VOCABULARY) == 101
+    assert DEFAULT_VOCABULARY.types[:3] == ("AlarmClock", "Apple", "ArmChair")
+    assert DEFAULT_VOCABULARY.index("WineBottle") == 100
+    assert DEFAULT_VOCABULARY.index("TableTop") == 84
+
+
+def test_default_vocabulary_matches_mjolnir_release():
+    objects = shared_path("mjolnir", "objects.txt").read_text().split()
+    assert tuple(objects) == DEFAULT_VOCABULARY.types
+
+
+def test_rooms_and_splits():
+    kitchen = room_by_name("kitchen")
+    assert kitchen.train == tuple(range(1, 21)) and kitchen.test == tuple(range(21, 31))
+    assert kitchen.val == (17, 18, 19, 20)
+    assert kitchen.split("rl-train") == tuple(range(1, 17))
+    assert room_by_name("living-room").name == "living_room"
+    assert room_of_floorplan("FloorPlan425").name == "bathroom"
+    assert DEFAULT_ROOMS["bedroom"].parents == ("Shelf", "Dresser", "NightStand", "Drawer", "Desk", "Bed")
+    for room in DEFAULT_ROOMS.values():
+        for t in room.targets + room.parents:
+            assert t in DEFAULT_VOCABULARY
+
+
+def test_bad_room_and_floorplan():
+    with pytest.raises(KgtoolError, match="unknown room type 'garage'"):
+        room_by_name("garage")
+    with pytest.raises(KgtoolError, match="not a floorplan id"):
+        floorplan_number("Kitchen3")
+    with pytest.raises(KgtoolError, match="no known room"):
+        room_of_floorplan(99)
+
+
+def test_user_vocabulary_files(tmp_path):
+    txt = tmp_path / "v.txt"
+    txt.write_text("# my types\nMug\n\nCup  # drinking\n")
+    assert load_vocabulary(txt).types == ("Mug", "Cup")
+    js = tmp_path / "v.json"
+    js.write_text(json.dumps(["A", "B"]))
+    assert load_vocabulary(js).types == ("A", "B")
+    bad = tmp_path / "v.yaml"
+    bad.write_text("- A")
+    with pytest.raises(KgtoolError, match="unknown vocabulary format '.yaml'"):
+        load_vocabulary(bad)
+    dup = tmp_path / "d.txt"
+    dup.write_text("A\nA\n")
+    with pytest.raises(KgtoolError, match="listed twice"):
+        load_vocabulary(dup)
+    with pytest.raises(KgtoolError, match="not found"):
+        load_vocabulary(tmp_path / "missing.txt")
+
+
+def test_user_rooms_file(tmp_path):
+    p = tmp_path / "rooms.json"
+    p.write_text(json.dumps({"office": {"floorplans": list(range(1, 7)), "targets": ["Mug"], "parents": ["Desk"]}}))
+    rooms = load_rooms(p)
+    assert rooms["office"].train == (1, 2, 3, 4) and rooms["office"].test == (5, 6)
+    assert rooms["office"].val == (4,)
