@@ -1,0 +1,66 @@
+"""Plots shared by the stages (matplotlib, headless Agg backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def heatmap(
+    matrix: np.ndarray,
+    row_labels: Sequence[str],
+    col_labels: Sequence[str],
+    path: Path,
+    title: str = "",
+    annotate: bool | None = None,
+    cmap: str = "viridis",
+    vmin: float | None = None,
+    vmax: float | None = None,
+    colorbar_label: str = "",
+) -> Path:
+    """Write a labelled heatmap PNG. Cells are annotated with their values when the matrix is small."""
+    plt = _pyplot()
+    matrix = np.asarray(matrix, dtype=float)
+    n_rows, n_cols = matrix.shape
+    if annotate is None:
+        annotate = n_rows * n_cols <= 120
+    cell = 0.42 if max(n_rows, n_cols) <= 20 else 0.16
+    width = max(4.0, 2.5 + cell * n_cols)
+    height = max(3.0, 1.8 + cell * n_rows)
+    fig, ax = plt.subplots(figsize=(width, height), dpi=110)
+    im = ax.imshow(matrix, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest")
+    fontsize = 8 if max(n_rows, n_cols) <= 20 else 4
+    ax.set_xticks(range(n_cols))
+    ax.set_xticklabels(col_labels, rotation=90, fontsize=fontsize)
+    ax.set_yticks(range(n_rows))
+    ax.set_yticklabels(row_labels, fontsize=fontsize)
+    if annotate:
+        finite = matrix[np.isfinite(matrix)]
+        mid = (finite.max() + finite.min()) / 2 if finite.size else 0.0
+        for i in range(n_rows):
+            for j in range(n_cols):
+                v = matrix[i, j]
+                if np.isfinite(v) and v != 0:
+                    ax.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=7,
+                            color="black" if v > mid else "white")
+    cb = fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02)
+    if colorbar_label:
+        cb.set_label(colorbar_label)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
