@@ -1,0 +1,188 @@
+"""MJOLNIR-o and its ablations: the Contextualized Graph Network over the knowledge graph, an LSTM, actor-critic.
+
+Dimensions are the released code's (see ``docs/train.md``). With V node types and D-dimensional word vectors:
+
+* node features ``X = [one-hot of the types detected in the frame (same row for every node) ⊕ node's word vector]``
+  (V x (V+D));
+* ``H1 = relu(Â X W0)``, ``H2 = relu(Â H1 W1)``, ``H3 = relu(Â H2 W2)`` with W0, W1: (V+D)->(V+D), W2: (V+D)->5;
+* the third stage concatenates the 5-d context vector of each node: ``H4 = relu(Â [H3 ⊕ context] W3)``,
+  W3: 10->1, giving V values, mapped by Linear(V->512) to the graph embedding;
+* LSTMCell input = action embedding (10) ⊕ flattened context matrix (V*5) ⊕ graph embedding (512); hidden
+  512; actor (6) and critic (1) heads; dropout 0.25 on the LSTM input.
+
+``mjolnir-o-no-g`` removes the third stage and feeds the flattened 5-d node embedding H3 (V*5) in place of
+the 512-d graph embedding. ``mjolnir-o-w`` uses the weighted (relationship-count) adjacency.
+
+Speed: the word-vector half of X never changes, so ``Â X W0 = (Â 1) ⊗ (onehot · W0a) + (Â Wv) W0b``. ``Â Wv``
+is a buffer computed once (when the adjacency is frozen) and ``(Â Wv) W0b`` is computed once per rollout
+(the weights only change between rollouts) through :meth:`MjolnirO.rollout_cache`. ``forward_reference``
+is the plain per-sample computation kept for tests and benchmarks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from kgtool.actions import NUM_ACTIONS
+from kgtool.agents.base import ObsBatch
+from kgtool.errors import KgtoolError
+
+ACTION_EMBED = 10
+CONTEXT_DIM = 5
+
+
+def normalize_adjacency(adjacency: np.ndarray) -> np.ndarray:
+    """``D^-1/2 Aᵀ D^-1/2`` with D the row sums of A (MJOLNIR's ``normalize_adj``), no self-loops added.
+
+    Entry (i, j) is ``A[j, i] / sqrt(d_i d_j)``: node i aggregates from the subjects j of VG relationships
+    "j -> i". Nodes with a zero row sum get an all-zero row and column. Scaling A by a constant does not
+    change the result, so relationship counts (the weighted ablation) are normalised the same way.
+    """
+    a = np.asarray(adjacency, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise KgtoolError(f"adjacency must be a square matrix, got shape {a.shape}")
+    if not np.all(np.isfinite(a)) or (a < 0).any():
+        raise KgtoolError("adjacency has negative or non-finite entries")
+    d = a.sum(axis=1)
+    with np.errstate(divide="ignore"):
+        inv = np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), 0.0)
+    return (inv[:, None] * a.T * inv[None, :]).astype(np.float32)
+
+
+def _norm_col_init(weight: torch.Tensor, std: float) -> None:
+    """Columns of unit norm scaled by ``std`` (the A3C actor/critic initialisation of the released code)."""
+    with torch.no_grad():
+        w = torch.randn_like(weight)
+        w *= std / torch.sqrt((w**2).sum(1, keepdim=True))
+        weight.copy_(w)
+
+
+class MjolnirO(nn.Module):
+    """MJOLNIR-o (``use_context_layer=True``) or its no-g ablation (``False``)."""
+
+    def __init__(
+        self,
+        adjacency: np.ndarray,
+        word_vectors: np.ndarray,
+        hidden_size: int = 512,
+        graph_embedding: int = 512,
+        dropout: float = 0.25,
+        use_context_layer: bool = True,
+        train_adjacency: bool = False,
+    ) -> None:
+        super().__init__()
+        adjacency = np.asarray(adjacency)
+        word_vectors = np.asarray(word_vectors, dtype=np.float32)
+        v = adjacency.shape[0]
+        if word_vectors.ndim != 2 or word_vectors.shape[0] != v:
+            raise KgtoolError(
+                f"word vectors have shape {word_vectors.shape}, expected ({v}, D) for a {v}-node graph"
+            )
+        d = word_vectors.shape[1]
+        self.num_types, self.word_dim, self.hidden_size = v, d, hidden_size
+        self.use_context_layer = use_context_layer
+        self.train_adjacency = train_adjacency
+        a_hat = torch.from_numpy(normalize_adjacency(adjacency))
+        if train_adjacency:
+            self.a_hat = nn.Parameter(a_hat)
+        else:
+            self.register_buffer("a_hat", a_hat)
+        self.register_buffer("word_vectors", torch.from_numpy(word_vectors))
+        self.register_buffer("a_wv", a_hat @ torch.from_numpy(word_vectors))  # (V, D), used when frozen
+        f = v + d
+        self.W0 = nn.Linear(f, f, bias=False)
+        self.W1 = nn.Linear(f, f, bias=False)
+        self.W2 = nn.Linear(f, CONTEXT_DIM, bias=False)
+        if use_context_layer:
+            self.W3 = nn.Linear(2 * CONTEXT_DIM, 1, bias=False)
+            self.final_mapping = nn.Linear(v, graph_embedding)
+            g = graph_embedding
+        else:
+            g = v * CONTEXT_DIM
+        self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
+        self.dropout = nn.Dropout(dropout)
+        self.lstm = nn.LSTMCell(ACTION_EMBED + v * CONTEXT_DIM + g, hidden_size)
+        self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
+        self.critic = nn.Linear(hidden_size, 1)
+        _norm_col_init(self.actor.weight, 0.01)
+        _norm_col_init(self.critic.weight, 1.0)
+        for lin in (self.actor, self.critic):
+            nn.init.zeros_(lin.bias)
+        for name, p in self.lstm.named_parameters():
+            if "bias" in name:
+                nn.init.zeros_(p)
+        self._cache: torch.Tensor | None = None
+
+    # ----- recurrent state -----
+    def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        z = torch.zeros(batch, self.hidden_size)
+        return z, z.clone()
+
+    # ----- the per-rollout cache -----
+    def _static_term(self) -> torch.Tensor:
+        """``(Â Wv) W0b``: the word-vector half of the first layer, (V, V+D)."""
+        a_wv = self.a_hat @ self.word_vectors if self.train_adjacency else self.a_wv
+        w0b = self.W0.weight[:, self.num_types:]  # (F, D)
+        return a_wv @ w0b.T
+
+    @contextlib.contextmanager
+    def rollout_cache(self) -> Iterator[None]:
+        """Compute the static term once for every forward inside the block (weights must not change in it)."""
+        self._cache = self._static_term()
+        try:
+            yield
+        finally:
+            self._cache = None
+
+    # ----- forward -----
+    def graph_embedding(self, context: torch.Tensor) -> torch.Tensor:
+        """(B, V, 5) context -> (B, 512) graph embedding (or (B, V*5) for no-g)."""
+        a = self.a_hat
+        detected = context[..., 0]  # (B, V)
+        static = self._cache if self._cache is not None else self._static_term()
+        w0a = self.W0.weight[:, : self.num_types]  # (F, V)
+        row_sum = a.sum(dim=1)  # (V,)
+        h = F.relu(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, F)
+        h = F.relu(torch.matmul(a, self.W1(h)))
+        h = F.relu(torch.matmul(a, self.W2(h)))  # (B, V, 5)
+        if not self.use_context_layer:
+            return h.flatten(1)
+        x = torch.cat([h, context], dim=-1)  # (B, V, 10)
+        x = F.relu(torch.matmul(a, self.W3(x))).squeeze(-1)  # (B, V)
+        return self.final_mapping(x)
+
+    def _head(self, obs: ObsBatch, graph: torch.Tensor, state):
+        h, c = state
+        joint = torch.cat([self.embed_action(obs.prev_action), obs.context.flatten(1), graph], dim=1)
+        h, c = self.lstm(self.dropout(joint), (h, c))
+        return self.actor(h), self.critic(h), (h, c)
+
+    def forward(self, obs: ObsBatch, state=None):
+        if state is None:
+            state = self.initial_state(obs.batch_size)
+        return self._head(obs, self.graph_embedding(obs.context), state)
+
+    def forward_reference(self, obs: ObsBatch, state=None):
+        """The straightforward computation (one sample at a time, X built and multiplied in full)."""
+        if state is None:
+            state = self.initial_state(obs.batch_size)
+        a = self.a_hat
+        graphs = []
+        for b in range(obs.batch_size):
+            ctx = obs.context[b]
+            x = torch.cat([ctx[:, 0].unsqueeze(0).expand(self.num_types, -1), self.word_vectors], dim=1)
+            x = F.relu(self.W0(a @ x))
+            x = F.relu(self.W1(a @ x))
+            x = F.relu(self.W2(a @ x))
+            if self.use_context_layer:
+                x = F.relu(self.W3(a @ torch.cat([x, ctx], dim=1))).view(1, -1)
+                graphs.append(self.final_mapping(x))
+            else:
+                graphs.append(x.reshape(1, -1))
+        return self._head(obs, torch.cat(graphs, dim=0), state)

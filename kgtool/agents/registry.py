@@ -1,0 +1,120 @@
+"""The model registry: one name -> one factory, so the trainer and the evaluator only know names.
+
+Registering a model is one decorator::
+
+    @register_model("my-model", needs_features=True, description="...")
+    def _make_my_model(*, adjacency, word_vectors, **_):
+        return MyModel(adjacency, word_vectors)
+
+Every factory is called with keyword arguments only and must accept (and may ignore) all of these:
+
+* ``types``: tuple of V node types (graph order);
+* ``adjacency``: int/float (V, V) 0/1 graph adjacency (row = VG subject), un-normalised;
+* ``adjacency_weighted``: (V, V) relationship counts, un-normalised;
+* ``word_vectors``: float32 (V, D) word vectors in node order;
+* ``train_adjacency``: bool, make the normalised adjacency a trainable parameter;
+* ``hidden_size`` (512), ``dropout`` (0.25).
+
+``needs_features`` marks models that read ``ObsBatch.features`` (the 512x7x7 ResNet map); ``trainable``
+is False for models without parameters (Random).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from torch import nn
+
+from kgtool.agents.base import RandomAgent
+from kgtool.errors import KgtoolError
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A registered model: its factory and what it needs. Calling the spec calls the factory."""
+
+    name: str
+    factory: Callable[..., nn.Module]
+    needs_features: bool = False
+    trainable: bool = True
+    description: str = ""
+    defaults: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, **inputs: Any) -> nn.Module:
+        return self.factory(**{**self.defaults, **inputs})
+
+
+MODELS: dict[str, ModelSpec] = {}
+
+
+def register_model(
+    name: str, *, needs_features: bool = False, trainable: bool = True, description: str = "",
+    **defaults: Any,
+) -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
+    """Decorator registering ``factory`` under ``name`` (a later registration of the same name replaces it)."""
+
+    def deco(factory: Callable[..., nn.Module]) -> Callable[..., nn.Module]:
+        MODELS[name] = ModelSpec(name, factory, needs_features, trainable, description, dict(defaults))
+        return factory
+
+    return deco
+
+
+def model_spec(name: str) -> ModelSpec:
+    """The spec of a registered model; one clear error naming the known models otherwise."""
+    _load_optional_models()
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise KgtoolError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}") from None
+
+
+def make_model(name: str, **inputs: Any) -> nn.Module:
+    """Build the registered model ``name`` from the inputs listed in the module docstring."""
+    return model_spec(name)(**inputs)
+
+
+def _load_optional_models() -> None:
+    """Import modules of other packages that register models (the visual models) when they exist."""
+    import importlib
+
+    for module in ("kgtool.agents.visual",):
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+
+
+# ----- the models of this package -----
+@register_model("random", trainable=False, description="uniform over the six actions (the paper's Random)")
+def _make_random(**_: Any) -> nn.Module:
+    return RandomAgent()
+
+
+def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
+             dropout=0.25, **_: Any) -> nn.Module:
+    from kgtool.agents.mjolnir import MjolnirO
+
+    if adjacency is None or word_vectors is None:
+        raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
+    return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,
+                    use_context_layer=use_context_layer, train_adjacency=train_adjacency)
+
+
+@register_model("mjolnir-o", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")
+def _make_mjolnir_o(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
+    return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, **kw)
+
+
+@register_model("mjolnir-o-no-g", description="MJOLNIR-o without the third GCN layer over the context")
+def _make_mjolnir_o_no_g(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
+    kw.pop("use_context_layer", None)
+    return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, use_context_layer=False, **kw)
+
+
+@register_model("mjolnir-o-w", description="MJOLNIR-o over the weighted (relationship-count) adjacency")
+def _make_mjolnir_o_w(*, adjacency_weighted=None, word_vectors=None, **kw: Any) -> nn.Module:
+    kw.pop("adjacency", None)
+    return _mjolnir(adjacency=adjacency_weighted, word_vectors=word_vectors, **kw)
