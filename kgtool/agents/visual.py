@@ -1,0 +1,197 @@
+"""The visual models of the paper's comparison, as pure torch modules on :class:`~kgtool.agents.base.ObsBatch`.
+
+All three read ``obs.features``, the (B, 512, 7, 7) ResNet-18 conv map of the current frame, and share the
+image/target/action embedding of Zhu et al.'s target-driven model as written in SAVN's ``BaseModel``:
+
+* the map -> 1x1 conv to 64 channels (ReLU);
+* the target's word vector -> Linear to 64 (ReLU), tiled over 7 x 7;
+* the previous action -> embedding of 10 (index 6 = "no action yet"), tiled over 7 x 7;
+* the 138 channels -> pointwise conv to 64 (ReLU), dropout, flattened to 3136.
+
+``baseline`` (Zhu et al. 2017): that embedding -> LSTM(512) -> actor (6) and critic (1).
+``mjolnir-r``: the same embedding concatenated with MJOLNIR-o's graph-stream embedding (512) -> LSTM.
+``scene-priors`` (Yang et al. 2018): class scores of the frame from the encoder's classification head -> 512
+and each node's word vector -> 512; node features [class part, word part] (1024) go through three graph
+convolutions over the knowledge graph (1024 -> 1024 -> 1024 -> 1), the V node values -> Linear to 512, which
+is concatenated with the image/target/action embedding -> LSTM.
+
+The recurrent state is ``(h, c)``, each (B, 512).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from kgtool.actions import NUM_ACTIONS
+from kgtool.agents.base import ObsBatch
+
+FEATURE_SHAPE = (512, 7, 7)
+HIDDEN = 512
+IMAGE_CHANNELS = 64
+TARGET_DIM = 64
+ACTION_DIM = 10
+EMBED_DIM = IMAGE_CHANNELS * 7 * 7  # 3136
+
+
+def _check_features(obs: ObsBatch) -> torch.Tensor:
+    f = obs.features
+    if f is None:
+        raise ValueError("this visual model needs obs.features, the (B, 512, 7, 7) ResNet-18 conv map")
+    if tuple(f.shape[1:]) != FEATURE_SHAPE:
+        raise ValueError(f"obs.features has shape {tuple(f.shape)}, expected (B, 512, 7, 7)")
+    return f.float()
+
+
+class VisualEmbedding(nn.Module):
+    """Zhu et al.'s image + target + previous-action embedding (SAVN's BaseModel): (B, 3136)."""
+
+    def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25):
+        super().__init__()
+        self.register_buffer("word_vectors", torch.as_tensor(word_vectors, dtype=torch.float32).clone())
+        self.image = nn.Conv2d(FEATURE_SHAPE[0], IMAGE_CHANNELS, 1)
+        self.target = nn.Linear(self.word_vectors.shape[1], TARGET_DIM)
+        self.action = nn.Embedding(NUM_ACTIONS + 1, ACTION_DIM)
+        self.pointwise = nn.Conv2d(IMAGE_CHANNELS + TARGET_DIM + ACTION_DIM, IMAGE_CHANNELS, 1)
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, obs: ObsBatch) -> torch.Tensor:
+        f = _check_features(obs)
+        b = f.shape[0]
+        img = F.relu(self.image(f))
+        tgt = F.relu(self.target(self.word_vectors[obs.target]))
+        act = self.action(obs.prev_action)
+        tiled = torch.cat([tgt, act], dim=1)[:, :, None, None].expand(b, TARGET_DIM + ACTION_DIM, 7, 7)
+        x = F.relu(self.pointwise(torch.cat([img, tiled], dim=1)))
+        return self.dropout(x).reshape(b, EMBED_DIM)
+
+
+class _RecurrentActorCritic(nn.Module):
+    """LSTMCell(in_dim -> 512) followed by the actor (6 logits) and critic (1 value) heads."""
+
+    def __init__(self, in_dim: int):
+        super().__init__()
+        self.lstm = nn.LSTMCell(in_dim, HIDDEN)
+        self.actor = nn.Linear(HIDDEN, NUM_ACTIONS)
+        self.critic = nn.Linear(HIDDEN, 1)
+
+    def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        w = self.actor.weight
+        z = torch.zeros(batch, HIDDEN, dtype=w.dtype, device=w.device)
+        return z, z.clone()
+
+    def head(self, x: torch.Tensor, state: Any):
+        if state is None:
+            state = self.initial_state(x.shape[0])
+        h, c = self.lstm(x, state)
+        return self.actor(h), self.critic(h), (h, c)
+
+
+class BaselineModel(_RecurrentActorCritic):
+    """Zhu et al. (2017), as SAVN's non-adaptive A3C: ResNet features + target word vector, no graph."""
+
+    model_name = "baseline"
+
+    def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25):
+        super().__init__(EMBED_DIM)
+        self.embed = VisualEmbedding(word_vectors, dropout)
+
+    def forward(self, obs: ObsBatch, state: Any = None):
+        return self.head(self.embed(obs), state)
+
+
+class MjolnirR(_RecurrentActorCritic):
+    """MJOLNIR-r: the visual embedding (3136) ⊕ MJOLNIR-o's graph-stream embedding (512) -> LSTM.
+
+    ``graph_stream`` is the training stage's module (the same one MJOLNIR-o uses), mapping an ObsBatch to
+    (B, 512).
+    """
+
+    model_name = "mjolnir-r"
+
+    def __init__(self, word_vectors: torch.Tensor, graph_stream: nn.Module, graph_dim: int = 512,
+                 dropout: float = 0.25):
+        super().__init__(EMBED_DIM + graph_dim)
+        self.embed = VisualEmbedding(word_vectors, dropout)
+        self.graph_stream = graph_stream
+
+    def forward(self, obs: ObsBatch, state: Any = None):
+        x = torch.cat([self.embed(obs), self.graph_stream(obs)], dim=1)
+        return self.head(x, state)
+
+
+class SceneGCN(nn.Module):
+    """Yang et al.'s (2018) scene-prior graph convolutions: (B, 512, 7, 7) -> (B, 512).
+
+    ``class_weight`` / ``class_bias`` are the encoder's frozen classification head (C x 512, C), applied to
+    the globally pooled map; ``class_activation`` is ``softmax`` (ImageNet head, as in the original) or
+    ``sigmoid`` (kgtool's multi-label stand-in head). ``adjacency`` is the normalised (V, V) graph.
+    """
+
+    def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
+                 class_bias: torch.Tensor, class_activation: str = "softmax", node_dim: int = 512,
+                 hidden: int = 1024):
+        super().__init__()
+        if class_activation not in ("softmax", "sigmoid"):
+            raise ValueError(f"class_activation must be softmax or sigmoid, not {class_activation!r}")
+        wv = torch.as_tensor(word_vectors, dtype=torch.float32)
+        adj = torch.as_tensor(adjacency, dtype=torch.float32)
+        if adj.shape != (wv.shape[0], wv.shape[0]):
+            raise ValueError(f"adjacency {tuple(adj.shape)} does not match {wv.shape[0]} word vectors")
+        self.register_buffer("word_vectors", wv.clone())
+        self.register_buffer("adjacency", adj.clone())
+        self.register_buffer("class_weight", torch.as_tensor(class_weight, dtype=torch.float32).clone())
+        self.register_buffer("class_bias", torch.as_tensor(class_bias, dtype=torch.float32).clone())
+        self.class_activation = class_activation
+        n_classes = self.class_weight.shape[0]
+        self.node_dim = node_dim
+        self.embed_scores = nn.Linear(n_classes, node_dim)
+        self.embed_words = nn.Linear(wv.shape[1], node_dim)
+        self.gc1 = nn.Linear(2 * node_dim, hidden)
+        self.gc2 = nn.Linear(hidden, hidden)
+        self.gc3 = nn.Linear(hidden, 1)
+        self.mapping = nn.Linear(wv.shape[0], HIDDEN)
+
+    def class_scores(self, features: torch.Tensor) -> torch.Tensor:
+        logits = F.linear(features.mean(dim=(2, 3)), self.class_weight, self.class_bias)
+        return logits.softmax(dim=1) if self.class_activation == "softmax" else logits.sigmoid()
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        a = self.adjacency
+        cls = F.relu(self.embed_scores(self.class_scores(features)))  # (B, 512), the same for every node
+        words = F.relu(self.embed_words(self.word_vectors))  # (V, 512)
+        # Layer 1, A [1 cls, words] W = (A 1)(cls W_c) + A words W_w: the word part is shared by the batch.
+        w_cls, w_words = self.gc1.weight[:, : self.node_dim], self.gc1.weight[:, self.node_dim:]
+        deg = a.sum(dim=1)  # (V,)
+        h = deg[None, :, None] * (cls @ w_cls.T)[:, None, :] + (a @ (words @ w_words.T))[None] + self.gc1.bias
+        h = F.relu(h)  # (B, V, 1024)
+        h = F.relu(torch.matmul(a, self.gc2(h)))
+        h = torch.matmul(a, self.gc3(h)).squeeze(-1)  # (B, V)
+        return F.relu(self.mapping(h))
+
+
+class ScenePriorsModel(_RecurrentActorCritic):
+    """Scene Priors (Yang et al. 2018): visual embedding (3136) ⊕ scene-prior GCN embedding (512) -> LSTM."""
+
+    model_name = "scene-priors"
+
+    def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
+                 class_bias: torch.Tensor, class_activation: str = "softmax", dropout: float = 0.25):
+        super().__init__(EMBED_DIM + HIDDEN)
+        self.embed = VisualEmbedding(word_vectors, dropout)
+        self.gcn = SceneGCN(word_vectors, adjacency, class_weight, class_bias, class_activation)
+
+    def forward(self, obs: ObsBatch, state: Any = None):
+        x = torch.cat([self.embed(obs), self.gcn(_check_features(obs))], dim=1)
+        return self.head(x, state)
+
+
+#: Names the registry maps to these classes.
+VISUAL_MODELS: dict[str, Callable[..., nn.Module]] = {
+    "baseline": BaselineModel,
+    "mjolnir-r": MjolnirR,
+    "scene-priors": ScenePriorsModel,
+}
