@@ -1,0 +1,394 @@
+"""Evaluation episode lists: the ``episodes`` artifact, its generator, and SAVN's real episode lists.
+
+An episode list is generated once (seeded) and then reused by every model, so that comparisons are paired:
+every model meets the same floorplan, target and start state. ``episodes.json`` is a list of records
+
+    {"id", "room", "floorplan", "target", "start" (state key "x|z|rotation|horizon"),
+     "optimal_length" (shortest path in nodes, 1 at a goal state)}
+
+plus, for lists read from SAVN, ``"target_ids"`` (the iTHOR objectIds SAVN names as goals) and ``"source"``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
+
+EPISODES_FILE = "episodes.json"
+EPISODES_CSV = "episodes.csv"
+REQUIRED_KEYS = ("id", "room", "floorplan", "target", "start", "optimal_length")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One evaluation episode."""
+
+    id: str  # unique within the list, e.g. "kitchen-007"
+    room: str  # room type name
+    floorplan: int  # floorplan number (FloorPlan<N>)
+    target: str  # target object type
+    start: str  # start state key "x|z|rotation|horizon" (SAVN's key format)
+    optimal_length: int  # shortest path from start to a state seeing the target, in nodes (1 at a goal)
+    target_ids: tuple[str, ...] = ()  # SAVN lists: the objectIds that count as the goal (informational)
+    source: str = "generated"  # "generated" or the SAVN file it came from
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["target_ids"] = list(self.target_ids)
+        return d
+
+
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """Parameters of the ``episodes`` stage (written whole into the manifest)."""
+
+    per_room: int = 250  # episodes drawn per room type (the paper: 250, 1000 in all)
+    seed: int = 0  # seed of the draw (floorplan, target, start state)
+    rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")  # room types, in this order
+    floorplans: tuple[int, ...] | None = None  # floorplans to draw from; None = each room's test split (21-30)
+    name: str = "default"  # artifact name
+    scenes: str | None = None  # scenes artifact reference; None = the latest scenes artifact
+
+
+@dataclass
+class EpisodesResult:
+    """What the episodes stage returns."""
+
+    artifact: Artifact
+    episodes: list[Episode]
+    reused: bool
+    counts: dict[str, int] = field(default_factory=dict)  # episodes per room
+
+
+# ----------------------------------------------------------------------------------------------------------
+# reading and writing episodes.json
+# ----------------------------------------------------------------------------------------------------------
+def episodes_from_records(records: Any, source: str) -> list[Episode]:
+    """Validate a parsed ``episodes.json`` list; errors name the record."""
+    if not isinstance(records, list):
+        raise KgtoolError(f"{source}: expected a JSON list of episode records")
+    out: list[Episode] = []
+    seen: set[str] = set()
+    for i, rec in enumerate(records, 1):
+        if not isinstance(rec, dict):
+            raise KgtoolError(f"{source}: record {i} is not an object")
+        missing = [k for k in REQUIRED_KEYS if k not in rec]
+        if missing:
+            raise KgtoolError(f"{source}: record {i} lacks {', '.join(missing)}")
+        try:
+            e = Episode(
+                id=str(rec["id"]), room=str(rec["room"]), floorplan=floorplan_number(rec["floorplan"]),
+                target=str(rec["target"]), start=str(rec["start"]), optimal_length=int(rec["optimal_length"]),
+                target_ids=tuple(str(t) for t in rec.get("target_ids") or ()),
+                source=str(rec.get("source", "generated")),
+            )
+        except (TypeError, ValueError) as exc:
+            raise KgtoolError(f"{source}: record {i} is malformed ({exc})") from None
+        except KgtoolError as exc:
+            raise KgtoolError(f"{source}: record {i}: {exc}") from None
+        if len(e.start.split("|")) != 4:
+            raise KgtoolError(f"{source}: record {i}: start {e.start!r} is not a state key x|z|rotation|horizon")
+        if e.id in seen:
+            raise KgtoolError(f"{source}: record {i}: episode id {e.id!r} appears twice")
+        seen.add(e.id)
+        out.append(e)
+    if not out:
+        raise KgtoolError(f"{source}: the episode list is empty")
+    return out
+
+
+def read_episodes_file(path: Path | str) -> list[Episode]:
+    """Read an ``episodes.json`` file (this project's format)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KgtoolError(f"{path}: episode list not found") from None
+    except json.JSONDecodeError as exc:
+        raise KgtoolError(f"{path}: invalid JSON (line {exc.lineno}): {exc.msg}") from None
+    except UnicodeDecodeError as exc:
+        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    return episodes_from_records(data, str(path))
+
+
+def load_episodes(store: ArtifactStore, ref: str | Path | None = None) -> tuple[Artifact, list[Episode]]:
+    """Resolve an episodes artifact (``None``: ``episodes/default`` latest) and read its list."""
+    artifact = store.resolve(ref, "episodes", "default" if ref is None else None)
+    return artifact, read_episodes_file(artifact.file(EPISODES_FILE))
+
+
+def write_episodes(folder: Path, episodes: Sequence[Episode]) -> None:
+    """``episodes.json`` (the contract) and ``episodes.csv`` (the same rows, for spreadsheets)."""
+    (folder / EPISODES_FILE).write_text(
+        json.dumps([e.to_dict() for e in episodes], indent=1) + "\n", encoding="utf-8"
+    )
+    with open(folder / EPISODES_CSV, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "room", "floorplan", "target", "start", "optimal_length", "target_ids", "source"])
+        for e in episodes:
+            w.writerow([e.id, e.room, e.floorplan, e.target, e.start, e.optimal_length, " ".join(e.target_ids),
+                        e.source])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# state keys
+# ----------------------------------------------------------------------------------------------------------
+def state_lookup_key(key: str) -> tuple[int, int, int, int]:
+    """A state key reduced to integers, (x, z) in grid steps of 0.25 m, rotation and horizon mod 360, so that
+    keys written with other number formatting (``-1.5`` vs ``-1.50``) find the same state."""
+    from kgtool.sim.world import parse_state_key
+
+    x, z, rot, hor = parse_state_key(key)
+    return int(round(x * 4)), int(round(z * 4)), int(rot) % 360, int(hor) % 360
+
+
+class StateLookup:
+    """Finds a world's state index from a state key written with any number formatting."""
+
+    def __init__(self, states: Sequence[str]):
+        self._index = {state_lookup_key(k): i for i, k in enumerate(states)}
+
+    def get(self, key: str) -> int | None:
+        return self._index.get(state_lookup_key(key))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# generating an episode list from a scene set
+# ----------------------------------------------------------------------------------------------------------
+def _room_floorplans(scene_set, room: RoomType, wanted: Sequence[int] | None) -> list[int]:
+    present = set(scene_set.floorplans(room.name))
+    if wanted is None:
+        fps = sorted(present & set(room.test))
+        if not fps:
+            raise KgtoolError(
+                f"scenes {scene_set.artifact.ref} has none of the {room.name} test floorplans "
+                f"{room.test[0]}-{room.test[-1]}"
+            )
+        return fps
+    fps = [f for f in wanted if f in room.floorplans]
+    missing = [f for f in fps if f not in present]
+    if missing:
+        raise KgtoolError(
+            f"floorplans {', '.join(map(str, missing))} are not in scenes {scene_set.artifact.ref}"
+        )
+    return fps
+
+
+def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | None = None,
+                  progress=None) -> list[Episode]:
+    """Draw ``cfg.per_room`` episodes per room: floorplan, then a target present and reachable, then a start.
+
+    Every random choice is uniform; each room has its own seeded stream, so a room's episodes do not change
+    when another room is added or dropped. A start state is redrawn when it cannot reach the target.
+    """
+    rooms = DEFAULT_ROOMS if rooms is None else rooms
+    if cfg.per_room < 1:
+        raise KgtoolError(f"--per-room must be at least 1, got {cfg.per_room}")
+    wanted = list(cfg.floorplans) if cfg.floorplans is not None else None
+    if wanted is not None:
+        unknown = [f for f in wanted if not any(f in r.floorplans for r in rooms.values())]
+        if unknown:
+            raise KgtoolError(f"floorplans {', '.join(map(str, unknown))} belong to no room type")
+    episodes: list[Episode] = []
+    for room_name in cfg.rooms:
+        room = room_by_name(room_name, rooms)
+        fps = _room_floorplans(scene_set, room, wanted)
+        if not fps:
+            continue
+        # the valid (floorplan -> targets) table and each target's distance field
+        valid: dict[int, list[str]] = {}
+        dist: dict[tuple[int, str], np.ndarray] = {}
+        for fp in fps:
+            world = scene_set.world(fp)
+            present = set(scene_set.scenes[fp].types)
+            for t in room.targets:
+                if t not in present:
+                    continue
+                d = np.asarray(world.distance_to(t))
+                if (d >= 1).any():
+                    valid.setdefault(fp, []).append(t)
+                    dist[(fp, t)] = d
+        if not valid:
+            raise KgtoolError(f"no {room.name} floorplan among {fps} has a reachable target of {room.targets}")
+        rng = np.random.default_rng([cfg.seed, zlib.crc32(room.name.encode())])
+        fp_list = sorted(valid)
+        for i in range(cfg.per_room):
+            fp = fp_list[int(rng.integers(len(fp_list)))]
+            targets = valid[fp]
+            target = targets[int(rng.integers(len(targets)))]
+            world = scene_set.world(fp)
+            d = dist[(fp, target)]
+            for _ in range(1000):
+                s = int(world.random_state(rng))
+                if d[s] >= 1:
+                    break
+            else:  # pragma: no cover - only with a nearly disconnected grid
+                reachable = np.flatnonzero(d >= 1)
+                s = int(reachable[int(rng.integers(len(reachable)))])
+            episodes.append(Episode(f"{room.name}-{i:03d}", room.name, fp, target, world.states[s], int(d[s])))
+            if progress is not None:
+                progress()
+    if not episodes:
+        raise KgtoolError("no episodes drawn: none of the floorplans given belongs to the rooms given")
+    return episodes
+
+
+def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig(), force: bool = False,
+                      rooms: dict[str, RoomType] | None = None) -> EpisodesResult:
+    """The ``episodes`` stage: draw (or reuse) an episode list from a scene set."""
+    from kgtool.scenes.store import load_scene_set
+
+    scene_set = load_scene_set(store, cfg.scenes)
+    params = asdict(cfg)
+    params.pop("scenes")
+    params["rooms"] = list(cfg.rooms)
+    params["floorplans"] = list(cfg.floorplans) if cfg.floorplans is not None else None
+    if rooms is not None:
+        params["room_definitions"] = {k: asdict(v) for k, v in rooms.items()}
+    build = store.begin("episodes", cfg.name, params=params, upstream=[scene_set.artifact])
+    if build.existing is not None and not force:
+        episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
+        return EpisodesResult(build.existing, episodes, True, _counts(episodes))
+    episodes = _with_progress(lambda tick: draw_episodes(scene_set, cfg, rooms, tick),
+                              cfg.per_room * len(cfg.rooms), "drawing episodes")
+    with build as workdir:
+        write_episodes(workdir, episodes)
+        build.extra["stats"] = _stats(episodes)
+    assert build.artifact is not None
+    return EpisodesResult(build.artifact, episodes, False, _counts(episodes))
+
+
+def _counts(episodes: Iterable[Episode]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for e in episodes:
+        counts[e.room] = counts.get(e.room, 0) + 1
+    return counts
+
+
+def _stats(episodes: Sequence[Episode]) -> dict[str, Any]:
+    lengths = np.array([e.optimal_length for e in episodes])
+    targets: dict[str, dict[str, int]] = {}
+    for e in episodes:
+        targets.setdefault(e.room, {}).setdefault(e.target, 0)
+        targets[e.room][e.target] += 1
+    return {
+        "episodes": len(episodes), "per_room": _counts(episodes), "targets": targets,
+        "floorplans": sorted({e.floorplan for e in episodes}),
+        "optimal_length": {"min": int(lengths.min()), "mean": float(lengths.mean()), "max": int(lengths.max()),
+                           "at_least_5": int((lengths >= 5).sum())},
+    }
+
+
+def _with_progress(fn, total: int, label: str):
+    from rich.console import Console
+    from rich.progress import Progress
+
+    with Progress(console=Console(stderr=True), transient=True) as progress:
+        task = progress.add_task(label, total=total)
+        return fn(lambda: progress.advance(task))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# SAVN's episode lists
+# ----------------------------------------------------------------------------------------------------------
+def read_savn_episodes(path: Path | str, rooms: dict[str, RoomType] | None = None) -> list[dict[str, Any]]:
+    """Parse one of SAVN's ``<room>_{val,test}.json`` lists into raw records (no optimal length yet).
+
+    Each SAVN record holds ``scene`` ("FloorPlan28_physics"), ``goal_object_type``, ``task_data`` (the goal
+    objectIds) and the start ``state`` {x, y, z, rotation, horizon}.
+    """
+    from kgtool.sim.world import format_state_key
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KgtoolError(f"{path}: SAVN episode list not found") from None
+    except json.JSONDecodeError as exc:
+        raise KgtoolError(f"{path}: invalid JSON (line {exc.lineno}): {exc.msg}") from None
+    if not isinstance(data, list) or not data:
+        raise KgtoolError(f"{path}: expected a non-empty JSON list of SAVN episodes")
+    out = []
+    for i, rec in enumerate(data, 1):
+        try:
+            fp = floorplan_number(rec["scene"])
+            state = rec["state"]
+            key = format_state_key(float(state["x"]), float(state["z"]), int(round(float(state["rotation"]))),
+                                   int(round(float(state["horizon"]))))
+            target = str(rec["goal_object_type"])
+            ids = tuple(str(t) for t in rec.get("task_data") or ())
+        except (KeyError, TypeError, ValueError) as exc:
+            raise KgtoolError(f"{path}: record {i} is malformed (missing or bad {exc})") from None
+        except KgtoolError as exc:
+            raise KgtoolError(f"{path}: record {i}: {exc}") from None
+        room = room_of_floorplan(fp, rooms).name
+        out.append({"index": i, "room": room, "floorplan": fp, "target": target, "start": key,
+                    "target_ids": ids, "source": path.name})
+    return out
+
+
+def import_savn_episodes(
+    store: ArtifactStore,
+    paths: Sequence[Path | str],
+    name: str = "savn",
+    scenes: str | None = None,
+    force: bool = False,
+    rooms: dict[str, RoomType] | None = None,
+) -> EpisodesResult:
+    """An ``episodes`` artifact from SAVN's lists, optimal lengths computed on the scene set given.
+
+    Every floorplan must be in the scene set and every start pose one of its states (SAVN's offline data
+    imported with ``kgtool scenes import``); otherwise the record at fault is named.
+    """
+    from kgtool.scenes.store import load_scene_set
+
+    if not paths:
+        raise KgtoolError("no SAVN episode files given")
+    raw = [(Path(p), read_savn_episodes(p, rooms)) for p in paths]
+    scene_set = load_scene_set(store, scenes)
+    present = set(scene_set.scenes)
+    for p, recs in raw:
+        for r in recs:
+            if r["floorplan"] not in present:
+                raise KgtoolError(
+                    f"{p}: record {r['index']}: FloorPlan{r['floorplan']} is not in scenes {scene_set.artifact.ref}"
+                )
+    build = store.begin("episodes", name, params={"source": "savn", "files": [p.name for p, _ in raw]},
+                        inputs={f"savn_{i}": p for i, (p, _) in enumerate(raw)}, upstream=[scene_set.artifact])
+    if build.existing is not None and not force:
+        episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
+        return EpisodesResult(build.existing, episodes, True, _counts(episodes))
+    episodes: list[Episode] = []
+    lookups: dict[int, StateLookup] = {}
+    dists: dict[tuple[int, str], np.ndarray] = {}
+    for p, recs in raw:
+        stem = p.stem
+        for r in recs:
+            fp = r["floorplan"]
+            world = scene_set.world(fp)
+            if fp not in lookups:
+                lookups[fp] = StateLookup(world.states)
+            s = lookups[fp].get(r["start"])
+            if s is None:
+                raise KgtoolError(f"{p}: record {r['index']}: start {r['start']} is not a state of FloorPlan{fp}")
+            key = (fp, r["target"])
+            if key not in dists:
+                dists[key] = np.asarray(world.distance_to(r["target"]))
+            episodes.append(Episode(f"{stem}-{r['index'] - 1:04d}", r["room"], fp, r["target"], world.states[s],
+                                    int(dists[key][s]), r["target_ids"], r["source"]))
+    with build as workdir:
+        write_episodes(workdir, episodes)
+        build.extra["stats"] = _stats([e for e in episodes if e.optimal_length >= 1] or episodes)
+        build.extra["unreachable"] = sum(1 for e in episodes if e.optimal_length < 1)
+    assert build.artifact is not None
+    return EpisodesResult(build.artifact, episodes, False, _counts(episodes))
