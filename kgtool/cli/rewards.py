@@ -111,8 +111,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Partial reward matrices M = Pr(target | parent) from object positions (paper, Appendix B)."""
         from kgtool.artifacts import ArtifactStore
-        from kgtool.rewards.compare import comparison_text
-        from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, load_scene_source
+        from kgtool.rewards.compare import comparison_text, load_reference
+        from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, check_types, load_scene_source
         from kgtool.vocab import load_rooms, load_vocabulary, room_by_name
 
         vocabulary = load_vocabulary(vocab)
@@ -125,6 +125,14 @@ def register(app: typer.Typer) -> None:
             names = [room_by_name(room, room_defs).name]
         if not (radius > 0):
             raise KgtoolError(f"--radius must be a positive number of metres, not {radius:g}")
+        # cheap checks first, before the scene source is loaded (which may generate or import scenes)
+        if targets is not None:
+            check_types("targets", _names(targets) or (), vocabulary)
+        if parents is not None:
+            check_types("parents", _names(parents) or (), vocabulary)
+        if reference is not None:
+            for name in names:
+                load_reference(reference, name)
         store = ArtifactStore(out)
         cfg = MConfig(
             names[0], radius, distance.value, count.value, _names(targets), _names(parents),

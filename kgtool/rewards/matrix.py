@@ -456,7 +456,7 @@ class MResult:
     comparison: object | None = None  # kgtool.rewards.compare.Comparison when a reference was given
 
 
-def _check_types(kind: str, names: Sequence[str], vocab: Vocabulary) -> tuple[str, ...]:
+def check_types(kind: str, names: Sequence[str], vocab: Vocabulary) -> tuple[str, ...]:
     names = tuple(n.strip() for n in names if n.strip())
     if not names:
         raise KgtoolError(f"no {kind} types given")
@@ -483,8 +483,8 @@ def resolve_config(cfg: MConfig, source: SceneSource, vocab: Vocabulary = DEFAUL
         raise KgtoolError(f"unknown --distance {cfg.distance!r}; use {' or '.join(DISTANCES)}")
     if cfg.count not in COUNT_UNITS:
         raise KgtoolError(f"unknown --count {cfg.count!r}; use {' or '.join(COUNT_UNITS)}")
-    targets = _check_types("targets", cfg.targets if cfg.targets is not None else room.targets, vocab)
-    parents = _check_types("parents", cfg.parents if cfg.parents is not None else room.parents, vocab)
+    targets = check_types("targets", cfg.targets if cfg.targets is not None else room.targets, vocab)
+    parents = check_types("parents", cfg.parents if cfg.parents is not None else room.parents, vocab)
     warns: list[str] = []
     missing: list[int] = []
     if cfg.floorplans is not None:
