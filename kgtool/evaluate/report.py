@@ -110,7 +110,7 @@ def _pair(s: Summary) -> str:
 
 
 def _paper_pair(v: tuple[float, float] | None) -> str:
-    return "—" if v is None else f"{v[0]:g} / {v[1]:g}"
+    return "—" if v is None else f"{v[0]} / {v[1]}"
 
 
 def room_title(room: str) -> str:
@@ -383,8 +383,8 @@ def write_report(
         key = by_label[label].model_name
         if key in paper.TABLE1:
             p = paper.TABLE1[key]
-            rows.append([f"*paper: {paper.PAPER_NAMES[key]} (AI2-THOR, not our scenes)*", f"{p[0]:g}", f"{p[1]:g}",
-                         f"{p[2]:g}", f"{p[3]:g}", "", ""])
+            rows.append([f"*paper: {paper.PAPER_NAMES[key]} (AI2-THOR, not our scenes)*", f"{p[0]}", f"{p[1]}",
+                         f"{p[2]}", f"{p[3]}", "", ""])
     blocks += [("h2", f"Table 1: model comparison (stop: {main_stop})"),
                ("table", ["Model", "SR L>=1", "SPL L>=1", "SR L>=5", "SPL L>=5", "n L>=1", "n L>=5"], rows)]
 
@@ -460,17 +460,16 @@ def write_report(
         if m.episodes_trained is not None:
             extra += f" after {m.episodes_trained} training episodes"
         items.append(f"run {m.label} ({m.model_name}): `{m.run.ref}`{extra}")
-        for role, up in m.upstream.items():
-            ups = up.values() if isinstance(up, dict) else (up if isinstance(up, (list, tuple)) else [up])
-            for a in ups:
-                if hasattr(a, "ref"):
-                    items.append(f"  {m.label} trained on {role}: `{a.ref}`")
+        trained_on = [f"`{up.ref}`" for role, up in sorted(m.upstream.items(), key=lambda kv: str(kv[0]))
+                      if hasattr(up, "ref")]
+        if trained_on:
+            items.append(f"{m.label} was trained on: {', '.join(trained_on)}")
     for room, a in m_artifacts.items():
         items.append(f"partial rewards for the reward column ({room}): `{a.ref}`")
     blocks += [("h2", "Artifacts used"), ("ul", items)]
 
     # the paper's tables in full
-    rows = [[paper.PAPER_NAMES[k]] + [f"{v:g}" for v in vals] for k, vals in paper.TABLE1.items()]
+    rows = [[paper.PAPER_NAMES[k]] + [str(v) for v in vals] for k, vals in paper.TABLE1.items()]
     blocks += [("h2", "The paper's Table 1 in full (measured on AI2-THOR, not on our scenes)"),
                ("table", ["Model", "SR L>=1", "SPL L>=1", "SR L>=5", "SPL L>=5"], rows),
                ("p", f"Source: {paper.PAPER_SOURCE}.")]

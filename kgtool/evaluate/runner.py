@@ -110,8 +110,13 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
         agent = load_trained_agent(store, ref, checkpoint=cfg.checkpoint)
         agent.model.eval()
         run = agent.run
+        builder = agent.observation_builder
+        if builder is None:  # a run without word vectors: cosines are 0 (the model never saw any either)
+            from kgtool.agents.observation import ObservationBuilder
+
+            builder = ObservationBuilder(agent.types, np.zeros((len(agent.types), 1), dtype=np.float32))
         models.append(EvalModel(
-            label=run.name, model_name=agent.model_name, model=agent.model, builder=agent.observation_builder,
+            label=run.name, model_name=agent.model_name, model=agent.model, builder=builder,
             types=tuple(agent.types), run=run, checkpoint=Path(agent.checkpoint_path) if agent.checkpoint_path else None,
             episodes_trained=getattr(agent, "episodes_trained", None), upstream=dict(getattr(agent, "upstream", {}) or {}),
             config=getattr(agent, "config", None),

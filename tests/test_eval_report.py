@@ -1,0 +1,121 @@
+"""The report: tables shaped like the paper's, paper rows labelled, figures that exist, machine-readable files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from eval_helpers import DONE, MA, RL, TYPES, FakeSceneSet, corridor_scene, scripted
+
+from kgtool.evaluate.episodes import Episode
+from kgtool.evaluate.report import fmt, learning_curve, render_html, render_markdown, write_report
+from kgtool.evaluate.metrics import rate
+from kgtool.evaluate.runner import EvalConfig, EvalModel, run_all
+from kgtool.vocab import DEFAULT_ROOMS
+
+START = "0.00|0.00|0|0"
+
+
+def _art(ref, path):
+    stage, name, v = ref.split("/")
+    return SimpleNamespace(ref=ref, path=Path(path), stage=stage, name=name, version=int(v[1:]))
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    from kgtool.agents.base import RandomAgent
+    from kgtool.agents.observation import ObservationBuilder
+
+    tmp = tmp_path_factory.mktemp("eval")
+    sset = FakeSceneSet([corridor_scene(21), corridor_scene(221, "living_room", target="Painting", parent="Sofa")])
+    eps = [Episode(f"kitchen-{i}", "kitchen", 21, "Mug", START, 3) for i in range(4)]
+    eps += [Episode(f"living_room-{i}", "living_room", 221, "Painting", START, 3) for i in range(4)]
+    run_dir = tmp / "run"
+    run_dir.mkdir()
+    (run_dir / "val.csv").write_text("episodes,sr\n100,0.1\n200,0.25\n300,0.4\n")
+    good = scripted([MA, MA, DONE], label="mjolnir-o")
+    good.model_name = "mjolnir-o"
+    good.run = _art("runs/mjolnir-o/v1", run_dir)
+    ablation = scripted([MA, MA, RL], label="mjolnir-o-no-g")  # never says Done
+    ablation.model_name = "mjolnir-o-no-g"
+    ablation.run = _art("runs/mjolnir-o-no-g/v1", tmp)
+    rnd = EvalModel("Random", "random", RandomAgent(), ObservationBuilder(TYPES, np.zeros((5, 1), np.float32)), TYPES)
+    models = [good, ablation, rnd]
+    cfg = EvalConfig(runs=("mjolnir-o", "mjolnir-o-no-g"), random=True, stop=("sampled", "sampled+env"), seeds=2,
+                     workers=1, max_steps=20, max_steps_living_room=40, report="html", bootstrap=200,
+                     trajectory_maps=2)
+    traces = run_all(models, eps, sset, cfg)
+    out = tmp / "out"
+    out.mkdir()
+    results = write_report(out, cfg=cfg, models=models, episodes=eps, traces=traces, scene_set=sset,
+                           episodes_artifact=_art("episodes/default/v1", tmp), m_artifacts={},
+                           rooms=DEFAULT_ROOMS)
+    return out, results
+
+
+def test_report_tables(report_dir):
+    out, results = report_dir
+    md = (out / "report.md").read_text()
+    for heading in ("Table 1: model comparison", "Table 2: per room type", "Table 3: ablations",
+                    "Artifacts used", "The paper's Table 1 in full"):
+        assert heading in md
+    # our MJOLNIR-o always succeeds optimally: 100 % SR and SPL, a zero-width interval
+    row = next(line for line in md.splitlines() if line.startswith("| mjolnir-o |"))
+    assert row.split("|")[2].strip() == "100.0 [100.0, 100.0] ±0.0"
+    # the paper's figures are beside ours and labelled
+    assert "| *paper: MJOLNIR-o (AI2-THOR, not our scenes)* | 65.3 | 21.1 | 50.0 | 20.9 |" in md
+    assert "*paper: MJOLNIR-o (no_g) (AI2-THOR, not our scenes)*" in md
+    assert "*paper: Random (AI2-THOR, not our scenes)*" in md
+    # Table 2 in the paper's room order (bathroom, bedroom, kitchen, living room: only two present here)
+    assert "| Model | Kitchen SR / SPL | Living room SR / SPL | Average SR / SPL |" in md
+    # the ablation never says Done: 0 under "sampled", 100 under "sampled+env"
+    t3 = md.split("Table 3: ablations")[1].split("##")[0]
+    assert re.search(r"\| sampled \| mjolnir-o-no-g \| 0\.0 \[0\.0, 0\.0\] ±0\.0 / 0\.0", t3)
+    assert re.search(r"\| sampled\+env \| mjolnir-o-no-g \| 100\.0 \[100\.0, 100\.0\] ±0\.0 / ", t3)
+    assert results["table1"]["mjolnir-o"]["SR L>=1"] == 100.0
+    assert results["table1"]["mjolnir-o-no-g"]["SR L>=1"] == 0.0
+
+
+def test_report_links_existing_images(report_dir):
+    out, _ = report_dir
+    md = (out / "report.md").read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert set(links) == {"figures/learning_curves.png", "figures/sr_spl_by_room.png", "figures/trajectories.png"}
+    for link in links:
+        data = (out / link).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    html = (out / "report.html").read_text()
+    assert html.count("<table>") == md.count("\n|---|") == 5
+    assert all(f'src="{link}"' in html for link in links)
+
+
+def test_machine_readable_files(report_dir):
+    out, results = report_dir
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    assert len(rows) == 2 * 3 * 2 * 8  # stop rules x models x seeds x episodes
+    assert {r["stop"] for r in rows} == {"sampled", "sampled+env"}
+    js = json.loads((out / "results.json").read_text())
+    assert js["results"]["sampled"]["mjolnir-o"]["rooms"]["kitchen"]["L>=1"]["sr"]["value"] == 1.0
+    assert js["results"]["sampled"]["mjolnir-o"]["overall"]["L>=5"]["n"] == 0
+    traj = json.loads((out / "trajectories.json").read_text())
+    assert traj["states"]["mjolnir-o"]["kitchen-0"] == [START, "0.00|0.25|0|0", "0.00|0.50|0|0"]
+
+
+def test_learning_curve_readers(tmp_path):
+    assert learning_curve(tmp_path) is None
+    (tmp_path / "log.jsonl").write_text('{"kind": "val", "episodes": 10, "sr": 0.5}\n{"kind": "train"}\n')
+    assert learning_curve(tmp_path) == ([10.0], [50.0])
+
+
+def test_render_and_format():
+    blocks = [("h1", "T"), ("p", "a **b** `c`"), ("table", ["x", "y"], [[1, "a|b"]]), ("img", "f.png", "alt")]
+    md = render_markdown(blocks)
+    assert md == "# T\n\na **b** `c`\n\n| x | y |\n|---|---|\n| 1 | a\\|b |\n\n![alt](f.png)\n"
+    html = render_html(blocks, "T")
+    assert "<p>a <b>b</b> <code>c</code></p>" in html and '<img src="f.png" alt="alt">' in html
+    assert fmt(rate(np.array([1.0, 0.0]))).startswith("50.0 [")
