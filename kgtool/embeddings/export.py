@@ -1,0 +1,310 @@
+"""``export-glove``: the word-vector table of a vocabulary, from a GloVe file or the embedded offline source.
+
+Writes ``embeddings/<name>/vN/``: ``vocab.txt``, ``embeddings.npy`` (float32 N x D, vocabulary order),
+``embeddings.csv`` (type, rule, tokens, source, values), ``embeddings.hdf5`` (SAVN/MJOLNIR layout: one
+float64 dataset of shape (D,) per type name), ``cosine.npy`` and ``cosine.png``, and the manifest (source
+size and sha256, D, lines read, malformed lines, duplicates, the rule and tokens used for every type).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.embeddings.lookup import (
+    MISSING, RULE_ORDER, Candidate, candidates_for, describe_tried, load_aliases, resolve, tokens_needed,
+)
+from kgtool.errors import KgtoolError
+from kgtool.vocab import Vocabulary, load_vocabulary
+
+STAGE = "embeddings"
+LOOKUP_VERSION = 1
+INLINE_HASH_MIN_BYTES = 64 << 20  # smaller files are simply hashed by the store before reading
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """Parameters of one export (written whole into the manifest)."""
+
+    glove: Path | None = None
+    """GloVe text file (.txt, .txt.gz, or .zip with one text member); None = the embedded offline source."""
+    vocab: Path | None = None
+    """Vocabulary file (.txt one type a line, or .json list); None = MJOLNIR's 101 types (targets included)."""
+    words: tuple[str, ...] = ()
+    """Extra types appended after the vocabulary (duplicates of vocabulary types are ignored)."""
+    aliases: Path | None = None
+    """Aliases file, one ``Type -> word [word ...]`` per line; an alias is tried before every other rule."""
+    dim: int | None = None
+    """Expected vector dimension; None = detected from the file (an error when the file disagrees)."""
+    member: str | None = None
+    """Which member of a .zip to read (needed only when it holds several text files)."""
+    allow_missing: bool = False
+    """Give types with no vector a zero vector (rule ``missing``) instead of failing."""
+    name: str | None = None
+    """Artifact name; None = ``glove`` for a GloVe file, ``offline`` for the embedded source."""
+
+    @property
+    def artifact_name(self) -> str:
+        return self.name or ("glove" if self.glove is not None else "offline")
+
+
+@dataclass
+class ExportResult:
+    """What an export produced (or which existing version it reused)."""
+
+    artifact: Artifact
+    reused: bool
+    types: tuple[str, ...]
+    dim: int
+    rule_counts: dict[str, int]
+    missing: list[str]
+    source: dict[str, Any]
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def embeddings_path(self) -> Path:
+        return self.artifact.path / "embeddings.npy"
+
+
+def load_embeddings(artifact: Artifact) -> tuple[list[str], np.ndarray]:
+    """(types in order, float32 N x D table) of an embeddings artifact."""
+    types = artifact.file("vocab.txt").read_text(encoding="utf-8").splitlines()
+    table = np.load(artifact.file("embeddings.npy"))
+    if table.shape[0] != len(types):
+        raise KgtoolError(f"artifact {artifact.ref}: embeddings.npy has {table.shape[0]} rows for {len(types)} types")
+    return types, table
+
+
+def _vocabulary(cfg: ExportConfig) -> Vocabulary:
+    vocab = load_vocabulary(cfg.vocab)
+    extra = []
+    for w in cfg.words:
+        w = w.strip()
+        if not w:
+            continue
+        if any(c.isspace() for c in w):
+            raise KgtoolError(f"--words: {w!r} contains whitespace; give type names like CoffeeMachine")
+        if w not in vocab and w not in extra:
+            extra.append(w)
+    if extra:
+        vocab = Vocabulary(tuple(vocab.types) + tuple(extra), source=f"{vocab.source} + --words")
+    for t in vocab.types:
+        if "/" in t:
+            raise KgtoolError(f"{vocab.source}: type {t!r} contains '/', which cannot name an HDF5 dataset")
+    return vocab
+
+
+def _progress_bar(enabled: bool, label: str):
+    """A rich progress bar on stderr and its update function ``(done, total)``; a no-op when disabled."""
+    if not enabled:
+        return None, None
+    from rich.console import Console
+    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
+
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
+                   TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+    task = bar.add_task(label, total=None)
+
+    def update(done: int, total: int) -> None:
+        bar.update(task, completed=done, total=total)
+
+    return bar, update
+
+
+def export_embeddings(
+    cfg: ExportConfig,
+    store: ArtifactStore,
+    force: bool = False,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> ExportResult:
+    """Build (or reuse) the embeddings table of ``cfg``'s vocabulary. Errors are :class:`KgtoolError`."""
+    log = log or (lambda _m: None)
+    vocab = _vocabulary(cfg)
+    aliases = load_aliases(cfg.aliases) if cfg.aliases is not None else {}
+    if cfg.dim is not None and cfg.dim < 1:
+        raise KgtoolError(f"--dim must be a positive number of values, got {cfg.dim}")
+    cands: dict[str, list[Candidate]] = {t: candidates_for(t, aliases.get(t)) for t in vocab.types}
+    wanted: set[str] = set().union(*(tokens_needed(c) for c in cands.values()))
+    unused_aliases = sorted(set(aliases) - set(vocab.types))
+    name = cfg.artifact_name
+
+    params = {
+        "source": "glove" if cfg.glove is not None else "offline",
+        "types": list(vocab.types),
+        "vocab": vocab.source,
+        "words": list(cfg.words),
+        "dim": cfg.dim,
+        "member": cfg.member,
+        "allow_missing": cfg.allow_missing,
+        "rule_order": list(RULE_ORDER),
+        "lookup_version": LOOKUP_VERSION,
+    }
+    inputs: dict[str, Path | None] = {"vocab": cfg.vocab, "aliases": cfg.aliases}
+
+    if cfg.glove is None:
+        from kgtool.embeddings.offline import locate_offline, lookup_offline
+
+        src = locate_offline()
+        inputs.update({"offline_vectors": src.vectors, "offline_index": src.index})
+        build = store.begin(STAGE, name, params=params, inputs=inputs)
+        if build.existing is not None and not force:
+            return _reused(build.existing)
+        found, facts = lookup_offline(src, wanted)
+        dim = facts["dim"]
+        vectors = {t: v for t, (_row, v) in found.items()}
+        where = {t: f"row {row}" for t, (row, _v) in found.items()}
+        source = {**src.describe(), "dim": dim}
+        stats: dict[str, Any] = {"rows": facts["rows"], "lines_read": None, "malformed_lines": 0,
+                                 "duplicates": 0}
+        source_label = f"offline:{source['package']}"
+    else:
+        from kgtool.embeddings.reader import scan_glove
+
+        path = Path(cfg.glove)
+        if not path.is_file():
+            raise KgtoolError(f"{path}: GloVe file not found" if not path.exists() else f"{path}: not a file")
+        st = path.stat()
+        inputs["glove"] = path
+        digest = store.known_sha256(path)
+        inline = digest is None and st.st_size >= INLINE_HASH_MIN_BYTES
+        build = None
+        if not inline:
+            if st.st_size == 0:
+                raise KgtoolError(f"{path}: empty file (no vectors)")
+            build = store.begin(STAGE, name, params=params, inputs=inputs)
+            if build.existing is not None and not force:
+                return _reused(build.existing)
+        bar, update = _progress_bar(progress, f"reading {path.name}")
+        try:
+            if bar is not None:
+                bar.start()
+            scan = scan_glove(path, wanted, dim=cfg.dim, member=cfg.member, compute_sha256=inline,
+                              progress=update)
+        finally:
+            if bar is not None:
+                bar.stop()
+        if inline and scan.sha256:
+            store.remember_sha256(path, scan.sha256, stat=st)
+        if build is None:
+            build = store.begin(STAGE, name, params=params, inputs=inputs)
+            if build.existing is not None and not force:
+                return _reused(build.existing)
+        dim = scan.dim
+        used: set[str] = set()
+        for t in vocab.types:
+            r = resolve(cands[t], scan.hits)
+            if r is not None:
+                used.update(r[1])
+        vectors = {t: scan.vector(t) for t in sorted(used, key=lambda u: scan.hits[u].lineno)}
+        where = {t: f"line {scan.hits[t].lineno}" for t in used}
+        source = {"kind": "glove", "path": str(path), "size": st.st_size, "sha256": build.inputs["glove"]["sha256"],
+                  "compression": scan.compression, "member": scan.member, "dim": dim, "header_line": scan.header}
+        stats = {
+            "lines_read": scan.lines_read, "vectors_read": scan.vectors_read,
+            "malformed_lines": scan.malformed, "malformed_line_examples": scan.malformed_examples,
+            "duplicates": scan.duplicates,
+            "duplicates_of_used_tokens": {t: scan.duplicate_hits[t] for t in sorted(used) if scan.duplicate_hits[t]},
+        }
+        source_label = f"glove:{path.name}"
+        if scan.duplicates:
+            log(f"{path}: {scan.duplicates} duplicate tokens; the first line of each was kept")
+        if scan.malformed:
+            log(f"{path}: {scan.malformed} malformed lines skipped (first at line {scan.malformed_examples[0]})")
+
+    # ----- resolve every type -----
+    n = len(vocab.types)
+    table64 = np.zeros((n, dim), dtype=np.float64)
+    rules: dict[str, dict[str, Any]] = {}
+    missing: list[str] = []
+    for i, t in enumerate(vocab.types):
+        r = resolve(cands[t], vectors)
+        if r is None:
+            missing.append(t)
+            rules[t] = {"rule": MISSING, "tokens": [], "from": []}
+            continue
+        rule, toks = r
+        table64[i] = np.mean([vectors[k] for k in toks], axis=0)
+        rules[t] = {"rule": rule, "tokens": list(toks), "from": [where[k] for k in toks]}
+    if missing and not cfg.allow_missing:
+        detail = "; ".join(f"{t} (tried {describe_tried(cands[t])})" for t in missing[:5])
+        rest = f"; also {', '.join(missing[5:])}" if len(missing) > 5 else ""
+        what = cfg.glove if cfg.glove is not None else "offline source"
+        hint = (" (is this the right file? only " + f"{len(vectors)} of the wanted tokens are in it)"
+                if len(missing) > n // 2 else "")
+        raise KgtoolError(f"{what}: no vector for {len(missing)} of {n} types: {detail}{rest}{hint}. Add them "
+                          "to an --aliases file, or pass --allow-missing for zero vectors")
+    if missing:
+        log(f"no vector for {len(missing)} types (zero vectors, rule 'missing'): {', '.join(missing)}")
+    table = table64.astype(np.float32)
+    cosine = cosine_matrix(table)
+    rule_counts = dict(Counter(rules[t]["rule"] for t in vocab.types))
+
+    with build as workdir:
+        (workdir / "vocab.txt").write_text("".join(f"{t}\n" for t in vocab.types), encoding="utf-8")
+        np.save(workdir / "embeddings.npy", table)
+        np.save(workdir / "cosine.npy", cosine)
+        _write_csv(workdir / "embeddings.csv", vocab.types, rules, table, source_label)
+        _write_hdf5(workdir / "embeddings.hdf5", vocab.types, table64, source_label, dim)
+        from kgtool.figures import heatmap
+
+        heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
+                title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
+                annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity")
+        build.extra.update({
+            "source": source, "dim": dim, "types": n, "stats": stats, "rule_counts": rule_counts,
+            "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
+            "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+        })
+    assert build.artifact is not None
+    return ExportResult(build.artifact, False, vocab.types, dim, rule_counts, missing, source, stats)
+
+
+def _reused(a: Artifact) -> ExportResult:
+    m = a.manifest
+    return ExportResult(a, True, tuple(m.get("params", {}).get("types", [])), int(m.get("dim", 0)),
+                        dict(m.get("rule_counts", {})), list(m.get("missing", [])), dict(m.get("source", {})),
+                        dict(m.get("stats", {})))
+
+
+def cosine_matrix(table: np.ndarray) -> np.ndarray:
+    """Type-by-type cosine similarity (float32); a zero vector has similarity 0 with everything."""
+    t = np.asarray(table, dtype=np.float64)
+    norms = np.linalg.norm(t, axis=1)
+    safe = np.where(norms > 0, norms, 1.0)
+    unit = t / safe[:, None]
+    return (unit @ unit.T).astype(np.float32)
+
+
+def _fmt(x: np.float32) -> str:
+    return np.format_float_positional(x, unique=True, trim="-")
+
+
+def _write_csv(path: Path, types, rules, table: np.ndarray, source_label: str) -> None:
+    dim = table.shape[1]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["type", "rule", "tokens", "source"] + [f"v{k}" for k in range(dim)])
+        for i, t in enumerate(types):
+            w.writerow([t, rules[t]["rule"], " ".join(rules[t]["tokens"]), source_label]
+                       + [_fmt(x) for x in table[i]])
+
+
+def _write_hdf5(path: Path, types, table64: np.ndarray, source_label: str, dim: int) -> None:
+    import h5py
+
+    from kgtool import __version__
+
+    with h5py.File(path, "w") as f:
+        for i, t in enumerate(types):
+            f.create_dataset(t, data=table64[i])
+        f.attrs["source"] = source_label
+        f.attrs["dim"] = dim
+        f.attrs["written_by"] = f"kgtool {__version__} export-glove"
+

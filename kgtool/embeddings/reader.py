@@ -1,0 +1,393 @@
+"""A one-pass reader of the GloVe text format (``.txt``, ``.txt.gz``, ``.zip``) that keeps only needed lines.
+
+A line is a token and D floats separated by single ASCII spaces. The token may itself contain spaces or
+non-breaking spaces (glove.840B has both), so a line is split on the ASCII space only and its *last* D fields
+are the vector. A word2vec / fastText header line (``<count> <dim>``) is recognised and skipped.
+
+Speed: the file is read in 4 MiB blocks. A block's lines are cut with ``bytes.split``; each line's first
+field is compared, as bytes, with the set of wanted tokens (wanted tokens never contain an ASCII space, so a
+line whose real token has spaces can only start with a wanted token when the token is a prefix; the line is
+then split properly and rejected). Nothing is decoded or converted to float unless its line is used.
+Structure is checked per block with one vectorised count of spaces: a block whose lines have exactly D
+spaces each is clean; otherwise its lines are counted one by one, and lines with fewer than D values are
+counted as malformed and skipped (a *used* line is always checked exactly and is an error when wrong).
+The file's sha256 (for the manifest) is computed on the bytes as they are read, in a helper thread.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import os
+import queue
+import threading
+import zipfile
+from zlib import error as zlib_error
+from array import array
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO, Callable
+
+import numpy as np
+
+from kgtool.errors import KgtoolError
+
+BLOCK = 1 << 22
+SAMPLE_LINES = 100
+TEXT_SUFFIXES = (".txt", ".vec", ".text")
+
+
+@dataclass
+class RawHit:
+    """The first line of a wanted token: where it is and its bytes (parsed only if the token is used)."""
+
+    lineno: int
+    line: bytes
+
+
+@dataclass
+class ScanResult:
+    """What one pass over a GloVe file found."""
+
+    path: Path
+    member: str | None          # the text member read from a .zip
+    compression: str            # "none", "gzip" or "zip"
+    dim: int
+    header: bool                # a "<count> <dim>" first line was skipped
+    lines_read: int             # every line of the file, the header and blank lines included
+    vectors_read: int           # lines that are not malformed (what the file holds)
+    malformed: int              # lines with fewer than D values (or none), skipped
+    malformed_examples: list[int]
+    duplicates: int             # lines whose token appeared on an earlier line (the first is kept)
+    hits: dict[str, RawHit]
+    duplicate_hits: Counter     # wanted tokens seen again after their first line
+    sha256: str | None          # computed while reading (None when not asked for)
+
+    def vector(self, token: str) -> np.ndarray:
+        """The float64 vector of a wanted token; its line is checked exactly (count, numbers, finiteness)."""
+        hit = self.hits[token]
+        return parse_vector(self.path, hit.lineno, hit.line, self.dim, token)
+
+
+def parse_vector(path: Path, lineno: int, line: bytes, dim: int, token: str) -> np.ndarray:
+    parts = line.rsplit(b" ", dim)
+    if len(parts) != dim + 1 or not parts[0]:
+        got = max(0, len(line.split(b" ")) - 1)
+        raise KgtoolError(f"{path}: wrong number of values for {token!r}: expected {dim}, got {got} "
+                          f"(line {lineno})")
+    fields = parts[1:]
+    try:
+        vec = np.array([float(f) for f in fields], dtype=np.float64)
+    except ValueError:
+        for k, f in enumerate(fields, 1):
+            try:
+                float(f)
+            except ValueError:
+                shown = f.decode("utf-8", "replace")[:20]
+                raise KgtoolError(f"{path}: non-numeric value {shown!r} for {token!r}, value {k} "
+                                  f"(line {lineno})") from None
+        raise
+    if not np.isfinite(vec).all():
+        k = int(np.flatnonzero(~np.isfinite(vec))[0]) + 1
+        raise KgtoolError(f"{path}: NaN or infinity in the vector of {token!r}, value {k} (line {lineno})")
+    return vec
+
+
+class _Hasher:
+    """sha256 of a byte stream, computed in a helper thread (hashlib releases the GIL on large buffers)."""
+
+    def __init__(self) -> None:
+        self._h = hashlib.sha256()
+        self._q: queue.Queue = queue.Queue(maxsize=8)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, name="kgtool-sha256", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while (data := self._q.get()) is not None:
+            if not self._stop.is_set():
+                self._h.update(data)
+
+    def feed(self, data: bytes) -> None:
+        if data:
+            self._q.put(data)
+
+    def hash_file(self, path: Path) -> None:
+        """Hash a whole file in the helper thread instead (a .zip member is not the whole file)."""
+
+        def run() -> None:
+            with open(path, "rb") as fh:
+                while not self._stop.is_set() and (block := fh.read(1 << 20)):
+                    self._h.update(block)
+
+        self._q.put(None)
+        self._t.join()
+        self._t = threading.Thread(target=run, name="kgtool-sha256-file", daemon=True)
+        self._t.start()
+
+    def close(self) -> str:
+        self._q.put(None)
+        self._t.join()
+        return self._h.hexdigest()
+
+    def abandon(self) -> None:
+        """Stop after an error: the thread drops what is queued and ends."""
+        self._stop.set()
+        self._q.put(None)
+
+
+class _Tee(io.RawIOBase):
+    """A raw binary file whose reads are also fed to a hasher (what gzip decompresses from)."""
+
+    def __init__(self, fh: BinaryIO, hasher: _Hasher | None):
+        self._fh, self._hasher = fh, hasher
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        n = self._fh.readinto(b)
+        if n and self._hasher is not None:
+            self._hasher.feed(bytes(memoryview(b)[:n]))
+        return n or 0
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+
+def _open_stream(path: Path, member: str | None, hasher: _Hasher | None):
+    """(binary stream of the text, compression, member name, total bytes for progress, position function)."""
+    name = path.name.lower()
+    if name.endswith(".zip"):
+        try:
+            zf = zipfile.ZipFile(path)
+        except zipfile.BadZipFile:
+            raise KgtoolError(f"{path}: not a valid zip archive") from None
+        infos = [i for i in zf.infolist() if not i.is_dir()]
+        texts = [i for i in infos if i.filename.lower().endswith(TEXT_SUFFIXES)]
+        if member is not None:
+            chosen = [i for i in infos if i.filename == member or Path(i.filename).name == member]
+            if not chosen:
+                raise KgtoolError(f"{path}: no member {member!r} in the zip (it holds: "
+                                  f"{', '.join(i.filename for i in infos) or 'nothing'})")
+            info = chosen[0]
+        elif len(texts) == 1:
+            info = texts[0]
+        elif not texts:
+            zf.close()
+            raise KgtoolError(f"{path}: the zip holds no text member (.txt/.vec); it holds: "
+                              f"{', '.join(i.filename for i in infos) or 'nothing'}")
+        else:
+            zf.close()
+            raise KgtoolError(f"{path}: the zip holds several text members ({', '.join(i.filename for i in texts)}); "
+                              f"choose one with --member")
+        if hasher is not None:
+            hasher.hash_file(path)
+        stream = zf.open(info)
+        counter = {"n": 0}
+
+        def read(n: int) -> bytes:
+            try:
+                data = stream.read(n)
+            except (zipfile.BadZipFile, OSError, EOFError, zlib_error) as exc:
+                raise KgtoolError(f"{path}: corrupt zip member {info.filename} ({exc})") from None
+            counter["n"] += len(data)
+            return data
+
+        def close() -> None:
+            stream.close()
+            zf.close()
+
+        return read, close, "zip", info.filename, info.file_size, lambda: counter["n"]
+    raw = open(path, "rb", buffering=0)
+    if name.endswith(".gz"):
+        gz = gzip.GzipFile(fileobj=io.BufferedReader(_Tee(raw, hasher), 1 << 20), mode="rb")
+
+        def close_gz() -> None:
+            gz.close()
+            raw.close()
+
+        def read_gz(n: int) -> bytes:
+            try:
+                return gz.read(n)
+            except (OSError, EOFError, zlib_error) as exc:
+                raise KgtoolError(f"{path}: corrupt gzip data ({exc})") from None
+
+        return read_gz, close_gz, "gzip", None, os.fstat(raw.fileno()).st_size, raw.tell
+
+    def read_raw(n: int) -> bytes:
+        data = raw.read(n)
+        if hasher is not None:
+            hasher.feed(data)
+        return data
+
+    return read_raw, raw.close, "none", None, os.fstat(raw.fileno()).st_size, raw.tell
+
+
+def _detect(path: Path, lines: list[bytes], dim: int | None) -> tuple[int, bool, int]:
+    """(D, header line present, trailing spaces per line) from the first lines of the file."""
+    sample = [ln.rstrip(b"\r") for ln in lines[:SAMPLE_LINES + 1]]
+    header = False
+    first = sample[0].rstrip(b" ").split(b" ") if sample else []
+    if len(first) == 2 and first[0].isdigit() and first[1].isdigit():
+        header = True
+        sample = sample[1:]
+    counts = [ln.rstrip(b" ").count(b" ") for ln in sample if ln.strip(b" ")]
+    if not counts:
+        raise KgtoolError(f"{path}: no vectors in the file (line 1)")
+    detected = Counter(counts).most_common(1)[0][0]
+    if header and int(first[1]) != detected:
+        detected_from_header = int(first[1])
+        raise KgtoolError(f"{path}: header says {detected_from_header} dimensions but line 2 has "
+                          f"{counts[0]} values (line 2)")
+    if detected < 1:
+        raise KgtoolError(f"{path}: line {1 + header} has no values after the token (line {1 + header})")
+    if dim is not None and dim != detected:
+        offset = 1 + header
+        for k, ln in enumerate(sample):
+            if ln.strip(b" ") and ln.rstrip(b" ").count(b" ") != dim:
+                got = ln.rstrip(b" ").count(b" ")
+                raise KgtoolError(f"{path}: --dim {dim} does not match the file: {got} values "
+                                  f"(line {k + offset})")
+    trailing = 0
+    data_lines = [ln for ln in sample if ln.strip(b" ")]
+    if data_lines and all(ln.endswith(b" ") for ln in data_lines):
+        trailing = len(data_lines[0]) - len(data_lines[0].rstrip(b" "))
+    return detected, header, trailing
+
+
+def scan_glove(
+    path: Path | str,
+    wanted: set[str],
+    dim: int | None = None,
+    member: str | None = None,
+    compute_sha256: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScanResult:
+    """Read a GloVe file once; keep the first line of every token in ``wanted`` (tokens without spaces).
+
+    ``progress(done_bytes, total_bytes)`` is called once per block. Errors are :class:`KgtoolError` naming
+    the file and the line.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise KgtoolError(f"{path}: GloVe file not found")
+    if not path.is_file():
+        raise KgtoolError(f"{path}: not a file")
+    if path.stat().st_size == 0:
+        raise KgtoolError(f"{path}: empty file (no vectors)")
+    for t in wanted:
+        if " " in t:
+            raise KgtoolError(f"internal: wanted token {t!r} contains a space")
+    wanted_b = {t.encode("utf-8"): t for t in wanted}
+    wanted_set = frozenset(wanted_b)
+    hasher = _Hasher() if compute_sha256 else None
+    try:
+        read, close, compression, member_name, total, position = _open_stream(path, member, hasher)
+    except BaseException:
+        if hasher is not None:
+            hasher.abandon()
+        raise
+    hits: dict[str, RawHit] = {}
+    dup_hits: Counter = Counter()
+    token_hashes = array("q")
+    malformed = 0
+    malformed_examples: list[int] = []
+    lines_read = 0
+    d = -1
+    header = False
+    spaces_per_line = 0
+    rest = b""
+    first_block = True
+    space = np.uint8(32)
+    try:
+        while True:
+            chunk = read(BLOCK)
+            if not chunk:
+                if not rest:
+                    break
+                buf, rest, final = rest, b"", True
+            else:
+                buf = rest + chunk if rest else chunk
+                final = False
+            lines = buf.split(b"\n")
+            if not final:
+                rest = lines.pop()
+                if not lines:
+                    continue
+            elif lines and lines[-1] == b"":
+                lines.pop()
+            base = lines_read  # line number of lines[0] is base + 1
+            if first_block:
+                first_block = False
+                d, header, trailing = _detect(path, lines, dim)
+                spaces_per_line = d + trailing
+                if header:
+                    lines[0] = b""  # counted as a line, not as a vector or as malformed
+            n = len(lines)
+            lines_read += n
+            nspaces = int(np.count_nonzero(np.frombuffer(buf, np.uint8, count=len(buf) - len(rest)) == space))
+            if nspaces == spaces_per_line * n and all(lines):
+                # clean block: every line has exactly D values and a token without spaces
+                heads = [ln[: ln.find(b" ")] for ln in lines]
+                good_heads = heads
+            else:
+                heads, good_heads = [], []
+                for j, ln in enumerate(lines):
+                    body = ln.rstrip(b"\r").rstrip(b" ")
+                    if base + j == 0 and header:
+                        heads.append(b"")
+                        continue
+                    c = body.count(b" ")
+                    if c < d or not body:
+                        malformed += 1
+                        if len(malformed_examples) < 10:
+                            malformed_examples.append(base + j + 1)
+                        p = body.find(b" ")
+                        heads.append(body[:p] if p >= 0 else body)  # an error if this token is used
+                        continue
+                    h = body.rsplit(b" ", d)[0] if c > d else body[: body.find(b" ")]
+                    heads.append(h)
+                    good_heads.append(h)
+            found = wanted_set.intersection(heads)
+            if found:
+                for j, h in enumerate(heads):
+                    if h in found:
+                        ln = lines[j].rstrip(b"\r").rstrip(b" ")
+                        parts = ln.rsplit(b" ", d)
+                        if len(parts) == d + 1 and parts[0] != h:
+                            continue  # a longer token with spaces that starts with a wanted word
+                        token = wanted_b[h]
+                        if token in hits:
+                            dup_hits[token] += 1
+                        else:
+                            hits[token] = RawHit(base + j + 1, ln)
+            token_hashes.extend(map(hash, good_heads))
+            if progress is not None:
+                progress(position(), total)
+            if final:
+                break
+    except BaseException:
+        if hasher is not None:
+            hasher.abandon()
+        raise
+    finally:
+        close()
+    if lines_read == 0 or d < 0:
+        raise KgtoolError(f"{path}: empty file (no vectors)")
+    digest = hasher.close() if hasher is not None else None
+    valid = len(token_hashes)
+    if valid == 0:
+        first_bad = malformed_examples[0] if malformed_examples else 1
+        raise KgtoolError(f"{path}: no well-formed vector lines (line {first_bad})")
+    duplicates = valid - int(np.unique(np.frombuffer(token_hashes, dtype=np.int64)).size)
+    return ScanResult(
+        path=path, member=member_name, compression=compression, dim=d, header=header,
+        lines_read=lines_read, vectors_read=valid, malformed=malformed, malformed_examples=malformed_examples,
+        duplicates=duplicates, hits=hits, duplicate_hits=dup_hits, sha256=digest,
+    )
+
+
+__all__ = ["scan_glove", "ScanResult", "RawHit", "parse_vector"]
