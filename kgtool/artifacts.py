@@ -265,6 +265,49 @@ class ArtifactStore:
                     pass
         return digest
 
+    def known_sha256(self, path: Path) -> str | None:
+        """The cached sha256 of a file when the hash cache has it for its current size and mtime, else None.
+
+        Lets a stage that streams a large input anyway hash it on the way instead of reading it twice.
+        """
+        path = Path(path)
+        st = path.stat()
+        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+        cache_path = self.root / _HASH_CACHE
+        with _hash_lock:
+            if cache_path.is_file():
+                try:
+                    return json.loads(cache_path.read_text()).get(key)
+                except (json.JSONDecodeError, OSError):
+                    return None
+        return None
+
+    def remember_sha256(self, path: Path, digest: str, stat: os.stat_result | None = None) -> None:
+        """Put a sha256 computed while streaming ``path`` into the hash cache.
+
+        ``stat`` is the file's ``os.stat`` from before it was read; when the file changed since, nothing is
+        remembered (the next ``begin`` hashes it again).
+        """
+        path = Path(path)
+        st = path.stat()
+        if stat is not None and (stat.st_size, stat.st_mtime_ns) != (st.st_size, st.st_mtime_ns):
+            return
+        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+        cache_path = self.root / _HASH_CACHE
+        with _hash_lock:
+            try:
+                cache = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
+            except (json.JSONDecodeError, OSError):
+                cache = {}
+            try:
+                self.root.mkdir(parents=True, exist_ok=True)
+                cache[key] = digest
+                tmp = cache_path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_text(json.dumps(cache))
+                os.replace(tmp, cache_path)
+            except OSError:
+                pass
+
 
 @dataclass
 class Build:

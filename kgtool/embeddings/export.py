@@ -236,8 +236,7 @@ def export_embeddings(
         detail = "; ".join(f"{t} (tried {describe_tried(cands[t])})" for t in missing[:5])
         rest = f"; also {', '.join(missing[5:])}" if len(missing) > 5 else ""
         what = cfg.glove if cfg.glove is not None else "offline source"
-        hint = (" (is this the right file? only " + f"{len(vectors)} of the wanted tokens are in it)"
-                if len(missing) > n // 2 else "")
+        hint = " (most types have no vector: is this the right file?)" if len(missing) > n // 2 else ""
         raise KgtoolError(f"{what}: no vector for {len(missing)} of {n} types: {detail}{rest}{hint}. Add them "
                           "to an --aliases file, or pass --allow-missing for zero vectors")
     if missing:
