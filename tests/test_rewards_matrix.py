@@ -250,3 +250,17 @@ def test_scene_source_without_positions(store_root: Path):
 def test_matrix_shape_checked():
     with pytest.raises(KgtoolError, match="expected 2 targets x 1 parents"):
         PartialRewardMatrix("kitchen", ("A", "B"), ("P",), np.zeros((1, 1)))
+
+
+def test_scene_source_path_detection(tmp_path: Path, store_root: Path):
+    from kgtool.rewards.matrix import load_scene_source
+
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    (odd / "readme.txt").write_text("hi")
+    with pytest.raises(KgtoolError, match="cannot tell which scene format"):
+        load_scene_source(ArtifactStore(store_root), str(odd))
+    with pytest.raises(KgtoolError, match="must be an existing path"):
+        load_scene_source(ArtifactStore(store_root), str(tmp_path / "missing"), "alfred")
+    with pytest.raises(KgtoolError, match="unknown scene format"):
+        load_scene_source(ArtifactStore(store_root), None, "obj")
