@@ -20,14 +20,19 @@ The recurrent state is ``(h, c)``, each (B, 512).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import contextlib
+from typing import Any, Callable, Iterator
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
+from kgtool.agents.mjolnir import MjolnirO, _norm_col_init, normalize_adjacency
+from kgtool.agents.registry import register_model
+from kgtool.errors import KgtoolError
 
 FEATURE_SHAPE = (512, 7, 7)
 HIDDEN = 512
@@ -70,17 +75,26 @@ class VisualEmbedding(nn.Module):
 
 
 class _RecurrentActorCritic(nn.Module):
-    """LSTMCell(in_dim -> 512) followed by the actor (6 logits) and critic (1 value) heads."""
+    """LSTMCell(in_dim -> hidden) followed by the actor (6 logits) and critic (1 value) heads, initialised as
+    the released A3C code (and MJOLNIR-o here): normalised columns, 0.01 for the actor, 1.0 for the critic."""
 
-    def __init__(self, in_dim: int):
+    def __init__(self, in_dim: int, hidden_size: int = HIDDEN):
         super().__init__()
-        self.lstm = nn.LSTMCell(in_dim, HIDDEN)
-        self.actor = nn.Linear(HIDDEN, NUM_ACTIONS)
-        self.critic = nn.Linear(HIDDEN, 1)
+        self.hidden_size = hidden_size
+        self.lstm = nn.LSTMCell(in_dim, hidden_size)
+        self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
+        self.critic = nn.Linear(hidden_size, 1)
+        _norm_col_init(self.actor.weight, 0.01)
+        _norm_col_init(self.critic.weight, 1.0)
+        for lin in (self.actor, self.critic):
+            nn.init.zeros_(lin.bias)
+        for name, p in self.lstm.named_parameters():
+            if "bias" in name:
+                nn.init.zeros_(p)
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         w = self.actor.weight
-        z = torch.zeros(batch, HIDDEN, dtype=w.dtype, device=w.device)
+        z = torch.zeros(batch, self.hidden_size, dtype=w.dtype, device=w.device)
         return z, z.clone()
 
     def head(self, x: torch.Tensor, state: Any):
@@ -95,32 +109,64 @@ class BaselineModel(_RecurrentActorCritic):
 
     model_name = "baseline"
 
-    def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25):
-        super().__init__(EMBED_DIM)
+    def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25, hidden_size: int = HIDDEN):
+        super().__init__(EMBED_DIM, hidden_size)
         self.embed = VisualEmbedding(word_vectors, dropout)
 
     def forward(self, obs: ObsBatch, state: Any = None):
         return self.head(self.embed(obs), state)
 
 
+class GraphStream(nn.Module):
+    """MJOLNIR-o's Contextualized Graph Network alone: (B, V, 5) context -> (B, 512) graph embedding.
+
+    It *is* the training stage's :class:`~kgtool.agents.mjolnir.MjolnirO` with its recurrent head removed, so
+    MJOLNIR-r and MJOLNIR-o compute the graph embedding with the same code (and the same per-rollout cache).
+    """
+
+    def __init__(self, adjacency, word_vectors, train_adjacency: bool = False, graph_dim: int = 512):
+        super().__init__()
+        net = MjolnirO(np.asarray(adjacency), np.asarray(word_vectors, dtype=np.float32),
+                       graph_embedding=graph_dim, use_context_layer=True, train_adjacency=train_adjacency)
+        for unused in ("lstm", "actor", "critic", "embed_action", "dropout"):
+            delattr(net, unused)
+        self.net = net
+        self.out_dim = graph_dim
+
+    def forward(self, obs: ObsBatch) -> torch.Tensor:
+        return self.net.graph_embedding(obs.context)
+
+    def rollout_cache(self):
+        return self.net.rollout_cache()
+
+
 class MjolnirR(_RecurrentActorCritic):
     """MJOLNIR-r: the visual embedding (3136) ⊕ MJOLNIR-o's graph-stream embedding (512) -> LSTM.
 
-    ``graph_stream`` is the training stage's module (the same one MJOLNIR-o uses), mapping an ObsBatch to
-    (B, 512).
+    ``graph_stream`` maps an ObsBatch to (B, graph_dim); the registry gives it :class:`GraphStream`.
     """
 
     model_name = "mjolnir-r"
 
     def __init__(self, word_vectors: torch.Tensor, graph_stream: nn.Module, graph_dim: int = 512,
-                 dropout: float = 0.25):
-        super().__init__(EMBED_DIM + graph_dim)
+                 dropout: float = 0.25, hidden_size: int = HIDDEN):
+        super().__init__(EMBED_DIM + graph_dim, hidden_size)
         self.embed = VisualEmbedding(word_vectors, dropout)
         self.graph_stream = graph_stream
 
     def forward(self, obs: ObsBatch, state: Any = None):
         x = torch.cat([self.embed(obs), self.graph_stream(obs)], dim=1)
         return self.head(x, state)
+
+    @contextlib.contextmanager
+    def rollout_cache(self) -> Iterator[None]:
+        """The graph stream's per-rollout cache (weights must not change inside the block)."""
+        cache = getattr(self.graph_stream, "rollout_cache", None)
+        if cache is None:
+            yield
+            return
+        with cache():
+            yield
 
 
 class SceneGCN(nn.Module):
@@ -179,8 +225,9 @@ class ScenePriorsModel(_RecurrentActorCritic):
     model_name = "scene-priors"
 
     def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
-                 class_bias: torch.Tensor, class_activation: str = "softmax", dropout: float = 0.25):
-        super().__init__(EMBED_DIM + HIDDEN)
+                 class_bias: torch.Tensor, class_activation: str = "softmax", dropout: float = 0.25,
+                 hidden_size: int = HIDDEN):
+        super().__init__(EMBED_DIM + HIDDEN, hidden_size)
         self.embed = VisualEmbedding(word_vectors, dropout)
         self.gcn = SceneGCN(word_vectors, adjacency, class_weight, class_bias, class_activation)
 
@@ -195,3 +242,42 @@ VISUAL_MODELS: dict[str, Callable[..., nn.Module]] = {
     "mjolnir-r": MjolnirR,
     "scene-priors": ScenePriorsModel,
 }
+
+
+# ----- registration in the training stage's model registry -----
+def _need(name: str, **inputs: Any) -> None:
+    missing = [k for k, v in inputs.items() if v is None]
+    if missing:
+        raise KgtoolError(f"model {name} needs {', '.join(missing)}")
+
+
+@register_model("baseline", needs_features=True,
+                description="Zhu et al. 2017: ResNet-18 features + target word vector, A3C LSTM, no graph")
+def _make_baseline(*, word_vectors=None, dropout=0.25, hidden_size=HIDDEN, **_: Any) -> nn.Module:
+    _need("baseline", word_vectors=word_vectors)
+    return BaselineModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), dropout, hidden_size)
+
+
+@register_model("mjolnir-r", needs_features=True,
+                description="MJOLNIR-r: ResNet-18 features + target + action, with MJOLNIR-o's graph stream")
+def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False, dropout=0.25,
+                    hidden_size=HIDDEN, **_: Any) -> nn.Module:
+    _need("mjolnir-r", adjacency=adjacency, word_vectors=word_vectors)
+    stream = GraphStream(adjacency, word_vectors, train_adjacency=train_adjacency)
+    return MjolnirR(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), stream, stream.out_dim,
+                    dropout, hidden_size)
+
+
+@register_model("scene-priors", needs_features=True,
+                description="Yang et al. 2018: encoder class scores + word vectors, 3 GCN layers, A3C LSTM")
+def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dropout=0.25,
+                       hidden_size=HIDDEN, **_: Any) -> nn.Module:
+    """``class_head``: the encoder's classification head, ``{"weight": (C, 512), "bias": (C,),
+    "activation": "softmax" | "sigmoid"}`` (:meth:`kgtool.vision.features.FeatureSet.model_inputs`)."""
+    _need("scene-priors", adjacency=adjacency, word_vectors=word_vectors,
+          class_head="the encoder's class head (class_head, from the features artifact)" if class_head is None
+          else class_head)
+    adj = torch.from_numpy(normalize_adjacency(np.asarray(adjacency)))
+    return ScenePriorsModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), adj,
+                            torch.as_tensor(class_head["weight"]), torch.as_tensor(class_head["bias"]),
+                            class_head.get("activation", "softmax"), dropout, hidden_size)

@@ -38,6 +38,7 @@ def _root(
 app.add_typer(artifacts.artifacts_app, name="artifacts")
 for module in (graph, embeddings, scenes, rewards, train, evaluate, pipeline_cli):
     module.register(app)
+__import__("kgtool.cli.vision", fromlist=["register"]).register(app)  # vision: render, features (after scenes)
 
 
 def main() -> None:

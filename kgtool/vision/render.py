@@ -20,6 +20,7 @@ from __future__ import annotations
 import colorsys
 import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -253,3 +254,14 @@ def render_world(world, states: Sequence[int] | None = None, resolution: int = D
     """uint8 (S, R, R, 3) frames of a simulator world's states (all of them by default), with its camera."""
     renderer = Renderer.for_world(world, resolution)
     return renderer.render_world_states(world, range(world.n_states) if states is None else states)
+
+
+def write_png(frame: np.ndarray, path: Path) -> Path:
+    """Write a uint8 (H, W, 3) image to a PNG file (matplotlib's writer; no extra dependency)."""
+    from kgtool.figures import _pyplot
+
+    path = Path(path)
+    if path.parent and not path.parent.exists():
+        raise KgtoolError(f"{path.parent}: folder does not exist")
+    _pyplot().imsave(path, np.ascontiguousarray(frame))
+    return path
