@@ -5,9 +5,12 @@ Format (VG's own): one alias group per line, terms separated by commas, the firs
     television,televisions
     near,next to
 
-A term may appear in several groups of the real files (``glasses`` is both an eyewear and a drinking-glass
-alias); the first group that lists a term wins and the others are counted as conflicts. Terms are normalised
-like VG names (:func:`kgtool.graph.names.normalise`) before use.
+Read as VG's own scene-graph preprocessing reads them (``make_alias_dict`` in the scene-graph-TF release
+these files come from): each term maps to the line's first term, or to that term's target when an earlier
+line already aliased it; a term listed on several lines takes the last line's target (the real files have a
+few: ``glasses``, ``stripes``), and such re-assignments are counted as ``conflicts``. Targets are resolved
+transitively. Terms are normalised like VG names (:func:`kgtool.graph.names.normalise`) before use.
+``groups`` are the resulting classes: a target and every term that maps to it.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from kgtool.graph.names import normalise
 
 @dataclass(frozen=True)
 class AliasTable:
-    """Alias groups; ``canonical[term]`` is the first term of the term's group."""
+    """Alias classes; ``canonical[term]`` is the term's target (its class's canonical term)."""
 
     groups: tuple[tuple[str, ...], ...] = ()
     canonical: dict[str, str] = field(default_factory=dict)
@@ -58,9 +61,8 @@ def load_aliases(path: Path | str | None) -> AliasTable:
         raise KgtoolError(f"{path}: not UTF-8 text (invalid byte at offset {exc.start}, line {line})") from None
     if "\0" in text:
         raise KgtoolError(f"{path}: binary data, not an alias file of comma-separated groups")
-    groups: list[tuple[str, ...]] = []
     canonical: dict[str, str] = {}
-    group_of: dict[str, int] = {}
+    n_groups = 0
     conflicts = 0
     for lineno, line in enumerate(text.splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
@@ -77,19 +79,29 @@ def load_aliases(path: Path | str | None) -> AliasTable:
                 f"{path}: line {lineno} is not a comma-separated alias group of at least two non-empty terms"
                 f" ({line[:60]!r})"
             )
-        seen: list[str] = []
+        n_groups += 1
+        # VG's own reading (make_alias_dict of the scene-graph release the files come from): the target is
+        # the first term, or that term's target when an earlier line already aliased it; later lines win.
+        target = canonical.get(terms[0], terms[0])
         for t in terms:
-            if t not in seen:
-                seen.append(t)
-        gid = len(groups)
-        groups.append(tuple(seen))
-        for t in seen:
-            if t in group_of:
-                if canonical[t] != seen[0]:
-                    conflicts += 1
-                continue
-            group_of[t] = gid
-            canonical[t] = seen[0]
-    if not groups:
+            if t in canonical and canonical[t] != target:
+                conflicts += 1
+            canonical[t] = target
+    # every term resolves to a final target (a later line may have re-aliased an earlier target)
+    for t in list(canonical):
+        seen = {t}
+        c = canonical[t]
+        while c in canonical and canonical[c] != c and c not in seen:
+            seen.add(c)
+            c = canonical[c]
+        canonical[t] = c
+    members: dict[str, list[str]] = {}
+    for t, c in canonical.items():
+        members.setdefault(c, [c] if c != t else [])
+        if t not in members[c]:
+            members[c].append(t)
+    groups = [tuple(m) for m in members.values()]
+    group_of = {t: i for i, g in enumerate(groups) for t in g}
+    if not n_groups:
         raise KgtoolError(f"{path}: no alias groups (empty file)")
     return AliasTable(tuple(groups), canonical, group_of, conflicts, str(path))

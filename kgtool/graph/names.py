@@ -15,8 +15,8 @@ matched (rules chain with ``+``, e.g. ``plural+camelcase-split`` for "arm chairs
 ``synset``           the lemma of the name's WordNet synset matches (VG v1.2+: "tv" with
                      ``television.n.01``), only for names no rule above matched
 ``head-noun``        (opt-in) a multi-word name whose trailing words match ("coffee mug" -> Mug)
-``fuzzy``            (opt-in) a close spelling of a type form, difflib ratio >= 0.88, at least 5 letters,
-                     and never when one is a prefix of the other
+``fuzzy``            (opt-in) a close spelling of a type form ("toastr" -> Toaster): difflib ratio >= 0.88
+                     on names of at least 5 letters
 
 Matching is always on whole words: "pot" never matches "potato", "pen" never "pencil", "cup" never
 "cupboard". Forbid rules in the overrides file (``Type != name`` or ``* != name``) veto a match.
@@ -285,8 +285,6 @@ class NameMapper:
             if len(key) >= 5:
                 for cand in difflib.get_close_matches(key, self._fuzzy_keys, n=3, cutoff=self.fuzzy_cutoff):
                     c = cand.replace(" ", "")
-                    if c.startswith(key) or key.startswith(c):
-                        continue
                     hit = self._forms.get(cand) or self._compact.get(cand)
                     if self._allowed(name, hit):
                         ratio = difflib.SequenceMatcher(None, key, c).ratio()
