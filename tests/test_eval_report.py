@@ -37,7 +37,7 @@ def report_dir(tmp_path_factory):
     eps += [Episode(f"living_room-{i}", "living_room", 221, "Painting", START, 3) for i in range(4)]
     run_dir = tmp / "run"
     run_dir.mkdir()
-    (run_dir / "val.csv").write_text("episodes,sr\n100,0.1\n200,0.25\n300,0.4\n")
+    (run_dir / "validation.csv").write_text("episode,sr,episodes\n100,0.1,40\n200,0.25,40\n300,0.4,40\n")
     good = scripted([MA, MA, DONE], label="mjolnir-o")
     good.model_name = "mjolnir-o"
     good.run = _art("runs/mjolnir-o/v1", run_dir)
@@ -108,8 +108,11 @@ def test_machine_readable_files(report_dir):
 
 def test_learning_curve_readers(tmp_path):
     assert learning_curve(tmp_path) is None
-    (tmp_path / "log.jsonl").write_text('{"kind": "val", "episodes": 10, "sr": 0.5}\n{"kind": "train"}\n')
-    assert learning_curve(tmp_path) == ([10.0], [50.0])
+    (tmp_path / "validation.csv").write_text("episode,sr,episodes\n20,0.5,8\n10,0.25,8\n")
+    assert learning_curve(tmp_path) == {"val": ([10.0, 20.0], [25.0, 50.0])}
+    (tmp_path / "episodes.csv").write_text("episode,success\n" + "".join(f"{i},{i % 2}\n" for i in range(1, 41)))
+    train = learning_curve(tmp_path)["train"]
+    assert train[0][0] == 2.0 and train[1][0] == 50.0  # window 2: episodes 1 (fail) and 2 (success)
 
 
 def test_render_and_format():

@@ -126,61 +126,55 @@ def _pyplot():
     return p()
 
 
-def learning_curve(run_path: Path) -> tuple[list[float], list[float]] | None:
-    """(episodes, validation SR in %) from a run's log, or None when the run has no validation log.
+def _read_csv_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray] | None:
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.DictReader(fh) if r.get(x) not in (None, "") and r.get(y) not in (None, "")]
+        xs = np.array([float(r[x]) for r in rows])
+        ys = np.array([float(r[y]) for r in rows])
+    except (OSError, ValueError, KeyError):
+        return None
+    return (xs, ys) if xs.size else None
 
-    Reads ``val.csv`` / ``validation.csv`` (columns ``episodes`` and ``sr`` or ``success``, SR as a fraction
-    or percent) or ``log.jsonl`` / ``metrics.jsonl`` lines with ``{"kind"|"split": "val", "episodes", "sr"}``.
+
+def learning_curve(run_path: Path) -> dict[str, tuple[list[float], list[float]]] | None:
+    """A run's learning curve from its logs: ``{"val": (episodes, SR %), "train": (episodes, SR %)}``.
+
+    ``validation.csv`` (columns ``episode`` = training episodes so far, ``sr``) gives the validation curve;
+    ``episodes.csv`` (``episode``, ``success``) a moving mean of the training success. None when the run has
+    neither (the runs stage writes both).
     """
-    for name in ("val.csv", "validation.csv", "curves.csv", "logs/val.csv", "logs/validation.csv"):
-        p = run_path / name
-        if p.is_file():
-            with open(p, newline="", encoding="utf-8") as fh:
-                rows = list(csv.DictReader(fh))
-            xs, ys = [], []
-            for r in rows:
-                x = r.get("episodes") or r.get("episode") or r.get("train_episodes")
-                y = r.get("val_sr") or r.get("sr") or r.get("success") or r.get("success_rate")
-                if x in (None, "") or y in (None, ""):
-                    continue
-                xs.append(float(x))
-                ys.append(float(y))
-            if xs:
-                scale = 100.0 if max(ys) <= 1.0 else 1.0
-                return xs, [y * scale for y in ys]
-    for name in ("log.jsonl", "metrics.jsonl", "logs/log.jsonl", "logs/metrics.jsonl", "train_log.jsonl"):
-        p = run_path / name
-        if p.is_file():
-            xs, ys = [], []
-            for line in p.read_text(encoding="utf-8").splitlines():
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if rec.get("kind", rec.get("split", rec.get("phase"))) not in ("val", "validation"):
-                    continue
-                y = rec.get("sr", rec.get("success_rate", rec.get("val_sr")))
-                x = rec.get("episodes", rec.get("episode"))
-                if x is None or y is None:
-                    continue
-                xs.append(float(x))
-                ys.append(float(y))
-            if xs:
-                scale = 100.0 if max(ys) <= 1.0 else 1.0
-                return xs, [y * scale for y in ys]
-    return None
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    val = _read_csv_columns(run_path / "validation.csv", "episode", "sr")
+    if val is not None:
+        order = np.argsort(val[0], kind="stable")
+        out["val"] = (val[0][order].tolist(), (100 * val[1][order]).tolist())
+    train = _read_csv_columns(run_path / "episodes.csv", "episode", "success")
+    if train is not None:
+        order = np.argsort(train[0], kind="stable")
+        x, s = train[0][order], train[1][order]
+        win = int(max(1, min(len(x) // 20 or 1, 2000)))
+        sm = np.convolve(s, np.ones(win) / win, mode="valid")
+        out["train"] = (x[win - 1:].tolist(), (100 * sm).tolist())
+    return out or None
 
 
-def plot_learning_curves(curves: dict[str, tuple[list[float], list[float]]], path: Path) -> Path:
+def plot_learning_curves(curves: dict[str, dict[str, tuple[list[float], list[float]]]], path: Path) -> Path:
+    """Validation SR (solid, markers) and training SR (dashed moving mean) against training episodes."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
-    for label, (xs, ys) in curves.items():
-        ax.plot(xs, ys, marker="o", markersize=3, label=label)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, parts) in enumerate(curves.items()):
+        c = colors[k % len(colors)]
+        if "val" in parts:
+            ax.plot(*parts["val"], "o-", markersize=3, color=c, label=f"{label} (validation)")
+        if "train" in parts:
+            ax.plot(*parts["train"], "--", color=c, alpha=0.6, linewidth=1, label=f"{label} (training, moving mean)")
     ax.set_xlabel("training episodes")
-    ax.set_ylabel("validation SR (%)")
-    ax.set_title("Learning curves (validation floorplans; cf. the paper's Figure 3)", fontsize=10)
+    ax.set_ylabel("SR (%)")
+    ax.set_title("Learning curves (cf. the paper's Figure 3)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -471,9 +471,9 @@ def _reward_tables(store: ArtifactStore, models: Sequence[EvalModel], rooms: Seq
 def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
              rooms: dict[str, RoomType] | None = None) -> EvalResult:
     """The ``eval`` stage: evaluate each run (and Random) on one episode list and write the report."""
+    validate_config(cfg)
     from kgtool.scenes.store import load_scene_set
 
-    validate_config(cfg)
     rooms = DEFAULT_ROOMS if rooms is None else rooms
     models = load_models(store, cfg)
     if cfg.episodes is None:

@@ -1,0 +1,205 @@
+"""`kgtool pipeline`: every stage in order on the embedded defaults, reusing what is up to date.
+
+    build-graph (demo VG corpus) -> export-glove (offline source) -> scenes (built-in) -> build-m (four
+    rooms) -> train (MJOLNIR-o and its ablations, within a budget) -> episodes -> eval (vs Random) -> report
+
+Each stage is called as a FUNCTION (no subprocesses), with its artifact passed explicitly to the next stage,
+so a stage is reused exactly when its own fingerprint (parameters, inputs, upstream versions) is unchanged:
+a second run with the same options only re-reads the artifacts.
+
+Budgets (``--budget``):
+
+- ``tiny``: seconds per stage, for CI and smoke tests (a few dozen training episodes per model, 5 evaluation
+  episodes per room);
+- ``small`` (default): about 15 minutes in total on 2 cores (training episodes per model and evaluation
+  episodes as in :data:`BUDGETS`);
+- ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three
+  evaluation seeds) — days on a workstation;
+- an integer N: N training episodes per model, otherwise ``small``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+
+DEFAULT_MODELS: tuple[str, ...] = ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")
+ROOMS: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much work each stage of the pipeline does."""
+
+    name: str  # preset name (or "N episodes")
+    train_episodes: int  # training episodes per model
+    envs_per_worker: int  # episodes each A3C worker steps together
+    val_episodes_per_room: int  # validation episodes per room (checkpoint choice)
+    checkpoint_every: int  # training episodes between checkpoints (and validations)
+    eval_per_room: int  # evaluation episodes per room type
+    eval_seeds: int  # evaluation seeds
+    bootstrap: int = 2000  # bootstrap resamples of the intervals
+
+
+BUDGETS: dict[str, Budget] = {
+    "tiny": Budget("tiny", train_episodes=48, envs_per_worker=4, val_episodes_per_room=2, checkpoint_every=24,
+                   eval_per_room=5, eval_seeds=1, bootstrap=200),
+    "small": Budget("small", train_episodes=3000, envs_per_worker=8, val_episodes_per_room=10,
+                    checkpoint_every=1000, eval_per_room=100, eval_seeds=1),
+    "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
+                    checkpoint_every=5000, eval_per_room=250, eval_seeds=3),
+}
+
+
+def budget_from(text: str) -> Budget:
+    """A preset name (tiny, small, paper) or a number of training episodes per model."""
+    key = str(text).strip().lower()
+    if key in BUDGETS:
+        return BUDGETS[key]
+    if key.replace("_", "").isdigit() and int(key.replace("_", "")) > 0:
+        n = int(key.replace("_", ""))
+        return replace(BUDGETS["small"], name=f"{n} episodes", train_episodes=n,
+                       checkpoint_every=max(1, min(BUDGETS["small"].checkpoint_every, n // 3 or 1)))
+    raise KgtoolError(f"unknown budget {text!r}; use tiny, small, paper or a number of training episodes")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Parameters of `kgtool pipeline`."""
+
+    budget: str = "small"  # tiny | small | paper | N (training episodes per model)
+    models: tuple[str, ...] = DEFAULT_MODELS  # models to train and evaluate (registry names)
+    random: bool = True  # evaluate the Random baseline too
+    workers: int = 0  # processes for training and evaluation; 0 = every core
+    seed: int = 0  # seed of the scenes, training and episode draw
+    stop: tuple[str, ...] = ("sampled", "sampled+env")  # stopping rules evaluated (first: Tables 1-2)
+    report: str = "md"  # md or html
+
+
+@dataclass
+class StageLine:
+    """One line of the pipeline's account: which stage produced which artifact, built or reused."""
+
+    stage: str
+    artifact: str
+    reused: bool
+    path: str = ""
+    note: str = ""
+
+
+@dataclass
+class PipelineResult:
+    """What the pipeline produced."""
+
+    stages: list[StageLine] = field(default_factory=list)
+    report: object = None  # Path of report.md / report.html
+    table: dict = field(default_factory=dict)  # Table 1 numbers by model
+    eval_artifact: Artifact | None = None
+
+
+def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), force: bool = False,
+                 log: Callable[[str], None] | None = None, progress: bool = True) -> PipelineResult:
+    """Run every stage in order; ``log`` receives one line per finished stage."""
+    from kgtool.agents.registry import model_spec
+    from kgtool.evaluate.runner import REPORT_FORMATS, STOP_RULES
+    from kgtool.train.config import default_workers
+
+    say = log or (lambda _m: None)
+    budget = budget_from(cfg.budget)
+    if not cfg.models and not cfg.random:
+        raise KgtoolError("nothing to evaluate: no models and no Random")
+    for m in cfg.models:
+        spec = model_spec(m)
+        if spec.needs_features:
+            raise KgtoolError(f"model {m!r} needs visual features; the pipeline trains context-matrix models only")
+    if cfg.report not in REPORT_FORMATS:
+        raise KgtoolError(f"unknown report format {cfg.report!r}; use {' or '.join(REPORT_FORMATS)}")
+    for s in cfg.stop:
+        if s not in STOP_RULES:
+            raise KgtoolError(f"unknown stopping rule {s!r}; use {' or '.join(STOP_RULES)}")
+    workers = cfg.workers or default_workers()
+    result = PipelineResult()
+
+    def record(stage: str, artifact: Artifact, reused: bool, note: str = "") -> None:
+        line = StageLine(stage, artifact.ref, reused, str(artifact.path), note)
+        result.stages.append(line)
+        say(f"{stage:12s} {artifact.ref:34s} {'reused' if reused else 'built'}{('  ' + note) if note else ''}")
+
+    # 1. knowledge graph from the demo VG corpus (or ./data/vg when the user put real data there)
+    from kgtool.graph.build import GraphConfig, build_graph
+
+    g = build_graph(GraphConfig(), store, force=force, progress=progress)
+    record("graph", g.artifact, g.reused, f"({g.inputs.source} corpus)")
+
+    # 2. word vectors from the embedded offline source
+    from kgtool.embeddings.export import ExportConfig, export_embeddings
+
+    e = export_embeddings(ExportConfig(), store, force=force, progress=progress)
+    record("embeddings", e.artifact, e.reused, f"({e.dim}-d)")
+
+    # 3. the built-in scenes
+    from kgtool.scenes.store import ensure_builtin_scenes
+
+    before = {a.ref for a in store.list("scenes")}
+    scenes = ensure_builtin_scenes(store, seed=cfg.seed)
+    record("scenes", scenes, scenes.ref in before)
+    scenes_ref = str(scenes.path)
+
+    # 4. the partial reward matrices of the four rooms
+    from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, load_scene_source
+
+    source = load_scene_source(store, scenes_ref, "artifact")
+    ms = build_partial_reward_matrices(store, ROOMS, MConfig(), source, force=force)
+    for mr in ms:
+        record("m", mr.artifact, mr.reused)
+
+    # 5. training
+    from kgtool.train.config import TrainConfig
+    from kgtool.train.runs import train
+
+    run_refs: list[str] = []
+    for model in cfg.models:
+        tcfg = TrainConfig(
+            model=model, episodes=budget.train_episodes, workers=workers, seed=cfg.seed,
+            envs_per_worker=budget.envs_per_worker, val_episodes_per_room=budget.val_episodes_per_room,
+            checkpoint_every=budget.checkpoint_every, graph=str(g.artifact.path), embeddings=str(e.artifact.path),
+            scenes=scenes_ref,
+        )
+        tr = train(store, tcfg, force=force, progress=progress)
+        if tr.artifact is None:
+            raise KgtoolError(f"training {model} did not finish ({tr.status}); rerun to continue it")
+        if tr.status not in ("finished", "reused"):
+            raise KgtoolError(f"training {model} was {tr.status}; no evaluation of a partial run")
+        run_refs.append(str(tr.artifact.path))
+        record("train", tr.artifact, tr.reused, f"({tr.episodes:,} episodes)")
+
+    # 6. the episode list
+    from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes
+
+    ep = generate_episodes(store, EpisodesConfig(per_room=budget.eval_per_room, seed=cfg.seed, rooms=ROOMS,
+                                                 name=f"pipeline-{budget.eval_per_room}", scenes=scenes_ref),
+                           force=force)
+    record("episodes", ep.artifact, ep.reused, f"({len(ep.episodes)} episodes)")
+
+    # 7. evaluation and report
+    from kgtool.evaluate.runner import EvalConfig, evaluate
+
+    ecfg = EvalConfig(runs=tuple(run_refs), random=cfg.random, episodes=str(ep.artifact.path), scenes=scenes_ref,
+                      stop=tuple(cfg.stop), seeds=budget.eval_seeds, seed=cfg.seed, report=cfg.report,
+                      bootstrap=budget.bootstrap, name="pipeline", workers=workers)
+    ev = evaluate(store, ecfg, force=force)
+    record("eval", ev.artifact, ev.reused)
+    result.report = ev.report
+    result.table = ev.table
+    result.eval_artifact = ev.artifact
+    return result
+
+
+def pipeline_params(cfg: PipelineConfig) -> dict:
+    """The configuration as plain data (for printing)."""
+    d = asdict(cfg)
+    d["budget_detail"] = asdict(budget_from(cfg.budget))
+    return d
