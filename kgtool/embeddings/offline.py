@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import importlib.util
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,7 +64,9 @@ def lookup_offline(src: OfflineSource, tokens: set[str]) -> tuple[dict[str, tupl
     Also returns facts for the manifest (rows, dimension).
     """
     try:
-        import fastparquet
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import fastparquet
     except ImportError:
         raise KgtoolError("the offline embedding source needs fastparquet: pip install fastparquet") from None
     import pandas as pd
@@ -73,7 +76,9 @@ def lookup_offline(src: OfflineSource, tokens: set[str]) -> tuple[dict[str, tupl
     except (OSError, ValueError) as exc:
         raise KgtoolError(f"{src.vectors}: cannot read the packaged vectors ({exc})") from None
     try:
-        words = fastparquet.ParquetFile(str(src.index)).to_pandas()
+        with warnings.catch_warnings():  # fastparquet's deprecation notices about pandas options
+            warnings.simplefilter("ignore")
+            words = fastparquet.ParquetFile(str(src.index)).to_pandas()
     except Exception as exc:  # noqa: BLE001 - any parquet failure is a broken install
         raise KgtoolError(f"{src.index}: cannot read the packaged word index ({exc})") from None
     if words.shape[1] != 1:
