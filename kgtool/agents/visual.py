@@ -274,9 +274,10 @@ def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dr
                        hidden_size=HIDDEN, **_: Any) -> nn.Module:
     """``class_head``: the encoder's classification head, ``{"weight": (C, 512), "bias": (C,),
     "activation": "softmax" | "sigmoid"}`` (:meth:`kgtool.vision.features.FeatureSet.model_inputs`)."""
-    _need("scene-priors", adjacency=adjacency, word_vectors=word_vectors,
-          class_head="the encoder's class head (class_head, from the features artifact)" if class_head is None
-          else class_head)
+    _need("scene-priors", adjacency=adjacency, word_vectors=word_vectors)
+    if class_head is None:
+        raise KgtoolError("model scene-priors needs the encoder's class head (class_head; the trainer passes "
+                          "FeatureSet.model_inputs() of the features artifact)")
     adj = torch.from_numpy(normalize_adjacency(np.asarray(adjacency)))
     return ScenePriorsModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), adj,
                             torch.as_tensor(class_head["weight"]), torch.as_tensor(class_head["bias"]),
