@@ -162,7 +162,7 @@ def check_inputs(models: Sequence[EvalModel], episodes: Sequence[Episode], scene
         )
     targets = sorted({e.target for e in episodes})
     for m in models:
-        if m.model_name == "random":
+        if m.run is None:  # the built-in Random baseline has no vocabulary of its own
             continue
         vocab = set(m.types)
         absent = [t for t in targets if t not in vocab]
