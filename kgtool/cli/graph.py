@@ -70,8 +70,9 @@ def register(app: typer.Typer) -> None:
         )
         result = build_graph(
             cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
-            log=lambda m: typer.echo(f"note: {m}", err=True),
         )
+        for note in result.inputs.notes:
+            typer.echo(f"note: {note}", err=True)
         a, s = result.artifact, result.stats
         if result.reused:
             echo(f"reusing {a.ref} (inputs and parameters unchanged; --force rebuilds)")

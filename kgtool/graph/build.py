@@ -348,16 +348,16 @@ def build_graph(
     store: ArtifactStore | None = None,
     force: bool = False,
     progress: bool = False,
-    log: Callable[[str], None] | None = None,
 ) -> GraphResult:
-    """Build (or reuse) ``graph/<cfg.name>/vN``. Raises KgtoolError on any bad input, leaving no version."""
+    """Build (or reuse) ``graph/<cfg.name>/vN``. Raises KgtoolError on any bad input, leaving no version.
+
+    ``result.inputs.notes`` says which defaults were used (data/vg/ or the demo corpus, missing alias files);
+    the CLI prints them after the build so that a bad input stays one line.
+    """
     store = store if store is not None else ArtifactStore()
-    say = log or (lambda _m: None)
     if not isinstance(cfg.threshold, int) or cfg.threshold < 1:
         raise KgtoolError(f"--threshold must be an integer >= 1 (got {cfg.threshold})")
     inputs = resolve_inputs(cfg)
-    for note in inputs.notes:
-        say(note)
     _check_file(inputs.relationships, "relationships file")
     _check_file(inputs.objects, "objects file")
     _check_file(inputs.object_aliases, "object alias file")
