@@ -251,11 +251,15 @@ def export_embeddings(
         np.save(workdir / "cosine.npy", cosine)
         _write_csv(workdir / "embeddings.csv", vocab.types, rules, table, source_label)
         _write_hdf5(workdir / "embeddings.hdf5", vocab.types, table64, source_label, dim)
+        import warnings
+
         from kgtool.figures import heatmap
 
-        heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
-                title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
-                annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity")
+        with warnings.catch_warnings():  # a type name in a script the font lacks is drawn as boxes
+            warnings.filterwarnings("ignore", message="Glyph .* missing from font")
+            heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
+                    title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
+                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity")
         build.extra.update({
             "source": source, "dim": dim, "types": n, "stats": stats, "rule_counts": rule_counts,
             "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
