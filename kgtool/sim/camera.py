@@ -174,12 +174,12 @@ def project_box(center, size, position, rotation: float, horizon: float,
     return tuple(float(v) for v in boxes[0])  # type: ignore[return-value]
 
 
-def sample_points(center, size, spacing: float = 0.25, shrink: float = 0.9, max_per_axis: int = 8) -> np.ndarray:
+def sample_points(center, size, spacing: float = 0.25, shrink: float = 0.9, max_per_axis: int = 5) -> np.ndarray:
     """Visibility points of a box: its centre and a grid over its surface, pulled inwards by ``shrink``.
 
     Each axis gets ``ceil(extent / spacing) + 1`` positions (2 to ``max_per_axis``) spanning ``shrink`` of the
     extent; the points kept are the grid points on the (shrunken) surface plus the centre. A small box gives
-    its 8 shrunken corners and its centre (9 points); a 3 m counter gives about a hundred. Pulling the points
+    its 8 shrunken corners and its centre (9 points); a 3 m counter slab gives 31. Pulling the points
     in keeps them off the faces of the boxes they rest on.
     """
     c = np.asarray(center, dtype=np.float64)
@@ -205,10 +205,23 @@ def segments_blocked(origin: np.ndarray, points: np.ndarray, box_min: np.ndarray
     contains the origin (the camera) or the end point itself does not block here (the caller decides about
     closed containers with :func:`points_inside`).
     """
-    o = np.asarray(origin, dtype=np.float64).reshape(1, 1, 3)
-    d = (np.asarray(points, dtype=np.float64) - o[0])[:, None, :]  # (P, 1, 3)
-    lo = np.asarray(box_min, dtype=np.float64)[None]  # (1, B, 3)
-    hi = np.asarray(box_max, dtype=np.float64)[None]
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    lo_all = np.asarray(box_min, dtype=np.float64).reshape(-1, 3)
+    hi_all = np.asarray(box_max, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((len(pts), len(lo_all)), dtype=bool)
+    if out.size == 0:
+        return out
+    # broad phase: the segment's bounding box must overlap the box
+    seg_lo, seg_hi = np.minimum(pts, o), np.maximum(pts, o)
+    overlap = ((seg_lo[:, None, 0] <= hi_all[None, :, 0]) & (seg_hi[:, None, 0] >= lo_all[None, :, 0])
+               & (seg_lo[:, None, 2] <= hi_all[None, :, 2]) & (seg_hi[:, None, 2] >= lo_all[None, :, 2])
+               & (seg_lo[:, None, 1] <= hi_all[None, :, 1]) & (seg_hi[:, None, 1] >= lo_all[None, :, 1]))
+    pi, bi = np.nonzero(overlap)
+    if pi.size == 0:
+        return out
+    d = pts[pi] - o  # (n, 3)
+    lo, hi = lo_all[bi], hi_all[bi]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
         t1 = (lo - o) * inv
@@ -220,7 +233,8 @@ def segments_blocked(origin: np.ndarray, points: np.ndarray, box_min: np.ndarray
     tmax = np.where(parallel, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2))
     t_enter = tmin.max(axis=-1)
     t_exit = tmax.min(axis=-1)
-    return (t_enter < t_exit) & (t_enter > 0.0) & (t_exit < 1.0)
+    out[pi, bi] = (t_enter < t_exit) & (t_enter > 0.0) & (t_exit < 1.0)
+    return out
 
 
 def points_inside(points: np.ndarray, box_min: np.ndarray, box_max: np.ndarray) -> np.ndarray:

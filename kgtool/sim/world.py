@@ -276,6 +276,7 @@ class World:
             np.repeat(np.array(cfg.rotations, dtype=np.float64), len(cfg.horizons)),
             np.tile(np.array(cfg.horizons, dtype=np.float64), len(cfg.rotations)),
         )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
+        bases_t = np.ascontiguousarray(bases.transpose(0, 2, 1))
         O = self.n_orientations
         cy = self.camera_y
         dist = cam.horizontal_distance_to_boxes(self.cell_xz, box_min, box_max) if n_obj else np.zeros((len(self.cell_xz), 0))
@@ -311,7 +312,7 @@ class World:
             q, q_owner = q[ok], q_owner[ok]
             local = np.searchsorted(cand, q_owner)
             rel = q - origin
-            cam_pts = np.einsum("pj,oij->opi", rel, bases)  # (O, P, 3)
+            cam_pts = np.matmul(rel[None], bases_t)  # (O, P, 3)
             inview = cam.in_frustum(cam_pts, camera)  # (O, P)
             vis = np.zeros((O, len(cand)), dtype=bool)
             oi, pi = np.nonzero(inview)
@@ -320,7 +321,7 @@ class World:
             if vo.size == 0:
                 continue
             objs = cand[vc]
-            cc = np.einsum("npj,nij->npi", corners[objs] - origin, bases[vo])  # (n, 8, 3)
+            cc = np.matmul(corners[objs] - origin, bases_t[vo])  # (n, 8, 3)
             boxes, _ = cam.project_box_corners(cc, camera)
             out_state.append(k * O + vo)
             out_obj.append(objs)
