@@ -2,8 +2,83 @@
 
 from __future__ import annotations
 
+from typing import Annotated, Optional
+
 import typer
+
+from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
 
 
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
+
+    @app.command("train")
+    @handle_errors
+    def train_cmd(
+        model: Annotated[Optional[str], typer.Option("--model", help="Registered model: mjolnir-o, mjolnir-o-no-g, "
+                                                     "mjolnir-o-w, random, ... (default mjolnir-o).")] = None,
+        episodes: Annotated[Optional[int], typer.Option("--episodes", help="Total training episodes of the run "
+                                                        "(default 3,000,000 when no --minutes).")] = None,
+        minutes: Annotated[Optional[float], typer.Option("--minutes", help="Wall-clock budget of this invocation.")] = None,
+        workers: Annotated[Optional[int], typer.Option("--workers", help="A3C worker processes (default: cores).")] = None,
+        seed: Annotated[Optional[int], typer.Option("--seed", help="Master seed (default 0).")] = None,
+        name: Annotated[Optional[str], typer.Option("--name", help="Run name (default: the model name).")] = None,
+        graph: Annotated[Optional[str], typer.Option("--graph", help="Graph artifact (default: latest).")] = None,
+        embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
+        scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
+        no_partial_reward: Annotated[bool, typer.Option("--no-partial-reward", help="Train without MJOLNIR's partial "
+                                                        "rewards (the plain SAVN reward).")] = False,
+        train_adjacency: Annotated[bool, typer.Option("--train-adjacency", help="Train the normalised adjacency "
+                                                      "(the released code did, silently).")] = False,
+        resume: Annotated[Optional[str], typer.Option("--resume", help="Continue a run: NAME (its unfinished "
+                                                      "folder, else its latest version) or NAME/vN.")] = None,
+        lr: Annotated[Optional[float], typer.Option("--lr", help="Learning rate (paper: 1e-4).")] = None,
+        envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
+                                                               "per worker (default 8).")] = None,
+        checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
+                                                                "checkpoints + validation (default 5000).")] = None,
+        checkpoint_minutes: Annotated[Optional[float], typer.Option("--checkpoint-minutes", help="... or minutes "
+                                                                    "(default 5).")] = None,
+        val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
+                                                            "type (default 25).")] = None,
+        start_method: Annotated[Optional[str], typer.Option("--start-method", help="fork or spawn.")] = None,
+        quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
+        out: OutOption = DEFAULT_OUT,
+        force: ForceOption = False,
+    ) -> None:
+        """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
+        from kgtool.artifacts import ArtifactStore
+        from kgtool.train.config import TrainConfig
+        from kgtool.train.runs import train
+
+        given = {
+            "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
+            "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
+            "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
+            "val_episodes_per_room": val_episodes, "start_method": start_method,
+        }
+        if no_partial_reward:
+            given["partial_reward"] = False
+        if train_adjacency:
+            given["train_adjacency"] = True
+        store = ArtifactStore(out)
+        if resume is not None:
+            overrides = {k: v for k, v in given.items()
+                         if v is not None and k in ("episodes", "minutes", "workers", "checkpoint_every",
+                                                    "checkpoint_minutes")}
+            result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
+                           overrides=overrides, log=echo)
+        else:
+            cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
+            result = train(store, cfg, force=force, progress=not quiet, log=echo)
+        if result.reused:
+            return
+        for m in result.messages:
+            echo(m)
+        if result.best:
+            echo(f"best checkpoint (validation floorplans): {result.best['checkpoint']}  "
+                 f"SR {100 * result.best['sr']:.1f}%  SPL {100 * result.best['spl']:.1f}%")
+        echo(f"wrote {result.artifact.path if result.artifact else result.run_dir}")
+        if result.status == "interrupted":
+            echo(f"interrupted; continue with: kgtool train --resume {result.artifact.name if result.artifact else ''}")
+            raise typer.Exit(130)

@@ -1,0 +1,190 @@
+"""Checkpoints of a training run, and loading a trained agent for evaluation.
+
+A checkpoint ``checkpoint-ep000123456.pt`` (episodes trained, zero-padded) is one ``torch.save`` dict:
+``format``, ``model_name``, ``model_state``, ``optimizer_state``, ``episodes``, ``frames``, ``config``,
+``model_inputs`` (the raw adjacency, weighted adjacency, word vectors and types the model was built from, so
+a checkpoint is self-contained), ``observation`` (the observation builder's types and word vectors) and
+``validation`` (the validation result of this checkpoint when it was validated). It is written to a
+temporary file and moved into place with ``os.replace``, so a kill never leaves a half-written checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+
+FORMAT = "kgtool-a3c-checkpoint/1"
+CHECKPOINT_DIR = "checkpoints"
+_NAME = re.compile(r"^checkpoint-ep(\d{9,})\.pt$")
+
+
+def checkpoint_name(episodes: int) -> str:
+    return f"checkpoint-ep{episodes:09d}.pt"
+
+
+def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
+    """(episodes, path) of every checkpoint in ``folder``, oldest first."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    found = []
+    for p in folder.iterdir():
+        m = _NAME.match(p.name)
+        if m and p.is_file():
+            found.append((int(m.group(1)), p))
+    return sorted(found)
+
+
+def save_checkpoint(folder: Path, payload: dict[str, Any]) -> Path:
+    """Write ``payload`` as ``checkpoint-ep<episodes>.pt`` atomically; returns its path."""
+    import torch
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / checkpoint_name(int(payload["episodes"]))
+    tmp = folder / f".{path.name}.{os.getpid()}.tmp"
+    torch.save({"format": FORMAT, **payload}, tmp)
+    with open(tmp, "rb") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint; one clear error when it is missing, truncated or not a kgtool checkpoint."""
+    import pickle
+    import zipfile
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise KgtoolError(f"{path}: checkpoint not found")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, OSError) as exc:
+        raise KgtoolError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise KgtoolError(f"{path}: not a kgtool training checkpoint")
+    for key in ("model_name", "model_state", "episodes", "model_inputs"):
+        if key not in data:
+            raise KgtoolError(f"{path}: corrupt checkpoint (no {key})")
+    return data
+
+
+def prune_checkpoints(folder: Path, keep_last: int, protect: set[Path] | None = None) -> None:
+    """Delete all but the newest ``keep_last`` checkpoints, never one in ``protect`` (the best)."""
+    protect = {Path(p).resolve() for p in (protect or set())}
+    found = list_checkpoints(folder)
+    for _, p in found[: max(0, len(found) - keep_last)]:
+        if p.resolve() not in protect:
+            p.unlink(missing_ok=True)
+
+
+# ----------------------------------------------------------------------------------------------- loading
+@dataclass
+class TrainedAgent:
+    """A trained model, ready for evaluation (see docs/interfaces.md)."""
+
+    model: Any  # nn.Module in eval mode
+    model_name: str
+    config: dict[str, Any]
+    run: Artifact | None
+    checkpoint_path: Path
+    episodes_trained: int
+    types: tuple[str, ...]
+    upstream: dict[str, Artifact] = field(default_factory=dict)
+    observation_builder: Any = None  # kgtool.agents.observation.ObservationBuilder
+    validation: dict[str, Any] | None = None
+
+
+def build_model_from_checkpoint(data: dict[str, Any]):
+    """Instantiate the registered model of a checkpoint and load its weights (eval mode)."""
+    from kgtool.agents.registry import make_model
+
+    inputs = dict(data["model_inputs"])
+    model = make_model(data["model_name"], **inputs)
+    try:
+        model.load_state_dict(data["model_state"])
+    except (RuntimeError, KeyError) as exc:
+        raise KgtoolError(f"checkpoint weights do not fit model {data['model_name']} ({str(exc).splitlines()[0][:160]})"
+                          ) from None
+    model.eval()
+    return model
+
+
+def _upstream(store: ArtifactStore, run: Artifact) -> dict[str, Artifact]:
+    out: dict[str, Artifact] = {}
+    for ident in run.manifest.get("upstream", []):
+        stage, name, version = ident.get("stage"), ident.get("name"), ident.get("version")
+        try:
+            art = store.resolve(f"{stage}/{name}/v{version}", stage)
+        except KgtoolError:
+            p = Path(ident.get("path", ""))
+            if not (p / "manifest.json").is_file():
+                continue
+            art = Artifact(stage, name, int(version), p)
+        key = stage if stage != "m" else f"m/{name}"
+        out[key] = art
+    m_rooms = {k[2:]: v for k, v in out.items() if k.startswith("m/")}
+    if m_rooms:
+        out["m"] = m_rooms  # type: ignore[assignment]
+    return out
+
+
+def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
+    """``best`` (chosen on validation), ``last``, a checkpoint file name, or a path."""
+    folder = Path(run_path) / CHECKPOINT_DIR
+    if str(checkpoint) == "best":
+        import json
+
+        best = Path(run_path) / "best.json"
+        if best.is_file():
+            name = json.loads(best.read_text())["checkpoint"]
+            return folder / name
+        checkpoint = "last"
+    if str(checkpoint) == "last":
+        found = list_checkpoints(folder)
+        if not found:
+            raise KgtoolError(f"{run_path}: the run has no checkpoints")
+        return found[-1][1]
+    p = Path(checkpoint)
+    if p.is_file():
+        return p
+    if (folder / str(checkpoint)).is_file():
+        return folder / str(checkpoint)
+    raise KgtoolError(f"{checkpoint}: no such checkpoint in {folder} (use best, last, a file name or a path)")
+
+
+def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpoint: str | Path = "best"
+                       ) -> TrainedAgent:
+    """Load a trained run's model (``best`` on validation by default), eval mode, with its observation builder."""
+    import json
+
+    from kgtool.agents.observation import ObservationBuilder
+
+    run = store.resolve(run_ref, "runs")
+    path = resolve_checkpoint(run.path, checkpoint)
+    data = load_checkpoint(path)
+    model = build_model_from_checkpoint(data)
+    obs = data.get("observation") or {}
+    types = tuple(obs.get("types") or data["model_inputs"].get("types") or ())
+    wv = obs.get("word_vectors")
+    if wv is None:
+        wv = data["model_inputs"].get("word_vectors")
+    builder = ObservationBuilder(types, np.asarray(wv, dtype=np.float32)) if wv is not None else None
+    config_path = run.path / "config.json"
+    config = json.loads(config_path.read_text()) if config_path.is_file() else dict(data.get("config") or {})
+    return TrainedAgent(
+        model=model, model_name=data["model_name"], config=config, run=run, checkpoint_path=path,
+        episodes_trained=int(data["episodes"]), types=types, upstream=_upstream(store, run),
+        observation_builder=builder, validation=data.get("validation"),
+    )

@@ -1,0 +1,142 @@
+"""The configuration of one training run (written whole into the run's config.json and manifest)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from kgtool.errors import KgtoolError
+
+PAPER_EPISODES = 3_000_000
+
+
+def default_workers() -> int:
+    """The machine's cores (those this process may use)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run. Defaults are the paper's (Appendix D, released code)."""
+
+    model: str = "mjolnir-o"
+    """Registered model name (kgtool.agents.registry.MODELS)."""
+    name: str | None = None
+    """Run name: outputs/runs/<name>/vN; default the model name."""
+    episodes: int | None = None
+    """Total training-episode budget of the run (resumes count towards it); None with no --minutes: 3M."""
+    minutes: float | None = None
+    """Wall-clock budget of this invocation, in minutes (None: no limit)."""
+    workers: int = field(default_factory=default_workers)
+    """A3C worker processes."""
+    seed: int = 0
+    """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
+    envs_per_worker: int = 8
+    """Episodes each worker steps together (one batched forward per step)."""
+    lr: float = 1e-4
+    """Shared Adam learning rate (paper: 1e-4)."""
+    amsgrad: bool = True
+    """AMSGrad variant of the shared Adam (released code)."""
+    gamma: float = 0.99
+    """Discount."""
+    tau: float = 1.0
+    """GAE lambda."""
+    entropy_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    value_loss_coef: float = 0.5
+    """Weight of the value loss."""
+    grad_clip: float = 100.0
+    """Gradient-norm clip per update."""
+    rollout_steps: int = 50
+    """Steps per A3C update (an episode of at most max_episode_steps fits in one rollout by default)."""
+    max_episode_steps: int = 30
+    """Step limit of a training episode."""
+    hidden_size: int = 512
+    """LSTM hidden size."""
+    dropout: float = 0.25
+    """Dropout on the LSTM input."""
+    partial_reward: bool = True
+    """Pay MJOLNIR's partial rewards (False: --no-partial-reward, the plain SAVN reward)."""
+    train_adjacency: bool = False
+    """Make the normalised adjacency a trainable parameter (what the released code silently did)."""
+    target_reward: float = 5.0
+    """R_t, paid on Done with the target visible."""
+    step_penalty: float = -0.01
+    """Step penalty."""
+    partial_scale: float = 0.1
+    """k in R_p = Pr(t|p) R_t k."""
+    rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
+    """Room types training cycles over."""
+    val_episodes_per_room: int = 25
+    """Fixed validation episodes per room type (validation floorplans 17-20 of each room)."""
+    val_max_steps: int = 100
+    """Step limit of a validation episode (living rooms: twice this, as the released evaluation)."""
+    val_seed: int = 0
+    """Seed of the validation episodes and of the policy's sampling during validation."""
+    checkpoint_every: int = 5000
+    """Write a checkpoint (and validate) every this many episodes ..."""
+    checkpoint_minutes: float = 5.0
+    """... or this many minutes, whichever comes first."""
+    keep_checkpoints: int = 3
+    """Checkpoints kept besides the best."""
+    start_method: str = "fork"
+    """torch.multiprocessing start method of the workers: fork or spawn."""
+    graph: str | None = None
+    """Graph artifact reference (None: latest)."""
+    embeddings: str | None = None
+    """Embeddings artifact reference (None: latest)."""
+    scenes: str | None = None
+    """Scenes artifact reference (None: latest)."""
+
+    def __post_init__(self) -> None:
+        if self.episodes is not None and self.episodes <= 0:
+            raise KgtoolError(f"--episodes must be > 0 (got {self.episodes})")
+        if self.minutes is not None and not self.minutes > 0:
+            raise KgtoolError(f"--minutes must be > 0 (got {self.minutes})")
+        for name in ("workers", "envs_per_worker", "rollout_steps", "max_episode_steps", "hidden_size",
+                     "checkpoint_every", "keep_checkpoints"):
+            if getattr(self, name) <= 0:
+                raise KgtoolError(f"{name.replace('_', '-')} must be > 0 (got {getattr(self, name)})")
+        if self.val_episodes_per_room < 0 or self.val_max_steps <= 0:
+            raise KgtoolError("validation episodes must be >= 0 and the validation step limit > 0")
+        if not self.lr > 0:
+            raise KgtoolError(f"--lr must be > 0 (got {self.lr})")
+        if self.start_method not in ("fork", "spawn"):
+            raise KgtoolError(f"start method must be fork or spawn, not {self.start_method!r}")
+        if not self.rooms:
+            raise KgtoolError("no room types to train on")
+
+    @property
+    def run_name(self) -> str:
+        return self.name or self.model
+
+    @property
+    def episode_budget(self) -> int | None:
+        """Total episodes to reach (None: only the minutes budget stops the run)."""
+        if self.episodes is None and self.minutes is None:
+            return PAPER_EPISODES
+        return self.episodes
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["rooms"] = list(self.rooms)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        if "rooms" in kw:
+            kw["rooms"] = tuple(kw["rooms"])
+        return cls(**kw)
+
+    def fingerprint_params(self) -> dict[str, Any]:
+        """The parameters that define the result (budgets of one invocation and the worker count included)."""
+        return self.to_dict()
+
+    def with_(self, **changes: Any) -> "TrainConfig":
+        return replace(self, **changes)

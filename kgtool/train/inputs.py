@@ -1,0 +1,160 @@
+"""The upstream artifacts of a training run, read and checked against each other.
+
+graph (objects.txt, adjacency.npy, adjacency_weighted.npy) + embeddings (vocab.txt, embeddings.npy) + M per
+room (through ``load_partial_reward_matrix``) + a scene set (through ``load_scene_set``) -> the arrays the
+model and the batched environment need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
+
+
+@dataclass
+class GraphInputs:
+    types: tuple[str, ...]
+    adjacency: np.ndarray  # int64 (V, V)
+    adjacency_weighted: np.ndarray | None
+    artifact: Artifact | None = None
+
+
+@dataclass
+class TrainingInputs:
+    """Everything resolved: model inputs, worlds, reward tables and the upstream artifacts."""
+
+    types: tuple[str, ...]
+    adjacency: np.ndarray
+    adjacency_weighted: np.ndarray | None
+    word_vectors: np.ndarray  # float32 (V, D) in node order
+    rooms: tuple[RoomType, ...]
+    train_worlds: list  # EnvWorld
+    val_worlds: list  # EnvWorld
+    prob_tables: dict[str, np.ndarray]  # room -> (V, V) Pr(target | type); empty without partial rewards
+    upstream: list[Artifact] = field(default_factory=list)
+    scenes_ref: str | None = None
+
+    def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float) -> dict[str, Any]:
+        return {
+            "types": self.types, "adjacency": self.adjacency,
+            "adjacency_weighted": self.adjacency_weighted if self.adjacency_weighted is not None else self.adjacency,
+            "word_vectors": self.word_vectors, "train_adjacency": train_adjacency, "hidden_size": hidden_size,
+            "dropout": dropout,
+        }
+
+
+def _read_lines(path: Path) -> list[str]:
+    try:
+        lines = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
+    except UnicodeDecodeError as exc:
+        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    return [ln for ln in lines if ln]
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    try:
+        return np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise KgtoolError(f"{path}: cannot read .npy ({exc})") from None
+
+
+def read_graph(artifact: Artifact) -> GraphInputs:
+    types = tuple(_read_lines(artifact.file("objects.txt")))
+    adj_path = artifact.file("adjacency.npy")
+    adj = _load_npy(adj_path)
+    v = len(types)
+    if adj.shape != (v, v):
+        raise KgtoolError(f"{adj_path}: adjacency is {adj.shape}, expected ({v}, {v}) for the {v} nodes of objects.txt")
+    weighted = None
+    wp = artifact.path / "adjacency_weighted.npy"
+    if wp.is_file():
+        weighted = _load_npy(wp)
+        if weighted.shape != (v, v):
+            raise KgtoolError(f"{wp}: weighted adjacency is {weighted.shape}, expected ({v}, {v})")
+    return GraphInputs(types, adj.astype(np.int64), None if weighted is None else weighted.astype(np.int64), artifact)
+
+
+def read_embeddings(artifact: Artifact, types: Sequence[str], graph_ref: str = "the graph") -> np.ndarray:
+    """The word vectors of ``types`` (in that order) from an embeddings artifact; every type must be there."""
+    vocab_path = artifact.file("vocab.txt")
+    vocab = _read_lines(vocab_path)
+    emb_path = artifact.file("embeddings.npy")
+    emb = _load_npy(emb_path)
+    if emb.ndim != 2 or emb.shape[0] != len(vocab):
+        raise KgtoolError(f"{emb_path}: embeddings are {emb.shape}, expected ({len(vocab)}, D) for vocab.txt")
+    if not np.all(np.isfinite(emb)):
+        raise KgtoolError(f"{emb_path}: embeddings contain NaN or infinite values")
+    index = {t: i for i, t in enumerate(vocab)}
+    missing = [t for t in types if t not in index]
+    if missing:
+        shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+        raise KgtoolError(
+            f"{vocab_path}: {len(missing)} node type(s) of {graph_ref} objects.txt are not in the embedding "
+            f"vocabulary ({shown}); the graph and the embeddings do not match"
+        )
+    return np.ascontiguousarray(emb[[index[t] for t in types]], dtype=np.float32)
+
+
+def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str | None, scenes: str | None,
+                   rooms: Sequence[str], partial_reward: bool, max_episode_steps: int,
+                   m_refs: dict[str, str] | None = None,
+                   progress: Callable[[str, int, int], None] | None = None) -> TrainingInputs:
+    """Resolve and check every upstream artifact; precompute the training and validation worlds."""
+    from kgtool.train.envs import prepare_world
+
+    graph_art = store.resolve(graph, "graph")
+    g = read_graph(graph_art)
+    emb_art = store.resolve(embeddings, "embeddings")
+    wv = read_embeddings(emb_art, g.types, graph_art.ref)
+    room_types = tuple(room_by_name(r) if r not in DEFAULT_ROOMS else DEFAULT_ROOMS[r] for r in rooms)
+    index = {t: i for i, t in enumerate(g.types)}
+    for room in room_types:
+        unknown = [t for t in room.targets if t not in index]
+        if len(unknown) == len(room.targets):
+            raise KgtoolError(f"{graph_art.ref}: none of the {room.name} targets are graph nodes")
+    upstream: list[Artifact] = [graph_art, emb_art]
+    prob_tables: dict[str, np.ndarray] = {}
+    if partial_reward:
+        from kgtool.rewards.matrix import load_partial_reward_matrix
+
+        for room in room_types:
+            m = load_partial_reward_matrix(store, room.name, (m_refs or {}).get(room.name))
+            prob_tables[room.name] = m.prob_table(g.types)
+            if m.artifact is not None:
+                upstream.append(m.artifact)
+    from kgtool.scenes.store import load_scene_set
+
+    scene_set = load_scene_set(store, scenes)
+    upstream.append(scene_set.artifact)
+    jobs: list[tuple[RoomType, int, str]] = []
+    for room in room_types:
+        present = set(scene_set.floorplans(room.name))
+        for fp in room.split("rl-train"):
+            if fp in present:
+                jobs.append((room, fp, "train"))
+        for fp in room.split("val"):
+            if fp in present:
+                jobs.append((room, fp, "val"))
+    if not any(kind == "train" for _, _, kind in jobs):
+        raise KgtoolError(f"{scene_set.artifact.ref}: no training floorplans of {', '.join(rooms)} in the scene set")
+    train_worlds, val_worlds = [], []
+    for i, (room, fp, kind) in enumerate(jobs):
+        if progress is not None:
+            progress(f"preparing FloorPlan{fp}", i, len(jobs))
+        world = scene_set.world(fp)
+        ew = prepare_world(world, g.types, room.name, fp, [t for t in room.targets if t in index])
+        if ew.goal:
+            (train_worlds if kind == "train" else val_worlds).append(ew)
+    if progress is not None:
+        progress("worlds ready", len(jobs), len(jobs))
+    if not train_worlds:
+        raise KgtoolError(f"{scene_set.artifact.ref}: no training floorplan has a reachable target")
+    return TrainingInputs(g.types, g.adjacency, g.adjacency_weighted, wv, room_types, train_worlds, val_worlds,
+                          prob_tables, upstream, scene_set.artifact.ref)

@@ -1,0 +1,633 @@
+"""A training run: the A3C workers, budgets, logs, checkpoints, validation and the run artifact.
+
+Life of a run folder (``<out>/runs/<name>/``):
+
+* while it trains, everything lives in ``<name>/.inprogress/``: ``config.json``, ``state.json`` (status
+  ``running``, the pid, the upstream artifact versions, one entry per session with its worker seeds),
+  ``checkpoints/``, ``episodes.csv``, ``validation.csv``, ``best.json``, ``tensorboard/``. The folder is
+  hidden, so it is never mistaken for a version;
+* when the budget is reached, or on Ctrl-C / SIGTERM (after a last checkpoint), it becomes the finished
+  version ``<name>/vN`` by one rename through the artifact store (manifest with status ``finished`` or
+  ``interrupted``, ``learning_curve.png`` added). A finished version is never modified;
+* after a crash or SIGKILL the ``.inprogress`` folder stays; ``--resume <name>`` continues it from its last
+  checkpoint (rows of the logs after that checkpoint are dropped, so nothing is counted twice);
+* ``--resume <name>/vN`` (or a finished name) continues a finished version into a new version.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import queue as queue_mod
+import shutil
+import signal
+import socket
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+from kgtool.train.checkpoints import (
+    CHECKPOINT_DIR, list_checkpoints, load_checkpoint, prune_checkpoints, save_checkpoint,
+)
+from kgtool.train.config import TrainConfig
+from kgtool.train.inputs import TrainingInputs, resolve_inputs
+
+STAGE = "runs"
+INPROGRESS = ".inprogress"
+EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "success", "length",
+                  "optimal_length", "spl", "reward", "frames", "wall_s"]
+VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best"]
+
+
+@dataclass
+class TrainResult:
+    """What a training invocation produced."""
+
+    artifact: Artifact | None  # the finished version (None while the run stays in progress)
+    run_dir: Path
+    status: str  # finished | interrupted | reused
+    episodes: int  # total episodes trained by the run
+    frames: int
+    session_episodes: int
+    wall_s: float
+    best: dict[str, Any] | None = None
+    validation: dict[str, Any] | None = None
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def reused(self) -> bool:
+        return self.status == "reused"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0 or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise KgtoolError(f"{path}: unreadable run state ({exc})") from None
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _truncate_csv(path: Path, fields: list[str], max_episode: int) -> None:
+    """Keep the header and the rows whose episode is <= max_episode."""
+    if not path.is_file():
+        return
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("episode", "").isdigit() and int(r["episode"]) <= max_episode]
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _upstream_refs(upstream: list[dict[str, Any]]) -> dict[str, Any]:
+    refs: dict[str, Any] = {"m": {}}
+    for u in upstream:
+        ref = f"{u['name']}/v{u['version']}"
+        if u["stage"] == "m":
+            refs["m"][u["name"]] = ref
+        else:
+            refs[u["stage"]] = ref
+    return refs
+
+
+def _session_seeds(seed: int, session: int, workers: int) -> list[int]:
+    ss = np.random.SeedSequence([int(seed), int(session)])
+    return [int(s) for s in ss.generate_state(workers, dtype=np.uint32)]
+
+
+# ----------------------------------------------------------------------------------------------- progress
+class _Progress:
+    def __init__(self, enabled: bool, total: int | None, minutes: float | None, start: int):
+        self.enabled = enabled
+        self._p = None
+        if not enabled:
+            return
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self._p = Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.description}"),
+                           TimeElapsedColumn(), console=Console(stderr=True), transient=False,
+                           refresh_per_second=4)
+        self.by_time = total is None
+        self.total = float(minutes * 60) if self.by_time else float(total)
+        self._p.start()
+        self._task = self._p.add_task("starting", total=self.total, completed=0 if self.by_time else start)
+
+    def update(self, text: str, episodes: int, elapsed: float) -> None:
+        if self._p is not None:
+            self._p.update(self._task, description=text, completed=min(self.total, elapsed if self.by_time else episodes))
+
+    def log(self, text: str) -> None:
+        if self._p is not None:
+            self._p.console.print(text)
+
+    def stop(self) -> None:
+        if self._p is not None:
+            self._p.stop()
+
+
+# ----------------------------------------------------------------------------------------------- the run
+class _Run:
+    """State of one training invocation (the main process)."""
+
+    def __init__(self, store: ArtifactStore, cfg: TrainConfig, inputs: TrainingInputs, run_dir: Path,
+                 state: dict[str, Any], checkpoint: dict[str, Any] | None, progress: bool, params: dict[str, Any]):
+        import torch
+
+        from kgtool.agents.observation import cosine_matrix
+        from kgtool.agents.registry import make_model, model_spec
+        from kgtool.rewards.shaping import RewardConfig
+        from kgtool.train.a3c import LossConfig, SharedAdam, has_parameters
+        from kgtool.train.envs import BatchedEnv
+        from kgtool.train.validation import draw_validation_episodes
+
+        self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
+        self.params = params
+        self.spec = model_spec(cfg.model)
+        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout)
+        self.model = make_model(cfg.model, **self.model_inputs)
+        self.trainable = has_parameters(self.model)
+        self.optimizer = SharedAdam(self.model.parameters(), lr=cfg.lr, amsgrad=cfg.amsgrad) if self.trainable else None
+        self.episodes = 0
+        self.frames = 0
+        if checkpoint is not None:
+            try:
+                self.model.load_state_dict(checkpoint["model_state"])
+                if self.optimizer is not None and checkpoint.get("optimizer_state"):
+                    self.optimizer.load_state_dict(checkpoint["optimizer_state"])
+            except (RuntimeError, KeyError, ValueError) as exc:
+                raise KgtoolError(f"{checkpoint.get('_path')}: checkpoint does not fit the run's model ({exc})") from None
+            self.episodes = int(checkpoint["episodes"])
+            self.frames = int(checkpoint.get("frames", 0))
+        self.model.share_memory()
+        if self.optimizer is not None:
+            self.optimizer.share_memory()
+        self.cosine = cosine_matrix(inputs.word_vectors)
+        self.reward = RewardConfig(cfg.target_reward, cfg.step_penalty, cfg.partial_scale, partial=cfg.partial_reward)
+        self.loss = LossConfig(cfg.gamma, cfg.tau, cfg.entropy_coef, cfg.value_loss_coef)
+        self.val_env = BatchedEnv(inputs.val_worlds, self.cosine, self.reward, inputs.prob_tables)
+        self.val_episodes = draw_validation_episodes(inputs.val_worlds, [r.name for r in inputs.rooms],
+                                                     cfg.val_episodes_per_room, cfg.val_seed, cfg.val_max_steps)
+        self.eval_model = make_model(cfg.model, **self.model_inputs)
+        best_path = run_dir / "best.json"
+        self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
+        self.last_validation: dict[str, Any] | None = None
+        self.progress = progress
+        self.torch = torch
+
+    # ----- checkpoints and validation -----
+    def payload(self, validation: dict[str, Any] | None) -> dict[str, Any]:
+        return {
+            "model_name": self.cfg.model,
+            "model_state": {k: v.detach().clone() for k, v in self.model.state_dict().items()},
+            "optimizer_state": self.optimizer.state_dict() if self.optimizer is not None else None,
+            "episodes": self.episodes, "frames": self.frames, "config": self.cfg.to_dict(),
+            "model_inputs": self.model_inputs,
+            "observation": {"types": list(self.inputs.types), "word_vectors": self.inputs.word_vectors},
+            "validation": validation,
+        }
+
+    def validate(self) -> dict[str, Any] | None:
+        from kgtool.train.validation import evaluate_policy
+
+        if not self.val_episodes:
+            return None
+        self.eval_model.load_state_dict(self.model.state_dict())
+        res = evaluate_policy(self.eval_model, self.val_env, self.val_episodes, seed=self.cfg.val_seed)
+        res.pop("records", None)
+        return res
+
+    def checkpoint(self, validate: bool = True) -> Path:
+        val = self.validate() if validate else None
+        path = save_checkpoint(self.run_dir / CHECKPOINT_DIR, self.payload(val))
+        is_best = False
+        if val is not None:
+            key = (val["sr"], val["spl"])
+            if self.best is None or key > (self.best["sr"], self.best["spl"]):
+                self.best = {"checkpoint": path.name, "episodes": self.episodes, "sr": val["sr"], "spl": val["spl"],
+                             "split": "val", "val_episodes": val["episodes"]}
+                _write_json(self.run_dir / "best.json", self.best)
+                is_best = True
+            self.last_validation = {"episodes_trained": self.episodes, **val}
+            with open(self.run_dir / "validation.csv", "a", newline="", encoding="utf-8") as fh:
+                w = csv.DictWriter(fh, fieldnames=VAL_FIELDS)
+                if fh.tell() == 0:
+                    w.writeheader()
+                w.writerow({"episode": self.episodes, "sr": f"{val['sr']:.4f}", "spl": f"{val['spl']:.4f}",
+                            "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
+                            "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best)})
+        protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
+        prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
+        return path
+
+    # ----- the training loop -----
+    def train(self) -> tuple[str, int, float]:
+        import torch.multiprocessing as mp
+
+        from kgtool.train.a3c import WorkerSpec, worker_main
+
+        cfg = self.cfg
+        budget = cfg.episode_budget
+        session = len(self.state.setdefault("sessions", []))
+        seeds = _session_seeds(cfg.seed, session, cfg.workers)
+        self.state["sessions"].append({"session": session, "start_episode": self.episodes, "seeds": seeds,
+                                       "workers": cfg.workers, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                       "pid": os.getpid()})
+        self.state["status"], self.state["pid"] = "running", os.getpid()
+        _write_json(self.run_dir / "state.json", self.state)
+        if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
+            self.checkpoint(validate=False)  # a usable checkpoint from the first second
+        if budget is not None and self.episodes >= budget:
+            return "finished", 0, 0.0
+        spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
+                          self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
+                          cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds)
+        ctx = mp.get_context(cfg.start_method)
+        q = ctx.Queue()
+        stop = ctx.Event()
+        claimed = ctx.Value("q", self.episodes)
+        procs = [ctx.Process(target=worker_main, args=(k, spec, self.model, self.optimizer, claimed, budget, q, stop),
+                             daemon=True, name=f"kgtool-a3c-{k}") for k in range(cfg.workers)]
+        prog = _Progress(self.progress, budget, cfg.minutes, self.episodes)
+        csv_path = self.run_dir / "episodes.csv"
+        new_file = not csv_path.is_file()
+        fh = open(csv_path, "a", newline="", encoding="utf-8")
+        writer = csv.DictWriter(fh, fieldnames=EPISODE_FIELDS)
+        if new_file:
+            writer.writeheader()
+        tb = self._tensorboard()
+        prior_wall = float(self.state.get("wall_s", 0.0))
+        t0 = time.monotonic()
+        start_ep, start_frames = self.episodes, self.frames
+        last_ckpt_t, last_ckpt_ep = t0, self.episodes
+        recent_s: deque = deque(maxlen=200)
+        recent_r: deque = deque(maxlen=200)
+        rate_t, rate_ep, rate_fr = t0, self.episodes, self.frames
+        eps_rate = fps_rate = 0.0
+        exited: set[int] = set()
+        errors: list[str] = []
+        interrupted = False
+        old_term = None
+        try:
+            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+        except ValueError:  # not the main thread
+            pass
+        for p in procs:
+            p.start()
+        try:
+            while len(exited) < len(procs):
+                try:
+                    try:
+                        msg = q.get(timeout=0.25)
+                    except queue_mod.Empty:
+                        msg = None
+                        for k, p in enumerate(procs):
+                            if k not in exited and p.exitcode is not None and not p.is_alive():
+                                # an exit message may still be in the queue; give it a moment
+                                try:
+                                    msg = q.get(timeout=1.0)
+                                except queue_mod.Empty:
+                                    exited.add(k)
+                                    if p.exitcode != 0:
+                                        errors.append(f"worker {k} died (exit code {p.exitcode})")
+                                        stop.set()
+                                break
+                    now = time.monotonic()
+                    if msg is not None:
+                        kind, rank, body, steps, _dt = msg
+                        if kind == "exit":
+                            exited.add(rank)
+                        elif kind == "error":
+                            errors.append(f"worker {rank}: {body}")
+                            stop.set()
+                        elif kind == "episodes":
+                            for rec in body:
+                                self.episodes += 1
+                                self.frames += rec["length"]
+                                recent_s.append(rec["success"])
+                                recent_r.append(rec["reward"])
+                                writer.writerow({
+                                    "episode": self.episodes, "worker": rank, "room": rec["room"],
+                                    "floorplan": rec["floorplan"], "target": self.inputs.types[rec["target"]],
+                                    "start": rec["start"], "success": int(rec["success"]), "length": rec["length"],
+                                    "optimal_length": rec["optimal_length"], "spl": f"{rec['spl']:.4f}",
+                                    "reward": f"{rec['reward']:.4f}", "frames": self.frames,
+                                    "wall_s": f"{prior_wall + now - t0:.2f}",
+                                })
+                            fh.flush()
+                            if tb is not None and body:
+                                tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])), self.episodes)
+                                tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])), self.episodes)
+                                tb.add_scalar("train/length", float(np.mean([r["length"] for r in body])), self.episodes)
+                                tb.add_scalar("train/success_moving", float(np.mean(recent_s)), self.episodes)
+                    if now - rate_t >= 5.0:
+                        eps_rate = (self.episodes - rate_ep) / (now - rate_t)
+                        fps_rate = (self.frames - rate_fr) / (now - rate_t)
+                        if tb is not None:
+                            tb.add_scalar("throughput/episodes_per_s", eps_rate, self.episodes)
+                            tb.add_scalar("throughput/frames_per_s", fps_rate, self.episodes)
+                        rate_t, rate_ep, rate_fr = now, self.episodes, self.frames
+                    elif now - t0 > 0.5 and eps_rate == 0.0:
+                        eps_rate = (self.episodes - start_ep) / (now - t0)
+                        fps_rate = (self.frames - start_frames) / (now - t0)
+                    if cfg.minutes is not None and now - t0 >= cfg.minutes * 60:
+                        stop.set()
+                    if not stop.is_set() and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
+                                              or now - last_ckpt_t >= cfg.checkpoint_minutes * 60):
+                        path = self.checkpoint()
+                        self._log_validation(tb, prog, path)
+                        last_ckpt_t, last_ckpt_ep = time.monotonic(), self.episodes
+                        self.state["wall_s"] = prior_wall + time.monotonic() - t0
+                        _write_json(self.run_dir / "state.json", self.state)
+                    sr = float(np.mean(recent_s)) if recent_s else 0.0
+                    rw = float(np.mean(recent_r)) if recent_r else 0.0
+                    prog.update(f"{self.episodes:,} ep  {self.frames:,} frames  {eps_rate:.1f} ep/s  "
+                                f"{fps_rate:.0f} fps  SR(200) {sr:.1%}  reward {rw:+.2f}", self.episodes, now - t0)
+                except KeyboardInterrupt:
+                    if not interrupted:
+                        interrupted = True
+                        prog.log("interrupted: stopping the workers and writing a checkpoint ...")
+                    stop.set()
+        finally:
+            stop.set()
+            for p in procs:
+                p.join(timeout=10)
+                if p.is_alive():
+                    p.terminate()
+            fh.close()
+            prog.stop()
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+        wall = time.monotonic() - t0
+        self.state["wall_s"] = prior_wall + wall
+        if errors:
+            self.checkpoint(validate=False)
+            self.state["status"] = "crashed"
+            _write_json(self.run_dir / "state.json", self.state)
+            raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
+        path = self.checkpoint()
+        self._log_validation(tb, prog, path)
+        if tb is not None:
+            tb.close()
+        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall)
+        _write_json(self.run_dir / "state.json", self.state)
+        return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
+
+    def _tensorboard(self):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # pragma: no cover - tensorboard is a dependency
+            return None
+        return SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes or None)
+
+    def _log_validation(self, tb, prog, path: Path) -> None:
+        v = self.last_validation
+        if v is None or v.get("episodes_trained") != self.episodes:
+            return
+        if tb is not None:
+            tb.add_scalar("val/sr", v["sr"], self.episodes)
+            tb.add_scalar("val/spl", v["spl"], self.episodes)
+        prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%}  SPL {v['spl']:.1%}  ({path.name})")
+
+
+def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C
+    raise KeyboardInterrupt
+
+
+# ----------------------------------------------------------------------------------------------- learning curve
+def learning_curve(run_dir: Path, out: Path, title: str = "") -> Path | None:
+    """success rate and reward (moving averages) against episodes, with the validation SR; a PNG."""
+    from kgtool.figures import _pyplot
+
+    ep_path = run_dir / "episodes.csv"
+    if not ep_path.is_file():
+        return None
+    data = np.genfromtxt(ep_path, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    if data.size == 0:
+        return None
+    data = np.atleast_1d(data)
+    x = data["episode"].astype(float)
+    s = data["success"].astype(float)
+    r = data["reward"].astype(float)
+    win = int(max(1, min(len(x) // 20 or 1, 2000)))
+    kernel = np.ones(win) / win
+    sm = np.convolve(s, kernel, mode="valid")
+    rm = np.convolve(r, kernel, mode="valid")
+    xm = x[win - 1:]
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, dpi=110)
+    a1.plot(xm, 100 * sm, label=f"training (moving mean of {win})", color="tab:blue")
+    val_path = run_dir / "validation.csv"
+    if val_path.is_file():
+        v = np.atleast_1d(np.genfromtxt(val_path, delimiter=",", names=True, dtype=None, encoding="utf-8"))
+        if v.size:
+            a1.plot(v["episode"].astype(float), 100 * v["sr"].astype(float), "o-", color="tab:red",
+                    label="validation floorplans")
+    a1.set_ylabel("success rate (%)")
+    a1.legend(loc="best", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.plot(xm, rm, color="tab:green")
+    a2.set_ylabel("episode reward")
+    a2.set_xlabel("training episodes")
+    a2.grid(alpha=0.3)
+    if title:
+        a1.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- entry point
+def _inprogress_dir(store: ArtifactStore, name: str) -> Path:
+    return store.root / STAGE / name / INPROGRESS
+
+
+def _check_not_running(run_dir: Path) -> dict[str, Any]:
+    state_path = run_dir / "state.json"
+    state = _read_json(state_path) if state_path.is_file() else {}
+    pid = int(state.get("pid") or 0)
+    if state.get("status") == "running" and _pid_alive(pid):
+        raise KgtoolError(f"{run_dir}: this run is being trained right now (pid {pid})")
+    return state
+
+
+def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, force: bool = False,
+          progress: bool = True, inputs: TrainingInputs | None = None,
+          overrides: dict[str, Any] | None = None, log: Callable[[str], None] | None = None) -> TrainResult:
+    """Train (or resume) a run; returns when the budget is spent or on Ctrl-C, with the finished version.
+
+    ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
+    version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
+    resume (budgets, workers). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
+    """
+    import torch
+
+    from kgtool.agents.registry import model_spec
+
+    torch.set_num_threads(1)
+    say = log or (lambda m: None)
+    messages: list[str] = []
+    checkpoint = None
+    resumed_from = None
+    if resume is not None:
+        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, overrides or {})
+        spec = model_spec(cfg.model)
+    else:
+        spec = model_spec(cfg.model)
+        run_dir = _inprogress_dir(store, cfg.run_name)
+        if run_dir.exists():
+            _check_not_running(run_dir)
+            if not force:
+                raise KgtoolError(f"{run_dir}: an unfinished run named {cfg.run_name!r} exists; "
+                                  f"continue it with --resume {cfg.run_name} or discard it with --force")
+            shutil.rmtree(run_dir)
+        state = {}
+    if spec.needs_features:
+        raise KgtoolError(f"model {cfg.model!r} needs visual features; this trainer feeds the context matrix only")
+    refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
+    if inputs is None:
+        inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph), embeddings=refs.get("embeddings", cfg.embeddings),
+                                scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
+                                max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
+    params = cfg.to_dict()
+    if resumed_from:
+        params["resumed_from"] = resumed_from
+    if resume is None and not force:
+        build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
+        ex = build.existing
+        if ex is not None and ex.manifest.get("status") == "finished":
+            msg = f"reusing {ex.ref} (inputs and parameters unchanged; --force retrains)"
+            say(msg)
+            m = ex.manifest
+            return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,
+                               0.0, m.get("best"), m.get("validation"), [msg])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(run_dir / "config.json", cfg.to_dict())
+    state.setdefault("name", cfg.run_name)
+    state["upstream"] = [u.identity() for u in inputs.upstream]
+    state["host"] = socket.gethostname()
+    if resumed_from:
+        state["resumed_from"] = resumed_from
+    run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
+    status, session_eps, wall = run.train()
+    art = _finalize(store, cfg, run, status, params, inputs)
+    messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
+    return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
+                       run.last_validation, messages)
+
+
+def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, params: dict[str, Any],
+              inputs: TrainingInputs) -> Artifact:
+    run_dir = run.run_dir
+    run.state["status"] = status
+    _write_json(run_dir / "state.json", run.state)
+    try:
+        learning_curve(run_dir, run_dir / "learning_curve.png",
+                       f"{cfg.model} ({run.episodes:,} episodes, best on validation floorplans)")
+    except Exception as exc:  # noqa: BLE001 - a plotting problem must not lose a trained run
+        (run_dir / "learning_curve.error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
+    build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
+    with build as workdir:
+        for child in list(run_dir.iterdir()):
+            os.rename(child, workdir / child.name)
+        build.extra.update({
+            "status": status, "model": cfg.model, "episodes_trained": run.episodes, "frames": run.frames,
+            "wall_s": round(float(run.state.get("wall_s", 0.0)), 2), "sessions": run.state.get("sessions", []),
+            "best": run.best, "validation": run.last_validation, "selection_split": "val",
+            "resumed_from": run.state.get("resumed_from"),
+        })
+    shutil.rmtree(run_dir, ignore_errors=True)
+    assert build.artifact is not None
+    return build.artifact
+
+
+def _latest_checkpoint(folder: Path) -> dict[str, Any] | None:
+    found = list_checkpoints(folder / CHECKPOINT_DIR)
+    if not found:
+        return None
+    data = load_checkpoint(found[-1][1])
+    data["_path"] = str(found[-1][1])
+    return data
+
+
+def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
+    """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref)."""
+    text = str(ref).strip("/")
+    parts = [p for p in text.split("/") if p]
+    if parts and parts[0] == STAGE:
+        parts = parts[1:]
+    name = parts[0] if parts else text
+    inprog = _inprogress_dir(store, name)
+    allowed = {k: v for k, v in overrides.items() if v is not None}
+    if len(parts) == 1 and inprog.is_dir():
+        state = _check_not_running(inprog)
+        cfg_path = inprog / "config.json"
+        if not cfg_path.is_file():
+            raise KgtoolError(f"{inprog}: unfinished run without config.json; discard it with --force")
+        cfg = TrainConfig.from_dict({**_read_json(cfg_path), **allowed})
+        ckpt = _latest_checkpoint(inprog)
+        n = int(ckpt["episodes"]) if ckpt else 0
+        for f, fields in (("episodes.csv", EPISODE_FIELDS), ("validation.csv", VAL_FIELDS)):
+            _truncate_csv(inprog / f, fields, n)
+        best = inprog / "best.json"
+        if best.is_file():
+            b = _read_json(best)
+            if not (inprog / CHECKPOINT_DIR / b.get("checkpoint", "")).is_file() or b.get("episodes", 0) > n:
+                best.unlink()
+        return cfg, inprog, state, ckpt, None
+    # continue a finished version into a new one
+    art = store.resolve(text if len(parts) != 1 else name, STAGE)
+    if inprog.exists():
+        raise KgtoolError(f"{inprog}: an unfinished run named {name!r} exists; resume it with --resume {name}")
+    cfg = TrainConfig.from_dict({**json.loads((art.path / "config.json").read_text()), **allowed})
+    ckpt = _latest_checkpoint(art.path)
+    if ckpt is None:
+        raise KgtoolError(f"{art.ref}: the run has no checkpoint to resume from")
+    budget = cfg.episode_budget
+    if budget is not None and int(ckpt["episodes"]) >= budget and cfg.minutes is None:
+        raise KgtoolError(f"{art.ref} already trained {int(ckpt['episodes']):,} episodes of its {budget:,}; "
+                          "give a larger --episodes or a --minutes budget")
+    inprog.mkdir(parents=True)
+    for f in ("episodes.csv", "validation.csv", "best.json"):
+        if (art.path / f).is_file():
+            shutil.copy2(art.path / f, inprog / f)
+    (inprog / CHECKPOINT_DIR).mkdir()
+    shutil.copy2(ckpt["_path"], inprog / CHECKPOINT_DIR / Path(ckpt["_path"]).name)
+    best = inprog / "best.json"
+    if best.is_file():
+        b = _read_json(best)
+        src = art.path / CHECKPOINT_DIR / b.get("checkpoint", "")
+        if src.is_file() and not (inprog / CHECKPOINT_DIR / src.name).exists():
+            shutil.copy2(src, inprog / CHECKPOINT_DIR / src.name)
+    prior = art.manifest
+    state = {"name": name, "sessions": list(prior.get("sessions", [])), "wall_s": prior.get("wall_s", 0.0)}
+    for u in prior.get("upstream", []):
+        state.setdefault("upstream", []).append(u)
+    return cfg, inprog, state, ckpt, art.ref

@@ -1,0 +1,68 @@
+"""A tiny kitchen built with numpy for the training tests: a real kgtool World over a hand-made Scene."""
+
+from __future__ import annotations
+
+import numpy as np
+
+TYPES = ("CounterTop", "Mug", "Fridge", "Toaster", "Sink", "Bread", "Chair", "Window")
+
+
+def tiny_scene(floorplan: int = 1, shift: float = 0.0):
+    from kgtool.scenes.model import Scene, SceneObject, make_object_id
+
+    xs = np.arange(0, 6) * 0.25
+    zs = np.arange(0, 6) * 0.25
+    reach = np.array([(x, z) for x in xs for z in zs])
+    objs = []
+
+    def add(t, c, s):
+        objs.append(SceneObject(make_object_id(t, c), t, c, s))
+
+    add("CounterTop", (1.9, 0.9, 0.6 + shift), (0.6, 0.05, 1.2))
+    add("Mug", (1.9, 0.98, 0.4 + shift), (0.1, 0.1, 0.1))
+    add("Fridge", (-0.6, 0.9, 1.0), (0.6, 1.8, 0.6))
+    add("Toaster", (0.6, 0.9, 1.9), (0.2, 0.2, 0.2))
+    add("Sink", (1.9, 0.9, 1.3), (0.4, 0.2, 0.4))
+    add("Bread", (-0.5, 0.9, -0.5), (0.2, 0.1, 0.1))
+    return Scene(floorplan, "kitchen", reach, tuple(objs))
+
+
+def tiny_world(floorplan: int = 1, shift: float = 0.0):
+    from kgtool.sim.world import World
+
+    return World(tiny_scene(floorplan, shift))
+
+
+def word_vectors(dim: int = 8, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).standard_normal((len(TYPES), dim)).astype(np.float32)
+
+
+def adjacency() -> np.ndarray:
+    a = np.zeros((len(TYPES), len(TYPES)), dtype=np.int64)
+    idx = {t: i for i, t in enumerate(TYPES)}
+    for s, o in [("Mug", "CounterTop"), ("Toaster", "CounterTop"), ("Bread", "CounterTop"), ("Mug", "Sink"),
+                 ("CounterTop", "Fridge"), ("Chair", "Window")]:
+        a[idx[s], idx[o]] = 1
+    return a
+
+
+def prob_table() -> np.ndarray:
+    idx = {t: i for i, t in enumerate(TYPES)}
+    t = np.zeros((len(TYPES), len(TYPES)))
+    t[idx["Mug"], idx["CounterTop"]] = 0.6
+    t[idx["Mug"], idx["Sink"]] = 0.4
+    t[idx["Toaster"], idx["CounterTop"]] = 1.0
+    return t
+
+
+def tiny_inputs(targets=("Mug", "Toaster"), dim: int = 8):
+    from kgtool.train.envs import prepare_world
+    from kgtool.train.inputs import TrainingInputs
+    from kgtool.vocab import DEFAULT_ROOMS
+
+    train = [prepare_world(tiny_world(1), TYPES, "kitchen", 1, targets),
+             prepare_world(tiny_world(2, 0.25), TYPES, "kitchen", 2, targets)]
+    val = [prepare_world(tiny_world(17, 0.5), TYPES, "kitchen", 17, targets)]
+    a = adjacency()
+    return TrainingInputs(TYPES, a, a * 3, word_vectors(dim), (DEFAULT_ROOMS["kitchen"],), train, val,
+                          {"kitchen": prob_table()}, [])
