@@ -77,18 +77,19 @@ class Pose:
 
 
 def room_shell(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) corners of the room's inside box: from ``scene.extras['bounds']`` when the scene gives them
-    (``[x_min, z_min, x_max, z_max]`` or ``{"x": [..], "z": [..]}``), else the reachable grid plus a margin,
-    widened to enclose every object. The height is ``scene.extras['wall_height']`` or 2.6 m."""
+    """(lo, hi) corners of the room's inside box: from ``scene.extras['room_bounds']`` (the built-in
+    generator's ``[x_min, x_max, z_min, z_max]``) or ``scene.extras['bounds']`` (``{"x": [..], "z": [..]}``)
+    when the scene gives them, else the reachable grid plus a margin; widened to enclose every object. The
+    floor is at ``extras['floor_y']`` (0), the height ``extras['wall_height']`` (2.6 m)."""
     ex = scene.extras or {}
-    bounds = ex.get("bounds") or ex.get("room_bounds")
     lo_xz = hi_xz = None
-    if isinstance(bounds, dict) and "x" in bounds and "z" in bounds:
+    rb, bounds = ex.get("room_bounds"), ex.get("bounds")
+    if isinstance(rb, (list, tuple)) and len(rb) == 4:
+        lo_xz = np.array([rb[0], rb[2]], float)
+        hi_xz = np.array([rb[1], rb[3]], float)
+    elif isinstance(bounds, dict) and "x" in bounds and "z" in bounds:
         lo_xz = np.array([min(bounds["x"]), min(bounds["z"])], float)
         hi_xz = np.array([max(bounds["x"]), max(bounds["z"])], float)
-    elif isinstance(bounds, (list, tuple)) and len(bounds) == 4:
-        lo_xz = np.array([bounds[0], bounds[1]], float)
-        hi_xz = np.array([bounds[2], bounds[3]], float)
     if lo_xz is None:
         lo_xz = scene.reachable.min(axis=0) - SHELL_MARGIN
         hi_xz = scene.reachable.max(axis=0) + SHELL_MARGIN
@@ -136,11 +137,15 @@ class Renderer:
         self._lo = self._centers - self._sizes / 2
         self._hi = self._centers + self._sizes / 2
         self._corners = box_corners(self._centers, self._sizes) if len(centers) else np.zeros((0, 8, 3))
+        # wall boxes that lie outside the shell's inside box are hidden by the shell itself: never test them
+        outside = np.any((self._lo >= self.shell_hi - 1e-6) | (self._hi <= self.shell_lo + 1e-6), axis=1)
+        self._skip = np.zeros(len(self._lo), dtype=bool)
+        self._skip[self.n_objects:] = outside[self.n_objects:]
         self._see_through = np.array([o.type in SEE_THROUGH for o in objs] + [False] * len(walls), dtype=bool)
         colours = np.array([type_colour(o.type) for o in objs] + [WALL_RGB] * len(walls)).reshape(-1, 3)
         shell_palette = np.array([FLOOR_RGB, FLOOR_RGB * 0.85, WALL_RGB * 0.92, WALL_RGB * 0.8, CEILING_RGB])
         box_palette = (colours[:, None, :] * FACE_SHADE[None, :, None]).reshape(-1, 3)
-        self._palette = np.concatenate([shell_palette, box_palette]).astype(np.float32)
+        self._palette = np.clip(np.concatenate([shell_palette, box_palette]), 0.0, 1.0).astype(np.float32)
 
     @classmethod
     def for_world(cls, world, resolution: int = DEFAULT_RESOLUTION) -> "Renderer":
@@ -167,20 +172,26 @@ class Renderer:
         basis = camera_basis(pose.rotation, pose.horizon)
         origin = np.array([pose.x, pose.height, pose.z])
         dirs = self._cam_dirs_flat @ basis.astype(np.float32)  # (P, 3) world directions, camera-depth units
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / dirs
-        # --- room shell: exit distance of the inside box along each axis ---
-        far = np.where(dirs > 0, self.shell_hi - origin, self.shell_lo - origin).astype(np.float32)
-        with np.errstate(invalid="ignore"):
-            t_axis = far * inv
-        t_axis[~np.isfinite(t_axis) | (t_axis < 0)] = np.inf
-        axis = np.argmin(t_axis, axis=1)
-        rows = np.arange(n_pix)
-        depth = t_axis[rows, axis]
+        # 1/direction per axis, with a tiny direction in place of 0: a ray parallel to a slab then gets huge
+        # finite distances of the right sign instead of inf and 0 * inf = NaN
+        safe = np.where(np.abs(dirs) < 1e-12, np.float32(1e-12), dirs)
+        inv = 1.0 / safe
+        inv_axes = tuple(np.ascontiguousarray(inv[:, a]) for a in range(3))
+        # --- room shell: exit distance of the inside box along each axis (1-D arrays per axis) ---
+        t_shell = []
+        for ax_i in range(3):
+            d = dirs[:, ax_i]
+            hi_d = np.float32(self.shell_hi[ax_i] - origin[ax_i])
+            lo_d = np.float32(self.shell_lo[ax_i] - origin[ax_i])
+            t = np.where(d > 0, hi_d, lo_d) * inv_axes[ax_i]
+            t[t < 0] = np.inf  # a camera outside the shell on this axis: no exit through it
+            t_shell.append(t)
+        tx, ty, tz = t_shell
+        depth = np.minimum(np.minimum(tx, ty), tz)
         # material per pixel: 0 floor, 1 floor (dark checker square), 2 wall facing x, 3 wall facing z,
-        # 4 ceiling, 5 + 6 k + face for object k
-        up = dirs[:, 1] > 0
-        material = np.where(axis == 1, np.where(up, 4, 0), np.where(axis == 0, 2, 3)).astype(np.int32)
+        # 4 ceiling, 5 + 6 k + face for box k
+        material = np.where(ty <= np.minimum(tx, tz), np.where(dirs[:, 1] > 0, 4, 0),
+                            np.where(tx <= tz, 2, 3)).astype(np.int32)
         floor = material == 0
         if floor.any():
             hx = origin[0] + dirs[floor, 0] * depth[floor]
@@ -192,9 +203,9 @@ class Renderer:
             rects, ok = project_box_corners(cam_corners, self.camera)
             inside = np.all((origin >= self._lo) & (origin <= self._hi), axis=1)
             near = self.camera.near
-            drawable = ok & ~inside
+            drawable = ok & ~inside & ~self._skip
             for k in np.flatnonzero(drawable & ~self._see_through):
-                pix, t_enter, ax = self._slab(k, rects[k], origin, inv, near)
+                pix, t_enter, ax = self._slab(k, rects[k], origin, inv_axes, near)
                 hit = t_enter < depth[pix]
                 if not hit.any():
                     continue
@@ -203,17 +214,17 @@ class Renderer:
                 axh = ax[hit]
                 # the face entered faces the ray: its normal points against the ray on that axis
                 material[ph] = 5 + 6 * k + 2 * axh + (dirs[ph, axh] < 0)
-        falloff = 1.0 / (1.0 + 0.06 * depth * self._dir_norm)
+        falloff = np.float32(1.0) / (np.float32(1.0) + np.float32(0.06) * depth * self._dir_norm)
         rgb = self._palette[material] * falloff[:, None]
         if len(self._corners):
             # see-through boxes (glass, windows): never hide what is behind them, tint it
             for k in np.flatnonzero(drawable & self._see_through):
-                pix, t_enter, ax = self._slab(k, rects[k], origin, inv, self.camera.near)
+                pix, t_enter, ax = self._slab(k, rects[k], origin, inv_axes, self.camera.near)
                 hit = t_enter < depth[pix]
                 ph = pix[hit]
                 tint = self._palette[5 + 6 * k + 2 * ax[hit] + (dirs[ph, ax[hit]] < 0)]
                 rgb[ph] = 0.65 * rgb[ph] + 0.35 * tint
-        frame = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(r, r, 3)
+        frame = (rgb * np.float32(255.0) + np.float32(0.5)).astype(np.uint8).reshape(r, r, 3)  # rgb <= 1
         if return_ids:
             ids = np.where(material >= 5, (material - 5) // 6, SHELL_ID).astype(np.int32)
             ids[ids >= self.n_objects] = SHELL_ID  # wall boxes belong to the shell
@@ -221,24 +232,35 @@ class Renderer:
         return frame
 
     def _slab(self, k: int, rect, origin, inv, near):
-        """Rays inside box k's image rectangle that hit it: (pixel indices, entry distance, entry axis)."""
+        """Rays inside box k's image rectangle that hit it: (pixel indices, entry distance, entry axis).
+
+        ``inv`` is a tuple of three contiguous per-axis arrays of 1/direction (never infinite, see render).
+        """
         r = self.resolution
         x1, y1, x2, y2 = rect
         c0, c1 = int(x1), min(r, int(np.ceil(x2)))
         r0, r1 = int(y1), min(r, int(np.ceil(y2)))
         if c1 <= c0 or r1 <= r0:
             return np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.int64)
-        pix = (np.arange(r0, r1)[:, None] * r + np.arange(c0, c1)[None, :]).ravel()
-        inv_p = inv[pix]
-        with np.errstate(invalid="ignore"):
-            t1 = (self._lo[k] - origin).astype(np.float32) * inv_p
-            t2 = (self._hi[k] - origin).astype(np.float32) * inv_p
-        tmin = np.fmin(t1, t2)  # fmin/fmax drop the NaN of a ray parallel to a slab it lies in
-        tmax = np.fmax(t1, t2)
-        ax = np.argmax(np.nan_to_num(tmin, nan=-np.inf), axis=1)
-        t_enter = tmin[np.arange(len(pix)), ax]
-        t_exit = np.nanmin(tmax, axis=1)
-        hit = (t_enter <= t_exit) & (t_enter > near)
+        if c0 == 0 and c1 == r:
+            pix = np.arange(r0 * r, r1 * r)
+        else:
+            pix = (np.arange(r0, r1)[:, None] * r + np.arange(c0, c1)[None, :]).ravel()
+        lo = (self._lo[k] - origin).astype(np.float32)
+        hi = (self._hi[k] - origin).astype(np.float32)
+        t_in = []
+        t_out = None
+        for axis in range(3):
+            ia = inv[axis][pix]
+            t1 = lo[axis] * ia
+            t2 = hi[axis] * ia
+            t_in.append(np.minimum(t1, t2))
+            m = np.maximum(t1, t2)
+            t_out = m if t_out is None else np.minimum(t_out, m)
+        tx, ty, tz = t_in
+        t_enter = np.maximum(np.maximum(tx, ty), tz)
+        hit = (t_enter <= t_out) & (t_enter > near)
+        ax = np.where(tz >= np.maximum(tx, ty), 2, np.where(ty >= tx, 1, 0))
         return pix[hit], t_enter[hit], ax[hit]
 
     def render_world_states(self, world, states: Sequence[int]) -> np.ndarray:
