@@ -350,11 +350,11 @@ def import_savn_episodes(
     Every floorplan must be in the scene set and every start pose one of its states (SAVN's offline data
     imported with ``kgtool scenes import``); otherwise the record at fault is named.
     """
-    from kgtool.scenes.store import load_scene_set
-
     if not paths:
         raise KgtoolError("no SAVN episode files given")
     raw = [(Path(p), read_savn_episodes(p, rooms)) for p in paths]
+    from kgtool.scenes.store import load_scene_set
+
     scene_set = load_scene_set(store, scenes)
     present = set(scene_set.scenes)
     for p, recs in raw:

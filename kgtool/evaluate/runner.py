@@ -472,7 +472,6 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
              rooms: dict[str, RoomType] | None = None) -> EvalResult:
     """The ``eval`` stage: evaluate each run (and Random) on one episode list and write the report."""
     validate_config(cfg)
-    from kgtool.scenes.store import load_scene_set
 
     rooms = DEFAULT_ROOMS if rooms is None else rooms
     models = load_models(store, cfg)
@@ -482,6 +481,8 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     else:
         ep_artifact, episodes = load_episodes(store, cfg.episodes)
     source = f"episodes {ep_artifact.ref}"
+    from kgtool.scenes.store import load_scene_set
+
     scene_set = load_scene_set(store, cfg.scenes if cfg.scenes is not None else _scenes_ref_of(ep_artifact))
     check_inputs(models, episodes, scene_set, source)
     reachable = [e for e in episodes if e.optimal_length >= 1]
