@@ -118,3 +118,17 @@ def test_episode_row_and_pct():
     m = rate(np.array([1.0, 0.0, 1.0, 1.0]))
     assert m.pct().startswith("75.0 [")
     assert ep("y", 4, 1, False, ended=END_DONE_EARLY).spl == 0.0
+
+
+def test_paired_difference():
+    from kgtool.evaluate.metrics import paired_difference
+
+    a = [ep("e1", 3, 3, True, model="a"), ep("e2", 3, 6, True, model="a"), ep("e3", 3, 9, False, model="a")]
+    b = [ep("e1", 3, 3, False, model="b"), ep("e2", 3, 3, True, model="b"), ep("e3", 3, 3, False, model="b")]
+    d = paired_difference(a, b)
+    assert d.value == pytest.approx(1 / 3)  # e1: 1 - 0, e2: 1 - 1, e3: 0 - 0
+    assert d.ci_low <= d.value <= d.ci_high
+    s = paired_difference(a, b, "spl")
+    assert s.value == pytest.approx((1.0 + 0.5 - 1.0 + 0.0) / 3)
+    same = paired_difference(a, a)
+    assert (same.value, same.ci_low, same.ci_high) == (0.0, 0.0, 0.0)

@@ -90,7 +90,7 @@ def test_report_links_existing_images(report_dir):
         data = (out / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     html = (out / "report.html").read_text()
-    assert html.count("<table>") == md.count("\n|---|") == 5
+    assert html.count("<table>") == md.count("\n|---|") == 6
     assert all(f'src="{link}"' in html for link in links)
 
 
@@ -122,3 +122,12 @@ def test_render_and_format():
     html = render_html(blocks, "T")
     assert "<p>a <b>b</b> <code>c</code></p>" in html and '<img src="f.png" alt="alt">' in html
     assert fmt(rate(np.array([1.0, 0.0]))).startswith("50.0 [")
+
+
+def test_paired_differences_table(report_dir):
+    out, results = report_dir
+    md = (out / "report.md").read_text()
+    assert "## Paired differences against mjolnir-o (stop: sampled)" in md
+    # mjolnir-o always succeeds, the ablation never: +100 points on every episode, a zero-width interval
+    assert "| mjolnir-o − mjolnir-o-no-g | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] | — | — |" in md
+    assert results["paired"][0]["SR L>=1"]["value"] == 1.0

@@ -232,3 +232,36 @@ def aggregate_to_json(agg: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         }
         for model, parts in agg.items()
     }
+
+
+def paired_difference(
+    a: Sequence[EpisodeResult],
+    b: Sequence[EpisodeResult],
+    metric: str = "success",
+    min_length: int = 1,
+    n_resamples: int = 2000,
+    seed: int = 0,
+) -> Metric:
+    """Mean of ``a - b`` over the episodes both models ran (paired by episode id, averaged over seeds),
+    with a paired bootstrap interval: the interval excludes 0 when the models differ on these episodes.
+
+    ``metric``: ``"success"`` or ``"spl"``.
+    """
+    if metric not in ("success", "spl"):
+        raise KgtoolError(f"unknown metric {metric!r}; use success or spl")
+
+    def per_episode(rows: Sequence[EpisodeResult]) -> dict[str, float]:
+        acc: dict[str, list[float]] = {}
+        for r in rows:
+            if r.optimal_length >= min_length:
+                acc.setdefault(r.episode_id, []).append(float(r.success) if metric == "success" else r.spl)
+        return {k: float(np.mean(v)) for k, v in acc.items()}
+
+    va, vb = per_episode(a), per_episode(b)
+    ids = sorted(set(va) & set(vb))
+    if not ids:
+        nan = float("nan")
+        return Metric(nan, nan, nan, nan, ())
+    diff = np.array([va[i] - vb[i] for i in ids])
+    lo, hi = bootstrap_ci(diff, n_resamples=n_resamples, seed=seed)
+    return Metric(float(diff.mean()), lo, hi, 0.0, ())

@@ -27,7 +27,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from kgtool.evaluate import paper
-from kgtool.evaluate.metrics import END_KINDS, Metric, Summary, aggregate, aggregate_to_json
+from kgtool.evaluate.metrics import (
+    END_KINDS, Metric, Summary, aggregate, aggregate_to_json, paired_difference,
+)
 
 # ----------------------------------------------------------------------------------------------------------
 # blocks and their rendering
@@ -422,6 +424,30 @@ def write_report(
                    ("p", "`sampled`: only the agent's Done ends a successful episode. `sampled+env`: the episode "
                          "also ends, as a success, when the environment sees the target.")]
 
+    # paired differences against the first model (every model ran the same episodes)
+    paired_rows: list[dict[str, Any]] = []
+    if len(agg) > 1:
+        rows = []
+        results_by = {}
+        for t in traces[main_stop]:
+            results_by.setdefault(t.result.model, []).append(t.result)
+        ref_label = list(agg)[0]
+        for label in list(agg)[1:]:
+            cells = [f"{ref_label} − {label}"]
+            entry: dict[str, Any] = {"a": ref_label, "b": label}
+            for thr in (1, 5):
+                for metric in ("success", "spl"):
+                    d = paired_difference(results_by[ref_label], results_by[label], metric, thr,
+                                          n_resamples=cfg.bootstrap, seed=cfg.seed)
+                    cells.append(fmt(d))
+                    entry[f"{'SR' if metric == 'success' else 'SPL'} L>={thr}"] = d.to_dict()
+            rows.append(cells)
+            paired_rows.append(entry)
+        blocks += [("h2", f"Paired differences against {ref_label} (stop: {main_stop})"),
+                   ("table", ["Models", "ΔSR L>=1", "ΔSPL L>=1", "ΔSR L>=5", "ΔSPL L>=5"], rows),
+                   ("p", "Differences in percentage points over the same episodes, with paired bootstrap 95 % "
+                         "intervals; an interval that excludes 0 means the two models differ on this episode list.")]
+
     # how episodes ended
     rows = []
     for stop in cfg.stop:
@@ -481,6 +507,7 @@ def write_report(
                    for m in models],
         "table1": table1,
         "table3": table3_rows,
+        "paired": paired_rows,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
         "figures": figures,
         "paper_source": paper.PAPER_SOURCE,
