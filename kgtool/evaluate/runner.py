@@ -475,7 +475,8 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
 
     rooms = DEFAULT_ROOMS if rooms is None else rooms
     models = load_models(store, cfg)
-    if cfg.episodes is None:
+    if cfg.episodes is None and not store.versions("episodes", "default"):
+        # no episode list yet: draw the default one (250 per room from the test floorplans) once
         ep_res = generate_episodes(store, EpisodesConfig(scenes=cfg.scenes), rooms=rooms)
         ep_artifact, episodes = ep_res.artifact, ep_res.episodes
     else:
