@@ -1,0 +1,256 @@
+"""The ``scenes`` artifact: a set of floorplans (Scene JSON) with precomputed simulator arrays.
+
+Layout of ``<out>/scenes/<name>/vN/``::
+
+    index.json                 {"format": "kgtool-scenes", "version": 1, "sim_config": {...},
+                                "floorplans": {"1": {"scene": "scenes/FloorPlan1.json",
+                                                     "world": "worlds/FloorPlan1.npz", "room_type": ...,
+                                                     "n_states": ..., "n_objects": ...}, ...}}
+    scenes/FloorPlanN.json     Scene.to_dict(): reachable grid, objects (id, type, centre, size), extras
+    worlds/FloorPlanN.npz      World.arrays() for the default SimConfig (transitions, CSR visibility)
+    stats.json                 per room type: reachable cells, object types per scene, parent-target distances
+    manifest.json
+
+Later stages read it only through :func:`load_scene_set`. A World for the stored configuration loads from its
+``.npz`` (milliseconds); any other SimConfig is computed on first use and cached in memory.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+from kgtool.scenes.model import Scene
+from kgtool.sim.world import SimConfig, World
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
+
+STAGE = "scenes"
+INDEX = "index.json"
+FORMAT = "kgtool-scenes"
+
+
+@dataclass
+class SceneSet:
+    """A loaded scenes artifact: its Scenes by floorplan number, Worlds built (or loaded) on demand."""
+
+    artifact: Artifact | None
+    scenes: dict[int, Scene]
+    stored_config: str | None = None  # SimConfig.key() of the stored World arrays
+    world_files: dict[int, Path] = field(default_factory=dict)
+    rooms: dict[str, RoomType] = field(default_factory=lambda: DEFAULT_ROOMS)
+    _worlds: dict[tuple[int, str], World] = field(default_factory=dict, repr=False)
+
+    def floorplans(self, room: str | None = None, split: str | None = None) -> list[int]:
+        """Floorplan numbers present in the set, optionally of one room type and split (train/val/test/...)."""
+        plans = sorted(self.scenes)
+        if room is not None:
+            rt = room_by_name(room, self.rooms)
+            wanted = set(rt.split(split) if split else rt.floorplans)
+            # imported scenes may carry their own room type for floorplans outside the standard numbering
+            plans = [p for p in plans if p in wanted or (split is None and self.scenes[p].room_type == rt.name
+                                                          and p not in {f for r in self.rooms.values() for f in r.floorplans})]
+        elif split is not None:
+            wanted = {f for r in self.rooms.values() for f in r.split(split)}
+            plans = [p for p in plans if p in wanted]
+        return plans
+
+    def scene(self, floorplan: int | str) -> Scene:
+        from kgtool.vocab import floorplan_number
+
+        n = floorplan_number(floorplan)
+        if n not in self.scenes:
+            where = self.artifact.ref if self.artifact else "this scene set"
+            raise KgtoolError(f"unknown floorplan FloorPlan{n}: not in {where} "
+                              f"({len(self.scenes)} floorplans: {_ranges(sorted(self.scenes))})")
+        return self.scenes[n]
+
+    def world(self, floorplan: int | str, config: SimConfig | None = None) -> World:
+        """The World of a floorplan (precomputed arrays when the configuration matches; cached)."""
+        scene = self.scene(floorplan)
+        config = config or SimConfig()
+        key = (scene.floorplan, config.key())
+        w = self._worlds.get(key)
+        if w is None:
+            path = self.world_files.get(scene.floorplan)
+            if path is not None and self.stored_config == config.key() and path.is_file():
+                with np.load(path, allow_pickle=False) as z:
+                    w = World.from_arrays(scene, config, {k: z[k] for k in z.files})
+            else:
+                w = World(scene, config)
+            self._worlds[key] = w
+        return w
+
+
+def parse_floorplan_list(text: str) -> tuple[int, ...]:
+    """``"1-5,201,FloorPlan301"`` -> (1, 2, 3, 4, 5, 201, 301); every number must be a known floorplan."""
+    from kgtool.vocab import floorplan_number, room_of_floorplan
+
+    out: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if "-" in part and not part.startswith("-"):
+            a, _, b = part.partition("-")
+            lo, hi = floorplan_number(a), floorplan_number(b)
+            if hi < lo:
+                raise KgtoolError(f"floorplan range {part!r} is empty")
+            nums = list(range(lo, hi + 1))
+        else:
+            nums = [floorplan_number(part)]
+        for n in nums:
+            room_of_floorplan(n)  # unknown floorplan -> one clear line
+            if n not in out:
+                out.append(n)
+    if not out:
+        raise KgtoolError(f"no floorplans in {text!r}")
+    return tuple(out)
+
+
+def _ranges(nums: list[int]) -> str:
+    out, i = [], 0
+    while i < len(nums):
+        j = i
+        while j + 1 < len(nums) and nums[j + 1] == nums[j] + 1:
+            j += 1
+        out.append(f"{nums[i]}" if i == j else f"{nums[i]}-{nums[j]}")
+        i = j + 1
+    return ", ".join(out) or "none"
+
+
+def write_scene_set(workdir: Path, scenes: Iterable[Scene], precompute: bool = True,
+                    config: SimConfig | None = None, worlds: dict[int, World] | None = None,
+                    progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Write scenes (and their World arrays) into a build folder; returns the index written."""
+    config = config or SimConfig()
+    worlds = worlds or {}
+    (workdir / "scenes").mkdir(parents=True, exist_ok=True)
+    if precompute:
+        (workdir / "worlds").mkdir(parents=True, exist_ok=True)
+    entries: dict[str, Any] = {}
+    for scene in sorted(scenes, key=lambda s: s.floorplan):
+        rel = f"scenes/{scene.scene_id}.json"
+        (workdir / rel).write_text(json.dumps(scene.to_dict(), separators=(",", ":")) + "\n", encoding="utf-8")
+        entry: dict[str, Any] = {"scene": rel, "room_type": scene.room_type, "source": scene.source,
+                                 "n_reachable": int(len(scene.reachable)), "n_objects": len(scene.objects),
+                                 "n_types": len(scene.types)}
+        if precompute:
+            w = worlds.get(scene.floorplan)
+            if w is None or w.config.key() != config.key():
+                w = World(scene, config)
+            wrel = f"worlds/{scene.scene_id}.npz"
+            np.savez_compressed(workdir / wrel, **w.arrays())
+            entry.update(world=wrel, n_states=w.n_states, n_visible_pairs=int(len(w.visible_obj)))
+        entries[str(scene.floorplan)] = entry
+        if progress is not None:
+            progress(1)
+    index = {"format": FORMAT, "version": 1, "sim_config": json.loads(config.key()) if precompute else None,
+             "floorplans": entries}
+    (workdir / INDEX).write_text(json.dumps(index, indent=1) + "\n", encoding="utf-8")
+    return index
+
+
+def load_scene_set(store: ArtifactStore, ref: str | Path | None = None,
+                   rooms: dict[str, RoomType] | None = None) -> SceneSet:
+    """Load a scenes artifact: ``ref`` None (the latest), ``builtin``, ``alfred/v2``, or a version folder."""
+    artifact = store.resolve(ref, STAGE)
+    return load_scene_folder(artifact.path, artifact, rooms)
+
+
+def load_scene_folder(path: Path, artifact: Artifact | None = None,
+                      rooms: dict[str, RoomType] | None = None) -> SceneSet:
+    index_path = Path(path) / INDEX
+    try:
+        index = json.loads(index_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise KgtoolError(f"{path}: not a scenes artifact (no {INDEX})") from None
+    except json.JSONDecodeError as exc:
+        raise KgtoolError(f"{index_path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+    if index.get("format") != FORMAT:
+        raise KgtoolError(f"{index_path}: not a kgtool scenes index (format {index.get('format')!r})")
+    scenes: dict[int, Scene] = {}
+    world_files: dict[int, Path] = {}
+    for fp, entry in index["floorplans"].items():
+        spath = Path(path) / entry["scene"]
+        try:
+            data = json.loads(spath.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise KgtoolError(f"{spath}: cannot read scene ({exc})") from None
+        scene = Scene.from_dict(data)
+        scenes[int(fp)] = scene
+        if entry.get("world"):
+            world_files[int(fp)] = Path(path) / entry["world"]
+    cfg = index.get("sim_config")
+    stored = None
+    if cfg:
+        cfg = dict(cfg)
+        cfg.pop("sim_version", None)
+        cfg["horizons"] = tuple(cfg["horizons"])
+        try:
+            stored_cfg = SimConfig(**cfg)
+            stored = stored_cfg.key() if json.loads(stored_cfg.key()) == index["sim_config"] else None
+        except TypeError:
+            stored = None
+    return SceneSet(artifact, scenes, stored, world_files, rooms or DEFAULT_ROOMS)
+
+
+@dataclass
+class ScenesResult:
+    """What a scenes build returns."""
+
+    artifact: Artifact
+    reused: bool
+    n_scenes: int
+    stats: dict[str, Any]
+    unmapped: dict[str, int] = field(default_factory=dict)  # importers: source types not mapped (count)
+    warnings: list[str] = field(default_factory=list)
+
+
+def ensure_builtin_scenes(store: ArtifactStore, seed: int = 0, force: bool = False, precompute: bool = True,
+                          progress: Callable[[int], None] | None = None, floorplans: Iterable[int] = ()) -> Artifact:
+    """Generate (or reuse) the built-in 120-floorplan set ``scenes/builtin``.
+
+    ``floorplans`` (e.g. ``(1, 2, 201)``, handy in tests) generates only those, as ``scenes/builtin-subset``.
+    """
+    plans = tuple(int(f) for f in floorplans)
+    return generate_builtin(store, seed=seed, force=force, precompute=precompute, progress=progress,
+                            name="builtin-subset" if plans else "builtin", floorplans=plans).artifact
+
+
+def generate_builtin(store: ArtifactStore, seed: int = 0, force: bool = False, precompute: bool = True,
+                     progress: Callable[[int], None] | None = None, name: str = "builtin",
+                     floorplans: tuple[int, ...] = ()) -> ScenesResult:
+    """The ``kgtool scenes generate`` stage."""
+    from kgtool.scenes.generator import GENERATOR_VERSION, GeneratorConfig, generate_scenes
+    from kgtool.scenes.stats import scene_set_stats
+
+    cfg = GeneratorConfig(seed=seed, floorplans=tuple(floorplans))
+    sim = SimConfig()
+    params = {"generator": asdict(cfg), "generator_version": GENERATOR_VERSION, "precompute": precompute,
+              "sim_config": json.loads(sim.key())}
+    build = store.begin(STAGE, name, params=params)
+    if build.existing is not None and not force:
+        ss = load_scene_set(store, build.existing.path)
+        return ScenesResult(build.existing, True, len(ss.scenes), build.existing.manifest.get("stats", {}))
+    with build as workdir:
+        pairs = generate_scenes(cfg, progress=progress, with_worlds=True)
+        scenes = [s for s, _ in pairs]
+        worlds = {s.floorplan: w for s, w in pairs if w is not None}
+        write_scene_set(workdir, scenes, precompute=precompute, config=sim, worlds=worlds)
+        stats = scene_set_stats(SceneSet(None, {s.floorplan: s for s in scenes}, sim.key(), {},
+                                         DEFAULT_ROOMS, {(f, sim.key()): w for f, w in worlds.items()}))
+        (workdir / "stats.json").write_text(json.dumps(stats, indent=1) + "\n", encoding="utf-8")
+        build.extra["stats"] = _summary(stats)
+        build.extra["n_scenes"] = len(scenes)
+    assert build.artifact is not None
+    return ScenesResult(build.artifact, False, len(scenes), build.extra["stats"])
+
+
+def _summary(stats: dict[str, Any]) -> dict[str, Any]:
+    return {room: {k: v for k, v in s.items() if k in ("floorplans", "reachable_cells", "types_per_scene")}
+            for room, s in stats.get("rooms", {}).items()}

@@ -1,0 +1,94 @@
+"""The scenes artifact: writing, reuse, loading, precomputed worlds, the generate command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from kgtool.artifacts import ArtifactStore
+from kgtool.cli import app
+from kgtool.errors import KgtoolError
+from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set, parse_floorplan_list
+from kgtool.sim.world import SimConfig, World
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes") / "outputs"
+    store = ArtifactStore(root)
+    art = ensure_builtin_scenes(store, seed=0, floorplans=(1, 2, 401))
+    return store, art
+
+
+def test_artifact_layout_and_reuse(built):
+    store, art = built
+    assert art.ref == "scenes/builtin-subset/v1"
+    index = json.loads((art.path / "index.json").read_text())
+    assert sorted(index["floorplans"]) == ["1", "2", "401"]
+    for fp in ("1", "2", "401"):
+        assert (art.path / index["floorplans"][fp]["scene"]).is_file()
+        assert (art.path / index["floorplans"][fp]["world"]).is_file()
+    stats = json.loads((art.path / "stats.json").read_text())
+    assert stats["rooms"]["kitchen"]["floorplans"] == 2 and stats["rooms"]["bathroom"]["floorplans"] == 1
+    again = ensure_builtin_scenes(store, seed=0, floorplans=(1, 2, 401))
+    assert again == art  # reused
+    assert art.manifest["params"]["generator"]["seed"] == 0
+
+
+def test_load_and_worlds(built):
+    store, art = built
+    ss = load_scene_set(store, "builtin-subset")
+    assert ss.artifact == art
+    assert ss.floorplans() == [1, 2, 401]
+    assert ss.floorplans("kitchen") == [1, 2] and ss.floorplans("bathroom", "train") == [401]
+    assert ss.floorplans("kitchen", "test") == [] and ss.floorplans(split="train") == [1, 2, 401]
+    w = ss.world(2)
+    fresh = World(ss.scenes[2], SimConfig())
+    for name in ("transitions", "visible_ptr", "visible_obj"):
+        np.testing.assert_array_equal(getattr(w, name), getattr(fresh, name))
+    np.testing.assert_allclose(w.visible_box, fresh.visible_box, atol=1e-3)
+    assert ss.world(2) is w  # cached
+    other = ss.world("FloorPlan2", SimConfig(visibility_distance=1.0))
+    assert other is not w and len(other.visible_obj) < len(w.visible_obj)
+    with pytest.raises(KgtoolError, match="unknown floorplan FloorPlan3"):
+        ss.world(3)
+    with pytest.raises(KgtoolError, match="unknown room type"):
+        ss.floorplans("garage")
+    # by folder
+    assert load_scene_set(store, art.path).scenes.keys() == ss.scenes.keys()
+
+
+def test_parse_floorplan_list():
+    assert parse_floorplan_list("1-3,201,FloorPlan301") == (1, 2, 3, 201, 301)
+    for bad, msg in (("31", "no known room type"), ("x", "not a floorplan id"), ("5-2", "empty"), (",", "no floorplans")):
+        with pytest.raises(KgtoolError, match=msg):
+            parse_floorplan_list(bad)
+
+
+def test_cli_generate_subset_reuse_force(tmp_path):
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["scenes", "generate", "--floorplans", "401-402", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "wrote scenes/builtin-subset/v1: 2 floorplans" in r.output
+    r = runner.invoke(app, ["scenes", "generate", "--floorplans", "401-402", "--out", str(out)])
+    assert "reusing scenes/builtin-subset/v1" in r.output
+    r = runner.invoke(app, ["scenes", "generate", "--floorplans", "401-402", "--out", str(out), "--force"])
+    assert "wrote scenes/builtin-subset/v2" in r.output
+    r = runner.invoke(app, ["scenes", "generate", "--floorplans", "402", "--seed", "3", "--out", str(out)])
+    assert "builtin-subset/v3" in r.output
+
+
+def test_cli_bad_floorplan_subprocess(tmp_path):
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, "-m", "kgtool", "scenes", "generate", "--floorplans", "77", "--out", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.strip() == "error: floorplan 77 belongs to no known room type"
+    assert not (out / "scenes").exists() or not any((out / "scenes").rglob("manifest.json"))
