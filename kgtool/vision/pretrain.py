@@ -176,7 +176,7 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
             opt.zero_grad()
             loss.backward()
             opt.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
             prog.advance(task, 1, description=f"pretraining the encoder (loss {losses[-1]:.4f})")
         train_s = time.perf_counter() - t1
         model.eval()
