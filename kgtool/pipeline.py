@@ -141,12 +141,12 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     record("embeddings", e.artifact, e.reused, f"({e.dim}-d)")
 
     # 3. the built-in scenes
-    from kgtool.scenes.store import ensure_builtin_scenes
+    from kgtool.scenes.store import generate_builtin
 
-    before = {a.ref for a in store.list("scenes")}
-    scenes = ensure_builtin_scenes(store, seed=cfg.seed)
-    record("scenes", scenes, scenes.ref in before)
-    scenes_ref = str(scenes.path)
+    sc = _with_bar(progress, "generating the built-in scenes", 120,
+                   lambda tick: generate_builtin(store, seed=cfg.seed, force=force, progress=tick))
+    record("scenes", sc.artifact, sc.reused, f"({sc.n_scenes} floorplans)")
+    scenes_ref = str(sc.artifact.path)
 
     # 4. the partial reward matrices of the four rooms
     from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, load_scene_source
@@ -196,6 +196,18 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     result.table = ev.table
     result.eval_artifact = ev.artifact
     return result
+
+
+def _with_bar(enabled: bool, label: str, total: int, fn):
+    """Run ``fn(tick)`` under a rich progress bar on stderr (``tick(k)`` advances it)."""
+    if not enabled:
+        return fn(None)
+    from rich.console import Console
+    from rich.progress import Progress
+
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(label, total=total)
+        return fn(lambda k=1: bar.advance(task, k))
 
 
 def pipeline_params(cfg: PipelineConfig) -> dict:
