@@ -9,6 +9,7 @@ the shared Adam, whose moments live in shared memory (Hogwild, as the released c
 from __future__ import annotations
 
 import math
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -278,7 +279,8 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
                 sp.grad = None if lp.grad is None else lp.grad
             optimizer.step()
 
-        while not stop.is_set():
+        parent = os.getppid()
+        while not stop.is_set() and os.getppid() == parent:  # a killed main process: stop, do not run orphaned
             n = claim(claimed, budget, spec.envs_per_worker)
             if n == 0:
                 break

@@ -198,6 +198,7 @@ class _Run:
         best_path = run_dir / "best.json"
         self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
         self.last_validation: dict[str, Any] | None = None
+        self._last_saved: tuple[int, bool] | None = None
         self.progress = progress
         self.torch = torch
 
@@ -242,6 +243,7 @@ class _Run:
                 w.writerow({"episode": self.episodes, "sr": f"{val['sr']:.4f}", "spl": f"{val['spl']:.4f}",
                             "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
                             "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best)})
+        self._last_saved = (self.episodes, validate)
         protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
         prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
         return path
@@ -391,8 +393,9 @@ class _Run:
             self.state["status"] = "crashed"
             _write_json(self.run_dir / "state.json", self.state)
             raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
-        path = self.checkpoint()
-        self._log_validation(tb, prog, path)
+        if self._last_saved != (self.episodes, True):
+            path = self.checkpoint()
+            self._log_validation(tb, prog, path)
         if tb is not None:
             tb.close()
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall)
