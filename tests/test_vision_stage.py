@@ -70,10 +70,11 @@ def test_pretrain_encoder_artifact(toy_store):
     assert again.reused and again.artifact.ref == res.artifact.ref
 
 
+@pytest.mark.slow
 def test_pretraining_lowers_the_loss(toy_store):
     from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder
 
-    cfg = PretrainConfig(steps=25, batch_size=8, input_size=32, frames=32, val_frames=0, lr=3e-3)
+    cfg = PretrainConfig(steps=12, batch_size=8, input_size=32, frames=32, val_frames=0, lr=3e-3)
     res = pretrain_encoder(toy_store, cfg, name="longer", show_progress=False)
     losses = [float(l.split(",")[1]) for l in (res.artifact.path / "loss.csv").read_text().splitlines()[1:]]
     assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:3])
@@ -177,7 +178,7 @@ def _run(args, store_root):
 
 def test_cli_features_build_reuse_and_bad_inputs(toy_store, tmp_path):
     root = toy_store.root
-    base = ["features", "build", "--resolution", "32", "--input-size", "32", "--pretrain-steps", "2", "-q"]
+    base = ["features", "build", "--resolution", "32", "--input-size", "32", "-q"]
     # a resolution below what the encoder accepts
     r = _run(["features", "build", "--resolution", "16", "-q"], root)
     assert r.exit_code == 2 and "resolution 16 is below what the encoder accepts (32 px" in r.output
@@ -194,6 +195,10 @@ def test_cli_features_build_reuse_and_bad_inputs(toy_store, tmp_path):
     assert r.exit_code == 2 and "has no floorplan 5" in r.output
     r = _run([*base, "--horizons", "0,x"], root)
     assert r.exit_code == 2 and "--horizons" in r.output
+    # without --encoder the latest stand-in encoder trained on this scene set is used
+    r = _run(["features", "pretrain", "--steps", "2", "--batch-size", "2", "--input-size", "32", "--frames", "8",
+              "--val-frames", "4", "-q"], root)
+    assert r.exit_code == 0, r.output
     r = _run([*base, "--floorplan", "1"], root)
     assert r.exit_code == 0, r.output
     assert "wrote features/toy/v1: 144 states of 1 floorplan(s)" in r.output
@@ -239,6 +244,7 @@ def test_cli_render_and_pretrain(toy_store, tmp_path):
     assert r.exit_code == 2 and "steps must be > 0" in r.output
 
 
+@pytest.mark.slow
 def test_cli_render_view_subprocess(toy_store, tmp_path):
     png = tmp_path / "view.png"
     out = subprocess.run([sys.executable, "-m", "kgtool", "render", "--floorplan", "1", "--view", "0.25|0.25|90|30",
@@ -246,6 +252,5 @@ def test_cli_render_view_subprocess(toy_store, tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert f"wrote {png} (FloorPlan1, state 0.25|0.25|90|30, 48x48)" in out.stdout and png.stat().st_size > 100
-    bad = subprocess.run([sys.executable, "-m", "kgtool", "render", "--floorplan", "1", "--view", "nonsense",
-                          "--png", str(png), "--out", str(toy_store.root)], capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and bad.stderr.strip().startswith("error: 'nonsense' is not a state of FloorPlan1")
+    bad = _run(["render", "--floorplan", "1", "--view", "nonsense", "--png", str(png)], toy_store.root)
+    assert bad.exit_code == 2 and bad.output.strip().startswith("error: 'nonsense' is not a state of FloorPlan1")

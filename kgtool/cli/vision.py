@@ -120,7 +120,7 @@ def features_build(
     threads: Annotated[int, typer.Option("--threads", help="torch threads per process.")] = 1,
     workers: Annotated[int, typer.Option("--workers", help="Processes (each takes whole floorplans).")] = 1,
     device: Annotated[str, typer.Option("--device", help="torch device for the encoder (cpu, cuda).")] = "cpu",
-    pretrain_steps: Annotated[int, typer.Option("--pretrain-steps", help="Stand-in pretraining steps (when it has to be built).")] = 300,
+    pretrain_steps: Annotated[Optional[int], typer.Option("--pretrain-steps", help="Pretrain a new stand-in encoder with this many steps (default: reuse the latest one trained on this scene set, or pretrain with the defaults).")] = None,
     scenes: ScenesOption = None,
     name: NameOption = None,
     out: OutOption = DEFAULT_OUT,
@@ -140,8 +140,8 @@ def features_build(
         if not torch.cuda.is_available():
             raise KgtoolError(f"--device {device}: this torch has no CUDA device")
     res = build_features(_store(out), cfg, rt, scenes, resnet_weights, encoder, name, force,
-                         show_progress=not quiet, pretrain_cfg=PretrainConfig(steps=pretrain_steps,
-                                                                               horizons=_horizons(horizons)))
+                         show_progress=not quiet,
+                         pretrain_cfg=None if pretrain_steps is None else PretrainConfig(steps=pretrain_steps))
     enc = res.artifact.manifest.get("encoder", {})
     what = enc.get("artifact") or enc.get("path")
     if res.reused:

@@ -136,6 +136,8 @@ def resolve_encoder(store: ArtifactStore, resnet_weights: Path | None = None, en
         return Encoder(model, info, weights_path=Path(resnet_weights))
     if encoder_ref is not None:
         artifact = store.resolve(encoder_ref, ENCODER_STAGE)
+    elif pretrain_cfg is None and (found := _stand_in_for(store, scenes_ref)) is not None:
+        artifact = found  # the latest stand-in already trained on this scene set
     else:
         artifact = pretrain_encoder(store, pretrain_cfg or PretrainConfig(), scenes_ref, threads=threads,
                                     show_progress=show_progress).artifact
@@ -143,6 +145,19 @@ def resolve_encoder(store: ArtifactStore, resnet_weights: Path | None = None, en
     info = {k: v for k, v in info.items() if k != "classes"} | {"artifact": artifact.ref,
                                                                 "num_classes": model.num_classes}
     return Encoder(model, info, artifact=artifact)
+
+
+def _stand_in_for(store: ArtifactStore, scenes_ref: str | None) -> Artifact | None:
+    """The newest ``encoders`` artifact whose upstream is this scene set (same fingerprint), if any."""
+    from kgtool.scenes.store import STAGE as SCENES_STAGE
+    from kgtool.vision.pretrain import ENCODER_STAGE
+
+    scenes = store.resolve(scenes_ref, SCENES_STAGE)
+    fingerprint = scenes.manifest.get("fingerprint")
+    found = [a for a in store.list(ENCODER_STAGE)
+             if any(u.get("stage") == SCENES_STAGE and u.get("fingerprint") == fingerprint
+                    for u in a.manifest.get("upstream", []))]
+    return max(found, key=lambda a: (a.manifest.get("created", ""), a.version)) if found else None
 
 
 def encode_frames(model, frames: np.ndarray, input_size: int, device: str = "cpu") -> np.ndarray:
