@@ -28,8 +28,13 @@ def heatmap(
     vmin: float | None = None,
     vmax: float | None = None,
     colorbar_label: str = "",
+    mesh: bool = False,
 ) -> Path:
-    """Write a labelled heatmap PNG. Cells are annotated with their values when the matrix is small."""
+    """Write a labelled heatmap PNG. Cells are annotated with their values when the matrix is small.
+
+    ``mesh=True`` draws the cells as a mesh (pcolormesh) instead of an image: the same picture, with far less
+    memory for large figures (imshow resamples to a float canvas of the whole figure: ~140 MB at 101 x 101).
+    """
     plt = _pyplot()
     matrix = np.asarray(matrix, dtype=float)
     n_rows, n_cols = matrix.shape
@@ -39,7 +44,13 @@ def heatmap(
     width = max(4.0, 2.5 + cell * n_cols)
     height = max(3.0, 1.8 + cell * n_rows)
     fig, ax = plt.subplots(figsize=(width, height), dpi=110)
-    im = ax.imshow(matrix, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest")
+    if mesh:
+        im = ax.pcolormesh(np.arange(n_cols + 1) - 0.5, np.arange(n_rows + 1) - 0.5, matrix, cmap=cmap,
+                           vmin=vmin, vmax=vmax)
+        ax.set_xlim(-0.5, n_cols - 0.5)
+        ax.set_ylim(n_rows - 0.5, -0.5)
+    else:
+        im = ax.imshow(matrix, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest")
     fontsize = 8 if max(n_rows, n_cols) <= 20 else 4
     ax.set_xticks(range(n_cols))
     ax.set_xticklabels(col_labels, rotation=90, fontsize=fontsize)

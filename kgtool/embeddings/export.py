@@ -259,7 +259,7 @@ def export_embeddings(
             warnings.filterwarnings("ignore", message="Glyph .* missing from font")
             heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
                     title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
-                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity")
+                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity", mesh=True)
         build.extra.update({
             "source": source, "dim": dim, "types": n, "stats": stats, "rule_counts": rule_counts,
             "missing": missing, "unused_aliases": unused_aliases, "rules": rules,

@@ -258,6 +258,17 @@ def _detect(path: Path, lines: list[bytes], dim: int | None) -> tuple[int, bool,
     return detected, header, trailing
 
 
+def _block_lines(first: bytes, chunk: bytes, first_end: int, n: int):
+    """The block's ``n`` complete lines again, one at a time (the first completed by the previous block)."""
+    yield first
+    bio = io.BytesIO(chunk)
+    bio.seek(first_end)
+    for k, ln in enumerate(bio, 2):
+        if k > n:
+            return
+        yield ln
+
+
 def scan_glove(
     path: Path | str,
     wanted: set[str],
@@ -301,69 +312,101 @@ def scan_glove(
     spaces_per_line = 0
     rest = b""
     first_block = True
-    space = np.uint8(32)
+    eq = np.empty(BLOCK, dtype=bool)  # reused: no fresh 4 MiB array per block
+
+    def look_at_each_line(lines, base: int, skip_first: bool) -> tuple[list[bytes], list[bytes]]:
+        """Heads (first fields, or whole tokens with spaces) of every line, and those of well-formed lines."""
+        nonlocal malformed
+        heads, good = [], []
+        for j, ln in enumerate(lines):
+            stripped = ln.rstrip(b"\r\n").rstrip(b" ")
+            if j == 0 and skip_first:
+                heads.append(b"")
+                continue
+            c = stripped.count(b" ")
+            if c < d or not stripped:
+                malformed += 1
+                if len(malformed_examples) < 10:
+                    malformed_examples.append(base + j + 1)
+                p = stripped.find(b" ")
+                heads.append(stripped[:p] if p >= 0 else stripped)  # an error if this token is used
+                continue
+            h = stripped.rsplit(b" ", d)[0] if c > d else stripped[: stripped.find(b" ")]
+            heads.append(h)
+            good.append(h)
+        return heads, good
+
     try:
         while True:
             chunk = read(BLOCK)
-            if not chunk:
+            final = not chunk
+            if final:
                 if not rest:
                     break
-                buf, rest, final = rest, b"", True
+                lines = [rest]  # the last line has no newline
+                skip_first = False
+                if first_block:
+                    first_block = False
+                    d, header, trailing = _detect(path, lines, dim)
+                    skip_first = header
+                base = lines_read
+                lines_read += 1
+                heads, good_heads = look_at_each_line(lines, base, skip_first)
+                rest = b""
             else:
-                buf = rest + chunk if rest else chunk
-                final = False
-            lines = buf.split(b"\n")
-            if not final:
-                rest = lines.pop()
-                if not lines:
+                tail_start = chunk.rfind(b"\n") + 1
+                if tail_start == 0:
+                    rest += chunk  # a line longer than a block: keep reading
                     continue
-            elif lines and lines[-1] == b"":
-                lines.pop()
-            base = lines_read  # line number of lines[0] is base + 1
-            if first_block:
-                first_block = False
-                d, header, trailing = _detect(path, lines, dim)
-                spaces_per_line = d + trailing
-                if header:
-                    lines[0] = b""  # counted as a line, not as a vector or as malformed
-            n = len(lines)
-            lines_read += n
-            nspaces = int(np.count_nonzero(np.frombuffer(buf, np.uint8, count=len(buf) - len(rest)) == space))
-            if nspaces == spaces_per_line * n and all(lines):
-                # clean block: every line has exactly D values and a token without spaces
-                heads = [ln[: ln.find(b" ")] for ln in lines]
-                good_heads = heads
-            else:
-                heads, good_heads = [], []
-                for j, ln in enumerate(lines):
-                    body = ln.rstrip(b"\r").rstrip(b" ")
-                    if base + j == 0 and header:
-                        heads.append(b"")
-                        continue
-                    c = body.count(b" ")
-                    if c < d or not body:
-                        malformed += 1
-                        if len(malformed_examples) < 10:
-                            malformed_examples.append(base + j + 1)
-                        p = body.find(b" ")
-                        heads.append(body[:p] if p >= 0 else body)  # an error if this token is used
-                        continue
-                    h = body.rsplit(b" ", d)[0] if c > d else body[: body.find(b" ")]
-                    heads.append(h)
-                    good_heads.append(h)
+                skip_first = False
+                if first_block:
+                    first_block = False
+                    sample = (rest + chunk[: 1 << 20]).split(b"\n", SAMPLE_LINES + 1)[: SAMPLE_LINES + 1]
+                    d, header, trailing = _detect(path, sample, dim)
+                    spaces_per_line = d + trailing
+                    skip_first = header
+                # the cheap pass: each line's first field; lines are made one at a time (cache-friendly)
+                bio = io.BytesIO(chunk)
+                first = bio.readline()
+                first_end = len(first)
+                if rest:
+                    first = rest + first
+                heads = [first[: first.find(b" ")]]
+                heads += [ln[: ln.find(b" ")] for ln in bio]
+                new_rest = chunk[tail_start:]
+                if new_rest:
+                    heads.pop()  # the partial last line, completed by the next block
+                n = len(heads)
+                base = lines_read  # the line number of the block's first line is base + 1
+                lines_read += n
+                view = np.frombuffer(chunk, np.uint8)
+                np.equal(view, 32, out=eq[: view.size])
+                nspaces = int(np.count_nonzero(eq[: view.size])) + rest.count(b" ") - new_rest.count(b" ")
+                lines = None
+                if skip_first or nspaces != spaces_per_line * n:
+                    # not every line has exactly D values: look at each line
+                    heads, good_heads = look_at_each_line(_block_lines(first, chunk, first_end, n), base,
+                                                          skip_first)
+                else:
+                    good_heads = heads
+                rest = new_rest
             found = wanted_set.intersection(heads)
             if found:
-                for j, h in enumerate(heads):
-                    if h in found:
-                        ln = lines[j].rstrip(b"\r").rstrip(b" ")
-                        parts = ln.rsplit(b" ", d)
-                        if len(parts) == d + 1 and parts[0] != h:
-                            continue  # a longer token with spaces that starts with a wanted word
-                        token = wanted_b[h]
-                        if token in hits:
-                            dup_hits[token] += 1
-                        else:
-                            hits[token] = RawHit(base + j + 1, ln)
+                last = max(j for j, h in enumerate(heads) if h in found)
+                if lines is None:
+                    lines = _block_lines(first, chunk, first_end, last + 1)
+                for j, (h, ln) in enumerate(zip(heads[: last + 1], lines)):
+                    if h not in found:
+                        continue
+                    stripped = ln.rstrip(b"\r\n").rstrip(b" ")
+                    parts = stripped.rsplit(b" ", d)
+                    if len(parts) == d + 1 and parts[0] != h:
+                        continue  # a longer token with spaces that starts with a wanted word
+                    token = wanted_b[h]
+                    if token in hits:
+                        dup_hits[token] += 1
+                    else:
+                        hits[token] = RawHit(base + j + 1, stripped)
             token_hashes.extend(map(hash, good_heads))
             if progress is not None:
                 progress(position(), total)
@@ -382,7 +425,8 @@ def scan_glove(
     if valid == 0:
         first_bad = malformed_examples[0] if malformed_examples else 1
         raise KgtoolError(f"{path}: no well-formed vector lines (line {first_bad})")
-    duplicates = valid - int(np.unique(np.frombuffer(token_hashes, dtype=np.int64)).size)
+    ordered = np.sort(np.frombuffer(token_hashes, dtype=np.int64))
+    duplicates = int(np.count_nonzero(ordered[1:] == ordered[:-1]))
     return ScanResult(
         path=path, member=member_name, compression=compression, dim=d, header=header,
         lines_read=lines_read, vectors_read=valid, malformed=malformed, malformed_examples=malformed_examples,
