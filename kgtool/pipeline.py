@@ -20,6 +20,7 @@ Budgets (``--budget``):
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
@@ -47,8 +48,8 @@ class Budget:
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", train_episodes=48, envs_per_worker=4, val_episodes_per_room=2, checkpoint_every=24,
                    eval_per_room=5, eval_seeds=1, bootstrap=200),
-    "small": Budget("small", train_episodes=3000, envs_per_worker=8, val_episodes_per_room=10,
-                    checkpoint_every=1000, eval_per_room=100, eval_seeds=1),
+    "small": Budget("small", train_episodes=1200, envs_per_worker=8, val_episodes_per_room=8,
+                    checkpoint_every=400, eval_per_room=100, eval_seeds=1),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3),
 }
@@ -88,6 +89,7 @@ class StageLine:
     reused: bool
     path: str = ""
     note: str = ""
+    seconds: float = 0.0
 
 
 @dataclass
@@ -123,10 +125,15 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     workers = cfg.workers or default_workers()
     result = PipelineResult()
 
+    clock = [time.perf_counter()]
+
     def record(stage: str, artifact: Artifact, reused: bool, note: str = "") -> None:
-        line = StageLine(stage, artifact.ref, reused, str(artifact.path), note)
+        now = time.perf_counter()
+        line = StageLine(stage, artifact.ref, reused, str(artifact.path), note, now - clock[0])
+        clock[0] = now
         result.stages.append(line)
-        say(f"{stage:12s} {artifact.ref:34s} {'reused' if reused else 'built'}{('  ' + note) if note else ''}")
+        say(f"{stage:12s} {artifact.ref:34s} {'reused' if reused else 'built '} {line.seconds:7.1f} s"
+            f"{('  ' + note) if note else ''}")
 
     # 1. knowledge graph from the demo VG corpus (or ./data/vg when the user put real data there)
     from kgtool.graph.build import GraphConfig, build_graph

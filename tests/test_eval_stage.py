@@ -112,3 +112,40 @@ def test_subprocess_eval_random(store_dir):
     assert "wrote eval/sub/v1" in proc.stdout
     assert "Random" in proc.stdout
     assert (store_dir / "eval" / "sub" / "v1" / "report.md").is_file()
+
+
+def test_import_savn_lists(store_dir, tmp_path):
+    """SAVN's format, written from our own floorplan's states: optimal lengths come from the scene set."""
+    from kgtool.scenes.store import load_scene_set
+    from kgtool.sim.world import parse_state_key
+
+    store = ArtifactStore(store_dir)
+    world = load_scene_set(store, "small").world(21)
+    target = next(t for t in ("Toaster", "Mug", "Apple", "Bread") if (world.distance_to(t) >= 1).any())
+    d = world.distance_to(target)
+    picks = [int(i) for i in (d >= 1).nonzero()[0][:3]]
+    recs = []
+    for s in picks:
+        x, z, rot, hor = parse_state_key(world.states[s])
+        recs.append({"scene": "FloorPlan21_physics", "goal_object_type": target, "task_data": [f"{target}|+0.00|+0.00|+0.00"],
+                     "state": {"x": x, "y": 0.9, "z": z, "rotation": rot, "horizon": hor}})
+    path = tmp_path / "kitchen_test.json"
+    path.write_text(json.dumps(recs))
+    res = runner.invoke(app, ["episodes", "--out", str(store_dir), "--savn", str(path), "--scenes", "small"])
+    assert res.exit_code == 0, res.output
+    eps = json.loads((store.resolve("savn", "episodes").path / "episodes.json").read_text())
+    assert [e["optimal_length"] for e in eps] == [int(d[s]) for s in picks]
+    assert [e["start"] for e in eps] == [world.states[s] for s in picks]
+    assert eps[0]["id"] == "kitchen_test-0000" and eps[0]["source"] == "kitchen_test.json"
+
+
+def test_real_savn_list_on_other_scenes(store_dir):
+    """SAVN's real kitchen list names FloorPlans 22-30, which this scene set lacks: one line, exit 2."""
+    from conftest import shared_path
+
+    path = shared_path("savn", "kitchen_test.json")
+    res = runner.invoke(app, ["episodes", "--out", str(store_dir), "--savn", str(path), "--scenes", "small",
+                              "--name", "savnreal"])
+    assert res.exit_code == 2
+    assert res.output.strip() == f"error: {path}: record 1: FloorPlan28 is not in scenes scenes/small/v1"
+    assert not (store_dir / "episodes" / "savnreal").exists()
