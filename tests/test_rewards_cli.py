@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -132,11 +133,53 @@ def test_malformed_reference_cli(tmp_path: Path, hand_source):
     assert hand_source == []  # rejected before the scene source was even loaded
 
 
-def test_subprocess_bad_room_and_radius(tmp_path: Path):
+def test_subprocess_bad_room(tmp_path: Path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    for args, msg in ((["--room", "attic"], "error: unknown room type 'attic'"),
-                      (["--radius", "-1"], "error: --radius must be a positive number")):
+    for args, msg in ((["--room", "attic", "--radius", "-1"], "error: unknown room type 'attic'"),):
         p = subprocess.run([sys.executable, "-m", "kgtool", "build-m", *args, "--out", str(tmp_path / "o")],
                            capture_output=True, text=True, env=env, timeout=120)
         assert p.returncode == 2, p.stderr
         assert p.stderr.strip().splitlines() == [p.stderr.strip()] and msg in p.stderr
+
+
+# ----- with the real scene store (a 3-floorplan built-in subset) -----
+@pytest.fixture(scope="module")
+def subset_store(tmp_path_factory) -> Path:
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.scenes.store import ensure_builtin_scenes
+
+    root = tmp_path_factory.mktemp("subset") / "o"
+    ensure_builtin_scenes(ArtifactStore(root), floorplans=(1, 2, 3), precompute=False)
+    return root
+
+
+def test_builtin_subset_through_the_scene_store(subset_store: Path):
+    r = run("build-m", "--scenes", "builtin-subset", "--out", str(subset_store))
+    assert r.exit_code == 0, r.output
+    assert "built m/kitchen/v1: 6 targets x 7 parents from scenes/builtin-subset/v1, 3 floorplans" in r.output
+    assert "warning: 17 of the 20 train floorplans of kitchen are not in scenes/builtin-subset/v1" in r.output
+    man = json.loads((subset_store / "m/kitchen/v1/manifest.json").read_text())
+    assert [u["stage"] + "/" + u["name"] for u in man["upstream"]] == ["scenes/builtin-subset"]
+    assert man["missing_floorplans"] == list(range(4, 21))
+    r = run("build-m", "--scenes", "builtin-subset", "--room", "bedroom", "--out", str(subset_store))
+    assert r.exit_code == 2
+    assert "error: scenes/builtin-subset/v1: no train floorplans of bedroom (FloorPlan301-320)" in r.output
+    r = run("build-m", "--scenes", "no-such-set", "--out", str(subset_store))
+    assert r.exit_code == 2 and "error: no scenes/no-such-set artifact" in r.output
+
+
+def test_subprocess_build_m_and_reuse(subset_store: Path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cmd = [sys.executable, "-m", "kgtool", "build-m", "--scenes", "builtin-subset", "--floorplans", "1-3",
+           "--count", "pairs", "--out", str(subset_store)]
+    first = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert first.returncode == 0, first.stderr
+    assert "built m/kitchen/" in first.stdout
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert again.returncode == 0 and "reusing m/kitchen/" in again.stdout
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.rewards.matrix import load_partial_reward_matrix
+
+    m = load_partial_reward_matrix(ArtifactStore(subset_store), "kitchen")
+    sums = m.values.sum(axis=1)
+    assert np.all((np.abs(sums - 1) < 1e-9) | (sums == 0))

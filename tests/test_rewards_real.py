@@ -40,7 +40,13 @@ def test_alfred_kitchens_against_mjolnir_v1(store_root: Path):
     for t in ("Bread", "Mug", "Apple", "Spatula"):
         assert stats["target_instances"][t] > 0, t
         assert t not in res.zero_rows, t
+    assert {"Toaster", "CoffeeMachine"} <= set(res.zero_rows)
+    assert "target Toaster has no positioned instance in these floorplans: its row is all zero" in res.warnings
+    assert "parent StoveBurner has no positioned instance in these floorplans: its column is empty" in res.warnings
+    assert not m.values[:, m.parents.index("StoveBurner")].any()
     c = res.comparison
     assert c is not None and len(c.rows) == 6
     assert all(r.l1 is None or 0 <= r.l1 <= 2 for r in c.rows)
+    bread = next(r for r in c.rows if r.target == "Bread")
+    assert bread.argmax == ["CounterTop"] and bread.agree  # bread lies on counters in both
     assert (res.artifact.path / "reference.md").is_file()

@@ -366,6 +366,7 @@ class SceneSource:
     artifact: Artifact | None = None
     input_path: Path | None = None
     importer: str | None = None
+    warnings: list[str] = field(default_factory=list)  # what the importer reported (e.g. types without positions)
 
 
 def _detect_format(path: Path) -> str:
@@ -397,11 +398,13 @@ def load_scene_source(store: ArtifactStore, spec: str | Path | None = None, fmt:
         func = {"alfred": "import_alfred", "thor-metadata": "import_thor_metadata", "savn": "import_savn"}[kind]
         if not hasattr(importers, func):
             raise KgtoolError(f"cannot import {path}: kgtool.scenes.importers has no {func} yet")
-        scene_list = getattr(importers, func)(path)
-        scenes = {}
-        for s in scene_list:
-            scenes[s.floorplan] = s
-        return SceneSource(scenes, f"{path} ({kind})", input_path=path, importer=kind)
+        notes: list[str] = []
+        try:
+            scene_list = getattr(importers, func)(path, warnings=notes)
+        except TypeError:  # an importer without the warnings argument
+            scene_list = getattr(importers, func)(path)
+        scenes = {s.floorplan: s for s in scene_list}
+        return SceneSource(scenes, f"{path} ({kind})", input_path=path, importer=kind, warnings=notes)
     if fmt not in ("auto", "artifact"):
         raise KgtoolError(f"{spec}: not found (a --scenes-format {fmt} source must be an existing path)")
     try:
@@ -563,8 +566,11 @@ def matrix_markdown(m: PartialRewardMatrix, cfg: MConfig, source_label: str, cou
     for t in m.zero_rows:
         i = m.targets.index(t)
         n = int(counts.target_instances[i])
-        notes.append(f"**{t}**: all-zero row, never within {cfg.radius:g} m of a parent "
-                     f"({n} instance{'s' if n != 1 else ''} in these floorplans).")
+        if n == 0:
+            notes.append(f"**{t}**: all-zero row, no positioned instance in these floorplans.")
+        else:
+            notes.append(f"**{t}**: all-zero row, never within {cfg.radius:g} m of a parent "
+                         f"({n} instance{'s' if n != 1 else ''} in these floorplans).")
     for j, p in enumerate(m.parents):
         if counts.parent_instances[j] == 0:
             notes.append(f"parent **{p}** has no positioned instance in these floorplans (its column is empty).")
@@ -664,10 +670,17 @@ def build_partial_reward_matrix(
     m = PartialRewardMatrix(room.name, rcfg.targets or (), rcfg.parents or (), values)
     zero = m.zero_rows
     for t in zero:
-        warns.append(f"target {t} is never within {rcfg.radius:g} m of a parent: its row is all zero")
+        if counts.target_instances[m.targets.index(t)] == 0:
+            warns.append(f"target {t} has no positioned instance in these floorplans: its row is all zero")
+        else:
+            warns.append(f"target {t} is never within {rcfg.radius:g} m of a parent: its row is all zero")
+    for j, p in enumerate(m.parents):
+        if counts.parent_instances[j] == 0:
+            warns.append(f"parent {p} has no positioned instance in these floorplans: its column is empty")
     comparison = compare_matrix(m, ref) if ref is not None else None
     with build as workdir:
-        _write_outputs(workdir, m, counts, rcfg, source.label, [w for w in warns if "row is all zero" not in w])
+        _write_outputs(workdir, m, counts, rcfg, source.label,
+                       [w for w in warns if "row is all zero" not in w and "column is empty" not in w])
         if comparison is not None:
             write_comparison(comparison, workdir)
         build.extra["warnings"] = warns
@@ -696,7 +709,9 @@ def _count_with_progress(scenes: Sequence[Scene], cfg: MConfig, show: bool) -> C
     from rich.console import Console
     from rich.progress import Progress
 
-    with Progress(console=Console(stderr=True), transient=True) as bar:
+    import sys
+
+    with Progress(console=Console(stderr=True), transient=True, disable=not sys.stderr.isatty()) as bar:
         task = bar.add_task(f"counting {cfg.room}", total=len(scenes))
         return count_near(scenes, cfg.targets or (), cfg.parents or (), cfg.radius, cfg.distance, cfg.count,
                           progress=lambda k: bar.update(task, completed=k))
