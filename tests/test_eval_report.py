@@ -90,7 +90,7 @@ def test_report_links_existing_images(report_dir):
         data = (out / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     html = (out / "report.html").read_text()
-    assert html.count("<table>") == md.count("\n|---|") == 6
+    assert html.count("<table>") == md.count("\n|---|") == 7
     assert all(f'src="{link}"' in html for link in links)
 
 
@@ -131,3 +131,12 @@ def test_paired_differences_table(report_dir):
     # mjolnir-o always succeeds, the ablation never: +100 points on every episode, a zero-width interval
     assert "| mjolnir-o − mjolnir-o-no-g | 100.0 [100.0, 100.0] | 100.0 [100.0, 100.0] | — | — |" in md
     assert results["paired"][0]["SR L>=1"]["value"] == 1.0
+
+
+def test_per_target_table(report_dir):
+    out, _ = report_dir
+    md = (out / "report.md").read_text()
+    assert "| Room | Target | episodes | mjolnir-o | mjolnir-o-no-g | Random |" in md
+    assert "| Kitchen | Mug | 4 | 100.0 | 0.0 |" in md
+    html = (out / "report.html").read_text()
+    assert "<i>paper: MJOLNIR-o (AI2-THOR, not our scenes)</i>" in html

@@ -64,6 +64,8 @@ def _inline_html(text: str) -> str:
     t = html.escape(text)
     parts = t.split("**")
     t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    parts = t.split("*")
+    t = "".join(f"<i>{p}</i>" if i % 2 else p for i, p in enumerate(parts))
     parts = t.split("`")
     return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
@@ -447,6 +449,23 @@ def write_report(
                    ("table", ["Models", "ΔSR L>=1", "ΔSPL L>=1", "ΔSR L>=5", "ΔSPL L>=5"], rows),
                    ("p", "Differences in percentage points over the same episodes, with paired bootstrap 95 % "
                          "intervals; an interval that excludes 0 means the two models differ on this episode list.")]
+
+    # per target
+    by_target: dict[tuple[str, str], dict[str, list[bool]]] = {}
+    for t in traces[main_stop]:
+        r = t.result
+        by_target.setdefault((r.room, r.target), {}).setdefault(r.model, []).append(r.success)
+    labels = list(agg)
+    rows = []
+    for room in room_order:
+        for (rm, target), per_model in sorted(by_target.items()):
+            if rm != room:
+                continue
+            n = len(next(iter(per_model.values()))) // max(1, cfg.seeds)
+            rows.append([room_title(room), target, n] + [f"{100 * np.mean(per_model.get(m, [np.nan])):.1f}"
+                                                         for m in labels])
+    blocks += [("h2", f"SR per target (L>=1, stop: {main_stop}, %)"),
+               ("table", ["Room", "Target", "episodes"] + labels, rows)]
 
     # how episodes ended
     rows = []
