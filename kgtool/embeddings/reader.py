@@ -1,4 +1,6 @@
-"""A one-pass reader of the GloVe text format (``.txt``, ``.txt.gz``, ``.zip``) that keeps only needed lines.
+"""A one-pass reader of the GloVe text format (``.txt``, ``.txt.gz``, ``.zip``; also ``.bz2``, ``.xz``).
+
+It keeps only the lines of wanted tokens.
 
 A line is a token and D floats separated by single ASCII spaces. The token may itself contain spaces or
 non-breaking spaces (glove.840B has both), so a line is split on the ASCII space only and its *last* D fields
@@ -19,6 +21,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import io
+import lzma
 import os
 import queue
 import threading
@@ -170,6 +173,7 @@ def _open_stream(path: Path, member: str | None, hasher: _Hasher | None):
         if member is not None:
             chosen = [i for i in infos if i.filename == member or Path(i.filename).name == member]
             if not chosen:
+                zf.close()
                 raise KgtoolError(f"{path}: no member {member!r} in the zip (it holds: "
                                   f"{', '.join(i.filename for i in infos) or 'nothing'})")
             info = chosen[0]
@@ -201,9 +205,20 @@ def _open_stream(path: Path, member: str | None, hasher: _Hasher | None):
             zf.close()
 
         return read, close, "zip", info.filename, info.file_size, lambda: counter["n"]
+    if name.endswith(".bin"):
+        raise KgtoolError(f"{path}: binary word2vec files are not read; convert it to the text format first")
     raw = open(path, "rb", buffering=0)
-    if name.endswith(".gz"):
-        gz = gzip.GzipFile(fileobj=io.BufferedReader(_Tee(raw, hasher), 1 << 20), mode="rb")
+    if name.endswith((".gz", ".bz2", ".xz")):
+        teed = io.BufferedReader(_Tee(raw, hasher), 1 << 20)
+        if name.endswith(".gz"):
+            gz = gzip.GzipFile(fileobj=teed, mode="rb")
+            kind = "gzip"
+        elif name.endswith(".bz2"):
+            import bz2
+
+            gz, kind = bz2.BZ2File(teed, mode="rb"), "bzip2"
+        else:
+            gz, kind = lzma.LZMAFile(teed, mode="rb"), "xz"
 
         def close_gz() -> None:
             gz.close()
@@ -212,10 +227,10 @@ def _open_stream(path: Path, member: str | None, hasher: _Hasher | None):
         def read_gz(n: int) -> bytes:
             try:
                 return gz.read(n)
-            except (OSError, EOFError, zlib_error) as exc:
-                raise KgtoolError(f"{path}: corrupt gzip data ({exc})") from None
+            except (OSError, EOFError, ValueError, zlib_error, lzma.LZMAError) as exc:
+                raise KgtoolError(f"{path}: corrupt {kind} data ({exc})") from None
 
-        return read_gz, close_gz, "gzip", None, os.fstat(raw.fileno()).st_size, raw.tell
+        return read_gz, close_gz, kind, None, os.fstat(raw.fileno()).st_size, raw.tell
 
     def read_raw(n: int) -> bytes:
         data = raw.read(n)
@@ -231,17 +246,16 @@ def _detect(path: Path, lines: list[bytes], dim: int | None) -> tuple[int, bool,
     sample = [ln.rstrip(b"\r") for ln in lines[:SAMPLE_LINES + 1]]
     header = False
     first = sample[0].rstrip(b" ").split(b" ") if sample else []
-    if len(first) == 2 and first[0].isdigit() and first[1].isdigit():
-        header = True
-        sample = sample[1:]
+    if len(first) == 2 and first[0].isdigit() and first[1].isdigit() and len(sample) > 1:
+        # a word2vec / fastText "<count> <dim>" header, when the lines after it have <dim> values
+        after = [ln.rstrip(b" ").count(b" ") for ln in sample[1:] if ln.strip(b" ")]
+        if after and int(first[1]) == Counter(after).most_common(1)[0][0] != 1:
+            header = True
+            sample = sample[1:]
     counts = [ln.rstrip(b" ").count(b" ") for ln in sample if ln.strip(b" ")]
     if not counts:
         raise KgtoolError(f"{path}: no vectors in the file (line 1)")
     detected = Counter(counts).most_common(1)[0][0]
-    if header and int(first[1]) != detected:
-        detected_from_header = int(first[1])
-        raise KgtoolError(f"{path}: header says {detected_from_header} dimensions but line 2 has "
-                          f"{counts[0]} values (line 2)")
     if detected < 1:
         raise KgtoolError(f"{path}: line {1 + header} has no values after the token (line {1 + header})")
     if dim is not None and dim != detected:
