@@ -143,6 +143,9 @@ def register(app: typer.Typer) -> None:
             store, names, cfg, source, reference=reference, force=force, vocab=vocabulary, rooms=room_defs,
             show_progress=True,
         )
+        if source.warnings:
+            typer.echo(f"warning: the {source.importer} importer reported {len(source.warnings)} note(s), e.g. "
+                       f"{source.warnings[0]} (all in the manifest, importer_warnings)", err=True)
         if len(results) > 1:
             echo(f"--room all: one artifact per room ({', '.join(r.artifact.name for r in results)})")
         for res in results:

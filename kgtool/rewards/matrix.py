@@ -32,7 +32,7 @@ import numpy as np
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene
-from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, Vocabulary, room_by_name
+from kgtool.vocab import DEFAULT_VOCABULARY, RoomType, Vocabulary, room_by_name
 
 STAGE = "m"
 DISTANCES = ("3d", "floor")
@@ -686,6 +686,8 @@ def build_partial_reward_matrix(
         build.extra["warnings"] = warns
         build.extra["zero_rows"] = zero
         build.extra["missing_floorplans"] = missing
+        if source.warnings:
+            build.extra["importer_warnings"] = list(source.warnings)
         build.extra["stats"] = {
             "floorplans": len(chosen),
             "target_instances": dict(zip(m.targets, counts.target_instances.tolist())),
