@@ -72,6 +72,135 @@ def generate_cmd(
     _report(result, f"built-in, seed {seed}")
 
 
+@scenes_app.command("import")
+@handle_errors
+def import_cmd(
+    path: Annotated[Path, typer.Argument(help="The source: ALFRED folder, metadata JSON file or SAVN offline folder.")],
+    from_: Annotated[str, typer.Option("--from", help="Source format: alfred, thor-metadata or savn.")],
+    name: Annotated[Optional[str], typer.Option(help="Artifact name (default: the format).")] = None,
+    floorplans: Annotated[Optional[str], typer.Option(help="Only these floorplans, e.g. '1-5,201'.")] = None,
+    floorplan: Annotated[Optional[int], typer.Option(help="thor-metadata: the floorplan of a single-scene dump.")] = None,
+    layouts: Annotated[Optional[Path], typer.Option(
+        help="thor-metadata: an ALFRED layouts folder giving the reachable grids.", exists=True, file_okay=False)] = None,
+    type_map: Annotated[Optional[Path], typer.Option(
+        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True, dir_okay=False)] = None,
+    sizes: Annotated[Optional[Path], typer.Option(
+        help="JSON {Type: [x, y, z]} overriding the default object sizes.", exists=True, dir_okay=False)] = None,
+    precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
+                                             help="Store the simulator arrays in the artifact.")] = True,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Import real scenes (ALFRED, AI2-THOR metadata dumps, SAVN/MJOLNIR offline data) as scenes/<name>."""
+    from kgtool.scenes.store import ImportConfig, import_scenes, parse_floorplan_list
+
+    plans = parse_floorplan_list(floorplans) if floorplans else ()
+    cfg = ImportConfig(format=from_, name=name, floorplans=plans, floorplan=floorplan, precompute=precompute)
+    with _progress(len(plans) or 120, f"importing {from_}") as advance:
+        result = import_scenes(_store(out), cfg, path, type_map=type_map, sizes=sizes, layouts=layouts,
+                               force=force, progress=advance)
+    _report(result, f"imported from {from_} {path}")
+
+
+@scenes_app.command("export")
+@handle_errors
+def export_cmd(
+    format_: Annotated[str, typer.Option("--format", help="Export format (savn).")] = "savn",
+    scenes: Annotated[Optional[str], typer.Option(help="Scenes artifact (default: the latest).")] = None,
+    floorplans: Annotated[Optional[str], typer.Option(help="Only these floorplans, e.g. '1-5,201'.")] = None,
+    name: Annotated[Optional[str], typer.Option(help="Name of the export artifact (default: the scene set's).")] = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Export a scene set with its precomputed states in SAVN/MJOLNIR's offline format (artifact savn/<name>)."""
+    from kgtool.errors import KgtoolError
+    from kgtool.scenes.savn import export_savn
+    from kgtool.scenes.store import load_scene_set, parse_floorplan_list
+
+    if format_ != "savn":
+        raise KgtoolError(f"unknown export format {format_!r}; use savn")
+    store = _store(out)
+    ss = load_scene_set(store, scenes)
+    plans = parse_floorplan_list(floorplans) if floorplans else ()
+    with _progress(len(plans) or len(ss.scenes), "exporting") as advance:
+        art, reused = export_savn(store, ss, floorplans=plans, name=name, force=force, progress=advance)
+    if reused:
+        echo(f"reusing {art.ref} (inputs and parameters unchanged; --force rebuilds)")
+    else:
+        echo(f"wrote {art.ref}: {len(art.manifest.get('scenes', {}))} floorplans in SAVN offline format -> {art.path}")
+    echo(f"  use it as SAVN/MJOLNIR's offline_data_dir: {art.path}")
+
+
+@scenes_app.command("stats")
+@handle_errors
+def stats_cmd(
+    scenes: Annotated[Optional[list[str]], typer.Option(
+        "--scenes", help="Scene sets to compare (repeat; default: every scenes artifact's latest version).")] = None,
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write the statistics as JSON here.",
+                                                     dir_okay=False)] = None,
+    distances: Annotated[bool, typer.Option("--distances/--no-distances",
+                                            help="Include the target-parent distance table.")] = True,
+    out: OutOption = DEFAULT_OUT,
+) -> None:
+    """Per room type, side by side: reachable cells, object types, presence of targets and parents, and the
+    distance between each target and its parents."""
+    import json
+
+    from kgtool.errors import KgtoolError
+    from kgtool.scenes.stats import format_stats_table, scene_set_stats
+    from kgtool.scenes.store import load_scene_set
+
+    store = _store(out)
+    refs = list(scenes or []) or store.names("scenes")
+    if not refs:
+        raise KgtoolError(f"no scenes artifact under {out}; run `kgtool scenes generate` or `kgtool scenes import` first")
+    named = {}
+    for ref in refs:
+        ss = load_scene_set(store, ref)
+        named[ss.artifact.ref if ss.artifact else str(ref)] = scene_set_stats(ss)
+    echo(format_stats_table(named, distances=distances))
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(named, indent=1) + "\n", encoding="utf-8")
+        echo(f"wrote {json_out}")
+
+
+@scenes_app.command("show")
+@handle_errors
+def show_cmd(
+    floorplan: Annotated[str, typer.Argument(help="FloorPlanN (or N).")],
+    png: Annotated[Path, typer.Option("--png", help="Where to write the map.", dir_okay=False)],
+    pose: Annotated[Optional[str], typer.Option(help="An agent state key x|z|rotation|horizon to draw, or 'random'.")] = None,
+    scenes: Annotated[Optional[str], typer.Option(help="Scenes artifact (default: the latest).")] = None,
+    out: OutOption = DEFAULT_OUT,
+) -> None:
+    """Draw a top-down map: reachable grid, walls, objects by type; optionally an agent pose and what it sees."""
+    from kgtool.errors import KgtoolError
+    from kgtool.scenes.mapview import draw_map
+    from kgtool.scenes.store import load_scene_set
+    from kgtool.sim.world import format_state_key, parse_state_key
+
+    ss = load_scene_set(_store(out), scenes)
+    scene = ss.scene(floorplan)
+    world, state = None, None
+    if pose is not None:
+        world = ss.world(scene.floorplan)
+        if pose == "random":
+            state = world.random_state(0)
+        else:
+            key = format_state_key(*parse_state_key(pose))
+            if key not in world.state_index:
+                raise KgtoolError(f"state {pose!r} is not a state of {scene.scene_id} (not reachable, or its "
+                                  f"rotation/horizon is not on the lattice)")
+            state = world.state_index[key]
+    draw_map(scene, png, world, state)
+    echo(f"wrote {png}")
+    if world is not None and state is not None:
+        seen = world.visible(state)
+        echo(f"  {world.states[state]}: {len(seen)} visible: " + ", ".join(
+            f"{o.type} [{b[0]:.0f},{b[1]:.0f},{b[2]:.0f},{b[3]:.0f}]" for o, b in seen))
+
+
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
     app.add_typer(scenes_app, name="scenes")

@@ -254,3 +254,64 @@ def generate_builtin(store: ArtifactStore, seed: int = 0, force: bool = False, p
 def _summary(stats: dict[str, Any]) -> dict[str, Any]:
     return {room: {k: v for k, v in s.items() if k in ("floorplans", "reachable_cells", "types_per_scene")}
             for room, s in stats.get("rooms", {}).items()}
+
+
+@dataclass(frozen=True)
+class ImportConfig:
+    """Parameters of ``kgtool scenes import``."""
+
+    format: str  # alfred | thor-metadata | savn
+    name: str | None = None  # artifact name (default: the format)
+    floorplans: tuple[int, ...] = ()  # only these (default: all in the source)
+    floorplan: int | None = None  # thor-metadata: which floorplan a single-scene dump is
+    precompute: bool = True  # store the simulator arrays for the default SimConfig
+
+
+def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, type_map: Path | str | None = None,
+                  sizes: Path | str | None = None, layouts: Path | str | None = None, force: bool = False,
+                  progress: Callable[[int], None] | None = None) -> ScenesResult:
+    """The ``kgtool scenes import`` stage: read a real source, write ``scenes/<name>/vN``."""
+    from kgtool.scenes import importers
+    from kgtool.scenes.sizes import load_size_table
+    from kgtool.scenes.stats import scene_set_stats
+    from kgtool.scenes.typemap import TypeMapper, load_type_map
+
+    if cfg.format not in importers.FORMATS:
+        raise KgtoolError(f"unknown scene format {cfg.format!r}; use one of: {', '.join(importers.FORMATS)}")
+    path = Path(path)
+    if not path.exists():
+        raise KgtoolError(f"{path}: input not found")
+    mapper = TypeMapper(load_type_map(type_map))
+    size_table = load_size_table(sizes)
+    warnings: list[str] = []
+    # read and validate everything before the build starts: a bad input leaves nothing behind
+    if cfg.format == "alfred":
+        scenes = importers.import_alfred(path, mapper, size_table, cfg.floorplans, warnings=warnings)
+    elif cfg.format == "thor-metadata":
+        scenes = importers.import_thor_metadata(path, mapper, size_table, cfg.floorplan, layouts, warnings=warnings)
+        if cfg.floorplans:
+            scenes = [s for s in scenes if s.floorplan in cfg.floorplans]
+    else:
+        scenes = importers.import_savn(path, mapper, size_table, cfg.floorplans, warnings=warnings)
+    if not scenes:
+        raise KgtoolError(f"{path}: no scenes to import")
+    name = cfg.name or cfg.format
+    sim = SimConfig()
+    params = {"import": asdict(cfg), "sim_config": json.loads(sim.key()), "type_map": mapper.table,
+              "sizes": None if sizes is None else str(sizes)}
+    inputs = {"source": path, "type_map": type_map, "sizes": sizes, "layouts": layouts}
+    build = store.begin(STAGE, name, params=params, inputs=inputs)
+    if build.existing is not None and not force:
+        return ScenesResult(build.existing, True, len(scenes), build.existing.manifest.get("stats", {}),
+                            dict(mapper.unmapped), warnings)
+    with build as workdir:
+        write_scene_set(workdir, scenes, precompute=cfg.precompute, config=sim, progress=progress)
+        stats = scene_set_stats(SceneSet(None, {s.floorplan: s for s in scenes}))
+        (workdir / "stats.json").write_text(json.dumps(stats, indent=1) + "\n", encoding="utf-8")
+        report = {"unmapped_types": mapper.unmapped, "dropped_types": mapper.dropped, "warnings": warnings}
+        (workdir / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+        build.extra["stats"] = _summary(stats)
+        build.extra["n_scenes"] = len(scenes)
+        build.extra["unmapped_types"] = mapper.unmapped
+    assert build.artifact is not None
+    return ScenesResult(build.artifact, False, len(scenes), build.extra["stats"], dict(mapper.unmapped), warnings)

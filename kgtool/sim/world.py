@@ -128,8 +128,11 @@ class World:
         self.objects: tuple[SceneObject, ...] = tuple(scene.objects)
         self._cache = _Cache()
         self._build_states()
+        offline = scene.extras.get("offline")
         if _arrays is not None:
             self._load_visibility(_arrays)
+        elif offline:
+            self._apply_offline(offline)
         else:
             self._compute_visibility()
 
@@ -339,6 +342,57 @@ class World:
         np.cumsum(np.bincount(st, minlength=S), out=self.visible_ptr[1:])
         self.visible_obj = ob
         self.visible_box = bx
+
+    def _apply_offline(self, offline: dict[str, Any]) -> None:
+        """Use a scene's offline data (SAVN/MJOLNIR): its graph restricts moves, its visibility map and boxes
+        replace the computed ones. Objects without stored boxes get the projection of their box."""
+        sid = self.scene.scene_id
+        nodes = offline.get("nodes") or []
+        hs = sorted({parse_state_key(k)[3] for k in nodes})
+        if hs and tuple(hs) != self.config.horizons:
+            raise KgtoolError(f"{sid}: the offline data has horizons {tuple(hs)}, the simulator is configured for "
+                              f"{self.config.horizons}; pass SimConfig(horizons={tuple(hs)})")
+        rots = sorted({parse_state_key(k)[2] for k in nodes})
+        if rots and any(r % self.config.rotation_step for r in rots):
+            raise KgtoolError(f"{sid}: the offline data has rotations {rots}, not multiples of "
+                              f"{self.config.rotation_step} degrees")
+        index = self.state_index
+        edges = offline.get("edges")
+        if edges:
+            allowed = {(index.get(a, -1), index.get(b, -1)) for a, b, *_ in edges}
+            move = self.transitions[:, MOVE_AHEAD]
+            idx = np.arange(self.n_states)
+            ok = np.array([(int(s), int(t)) in allowed for s, t in zip(idx, move)]) | (move == idx)
+            self.transitions[:, MOVE_AHEAD] = np.where(ok, move, idx)
+        obj_index = {o.object_id: i for i, o in enumerate(self.objects)}
+        pairs: list[tuple[int, int]] = []
+        for oid, keys in (offline.get("visible") or {}).items():
+            i = obj_index.get(oid)
+            if i is None:
+                continue
+            for k in keys:
+                s = index.get(k)
+                if s is None:
+                    s = index.get(format_state_key(*parse_state_key(k)))
+                if s is not None:
+                    pairs.append((s, i))
+        pairs = sorted(set(pairs))
+        S = self.n_states
+        st = np.array([p[0] for p in pairs], dtype=np.int64)
+        ob = np.array([p[1] for p in pairs], dtype=np.int32)
+        bx = np.zeros((len(pairs), 4), dtype=np.float32)
+        stored = offline.get("boxes") or {}
+        camera = self.config.camera
+        for j, (s, i) in enumerate(pairs):
+            b = (stored.get(self.states[s]) or {}).get(self.objects[i].object_id)
+            if b is None:
+                x, y, z, r, h = self.pose(s)
+                o = self.objects[i]
+                b = cam.project_box(o.center, o.size, (x, y, z), r, h, camera) or (0.0, 0.0, 0.0, 0.0)
+            bx[j] = b
+        self.visible_ptr = np.zeros(S + 1, dtype=np.int64)
+        np.cumsum(np.bincount(st, minlength=S), out=self.visible_ptr[1:])
+        self.visible_obj, self.visible_box = ob, bx
 
     # ------------------------------------------------------------------ queries
     def visible(self, s: int) -> list[tuple[SceneObject, tuple[float, float, float, float]]]:
