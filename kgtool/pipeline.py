@@ -175,7 +175,11 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             checkpoint_every=budget.checkpoint_every, graph=str(g.artifact.path), embeddings=str(e.artifact.path),
             scenes=scenes_ref,
         )
-        tr = train(store, tcfg, force=force, progress=progress)
+        unfinished = store.root / "runs" / tcfg.run_name / ".inprogress"
+        restart = unfinished.is_dir() and not force
+        if restart:  # an interrupted earlier attempt: the pipeline restarts it (kgtool train --resume continues)
+            say(f"train        discarding the unfinished run {unfinished} and training {model} again")
+        tr = train(store, tcfg, force=force or restart, progress=progress)
         if tr.artifact is None:
             raise KgtoolError(f"training {model} did not finish ({tr.status}); rerun to continue it")
         if tr.status not in ("finished", "reused"):
