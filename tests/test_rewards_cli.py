@@ -103,6 +103,8 @@ def test_reference_file(tmp_path: Path, hand_source):
     (["--floorplans", "30-1"], "error: --floorplans: range '30-1' runs backwards"),
     (["--room", "all", "--targets", "Mug"], "error: --floorplans, --targets and --parents need a single --room"),
     (["--reference", "paper", "--room", "bedroom", "--floorplans", "1-2"], "is a kitchen floorplan"),
+    (["--split", "dev"], "error: unknown split 'dev'"),
+    (["--radius", "inf"], "error: --radius must be a positive number of metres"),
 ])
 def test_bad_input_one_line_exit_2(tmp_path: Path, hand_source, args, message):
     out = tmp_path / "o"

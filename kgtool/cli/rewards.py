@@ -123,6 +123,7 @@ def register(app: typer.Typer) -> None:
                 raise KgtoolError("--floorplans, --targets and --parents need a single --room, not 'all'")
         else:
             names = [room_by_name(room, room_defs).name]
+        room_defs[names[0]].split(split)  # an unknown --split fails here, before any scene is loaded
         if not (radius > 0):
             raise KgtoolError(f"--radius must be a positive number of metres, not {radius:g}")
         # cheap checks first, before the scene source is loaded (which may generate or import scenes)
