@@ -205,7 +205,9 @@ class EpisodeReward:
     """The reward of one episode, step by step (a scalar, readable twin of :func:`batch_step_reward`).
 
     ``parent_probs`` maps each parent type of the current target to Pr(target | parent) (e.g. one row of the
-    partial reward matrix, ``dict(zip(m.parents, m.values[i]))``). Visible types are given by name.
+    partial reward matrix, ``dict(zip(m.parents, m.values[i]))``). Visible types are given by name. Ties
+    between equally likely new parents go to the first in ``parent_probs`` order (the batch version: the
+    lowest type index), so give the dict in vocabulary order when comparing the two.
     """
 
     def __init__(self, cfg: RewardConfig, parent_probs: Mapping[str, float]):
