@@ -11,7 +11,9 @@ Call :func:`build_graph` from Python; ``kgtool build-graph`` is a thin wrapper o
 from __future__ import annotations
 
 import csv
+import gc
 import json
+from operator import itemgetter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -109,7 +111,7 @@ class Counts:
     predicates: list[str]  # canonical predicate per predicate id
     name_matches: dict[str, Match]  # raw VG name -> match by name alone
     name_occurrences: dict[str, int]  # raw VG name -> occurrences as a relationship end
-    synset_matches: dict[tuple[str, str], Match]  # (raw name, synset) -> match, for names unmatched alone
+    synset_matches: dict[tuple[str, str], Match]  # (raw name, synset) -> match, for names no name rule matched
     synset_occurrences: dict[tuple[str, str], int]  # only for (name, synset) that matched
     object_occurrences: dict[str, int]
     images: int = 0
@@ -193,11 +195,10 @@ def count_relationships(
 ) -> Counts:
     """One streaming pass over a VG relationships file; raises KgtoolError naming the record at fault."""
     v = len(mapper.types)
-    name_matches: dict[str, Match] = {}
-    name_idx: dict[str, int] = {}
-    occ: dict[str, int] = {}
+    names: dict[str, list] = {}  # raw VG name -> [type index (-1: none), occurrences, Match]
+    synset_idx: dict[str, int] = {}  # synset -> type index of its lemma (-1: none)
+    synset_info: dict[str, Match] = {}
     syn_matches: dict[tuple[str, str], Match] = {}
-    syn_idx: dict[tuple[str, str], int] = {}
     syn_occ: dict[tuple[str, str], int] = {}
     pred_idx: dict[str, int] = {}
     pred_ids: dict[str, int] = {}
@@ -207,29 +208,30 @@ def count_relationships(
     skip_s = skip_o = skip_both = skip_pred = 0
     where = ReadPosition()
 
-    def end_index(end: dict, raw: str) -> int:
-        i = name_idx.get(raw)
-        if i is None:
-            m = mapper.map(normalise(raw))
-            name_matches[raw] = m
-            name_idx[raw] = i = m.index
+    def new_name(raw: str) -> list:
+        m = mapper.map(normalise(raw))
+        entry = names[raw] = [m.index, 0, m]
+        return entry
+
+    def by_synset(raw: str, syn: str, i: int) -> int:
+        """A name no rule matched, whose occurrence has synset ``syn`` (``i``: its cached lemma match, -2 if not
+        looked up yet): the synset may still match, unless the overrides forbid the name on that type."""
+        if i == -2:
+            m = mapper.synset_match(syn)
+            synset_info[syn] = m
+            synset_idx[syn] = i = m.index
         if i < 0:
-            syns = end.get("synsets")
-            if syns:
-                key = (raw, syns[0])
-                i = syn_idx.get(key)
-                if i is None:
-                    m = mapper.map(normalise(raw), syns[0] if isinstance(syns[0], str) else None)
-                    if m.index >= 0 and m.rule.startswith("synset"):
-                        syn_matches[key] = m
-                        syn_idx[key] = i = m.index
-                    else:
-                        syn_idx[key] = i = -1
-                if i >= 0:
-                    syn_occ[key] = syn_occ.get(key, 0) + 1
+            return -1
+        key = (raw, syn)
+        m = syn_matches.get(key)
+        if m is None:
+            m = syn_matches[key] = synset_info[syn] if mapper.allowed(normalise(raw), i) else Match(-1, "forbidden")
+        if m.index < 0:
+            return -1
+        syn_occ[key] = syn_occ.get(key, 0) + 1
         return i
 
-    def pred_index(raw: str) -> int:
+    def new_predicate(raw: str) -> int:
         if not isinstance(raw, str):
             raise TypeError("predicate is not a string")
         c = canon(raw)
@@ -243,43 +245,62 @@ def count_relationships(
         pred_idx[raw] = pid
         return pid
 
-    for rec in iter_records(path, "relationships", on_progress=on_progress, position=where):
-        n_images += 1
-        for k, rel in enumerate(rec["relationships"]):
+    names_get = names.get
+    syn_get = synset_idx.get
+    pred_get = pred_idx.get
+    tri_get = triples.get
+    ends = itemgetter("subject", "object", "predicate")
+    gc_was_enabled = gc.isenabled()
+    gc.disable()  # the loop makes no reference cycles; collections would only rescan the records
+    try:
+        for rec in iter_records(path, "relationships", on_progress=on_progress, position=where):
+            n_images += 1
+            rels = rec["relationships"]
             try:
-                s = rel["subject"]
-                o = rel["object"]
-                p = rel["predicate"]
-                sn = s.get("name") or s["names"][0]
-                on = o.get("name") or o["names"][0]
-                occ[sn] = occ.get(sn, 0) + 1
-                occ[on] = occ.get(on, 0) + 1
-                si = name_idx.get(sn)
-                if si is None or si < 0:
-                    si = end_index(s, sn)
-                oi = name_idx.get(on)
-                if oi is None or oi < 0:
-                    oi = end_index(o, on)
-                pid = pred_idx.get(p)
-                if pid is None:
-                    pid = pred_index(p)
+                for rel in rels:
+                    s, o, p = ends(rel)
+                    sn = s.get("name") or s["names"][0]
+                    on = o.get("name") or o["names"][0]
+                    e = names_get(sn) or new_name(sn)
+                    e[1] += 1
+                    si = e[0]
+                    e = names_get(on) or new_name(on)
+                    e[1] += 1
+                    oi = e[0]
+                    if si < 0:
+                        ss = s.get("synsets")
+                        if ss:
+                            si = syn_get(ss[0], -2)
+                            if si != -1:
+                                si = by_synset(sn, ss[0], si)
+                    if oi < 0:
+                        ss = o.get("synsets")
+                        if ss:
+                            oi = syn_get(ss[0], -2)
+                            if oi != -1:
+                                oi = by_synset(on, ss[0], oi)
+                    pid = pred_get(p)
+                    if pid is None:
+                        pid = new_predicate(p)
+                    if si < 0 or oi < 0:
+                        if si < 0 and oi < 0:
+                            skip_both += 1
+                        elif si < 0:
+                            skip_s += 1
+                        else:
+                            skip_o += 1
+                    elif pid < 0:
+                        skip_pred += 1
+                    else:
+                        key = (pid * v + si) * v + oi
+                        triples[key] = tri_get(key, 0) + 1
+                        n_matched += 1
             except (KeyError, TypeError, AttributeError, IndexError) as exc:
-                raise _record_error(path, rec, where.record, k, rel, exc) from None
-            n_rel += 1
-            if si < 0 or oi < 0:
-                if si < 0 and oi < 0:
-                    skip_both += 1
-                elif si < 0:
-                    skip_s += 1
-                else:
-                    skip_o += 1
-                continue
-            if pid < 0:
-                skip_pred += 1
-                continue
-            key = (pid * v + si) * v + oi
-            triples[key] = triples.get(key, 0) + 1
-            n_matched += 1
+                raise _diagnose(path, rec, where.record, exc) from None
+            n_rel += len(rels)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     if n_rel == 0:
         raise KgtoolError(
             f"{path}: empty corpus: {n_images} image records and no relationships"
@@ -290,7 +311,8 @@ def count_relationships(
         pid, si = divmod(rest, v)
         decoded[(si, pid, oi)] = n
     return Counts(
-        triples=decoded, predicates=pred_names, name_matches=name_matches, name_occurrences=occ,
+        triples=decoded, predicates=pred_names, name_matches={k: e[2] for k, e in names.items()},
+        name_occurrences={k: e[1] for k, e in names.items()},
         synset_matches=syn_matches, synset_occurrences=syn_occ, object_occurrences={}, images=n_images,
         relationships=n_rel, matched=n_matched, raw_predicates=len(pred_idx),
         skipped={"subject_unmatched": skip_s, "object_unmatched": skip_o, "both_unmatched": skip_both,
@@ -298,8 +320,18 @@ def count_relationships(
     )
 
 
-def _record_error(path: Path, rec: dict, record: int, k: int, rel: object, exc: Exception) -> KgtoolError:
-    """Explain precisely what a malformed relationship lacks."""
+def _diagnose(path: Path, rec: dict, record: int, exc: Exception) -> KgtoolError:
+    """Find the first malformed relationship of an image record and say precisely what it lacks."""
+    for k, rel in enumerate(rec["relationships"]):
+        err = _record_error(path, rec, record, k, rel, exc)
+        if err is not None:
+            return err
+    return KgtoolError(f"{path}: image record {record} (image id {image_id(rec)}) is malformed"
+                       f" ({type(exc).__name__}: {exc})")
+
+
+def _record_error(path: Path, rec: dict, record: int, k: int, rel: object, exc: Exception) -> KgtoolError | None:
+    """What a malformed relationship lacks; None when this one is well-formed."""
     where = f"image record {record} (image id {image_id(rec)}), relationship {k + 1}"
     if not isinstance(rel, dict):
         return KgtoolError(f"{path}: {where} is not a JSON object")
@@ -318,7 +350,12 @@ def _record_error(path: Path, rec: dict, record: int, k: int, rel: object, exc: 
             return KgtoolError(f"{path}: {where}: '{key}' has neither a 'name' nor a non-empty 'names' list")
         if name is not None and not isinstance(name, str):
             return KgtoolError(f"{path}: {where}: '{key}.name' is not a string")
-    return KgtoolError(f"{path}: {where} is malformed ({type(exc).__name__}: {exc})")
+        if not name and not isinstance(names[0], str):
+            return KgtoolError(f"{path}: {where}: '{key}.names' holds a non-string")
+        syns = end.get("synsets")
+        if syns is not None and not (isinstance(syns, list) and all(isinstance(x, str) for x in syns)):
+            return KgtoolError(f"{path}: {where}: '{key}.synsets' is not a list of strings")
+    return None
 
 
 def count_objects(path: Path, on_progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, int], int]:
@@ -469,6 +506,8 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
             if left > 0:
                 unmatched[name] = unmatched.get(name, 0) + left
     for (raw, syn), m in counts.synset_matches.items():
+        if m.index < 0:
+            continue
         row = rows.setdefault((m.index, normalise(raw), m.rule), [0, 0, ""])
         row[0] += counts.synset_occurrences.get((raw, syn), 0)
         if m.detail and m.detail not in row[2].split("; "):

@@ -12,11 +12,11 @@ matched (rules chain with ``+``, e.g. ``plural+camelcase-split`` for "arm chairs
 ``plural``           the name is a plural of one of the above ("knives" -> Knife, "shelves" -> Shelf), or the
                      type is plural and the name singular ("curtain" -> Curtains)
 ``alias``            another term of the name's VG object-alias group matches ("vas" -> "vases" -> Vase)
-``synset``           the lemma of the name's WordNet synset matches (VG v1.2+: "tv" with
-                     ``television.n.01``), only for names no rule above matched
 ``head-noun``        (opt-in) a multi-word name whose trailing words match ("coffee mug" -> Mug)
 ``fuzzy``            (opt-in) a close spelling of a type form ("toastr" -> Toaster): difflib ratio >= 0.88
                      on names of at least 5 letters
+``synset``           the lemma of the occurrence's WordNet synset matches (VG v1.2+: "couch" with
+                     ``sofa.n.01``), only for names no rule above matched; decided per (name, synset)
 
 Matching is always on whole words: "pot" never matches "potato", "pen" never "pencil", "cup" never
 "cupboard". Forbid rules in the overrides file (``Type != name`` or ``* != name``) veto a match.
@@ -25,6 +25,7 @@ Matching is always on whole words: "pot" never matches "potato", "pen" never "pe
 from __future__ import annotations
 
 import difflib
+import functools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,8 +56,12 @@ def camel_split(type_name: str) -> str:
     return " ".join(_CAMEL.sub(" ", type_name).lower().split())
 
 
+@functools.lru_cache(maxsize=1 << 17)
 def singular_candidates(name: str) -> list[str]:
-    """Possible singular forms of a normalised name (its last word de-pluralised), most likely first."""
+    """Possible singular forms of a normalised name (its last word de-pluralised), most likely first.
+
+    Memoised (names repeat across rules and synset lemmas); callers must not modify the returned list.
+    """
     if not name:
         return []
     head, _, last = name.rpartition(" ")
@@ -208,10 +213,18 @@ class NameMapper:
         self._forms = forms
         self._compact = compact
         self._fuzzy_keys = sorted(set(forms) | set(compact))
+        self._memo: dict[str, tuple[int, str] | None] = {}
 
     # ----- the rules -----
     def _direct(self, name: str) -> tuple[int, str] | None:
-        """exact / camelcase-split / compound / plural, without aliases, synsets or overrides."""
+        """exact / camelcase-split / compound / plural, without aliases, synsets or overrides (memoised)."""
+        memo = self._memo
+        if name in memo:
+            return memo[name]
+        hit = memo[name] = self._direct_uncached(name)
+        return hit
+
+    def _direct_uncached(self, name: str) -> tuple[int, str] | None:
         hit = self._forms.get(name)
         if hit is not None:
             return hit
@@ -262,17 +275,6 @@ class NameMapper:
                 hit = self._direct(m)
                 if self._allowed(name, hit):
                     return Match(hit[0], f"alias+{hit[1]}", f"via alias {m!r}")
-        if synset:
-            lemma = normalise(synset.split(".", 1)[0])
-            if lemma and lemma != name:
-                hit = self._direct(lemma)
-                if hit is None:
-                    for m in self.aliases.members(lemma):
-                        hit = self._direct(m)
-                        if hit is not None:
-                            break
-                if self._allowed(name, hit):
-                    return Match(hit[0], f"synset+{hit[1]}", f"synset {synset}")
         if self.head_nouns and " " in name:
             words = name.split(" ")
             for k in range(1, len(words)):
@@ -289,6 +291,31 @@ class NameMapper:
                     if self._allowed(name, hit):
                         ratio = difflib.SequenceMatcher(None, key, c).ratio()
                         return Match(hit[0], "fuzzy", f"close to {cand!r} (ratio {ratio:.2f})")
+        if synset:
+            m = self.synset_match(synset)
+            if m.index >= 0 and not self.overrides.forbidden(name, self.types[m.index]):
+                return m
         if vetoed:
             return Match(-1, "forbidden", "forbidden by the overrides file")
         return NO_MATCH
+
+    def synset_match(self, synset: str) -> Match:
+        """The type the lemma of a WordNet synset ("sofa.n.01" -> "sofa") matches, directly or via its alias."""
+        if not isinstance(synset, str):
+            return NO_MATCH
+        lemma = normalise(synset.split(".", 1)[0])
+        if not lemma:
+            return NO_MATCH
+        hit = self._direct(lemma)
+        if hit is None:
+            for m in self.aliases.members(lemma):
+                hit = self._direct(m)
+                if hit is not None:
+                    break
+        if hit is None:
+            return NO_MATCH
+        return Match(hit[0], f"synset+{hit[1]}", f"synset {synset}")
+
+    def allowed(self, name: str, index: int) -> bool:
+        """False when the overrides file forbids this (normalised) name on this type."""
+        return not self.overrides.forbidden(name, self.types[index])
