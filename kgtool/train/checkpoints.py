@@ -181,10 +181,17 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
     if wv is None:
         wv = data["model_inputs"].get("word_vectors")
     builder = ObservationBuilder(types, np.asarray(wv, dtype=np.float32)) if wv is not None else None
+    upstream = _upstream(store, run)
+    from kgtool.agents.registry import model_spec
+
+    if builder is not None and model_spec(data["model_name"]).needs_features:  # visual models: + ResNet maps
+        from kgtool.vision.features import visual_builder
+
+        builder = visual_builder(store, builder, upstream)
     config_path = run.path / "config.json"
     config = json.loads(config_path.read_text()) if config_path.is_file() else dict(data.get("config") or {})
     return TrainedAgent(
         model=model, model_name=data["model_name"], config=config, run=run, checkpoint_path=path,
-        episodes_trained=int(data["episodes"]), types=types, upstream=_upstream(store, run),
+        episodes_trained=int(data["episodes"]), types=types, upstream=upstream,
         observation_builder=builder, validation=data.get("validation"),
     )

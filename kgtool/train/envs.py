@@ -35,6 +35,7 @@ class EnvWorld:
     starts: np.ndarray  # int64 candidate start states (horizon 0)
     goal: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> bool (S,)
     distance: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> int32 (S,) nodes, -1 unreachable
+    visual: Any = None  # visual models: the world's ResNet feature maps (kgtool.vision.features.attach_visual_inputs)
 
     @property
     def targets(self) -> list[int]:
@@ -161,7 +162,12 @@ class BatchedEnv:
         worlds = self.worlds
         feats = torch.stack([worlds[w].features[s] for w, s in zip(self.world[rows].tolist(), self.state[rows].tolist())])
         tgt = self.target_t[rows]
-        return ObsBatch(build_context(feats, tgt, self.cosine), tgt, torch.from_numpy(self.prev[rows]))
+        obs = ObsBatch(build_context(feats, tgt, self.cosine), tgt, torch.from_numpy(self.prev[rows]))
+        if worlds and worlds[0].visual is not None:  # visual models read the feature map of each state
+            from kgtool.vision.features import gather_features
+
+            obs.features = gather_features(worlds, self.world[rows], self.state[rows])
+        return obs
 
     def step(self, rows: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Apply ``actions`` to ``rows``; returns (reward (k,), ended (k,) bool)."""

@@ -40,13 +40,14 @@ class TrainingInputs:
     prob_tables: dict[str, np.ndarray]  # room -> (V, V) Pr(target | type); empty without partial rewards
     upstream: list[Artifact] = field(default_factory=list)
     scenes_ref: str | None = None
+    extra_model_inputs: dict[str, Any] = field(default_factory=dict)  # visual models: e.g. the encoder's class head
 
     def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float) -> dict[str, Any]:
         return {
             "types": self.types, "adjacency": self.adjacency,
             "adjacency_weighted": self.adjacency_weighted if self.adjacency_weighted is not None else self.adjacency,
             "word_vectors": self.word_vectors, "train_adjacency": train_adjacency, "hidden_size": hidden_size,
-            "dropout": dropout,
+            "dropout": dropout, **self.extra_model_inputs,
         }
 
 

@@ -512,13 +512,15 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
                                   f"continue it with --resume {cfg.run_name} or discard it with --force")
             shutil.rmtree(run_dir)
         state = {}
-    if spec.needs_features:
-        raise KgtoolError(f"model {cfg.model!r} needs visual features; this trainer feeds the context matrix only")
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
         inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph), embeddings=refs.get("embeddings", cfg.embeddings),
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
+    if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
+        from kgtool.vision.features import attach_visual_inputs
+
+        attach_visual_inputs(store, inputs, refs.get("features"))
     params = cfg.to_dict()
     if resumed_from:
         params["resumed_from"] = resumed_from

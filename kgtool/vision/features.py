@@ -464,3 +464,48 @@ def feature_files_summary(fs: FeatureSet) -> dict[str, Any]:
     files = [fs.path(fp) for fp in fs.floorplans]
     return {"artifact": fs.artifact.ref, "floorplans": len(files), "encoder": fs.encoder,
             "bytes": sum(os.path.getsize(f) for f in files), "horizons": list(fs.horizons)}
+
+
+# ------------------------------------------------------------------------------------- trainer / evaluator hooks
+def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None = None) -> FeatureSet:
+    """Give the training stage's resolved inputs what a visual model needs: every train/validation EnvWorld
+    gets ``visual`` (its floorplan's feature maps, keys checked against the world's states), the features
+    artifact joins ``inputs.upstream`` and the encoder's class head joins the model inputs."""
+    from kgtool.scenes.store import load_scene_set
+
+    scene_set = load_scene_set(store, inputs.scenes_ref)
+    fs = load_features(store, features_ref) if features_ref else load_features(store, scenes=scene_set.artifact)
+    for ew in list(inputs.train_worlds) + list(inputs.val_worlds):
+        ew.visual = fs.for_world(ew.floorplan, scene_set.world(ew.floorplan))
+    inputs.upstream.append(fs.artifact)
+    inputs.extra_model_inputs.update(fs.model_inputs())
+    return fs
+
+
+def gather_features(env_worlds: Sequence[Any], world_ids: Sequence[int], states: Sequence[int]):
+    """float32 (k, 512, 7, 7): the feature map of ``states[i]`` in ``env_worlds[world_ids[i]].visual``."""
+    import torch
+
+    w = np.asarray(world_ids, dtype=np.int64)
+    s = np.asarray(states, dtype=np.int64)
+    out = np.empty((len(s),) + FEATURE_SHAPE, dtype=np.float32)
+    for wid in np.unique(w):
+        rows = np.flatnonzero(w == wid)
+        visual = env_worlds[int(wid)].visual
+        if visual is None:
+            raise KgtoolError(f"{env_worlds[int(wid)].name}: no visual features attached (visual model)")
+        out[rows] = visual.numpy(s[rows])
+    return torch.from_numpy(out)
+
+
+def visual_builder(store: ArtifactStore, builder, upstream: dict[str, Artifact]):
+    """The evaluator's observation builder for a visual model: the run's own features artifact (its
+    upstream), or the latest features of its scene set when the run does not name one."""
+    fs_art = upstream.get(FEATURES_STAGE)
+    if fs_art is not None:
+        fs = FeatureSet(fs_art)
+    else:
+        fs = load_features(store, scenes=upstream.get("scenes"))
+    from kgtool.vision.observe import VisualObservationBuilder
+
+    return VisualObservationBuilder.wrap(builder, fs)

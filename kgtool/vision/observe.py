@@ -1,0 +1,38 @@
+"""The observation builder of the visual models: the context matrix plus the ResNet feature map per state."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from kgtool.agents.base import ObsBatch
+from kgtool.agents.observation import ObservationBuilder
+
+
+class VisualObservationBuilder(ObservationBuilder):
+    """An :class:`ObservationBuilder` whose observations also carry ``features`` (B, 512, 7, 7), read from a
+    :class:`kgtool.vision.features.FeatureSet` for the world's floorplan (keys checked once per world)."""
+
+    feature_set: Any = None
+
+    @classmethod
+    def wrap(cls, builder: ObservationBuilder, feature_set: Any) -> "VisualObservationBuilder":
+        new = cls(builder.types, builder.word_vectors)
+        new.feature_set = feature_set
+        return new
+
+    def maps(self, world: Any, states) -> torch.Tensor:
+        fp = int(world.scene.floorplan)
+        return self.feature_set.for_world(fp, world)[np.asarray(states, dtype=np.int64).reshape(-1)]
+
+    def build(self, world, states, targets, prev_actions=None) -> ObsBatch:
+        obs = super().build(world, states, targets, prev_actions)
+        obs.features = self.maps(world, states)
+        return obs
+
+    def build_many(self, worlds, states, targets, prev_actions=None) -> ObsBatch:
+        obs = super().build_many(worlds, states, targets, prev_actions)
+        obs.features = torch.cat([self.maps(w, [s]) for w, s in zip(worlds, states)], dim=0)
+        return obs

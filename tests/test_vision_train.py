@@ -1,0 +1,81 @@
+"""The visual models through the training stage and the trained-agent loader: a short smoke training of each."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from kgtool.artifacts import ArtifactStore
+from kgtool.errors import KgtoolError
+
+import _train_world as tw  # noqa: E402  (tests/ is on sys.path under pytest's rootdir conftest)
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def visual_store(tmp_path_factory):
+    """Scenes artifact = the training tests' tiny kitchens (1, 2, 17); features from a torchvision-layout
+    checkpoint (fast: no pretraining) at 32 x 32."""
+    from tests.test_vision import fake_torchvision_state
+    from kgtool.scenes.store import write_scene_set
+    from kgtool.vision.features import FeaturesConfig, build_features
+
+    tmp_path = tmp_path_factory.mktemp("visual")
+    store = ArtifactStore(tmp_path / "out")
+    b = store.begin("scenes", "tiny", params={"tiny": 1})
+    with b as work:
+        write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
+    ckpt = tmp_path / "r18.pth"
+    torch.save(fake_torchvision_state(), ckpt)
+    build_features(store, FeaturesConfig(resolution=32, input_size=32), scenes_ref="tiny", resnet_weights=ckpt,
+                   show_progress=False)
+    return store
+
+
+def _cfg(model, **kw):
+    from kgtool.train.config import TrainConfig
+
+    base = dict(model=model, episodes=16, workers=1, hidden_size=16, envs_per_worker=4, checkpoint_every=8,
+                val_episodes_per_room=2, val_max_steps=6, lr=1e-3, keep_checkpoints=2)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.mark.parametrize("name", ["baseline", "mjolnir-r", "scene-priors"])
+def test_smoke_training_and_loading(visual_store, name):
+    from kgtool.train.checkpoints import load_trained_agent
+    from kgtool.train.runs import train
+    from kgtool.vision.observe import VisualObservationBuilder
+
+    r = train(visual_store, _cfg(name), inputs=tw.tiny_inputs(), progress=False)
+    assert r.status == "finished" and r.episodes == 16, r.messages
+    m = r.artifact.manifest
+    assert "features/tiny/v1" in {f"{u['stage']}/{u['name']}/v{u['version']}" for u in m["upstream"]}
+    agent = load_trained_agent(visual_store, name, "last")
+    assert agent.model_name == name and isinstance(agent.observation_builder, VisualObservationBuilder)
+    world = tw.tiny_world(1)
+    obs = agent.observation_builder.build(world, [0, 7], ["Mug", "Toaster"], [6, 2])
+    assert obs.features.shape == (2, 512, 7, 7)
+    fs_map = agent.observation_builder.feature_set.for_world(1, world).numpy([7])[0]
+    assert np.array_equal(obs.features[1].numpy(), fs_map)
+    logits, value, _ = agent.model(obs, agent.model.initial_state(2))
+    assert logits.shape == (2, 6) and torch.isfinite(logits).all()
+    # the weights moved away from their initialisation during training
+    first = load_trained_agent(visual_store, name, "checkpoint-ep000000008.pt")
+    moved = [(a - b).abs().max().item() for a, b in zip(agent.model.state_dict().values(),
+                                                          first.model.state_dict().values()) if a.is_floating_point()]
+    assert max(moved) > 0
+
+
+def test_training_without_features_for_the_scene_set_is_one_line(tmp_path):
+    from kgtool.scenes.store import write_scene_set
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    b = store.begin("scenes", "tiny", params={"tiny": 1})
+    with b as work:
+        write_scene_set(work, [tw.tiny_scene(1)])
+    with pytest.raises(KgtoolError, match=r"no features for scene set 'tiny'.*kgtool features build"):
+        train(store, _cfg("baseline"), inputs=tw.tiny_inputs(), progress=False)
