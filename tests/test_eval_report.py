@@ -140,3 +140,17 @@ def test_per_target_table(report_dir):
     assert "| Kitchen | Mug | 4 | 100.0 | 0.0 |" in md
     html = (out / "report.html").read_text()
     assert "<i>paper: MJOLNIR-o (AI2-THOR, not our scenes)</i>" in html
+
+
+def test_identical_policies_are_flagged(tmp_path):
+    """Two copies of one scripted policy: the paired table says their episodes are identical."""
+    sset = FakeSceneSet([corridor_scene(21)])
+    eps = [Episode(f"kitchen-{i}", "kitchen", 21, "Mug", START, 3) for i in range(3)]
+    a, b = scripted([MA, MA, DONE], label="a"), scripted([MA, MA, DONE], label="b")
+    cfg = EvalConfig(runs=("a", "b"), workers=1, bootstrap=50, trajectory_maps=1)
+    traces = run_all([a, b], eps, sset, cfg)
+    write_report(tmp_path, cfg=cfg, models=[a, b], episodes=eps, traces=traces, scene_set=sset,
+                 episodes_artifact=_art("episodes/default/v1", tmp_path), m_artifacts={}, rooms=DEFAULT_ROOMS)
+    md = (tmp_path / "report.md").read_text()
+    assert "| a − b (identical episodes) | 0.0 [0.0, 0.0] |" in md
+    assert "b: every episode ended exactly as for a" in md

@@ -434,8 +434,14 @@ def write_report(
         for t in traces[main_stop]:
             results_by.setdefault(t.result.model, []).append(t.result)
         ref_label = list(agg)[0]
+        identical_pairs = []
         for label in list(agg)[1:]:
-            cells = [f"{ref_label} − {label}"]
+            key = {(r.episode_id, r.seed): (r.success, r.length, r.ended_by) for r in results_by[label]}
+            same = all(key.get((r.episode_id, r.seed)) == (r.success, r.length, r.ended_by)
+                       for r in results_by[ref_label])
+            if same:
+                identical_pairs.append(label)
+            cells = [f"{ref_label} − {label}" + (" (identical episodes)" if same else "")]
             entry: dict[str, Any] = {"a": ref_label, "b": label}
             for thr in (1, 5):
                 for metric in ("success", "spl"):
@@ -449,6 +455,11 @@ def write_report(
                    ("table", ["Models", "ΔSR L>=1", "ΔSPL L>=1", "ΔSR L>=5", "ΔSPL L>=5"], rows),
                    ("p", "Differences in percentage points over the same episodes, with paired bootstrap 95 % "
                          "intervals; an interval that excludes 0 means the two models differ on this episode list.")]
+        if identical_pairs:
+            blocks.append(("p", f"{', '.join(identical_pairs)}: every episode ended exactly as for {ref_label} "
+                                "(same outcome and length). Every model samples from the same seeded random "
+                                "streams (common random numbers), so policies that are still close to uniform, "
+                                "as after a short training budget, take the same actions."))
 
     # per target
     by_target: dict[tuple[str, str], dict[str, list[bool]]] = {}
