@@ -233,6 +233,7 @@ def plot_trajectories(picked: Sequence[tuple[Any, Any]], scene_set, parents: dic
         ax.scatter(scene.reachable[:, 0], scene.reachable[:, 1], s=6, marker="s", color="#dddddd", zorder=1)
         room_parents = set(parents.get(r.room, ()))
         seen = set(r.parents_seen)
+        labelled: set[str] = set()
         for o in scene.objects:
             x, _, z = o.center
             if o.type == r.target:
@@ -241,7 +242,10 @@ def plot_trajectories(picked: Sequence[tuple[Any, Any]], scene_set, parents: dic
                 filled = o.type in seen
                 ax.scatter([x], [z], s=50, marker="s", zorder=3, edgecolor="tab:blue",
                            facecolor="tab:blue" if filled else "none")
-                ax.annotate(o.type, (x, z), fontsize=6, color="tab:blue", xytext=(3, 3), textcoords="offset points")
+                if o.type not in labelled:  # one label per type (burners, drawers come in rows)
+                    labelled.add(o.type)
+                    ax.annotate(o.type, (x, z), fontsize=6, color="tab:blue", xytext=(3, 3),
+                                textcoords="offset points")
         pts = np.array([[world.pose(s)[0], world.pose(s)[2]] for s in trace.states])
         ax.plot(pts[:, 0], pts[:, 1], "-", color="tab:orange", linewidth=1.5, zorder=2)
         ax.scatter(pts[:1, 0], pts[:1, 1], s=50, marker="o", color="green", zorder=5)
