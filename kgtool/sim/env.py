@@ -73,13 +73,18 @@ class NavEnv(gym.Env):
             "prev_action": spaces.Discrete(NUM_ACTIONS + 1),
         })
         self._world: World | None = None
+        self._target_cache: dict[int, list[str]] = {}
         self._features: np.ndarray | None = None
         self._goal: np.ndarray | None = None
 
     def _targets(self, fp: int, world: World) -> list[str]:
-        room = room_of_floorplan(fp, self.rooms) if any(fp in r.floorplans for r in self.rooms.values()) \
-            else self.rooms[world.scene.room_type]
-        return [t for t in room.targets if t in self.type_index and (world.distance_to(t) > 0).any()]
+        cached = self._target_cache.get(fp)
+        if cached is None:
+            room = room_of_floorplan(fp, self.rooms) if any(fp in r.floorplans for r in self.rooms.values()) \
+                else self.rooms[world.scene.room_type]
+            cached = [t for t in room.targets if t in self.type_index and (world.distance_to(t) > 0).any()]
+            self._target_cache[fp] = cached
+        return cached
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -163,7 +168,10 @@ class BatchNav:
         self.targets = list(targets)
         # goal[global state, target slot]
         self.goal = np.concatenate([np.stack([w.goal_mask(t) for t in self.targets], axis=1) for w in self.worlds])
-        self.starts = [w.start_candidates + o for w, o in zip(self.worlds, self.offsets[:-1])]
+        starts = [w.start_candidates + o for w, o in zip(self.worlds, self.offsets[:-1])]
+        self.start_flat = np.concatenate(starts)
+        self.start_count = np.array([len(x) for x in starts], dtype=np.int64)
+        self.start_ptr = np.concatenate([[0], np.cumsum(self.start_count)[:-1]])
         self.rng = np.random.default_rng(seed)
         self.batch = batch
         self.max_steps = max_steps
@@ -173,11 +181,11 @@ class BatchNav:
         self.reset(np.ones(batch, dtype=bool))
 
     def reset(self, which: np.ndarray) -> None:
+        """New episodes where ``which``: a random world, start state (horizon 0) and target slot."""
         idx = np.flatnonzero(which)
-        for i in idx:
-            w = int(self.rng.integers(len(self.worlds)))
-            st = self.starts[w]
-            self.state[i] = st[int(self.rng.integers(len(st)))]
+        w = self.rng.integers(len(self.worlds), size=len(idx))
+        pick = self.start_ptr[w] + (self.rng.random(len(idx)) * self.start_count[w]).astype(np.int64)
+        self.state[idx] = self.start_flat[pick]
         self.target[idx] = self.rng.integers(len(self.targets), size=len(idx))
         self.steps[idx] = 0
 

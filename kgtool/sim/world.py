@@ -86,7 +86,11 @@ class SimConfig:
 
     def key(self) -> str:
         """Canonical text of the configuration (with the simulator version), for caches and artifacts."""
-        return json.dumps({**asdict(self), "sim_version": SIM_VERSION}, sort_keys=True)
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            cached = json.dumps({**asdict(self), "sim_version": SIM_VERSION}, sort_keys=True)
+            object.__setattr__(self, "_key", cached)
+        return cached
 
 
 def format_state_key(x: float, z: float, rotation: int, horizon: int) -> str:
@@ -398,8 +402,9 @@ class World:
     def visible(self, s: int) -> list[tuple[SceneObject, tuple[float, float, float, float]]]:
         """The objects visible from state ``s`` with their image boxes ``(x1, y1, x2, y2)``."""
         a, b = int(self.visible_ptr[s]), int(self.visible_ptr[s + 1])
-        return [(self.objects[int(i)], tuple(float(v) for v in self.visible_box[j]))  # type: ignore[misc]
-                for j, i in zip(range(a, b), self.visible_obj[a:b])]
+        objs = self.objects
+        return [(objs[i], tuple(box))  # type: ignore[misc]
+                for i, box in zip(self.visible_obj[a:b].tolist(), self.visible_box[a:b].tolist())]
 
     def visible_types(self, s: int) -> list[str]:
         """Sorted distinct types visible from state ``s``."""
