@@ -3,8 +3,12 @@
 Measured in the same run, each in its own process (so that each peak RSS is its own):
   * bare     - `for line in open(path, "rb")`, counting lines: the floor for any Python line reader
   * bare-txt - the same in text mode (utf-8 decoding), what a naive reader does
-  * export   - `kgtool export-glove` for the 101-type vocabulary, cold (the file's sha256 computed on the way,
-               as on a first run) and warm (`--force` again: sha256 cached, the scan alone)
+  * export   - `kgtool export-glove` for the 101-type vocabulary, the whole command (start-up, imports, the
+               files and the heatmap included), cold (the file's sha256 computed on the way, as on a first
+               run) and warm (`--force` again: sha256 cached, the scan alone)
+Wall and CPU seconds are both reported: on a shared machine the CPU time is the steadier comparison.
+  * scan     - the reader alone (kgtool.embeddings.reader.scan_glove for the vocabulary's candidate tokens,
+               imports excluded), without and with the sha256 computed on the way
   * pandas   - `pandas.read_csv` of the whole first 10% of the file into memory (a full-load baseline;
                its time x10 estimates a full load, which would not fit the 200 MB goal by far)
 The exported vectors are checked against the generator's pool, line by line.
@@ -34,7 +38,7 @@ WORK = HERE / "_work"
 
 def child(mode: str, path: str, extra: str) -> None:
     """Run one measurement in this process and print a JSON line (seconds, peak RSS)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     info: dict = {}
     if mode == "bare":
         n = 0
@@ -57,6 +61,15 @@ def child(mode: str, path: str, extra: str) -> None:
                          engine="c", index_col=0, dtype={0: str}, keep_default_na=False)
         info["rows"] = int(df.shape[0])
         info["cols"] = int(df.shape[1])
+    elif mode in ("scan", "scan+sha256"):
+        from kgtool.embeddings.lookup import candidates_for, tokens_needed
+        from kgtool.embeddings.reader import scan_glove
+        from kgtool.vocab import DEFAULT_VOCABULARY
+
+        wanted = set().union(*(tokens_needed(candidates_for(t)) for t in DEFAULT_VOCABULARY))
+        t0, c0 = time.perf_counter(), time.process_time()  # the reader alone, imports excluded
+        r = scan_glove(path, wanted, compute_sha256=mode.endswith("sha256"))
+        info.update(lines=r.lines_read, wanted=len(wanted), hits=len(r.hits))
     elif mode == "export":
         sys.argv = ["kgtool", "export-glove", "--glove", path, "--out", extra, "--quiet"] + (
             ["--force"] if os.environ.get("BENCH_FORCE") else [])
@@ -68,6 +81,9 @@ def child(mode: str, path: str, extra: str) -> None:
             if exc.code:
                 raise
     info["seconds"] = time.perf_counter() - t0
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    # CPU of all threads (the sha256 helper included): the whole process for export, else the measured part
+    info["cpu_seconds"] = ru.ru_utime + ru.ru_stime if mode == "export" else time.process_time() - c0
     info["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print("BENCH " + json.dumps(info), flush=True)
 
@@ -152,14 +168,18 @@ def main(argv: list[str] | None = None) -> int:
     bare = [measure("bare", path) for _ in range(args.repeat)]
     res["runs"]["bare"] = min(bare, key=lambda r: r["seconds"])
     res["runs"]["bare-txt"] = measure("bare-txt", path)
+    res["runs"]["scan"] = min((measure("scan", path) for _ in range(args.repeat)), key=lambda r: r["seconds"])
+    res["runs"]["scan+sha256"] = measure("scan+sha256", path)
     store = WORK / "bench_outputs"
     shutil.rmtree(store, ignore_errors=True)
     res["runs"]["export-cold"] = measure("export", path, str(store))
-    res["runs"]["export-warm"] = measure("export", path, str(store), env={"BENCH_FORCE": "1"})
+    warm = [measure("export", path, str(store), env={"BENCH_FORCE": "1"}) for _ in range(args.repeat)]
+    res["runs"]["export-warm"] = min(warm, key=lambda r: r["wall_seconds"])
     bare_after = measure("bare", path)
     bare.append(bare_after)
     res["runs"]["bare"] = min(bare, key=lambda r: r["seconds"])
     res["bare_all_seconds"] = [round(b["seconds"], 2) for b in bare]
+    res["export_warm_all_seconds"] = [round(w["wall_seconds"], 2) for w in warm]
     sl = WORK / "glove_slice.txt"
     res["slice_lines"] = write_slice(path, sl, args.slice)
     res["runs"]["pandas-slice"] = measure("pandas", sl)
@@ -167,12 +187,16 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_check and args.file is None:
         res["vectors_checked"] = check_vectors(store, args.dim, 0)
     b = res["runs"]["bare"]["seconds"]
-    print(f"\nfile: {path} ({size / 1e9:.2f} GB); machine: {res['machine']}")
-    print("| run | seconds | x bare | peak RSS MB |")
-    print("|---|---|---|---|")
+    bc = res["runs"]["bare"]["cpu_seconds"]
+    load = os.getloadavg()
+    print(f"\nfile: {path} ({size / 1e9:.2f} GB); machine: {res['machine']}; load average now "
+          f"{load[0]:.1f} / {load[1]:.1f}")
+    print("| run | wall s | x bare (wall) | CPU s | x bare (CPU) | peak RSS MB |")
+    print("|---|---|---|---|---|---|")
     for k, r in res["runs"].items():
-        sec = r["wall_seconds"] if k.startswith("export") else r["seconds"]
-        print(f"| {k} | {sec:.2f} | {sec / b:.2f} | {r['peak_rss_mb']:.0f} |")
+        sec = r["wall_seconds"] if k.startswith("export") else r["seconds"]  # export: the whole command
+        print(f"| {k} | {sec:.2f} | {sec / b:.2f} | {r['cpu_seconds']:.2f} | {r['cpu_seconds'] / bc:.2f} "
+              f"| {r['peak_rss_mb']:.0f} |")
     pd_full = res["runs"]["pandas-slice"]["seconds"] / args.slice
     print(f"pandas full-load estimate: {pd_full:.1f} s ({pd_full / b:.1f}x bare), "
           f"~{res['runs']['pandas-slice']['peak_rss_mb'] / args.slice / 1024:.1f} GB")
