@@ -521,3 +521,12 @@ def test_zip_and_gzip_inputs_give_the_same_graph(corpus):
         r = build_graph(cfg_for(corpus, relationships=p), store)
         np.testing.assert_array_equal(np.load(r.artifact.file("adjacency_weighted.npy")),
                                       np.load(plain.artifact.file("adjacency_weighted.npy")))
+
+
+def test_example_overrides_file_loads():
+    from kgtool.graph.build import BUNDLED_DIR
+
+    ov = load_overrides(BUNDLED_DIR / "ithor_overrides.txt", TYPES)
+    m = NameMapper(TYPES, overrides=ov)
+    assert TYPES[m.map("table").index] == "TableTop" and TYPES[m.map("refrigerators").index] == "Fridge"
+    assert NameMapper(TYPES, overrides=ov, head_nouns=True).map("flower pot").index == -1

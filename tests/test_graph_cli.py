@@ -19,6 +19,14 @@ from kgtool.graph.build import DEMO_OBJECT_ALIASES, DEMO_PREDICATE_ALIASES, DEMO
 runner = CliRunner()
 
 
+@pytest.fixture(autouse=True)
+def _quick_figures(monkeypatch):
+    """The 101 x 101 heatmap takes a second or two to draw; these tests do not look at it (test_graph.py does)."""
+    import kgtool.figures
+
+    monkeypatch.setattr(kgtool.figures, "heatmap", lambda m, r, c, path, **kw: Path(path).write_bytes(b"stub"))
+
+
 def invoke(*args):
     return runner.invoke(app, ["build-graph", *map(str, args)])
 
@@ -91,11 +99,14 @@ def test_data_dir_files_are_found(tmp_path, tiny):
 
 def test_subprocess_outside_the_repository(tmp_path):
     """`python -m kgtool build-graph` from a folder without data/vg/ builds the bundled demo graph."""
-    r = subprocess.run([sys.executable, "-m", "kgtool", "build-graph", "--out", "o", "-q", "--threshold", "50"],
+    (tmp_path / "kitchen.txt").write_text("Toaster\nCounterTop\nFridge\nCabinet\n")  # a small figure to draw
+    r = subprocess.run([sys.executable, "-m", "kgtool", "build-graph", "--out", "o", "-q", "--vocab", "kitchen.txt"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "built graph/default/v1" in r.stdout
-    assert int(np.load(tmp_path / "o/graph/default/v1/adjacency.npy").sum()) > 0
+    assert "built graph/default/v1" in r.stdout and "DEMO corpus" in r.stdout
+    a = np.load(tmp_path / "o/graph/default/v1/adjacency.npy")
+    assert a.shape == (4, 4) and a[0, 1] == 1  # toaster on counter
+    assert (tmp_path / "o/graph/default/v1/adjacency.png").stat().st_size > 1000
     bad = subprocess.run([sys.executable, "-m", "kgtool", "build-graph", "--out", "o", "--threshold", "0"],
                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0

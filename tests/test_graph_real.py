@@ -6,6 +6,7 @@ The expected counts were verified by hand against the raw JSON of images 1-5 (se
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,14 @@ from kgtool.graph.vg_reader import iter_records
 from kgtool.vocab import MJOLNIR_OBJECT_TYPES
 
 pytestmark = pytest.mark.shared
+
+
+@pytest.fixture(autouse=True)
+def _quick_figures(monkeypatch):
+    """The 101 x 101 heatmap takes a second or two to draw; these tests do not look at it (test_graph.py does)."""
+    import kgtool.figures
+
+    monkeypatch.setattr(kgtool.figures, "heatmap", lambda m, r, c, path, **kw: Path(path).write_bytes(b"stub"))
 
 
 def _edges(artifact) -> list[tuple[str, str, str, int]]:
