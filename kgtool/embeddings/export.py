@@ -138,7 +138,6 @@ def export_embeddings(
     params = {
         "source": "glove" if cfg.glove is not None else "offline",
         "types": list(vocab.types),
-        "vocab": vocab.source,
         "words": list(cfg.words),
         "dim": cfg.dim,
         "member": cfg.member,
@@ -259,10 +258,11 @@ def export_embeddings(
             warnings.filterwarnings("ignore", message="Glyph .* missing from font")
             heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
                     title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
-                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity", mesh=True)
+                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity",
+                    mesh=True)
         build.extra.update({
-            "source": source, "dim": dim, "types": n, "stats": stats, "rule_counts": rule_counts,
-            "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
+            "source": source, "vocabulary": vocab.source, "dim": dim, "types": n, "stats": stats,
+            "rule_counts": rule_counts, "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
             "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
         })
     assert build.artifact is not None
