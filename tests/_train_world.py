@@ -66,3 +66,32 @@ def tiny_inputs(targets=("Mug", "Toaster"), dim: int = 8):
     a = adjacency()
     return TrainingInputs(TYPES, a, a * 3, word_vectors(dim), (DEFAULT_ROOMS["kitchen"],), train, val,
                           {"kitchen": prob_table()}, [])
+
+
+def tiny_store(root):
+    """An artifact store with a tiny graph, embeddings, scene set (kitchens 1, 2, 17) and m/kitchen."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.scenes.store import write_scene_set
+
+    store = ArtifactStore(root)
+    b = store.begin("graph", "default", params={"tiny": 1})
+    with b as w:
+        (w / "objects.txt").write_text("\n".join(TYPES) + "\n")
+        np.save(w / "adjacency.npy", adjacency())
+        np.save(w / "adjacency_weighted.npy", adjacency() * 7)
+    b = store.begin("embeddings", "offline", params={"tiny": 1})
+    with b as w:
+        (w / "vocab.txt").write_text("\n".join(TYPES + ("Extra",)) + "\n")
+        np.save(w / "embeddings.npy", np.vstack([word_vectors(), np.ones((1, 8), np.float32)]))
+    b = store.begin("scenes", "tiny", params={"tiny": 1})
+    with b as w:
+        write_scene_set(w, [tiny_scene(1), tiny_scene(2, 0.25), tiny_scene(17, 0.5)])
+    b = store.begin("m", "kitchen", params={"tiny": 1})
+    with b as w:
+        parents = ["CounterTop", "Sink"]
+        targets = ["Mug", "Toaster"]
+        values = np.array([[0.6, 0.4], [1.0, 0.0]])
+        lines = ["," + ",".join(parents)] + [t + "," + ",".join(f"{v:g}" for v in row) for t, row in zip(targets, values)]
+        (w / "M.csv").write_text("\n".join(lines) + "\n")
+        np.save(w / "M.npy", values)
+    return store

@@ -324,3 +324,31 @@ def test_cli_subprocess_bad_budget(tmp_path):
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["error: --episodes must be > 0 (got -3)"]
+
+
+@pytest.mark.slow
+def test_cli_trains_from_artifacts_subprocess(tmp_path):
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    cmd = [sys.executable, "-m", "kgtool", "train", "--episodes", "16", "--workers", "1", "--envs-per-worker", "4",
+           "--val-episodes", "3", "--checkpoint-every", "8", "--out", str(out), "--quiet"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    assert "finished: 16 episodes" in proc.stdout and "runs/mjolnir-o/v1" in proc.stdout
+    run = store.resolve("mjolnir-o", "runs")
+    m = run.manifest
+    assert {(u["stage"], u["name"]) for u in m["upstream"]} == {("graph", "default"), ("embeddings", "offline"),
+                                                                ("scenes", "tiny"), ("m", "kitchen")}
+    assert (run.path / "learning_curve.png").stat().st_size > 1000
+    agent = load_trained_agent(store, None)
+    assert set(agent.upstream) >= {"graph", "embeddings", "scenes", "m/kitchen"} and agent.episodes_trained in (8, 16)
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert again.returncode == 0 and "reusing runs/mjolnir-o/v1" in again.stdout
+    # the weighted ablation and no partial reward build from the same artifacts
+    res = CliRunner().invoke(__import__("kgtool.cli", fromlist=["app"]).app,
+                             ["train", "--model", "mjolnir-o-w", "--no-partial-reward", "--episodes", "8", "--workers",
+                              "1", "--val-episodes", "0", "--out", str(out), "--quiet", "--rooms", "kitchen"])
+    assert res.exit_code == 0, res.output
+    w = store.resolve("mjolnir-o-w", "runs")
+    assert not [u for u in w.manifest["upstream"] if u["stage"] == "m"]  # no M needed without partial rewards
+    assert w.manifest["params"]["partial_reward"] is False

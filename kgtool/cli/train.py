@@ -42,6 +42,8 @@ def register(app: typer.Typer) -> None:
         val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                             "type (default 25).")] = None,
         start_method: Annotated[Optional[str], typer.Option("--start-method", help="fork or spawn.")] = None,
+        rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on "
+                                                     "(default: all four; rooms the scene set lacks are skipped).")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
         out: OutOption = DEFAULT_OUT,
         force: ForceOption = False,
@@ -57,6 +59,8 @@ def register(app: typer.Typer) -> None:
             "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
             "val_episodes_per_room": val_episodes, "start_method": start_method,
         }
+        if rooms is not None:
+            given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())
         if no_partial_reward:
             given["partial_reward"] = False
         if train_adjacency:

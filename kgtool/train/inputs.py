@@ -114,26 +114,12 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
     g = read_graph(graph_art)
     emb_art = store.resolve(embeddings, "embeddings")
     wv = read_embeddings(emb_art, g.types, graph_art.ref)
-    room_types = tuple(room_by_name(r) if r not in DEFAULT_ROOMS else DEFAULT_ROOMS[r] for r in rooms)
+    room_types = tuple(DEFAULT_ROOMS[r] if r in DEFAULT_ROOMS else room_by_name(r) for r in rooms)
     index = {t: i for i, t in enumerate(g.types)}
-    for room in room_types:
-        unknown = [t for t in room.targets if t not in index]
-        if len(unknown) == len(room.targets):
-            raise KgtoolError(f"{graph_art.ref}: none of the {room.name} targets are graph nodes")
     upstream: list[Artifact] = [graph_art, emb_art]
-    prob_tables: dict[str, np.ndarray] = {}
-    if partial_reward:
-        from kgtool.rewards.matrix import load_partial_reward_matrix
-
-        for room in room_types:
-            m = load_partial_reward_matrix(store, room.name, (m_refs or {}).get(room.name))
-            prob_tables[room.name] = m.prob_table(g.types)
-            if m.artifact is not None:
-                upstream.append(m.artifact)
     from kgtool.scenes.store import load_scene_set
 
     scene_set = load_scene_set(store, scenes)
-    upstream.append(scene_set.artifact)
     jobs: list[tuple[RoomType, int, str]] = []
     for room in room_types:
         present = set(scene_set.floorplans(room.name))
@@ -143,8 +129,24 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
         for fp in room.split("val"):
             if fp in present:
                 jobs.append((room, fp, "val"))
-    if not any(kind == "train" for _, _, kind in jobs):
+    trained = {room.name for room, _, kind in jobs if kind == "train"}
+    if not trained:
         raise KgtoolError(f"{scene_set.artifact.ref}: no training floorplans of {', '.join(rooms)} in the scene set")
+    room_types = tuple(r for r in room_types if r.name in trained)  # rooms the scene set has
+    jobs = [j for j in jobs if j[0].name in trained]
+    for room in room_types:
+        if not any(t in index for t in room.targets):
+            raise KgtoolError(f"{graph_art.ref}: none of the {room.name} targets are graph nodes")
+    prob_tables: dict[str, np.ndarray] = {}
+    if partial_reward:
+        from kgtool.rewards.matrix import load_partial_reward_matrix
+
+        for room in room_types:
+            m = load_partial_reward_matrix(store, room.name, (m_refs or {}).get(room.name))
+            prob_tables[room.name] = m.prob_table(g.types)
+            if m.artifact is not None:
+                upstream.append(m.artifact)
+    upstream.append(scene_set.artifact)
     train_worlds, val_worlds = [], []
     for i, (room, fp, kind) in enumerate(jobs):
         if progress is not None:
