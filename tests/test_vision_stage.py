@@ -254,3 +254,30 @@ def test_cli_render_view_subprocess(toy_store, tmp_path):
     assert f"wrote {png} (FloorPlan1, state 0.25|0.25|90|30, 48x48)" in out.stdout and png.stat().st_size > 100
     bad = _run(["render", "--floorplan", "1", "--view", "nonsense", "--png", str(png)], toy_store.root)
     assert bad.exit_code == 2 and bad.output.strip().startswith("error: 'nonsense' is not a state of FloorPlan1")
+
+
+def test_features_read_back_through_the_savn_offline_reader(toy_store):
+    """Export the scene set in SAVN's offline layout, put the features file beside it (as SAVN ships it),
+    import it with the SAVN importer: the passed-through resnet18_featuremap.hdf5 reads back for the imported
+    world's states, identical to the artifact's maps."""
+    import shutil
+
+    from kgtool.scenes.importers import import_savn
+    from kgtool.scenes.savn import export_savn
+    from kgtool.scenes.store import load_scene_set
+    from kgtool.sim.world import World
+    from kgtool.vision.features import FeaturesConfig, build_features, load_features, open_savn_features
+
+    res = build_features(toy_store, FeaturesConfig(resolution=32, input_size=32, floorplans=(1,)),
+                         show_progress=False, pretrain_cfg=_pretrain_cfg())
+    scene_set = load_scene_set(toy_store)
+    export, _ = export_savn(toy_store, scene_set, floorplans=(1,))
+    folder = export.path / "FloorPlan1"
+    shutil.copyfile(res.artifact.path / "FloorPlan1" / "resnet18_featuremap.hdf5", folder / "resnet18_featuremap.hdf5")
+    (scene,) = import_savn(export.path)
+    world = World(scene)
+    assert world.states == scene_set.world(1).states
+    wf = open_savn_features(scene.extras["savn_features"], world)
+    ours = load_features(toy_store, res.artifact.path).for_world(1, scene_set.world(1))
+    idx = list(range(0, world.n_states, 11))
+    assert np.array_equal(wf.numpy(idx), ours.numpy(idx))

@@ -79,3 +79,38 @@ def test_training_without_features_for_the_scene_set_is_one_line(tmp_path):
         write_scene_set(work, [tw.tiny_scene(1)])
     with pytest.raises(KgtoolError, match=r"no features for scene set 'tiny'.*kgtool features build"):
         train(store, _cfg("baseline"), inputs=tw.tiny_inputs(), progress=False)
+
+
+def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
+    """A scene set imported from SAVN offline data with its own resnet18_featuremap.hdf5 (and no features
+    artifact) trains a visual model on those maps, and the trained agent reads them back."""
+    import shutil
+
+    from kgtool.scenes.importers import import_savn
+    from kgtool.scenes.savn import export_savn
+    from kgtool.scenes.store import load_scene_set, write_scene_set
+    from kgtool.train.checkpoints import load_trained_agent
+    from kgtool.train.runs import train
+
+    src = load_scene_set(visual_store, "tiny")
+    export, _ = export_savn(visual_store, src)
+    feats = visual_store.resolve("tiny", "features").path
+    for fp in (1, 2, 17):
+        shutil.copyfile(feats / f"FloorPlan{fp}" / "resnet18_featuremap.hdf5",
+                        export.path / f"FloorPlan{fp}" / "resnet18_featuremap.hdf5")
+    store = ArtifactStore(tmp_path / "savn-out")
+    b = store.begin("scenes", "savn", params={"from": str(export.path)})
+    with b as work:
+        write_scene_set(work, import_savn(export.path))
+    inputs = tw.tiny_inputs()
+    r = train(store, _cfg("baseline", episodes=8, checkpoint_every=8), inputs=inputs, progress=False)
+    assert r.status == "finished"
+    assert inputs.train_worlds[0].visual.path.name == "resnet18_featuremap.hdf5"
+    agent = load_trained_agent(store, "baseline", "last")
+    world = load_scene_set(store).world(2)
+    obs = agent.observation_builder.build(world, [3], ["Mug"], [6])
+    expect = visual_store and load_scene_set(visual_store, "tiny")
+    from kgtool.vision.features import load_features
+
+    ref = load_features(visual_store, feats).for_world(2, expect.world(2)).numpy([3])
+    assert np.array_equal(obs.features.numpy(), ref)

@@ -25,7 +25,22 @@ class VisualObservationBuilder(ObservationBuilder):
 
     def maps(self, world: Any, states) -> torch.Tensor:
         fp = int(world.scene.floorplan)
-        return self.feature_set.for_world(fp, world)[np.asarray(states, dtype=np.int64).reshape(-1)]
+        idx = np.asarray(states, dtype=np.int64).reshape(-1)
+        if self.feature_set is not None:
+            return self.feature_set.for_world(fp, world)[idx]
+        # no features artifact: the scene's own SAVN offline resnet18_featuremap.hdf5
+        cache = self.__dict__.setdefault("_savn_files", {})
+        wf = cache.get(fp)
+        if wf is None or wf.states != list(world.states):
+            from kgtool.errors import KgtoolError
+            from kgtool.vision.features import open_savn_features
+
+            path = world.scene.extras.get("savn_features")
+            if not path:
+                raise KgtoolError(f"FloorPlan{fp}: no visual features (no features artifact for its scene set "
+                                  "and no SAVN resnet18_featuremap.hdf5); run `kgtool features build`")
+            wf = cache[fp] = open_savn_features(path, world)
+        return wf[idx]
 
     def build(self, world, states, targets, prev_actions=None) -> ObsBatch:
         obs = super().build(world, states, targets, prev_actions)
