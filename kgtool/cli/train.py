@@ -44,6 +44,13 @@ def register(app: typer.Typer) -> None:
         start_method: Annotated[Optional[str], typer.Option("--start-method", help="fork or spawn.")] = None,
         rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on "
                                                      "(default: all four; rooms the scene set lacks are skipped).")] = None,
+        backend: Annotated[str, typer.Option("--backend", help="local (worker processes on this machine) or ray "
+                                             "(a Ray cluster; pip install 'kgtool\\[ray]', docs/ray.md).")] = "local",
+        address: Annotated[Optional[str], typer.Option("--address", help="--backend ray: auto or HOST:PORT of a "
+                                                       "running cluster (default: a private local instance).")] = None,
+        max_staleness: Annotated[Optional[int], typer.Option("--max-staleness", help="--backend ray: drop gradients "
+                                                             "computed on weights more than K versions old "
+                                                             "(default 2 x workers).")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
         out: OutOption = DEFAULT_OUT,
         force: ForceOption = False,
@@ -51,8 +58,10 @@ def register(app: typer.Typer) -> None:
         """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
         from kgtool.artifacts import ArtifactStore
         from kgtool.train.config import TrainConfig
+        from kgtool.train.ray_backend import backend_options
         from kgtool.train.runs import train
 
+        ray_options = backend_options(backend, address, max_staleness)
         given = {
             "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
             "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
@@ -71,10 +80,11 @@ def register(app: typer.Typer) -> None:
                          if v is not None and k in ("episodes", "minutes", "workers", "checkpoint_every",
                                                     "checkpoint_minutes")}
             result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
-                           overrides=overrides, log=echo)
+                           overrides=overrides, log=echo, backend=backend, ray_options=ray_options)
         else:
             cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
-            result = train(store, cfg, force=force, progress=not quiet, log=echo)
+            result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
+                           ray_options=ray_options)
         if result.reused:
             return
         for m in result.messages:

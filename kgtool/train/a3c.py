@@ -244,24 +244,34 @@ def claim(claimed, budget: int | None, n: int) -> int:
         return left
 
 
+def worker_parts(rank: int, spec: WorkerSpec, seed: int | None = None):
+    """The pieces of worker ``rank``: (local model in train mode, BatchedEnv, TaskSampler, action generator).
+
+    Seeded from ``spec.seeds[rank]`` (or ``seed``); shared by the local worker processes and the Ray backend's
+    rollout actors, so both run the same episodes with the same model, environment and reward code.
+    """
+    from kgtool.agents.registry import make_model
+    from kgtool.train.envs import BatchedEnv, TaskSampler
+
+    seed = spec.seeds[rank] if seed is None else int(seed)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    local = make_model(spec.model_name, **spec.model_inputs)
+    local.train()
+    env = BatchedEnv(spec.worlds, spec.cosine, spec.reward, spec.prob_tables)
+    sampler = TaskSampler(spec.worlds, spec.rooms, spec.max_episode_steps, rng, offset=rank)
+    return local, env, sampler, gen
+
+
 def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer: SharedAdam | None, claimed,
                 budget: int | None, queue, stop) -> None:
     """One A3C worker: claim a batch of episodes, run them with updates, report their records; repeat."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C and tells us to stop
     torch.set_num_threads(1)
     try:
-        from kgtool.agents.registry import make_model
-        from kgtool.train.envs import BatchedEnv, TaskSampler
-
-        seed = spec.seeds[rank]
-        rng = np.random.default_rng(seed)
-        torch.manual_seed(seed)
-        gen = torch.Generator().manual_seed(seed)
-        local = make_model(spec.model_name, **spec.model_inputs)
+        local, env, sampler, gen = worker_parts(rank, spec)
         local.load_state_dict(shared_model.state_dict())
-        local.train()
-        env = BatchedEnv(spec.worlds, spec.cosine, spec.reward, spec.prob_tables)
-        sampler = TaskSampler(spec.worlds, spec.rooms, spec.max_episode_steps, rng, offset=rank)
         trainable = has_parameters(local) and optimizer is not None
         local_params = [p for p in local.parameters()]
         # the optimiser's own parameter objects (with spawn they are not those of shared_model, but share storage)

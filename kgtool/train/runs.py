@@ -156,6 +156,9 @@ class _Progress:
 class _Run:
     """State of one training invocation (the main process)."""
 
+    backend: str = "local"  # "local" (worker processes) or "ray" (kgtool.train.ray_backend)
+    ray_options: Any = None  # kgtool.train.ray_backend.RayOptions for the ray backend
+
     def __init__(self, store: ArtifactStore, cfg: TrainConfig, inputs: TrainingInputs, run_dir: Path,
                  state: dict[str, Any], checkpoint: dict[str, Any] | None, progress: bool, params: dict[str, Any]):
         import torch
@@ -250,9 +253,7 @@ class _Run:
 
     # ----- the training loop -----
     def train(self) -> tuple[str, int, float]:
-        import torch.multiprocessing as mp
-
-        from kgtool.train.a3c import WorkerSpec, worker_main
+        from kgtool.train.a3c import WorkerSpec
 
         cfg = self.cfg
         budget = cfg.episode_budget
@@ -260,7 +261,7 @@ class _Run:
         seeds = _session_seeds(cfg.seed, session, cfg.workers)
         self.state["sessions"].append({"session": session, "start_episode": self.episodes, "seeds": seeds,
                                        "workers": cfg.workers, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                       "pid": os.getpid()})
+                                       "pid": os.getpid(), "backend": self.backend})
         self.state["status"], self.state["pid"] = "running", os.getpid()
         _write_json(self.run_dir / "state.json", self.state)
         if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
@@ -270,12 +271,12 @@ class _Run:
         spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
                           self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
                           cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds)
-        ctx = mp.get_context(cfg.start_method)
-        q = ctx.Queue()
-        stop = ctx.Event()
-        claimed = ctx.Value("q", self.episodes)
-        procs = [ctx.Process(target=worker_main, args=(k, spec, self.model, self.optimizer, claimed, budget, q, stop),
-                             daemon=True, name=f"kgtool-a3c-{k}") for k in range(cfg.workers)]
+        if self.backend == "ray":
+            from kgtool.train.ray_backend import RayWorkers
+
+            pool: Any = RayWorkers(self, spec, budget, self.ray_options)
+        else:
+            pool = _LocalWorkers(self, spec, budget)
         prog = _Progress(self.progress, budget, cfg.minutes, self.episodes)
         csv_path = self.run_dir / "episodes.csv"
         new_file = not csv_path.is_file()
@@ -292,7 +293,6 @@ class _Run:
         recent_r: deque = deque(maxlen=200)
         rate_t, rate_ep, rate_fr = t0, self.episodes, self.frames
         eps_rate = fps_rate = 0.0
-        exited: set[int] = set()
         errors: list[str] = []
         interrupted = False
         old_term = None
@@ -300,34 +300,26 @@ class _Run:
             old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
         except ValueError:  # not the main thread
             pass
-        for p in procs:
-            p.start()
         try:
-            while len(exited) < len(procs):
+            pool.start()
+            while pool.running:
                 try:
-                    try:
-                        msg = q.get(timeout=0.25)
-                    except queue_mod.Empty:
-                        msg = None
-                        for k, p in enumerate(procs):
-                            if k not in exited and p.exitcode is not None and not p.is_alive():
-                                # an exit message may still be in the queue; give it a moment
-                                try:
-                                    msg = q.get(timeout=1.0)
-                                except queue_mod.Empty:
-                                    exited.add(k)
-                                    if p.exitcode != 0:
-                                        errors.append(f"worker {k} died (exit code {p.exitcode})")
-                                        stop.set()
-                                break
+                    msg = pool.poll(0.25)
                     now = time.monotonic()
                     if msg is not None:
                         kind, rank, body, steps, _dt = msg
-                        if kind == "exit":
-                            exited.add(rank)
-                        elif kind == "error":
+                        if kind == "error":
                             errors.append(f"worker {rank}: {body}")
-                            stop.set()
+                            pool.stop()
+                        elif kind == "fatal":  # the pool's own words, e.g. a worker process that died
+                            errors.append(body)
+                            pool.stop()
+                        elif kind == "log":
+                            prog.log(body)
+                        elif kind == "scalars":
+                            if tb is not None:
+                                for tag, value in body.items():
+                                    tb.add_scalar(tag, value, self.episodes)
                         elif kind == "episodes":
                             for rec in body:
                                 self.episodes += 1
@@ -359,9 +351,10 @@ class _Run:
                         eps_rate = (self.episodes - start_ep) / (now - t0)
                         fps_rate = (self.frames - start_frames) / (now - t0)
                     if cfg.minutes is not None and now - t0 >= cfg.minutes * 60:
-                        stop.set()
-                    if not stop.is_set() and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
+                        pool.stop()
+                    if not pool.stopping and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
                                               or now - last_ckpt_t >= cfg.checkpoint_minutes * 60):
+                        pool.sync()  # the ray backend: the parameter server's weights and Adam state
                         path = self.checkpoint()
                         self._log_validation(tb, prog, path)
                         last_ckpt_t, last_ckpt_ep = time.monotonic(), self.episodes
@@ -375,13 +368,9 @@ class _Run:
                     if not interrupted:
                         interrupted = True
                         prog.log("interrupted: stopping the workers and writing a checkpoint ...")
-                    stop.set()
+                    pool.stop()
         finally:
-            stop.set()
-            for p in procs:
-                p.join(timeout=10)
-                if p.is_alive():
-                    p.terminate()
+            pool.close()  # stops the workers (the ray backend: syncs the model first)
             fh.close()
             prog.stop()
             if old_term is not None:
@@ -398,7 +387,7 @@ class _Run:
             self._log_validation(tb, prog, path)
         if tb is not None:
             tb.close()
-        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall)
+        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **pool.summary())
         _write_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
 
@@ -417,6 +406,78 @@ class _Run:
             tb.add_scalar("val/sr", v["sr"], self.episodes)
             tb.add_scalar("val/spl", v["spl"], self.episodes)
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%}  SPL {v['spl']:.1%}  ({path.name})")
+
+
+class _LocalWorkers:
+    """The local backend: ``cfg.workers`` processes (torch.multiprocessing) updating the shared model (Hogwild).
+
+    The training loop of :meth:`_Run.train` talks to a worker pool through ``start``, ``running``, ``poll``
+    (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``sync`` (bring the
+    run's model and optimiser up to date before a checkpoint), ``close`` and ``summary`` (extra fields of the
+    session record); ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
+    """
+
+    def __init__(self, run: "_Run", spec: Any, budget: int | None):
+        import torch.multiprocessing as mp
+
+        from kgtool.train.a3c import worker_main
+
+        ctx = mp.get_context(run.cfg.start_method)
+        self.q = ctx.Queue()
+        self.stop_event = ctx.Event()
+        self.claimed = ctx.Value("q", run.episodes)
+        self.procs = [ctx.Process(target=worker_main, args=(k, spec, run.model, run.optimizer, self.claimed, budget,
+                                                            self.q, self.stop_event),
+                                  daemon=True, name=f"kgtool-a3c-{k}") for k in range(run.cfg.workers)]
+        self.exited: set[int] = set()
+
+    def start(self) -> None:
+        for p in self.procs:
+            p.start()
+
+    @property
+    def running(self) -> bool:
+        return len(self.exited) < len(self.procs)
+
+    @property
+    def stopping(self) -> bool:
+        return self.stop_event.is_set()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def poll(self, timeout: float):
+        try:
+            msg = self.q.get(timeout=timeout)
+        except queue_mod.Empty:
+            msg = None
+            for k, p in enumerate(self.procs):
+                if k not in self.exited and p.exitcode is not None and not p.is_alive():
+                    # an exit message may still be in the queue; give it a moment
+                    try:
+                        msg = self.q.get(timeout=1.0)
+                    except queue_mod.Empty:
+                        self.exited.add(k)
+                        if p.exitcode != 0:
+                            self.stop_event.set()
+                            return ("fatal", k, f"worker {k} died (exit code {p.exitcode})", 0, 0.0)
+                    break
+        if msg is not None and msg[0] == "exit":
+            self.exited.add(msg[1])
+        return msg
+
+    def sync(self) -> None:
+        """Nothing to do: the workers update the run's model in shared memory."""
+
+    def close(self) -> None:
+        self.stop_event.set()
+        for p in self.procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.terminate()
+
+    def summary(self) -> dict[str, Any]:
+        return {}
 
 
 def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C
@@ -483,18 +544,27 @@ def _check_not_running(run_dir: Path) -> dict[str, Any]:
 
 def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, force: bool = False,
           progress: bool = True, inputs: TrainingInputs | None = None,
-          overrides: dict[str, Any] | None = None, log: Callable[[str], None] | None = None) -> TrainResult:
+          overrides: dict[str, Any] | None = None, log: Callable[[str], None] | None = None,
+          backend: str = "local", ray_options: Any = None) -> TrainResult:
     """Train (or resume) a run; returns when the budget is spent or on Ctrl-C, with the finished version.
 
     ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
     version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
     resume (budgets, workers). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
+    ``backend``: ``local`` (worker processes on this machine) or ``ray`` (a parameter server and rollout
+    workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_backend.RayOptions``); same run either way.
     """
     import torch
 
     from kgtool.agents.registry import model_spec
 
     torch.set_num_threads(1)
+    if backend not in ("local", "ray"):
+        raise KgtoolError(f"--backend must be local or ray, not {backend!r}")
+    if backend == "ray":
+        from kgtool.train.ray_backend import require_ray
+
+        require_ray()
     say = log or (lambda m: None)
     messages: list[str] = []
     checkpoint = None
@@ -533,6 +603,10 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
             m = ex.manifest
             return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,
                                0.0, m.get("best"), m.get("validation"), [msg])
+    if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
+        from kgtool.train.ray_backend import RayOptions, connect
+
+        connect(ray_options or RayOptions(), cfg.workers)
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "config.json", cfg.to_dict())
     state.setdefault("name", cfg.run_name)
@@ -541,6 +615,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if resumed_from:
         state["resumed_from"] = resumed_from
     run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
+    run.backend, run.ray_options = backend, ray_options
     status, session_eps, wall = run.train()
     art = _finalize(store, cfg, run, status, params, inputs)
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")

@@ -1,0 +1,576 @@
+"""The Ray backend of ``kgtool train``: one parameter-server actor and N rollout-worker actors.
+
+The data flow is A3C's, carried by plain Ray actors (RLlib dropped A3C in Ray 2.9):
+
+* :class:`ParameterServer` holds the model and the shared Adam (``kgtool.train.a3c.SharedAdam``, the same
+  optimiser as the local backend). ``get_weights(known)`` hands out the weights with their version (the number
+  of updates applied so far); ``apply_gradients(grads, version)`` applies one clipped gradient and returns the
+  new version, or drops it when it was computed on weights more than ``max_staleness`` versions old.
+* :class:`RolloutWorker` ``k`` builds its model, batched environment and task sampler with
+  ``kgtool.train.a3c.worker_parts`` (the local workers' code, seeded the same way) and runs a batch of episodes
+  with ``kgtool.train.a3c.run_batch``: before each rollout it pulls the weights, after it pushes the gradient.
+* :class:`RayWorkers` (the driver side) is the worker pool of ``kgtool.train.runs._Run.train``: the same loop
+  as the local backend writes the same ``episodes.csv``, TensorBoard logs, checkpoints (in the same format,
+  on the same schedule, pulled from the parameter server first), validation and run artifact, so a run started
+  on one backend resumes on the other.
+
+Fault tolerance: a worker actor whose process dies is restarted by Ray (``max_restarts``) or, when that is
+spent, replaced by the driver; the episodes of its unfinished batch go back to the budget and training goes
+on. A lost parameter server is recreated from the run's latest checkpoint, so at most one checkpoint
+interval of updates is lost.
+
+Versions are plain integers, ``incarnation * VERSION_STRIDE + updates``: a recreated parameter server starts
+a new range, so gradients computed on a lost server's weights count as stale and are dropped.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from kgtool.errors import KgtoolError
+
+INSTALL_HINT = "pip install 'kgtool[ray]'  (or: pip install 'ray>=2.9')"
+NAMESPACE = "kgtool"
+VERSION_STRIDE = 10**12
+STATS_EVERY_S = 5.0
+_ADDRESS = re.compile(r"^(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)$")
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """How ``--backend ray`` runs (everything else is the run's ``TrainConfig``)."""
+
+    address: str | None = None
+    """Cluster to join: ``auto`` (the one ``ray start`` started on this machine), ``HOST:PORT`` (its head's GCS
+    address) or ``ray://HOST:PORT`` (Ray Client); None: a private Ray instance on this machine (loopback)."""
+    max_staleness: int | None = None
+    """Drop gradients computed on weights more than this many versions old (None: 2 x workers)."""
+    max_restarts: int = 3
+    """Restarts Ray gives each worker actor; also how many times a lost parameter server is recreated."""
+    num_cpus: int | None = None
+    """CPUs of a private local instance (None: the larger of the workers and this machine's cores)."""
+    worker_cpus: float = 1.0
+    """CPUs reserved per rollout-worker actor (the parameter server reserves none)."""
+    push_delay_s: tuple[float, ...] = field(default=())
+    """Seconds rollout worker k waits before pushing each gradient (a slow node; for tests and benchmarks)."""
+
+    def __post_init__(self) -> None:
+        if self.address is not None and not _ADDRESS.match(self.address):
+            raise KgtoolError(f"--address must be auto, HOST:PORT or ray://HOST:PORT (got {self.address!r})")
+        if self.max_staleness is not None and self.max_staleness < 0:
+            raise KgtoolError(f"--max-staleness must be >= 0 (got {self.max_staleness})")
+        if self.max_restarts < 0:
+            raise KgtoolError(f"max_restarts must be >= 0 (got {self.max_restarts})")
+        if self.num_cpus is not None and self.num_cpus <= 0:
+            raise KgtoolError(f"num_cpus must be > 0 (got {self.num_cpus})")
+        if not self.worker_cpus > 0:
+            raise KgtoolError(f"worker_cpus must be > 0 (got {self.worker_cpus})")
+
+    def staleness_limit(self, workers: int) -> int:
+        return 2 * int(workers) if self.max_staleness is None else int(self.max_staleness)
+
+
+def require_ray():
+    """The ``ray`` module, or one clear error saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise KgtoolError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}") from None
+    parts = re.findall(r"\d+", getattr(ray, "__version__", "0"))[:2]
+    if tuple(int(p) for p in parts) < (2, 9):
+        raise KgtoolError(f"--backend ray needs ray>=2.9 (found {ray.__version__}): {INSTALL_HINT}")
+    return ray
+
+
+def backend_options(backend: str, address: str | None = None, max_staleness: int | None = None
+                    ) -> RayOptions | None:
+    """The CLI's ``--backend/--address/--max-staleness`` checked: RayOptions for ray, None for local."""
+    if backend not in ("local", "ray"):
+        raise KgtoolError(f"--backend must be local or ray (got {backend!r})")
+    if backend == "local":
+        if address is not None or max_staleness is not None:
+            raise KgtoolError("--address and --max-staleness apply to --backend ray only")
+        return None
+    require_ray()
+    return RayOptions(address=address, max_staleness=max_staleness)
+
+
+_OWNED = False  # whether kgtool called ray.init (and so disconnects / stops the private instance at the end)
+
+
+def connect(options: RayOptions, workers: int) -> bool:
+    """Join the cluster of ``options`` (or start a private local instance); True when this call started Ray.
+
+    Already connected (``ray.init`` called by the caller, e.g. a notebook or the tests): that connection is used
+    and left open at the end.
+    """
+    global _OWNED
+    ray = require_ray()
+    if ray.is_initialized():
+        return False
+    import logging
+
+    common = dict(namespace=NAMESPACE, log_to_driver=False, logging_level=logging.WARNING)
+    if options.address is None:
+        cpus = options.num_cpus or max(int(np.ceil(workers * options.worker_cpus)), os.cpu_count() or 1)
+        try:
+            ray.init(num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", **common)
+        except Exception as exc:  # noqa: BLE001 - Ray raises many kinds here; all mean "no local instance"
+            raise KgtoolError(f"cannot start a local Ray instance ({_first_line(exc)})") from None
+        _OWNED = True
+        return True
+    try:
+        ray.init(address=options.address, **common)
+    except Exception as exc:  # noqa: BLE001
+        raise KgtoolError(f"--address {options.address}: cannot connect to a Ray cluster ({_first_line(exc)}); "
+                          "start one with `ray start --head` (see docs/ray.md)") from None
+    _OWNED = True
+    return True
+
+
+def release() -> None:
+    """Disconnect from Ray (stopping a private local instance) when kgtool connected; else leave it."""
+    global _OWNED
+    if _OWNED:
+        _OWNED = False
+        import ray
+
+        ray.shutdown()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
+
+
+def _quiet_numpy_warnings() -> None:
+    # arrays from Ray's object store are read-only; torch copies out of them and warns once about it
+    warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+
+
+# ----------------------------------------------------------------------------------------------- actors
+class ParameterServer:
+    """The model and the shared Adam of a run (a Ray actor: its calls run one at a time)."""
+
+    def __init__(self, model_name: str, model_inputs: dict[str, Any], model_state: dict[str, Any],
+                 optimizer_state: dict[str, Any] | None, lr: float, amsgrad: bool, max_staleness: int,
+                 incarnation: int = 0):
+        import torch
+
+        from kgtool.agents.registry import make_model
+        from kgtool.train.a3c import SharedAdam, has_parameters
+
+        torch.set_num_threads(1)
+        _quiet_numpy_warnings()
+        self.model = make_model(model_name, **model_inputs)
+        self.model.load_state_dict(model_state)
+        self.params = list(self.model.parameters())
+        self.optimizer = SharedAdam(self.params, lr=lr, amsgrad=amsgrad) if has_parameters(self.model) else None
+        if self.optimizer is not None and optimizer_state:
+            self.optimizer.load_state_dict(optimizer_state)
+        self.incarnation = int(incarnation)
+        self.version = self.incarnation * VERSION_STRIDE
+        self.max_staleness = int(max_staleness)
+        self.applied = self.dropped = 0
+        self.staleness_sum = self.staleness_max = 0
+        self.apply_s = 0.0
+        self._cache: tuple[int, dict[str, np.ndarray]] | None = None
+
+    def ping(self) -> int:
+        return self.incarnation
+
+    def get_weights(self, known: int | None = None) -> tuple[dict[str, np.ndarray] | None, int]:
+        """(weights as numpy arrays by state-dict key, version); weights None when ``known`` is the version."""
+        if known == self.version:
+            return None, self.version
+        if self._cache is None or self._cache[0] != self.version:
+            self._cache = (self.version, {k: v.detach().numpy().copy() for k, v in self.model.state_dict().items()})
+        return self._cache[1], self.version
+
+    def apply_gradients(self, grads: list[np.ndarray | None], version: int) -> int:
+        """Apply one gradient (one array per parameter, None where there is none); the new version.
+
+        A gradient computed on weights more than ``max_staleness`` versions old (or on another incarnation's
+        weights) is dropped and counted.
+        """
+        import torch
+
+        stale = self.version - int(version)
+        if stale < 0 or stale > self.max_staleness or self.optimizer is None:
+            self.dropped += 1
+            return self.version
+        t0 = time.perf_counter()
+        for p, g in zip(self.params, grads):
+            p.grad = None if g is None else torch.from_numpy(g)
+        self.optimizer.step()
+        for p in self.params:
+            p.grad = None
+        self.version += 1
+        self.applied += 1
+        self.staleness_sum += stale
+        self.staleness_max = max(self.staleness_max, stale)
+        self.apply_s += time.perf_counter() - t0
+        return self.version
+
+    def stats(self) -> dict[str, Any]:
+        n = max(1, self.applied)
+        return {"version": self.version, "incarnation": self.incarnation, "applied": self.applied,
+                "dropped": self.dropped, "staleness_mean": self.staleness_sum / n, "staleness_max": self.staleness_max,
+                "apply_ms": 1000.0 * self.apply_s / n}
+
+    def get_state(self) -> tuple[dict[str, Any], dict[str, Any] | None, int]:
+        """(model state dict, optimiser state dict, version): what a checkpoint stores."""
+        state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+        opt = self.optimizer.state_dict() if self.optimizer is not None else None
+        return state, opt, self.version
+
+
+class RolloutWorker:
+    """Rollout worker ``rank``: the local backend's worker pieces, with weights and gradients over Ray."""
+
+    def __init__(self, rank: int, spec: Any, push_delay_s: float = 0.0):
+        import torch
+
+        from kgtool.train.a3c import has_parameters, worker_parts
+
+        torch.set_num_threads(1)
+        _quiet_numpy_warnings()
+        seed = int(spec.seeds[rank])
+        self.restarted = _reconstructed()
+        if self.restarted:  # a fresh stream of episodes after a crash, not a replay of the first ones
+            seed = int(np.random.SeedSequence([seed, time.time_ns() & 0xFFFFFFFF]).generate_state(1)[0])
+        self.rank, self.spec, self.seed = rank, spec, seed
+        self.local, self.env, self.sampler, self.gen = worker_parts(rank, spec, seed)
+        self.trainable = has_parameters(self.local)
+        self.params = list(self.local.parameters())
+        self.version: int | None = None
+        self.push_delay_s = float(push_delay_s)
+
+    def ping(self) -> int:
+        return os.getpid()
+
+    def run(self, ps: Any, n: int) -> tuple[list[dict[str, Any]], int, float, dict[str, float]]:
+        """Run ``n`` episodes with A3C updates through ``ps``; (records, steps, wall s, transfer stats)."""
+        import ray
+        import torch
+        from torch import nn
+
+        from kgtool.train.a3c import run_batch
+
+        st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
+
+        def sync() -> None:
+            t = time.perf_counter()
+            weights, version = ray.get(ps.get_weights.remote(self.version))
+            if weights is not None:
+                self.local.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+                st["pulls"] += 1
+                st["pull_bytes"] += sum(v.nbytes for v in weights.values())
+            self.version = version
+            st["pull_s"] += time.perf_counter() - t
+
+        def update(loss: torch.Tensor) -> None:
+            self.local.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.params, self.spec.grad_clip)
+            grads = [None if p.grad is None else p.grad.numpy() for p in self.params]
+            if self.push_delay_s:
+                time.sleep(self.push_delay_s)
+            t = time.perf_counter()
+            ray.get(ps.apply_gradients.remote(grads, self.version))
+            st["push_s"] += time.perf_counter() - t
+            st["push_bytes"] += sum(g.nbytes for g in grads if g is not None)
+            st["updates"] += 1
+
+        t0 = time.perf_counter()
+        records, steps = run_batch(
+            self.local, self.env, self.sampler.sample_many(n), generator=self.gen, loss_cfg=self.spec.loss,
+            rollout_steps=self.spec.rollout_steps, update=update if self.trainable else None,
+            before_rollout=sync if self.trainable else None,
+        )
+        return records, steps, time.perf_counter() - t0, st
+
+
+def _reconstructed() -> bool:
+    try:
+        import ray
+
+        with warnings.catch_warnings():  # deprecated in recent Ray, still the way to ask
+            warnings.simplefilter("ignore")
+            return bool(ray.get_runtime_context().was_current_actor_reconstructed)
+    except Exception:  # noqa: BLE001 - not in an actor, or an older API
+        return False
+
+
+# ----------------------------------------------------------------------------------------------- driver
+class RayWorkers:
+    """The worker pool of ``_Run.train`` for ``--backend ray`` (see ``kgtool.train.runs._LocalWorkers``)."""
+
+    backend = "ray"
+
+    def __init__(self, run: Any, spec: Any, budget: int | None, options: RayOptions | None):
+        ray = require_ray()
+        self.ray = ray
+        self.options = options or RayOptions()
+        self.run, self.spec, self.budget = run, spec, budget
+        self.n = int(run.cfg.workers)
+        self.max_staleness = self.options.staleness_limit(self.n)
+        connect(self.options, self.n)
+        cpus = float(ray.cluster_resources().get("CPU", 0.0))
+        need = self.n * self.options.worker_cpus
+        if cpus < need:
+            release()
+            raise KgtoolError(f"the Ray cluster has {cpus:g} CPUs, {self.n} rollout workers need {need:g} "
+                              "(fewer --workers, or add nodes with `ray start --address ...`)")
+        self.tag = f"{run.cfg.run_name}-{os.getpid()}-{int(time.time())}"
+        self.claimed = int(run.episodes)
+        self.incarnation = 0
+        self.spec_ref = ray.put(spec)  # the worlds travel once through the object store, to every node
+        self.ps = self._new_ps(*self._run_state())
+        self.generation = [0] * self.n
+        self.workers = [self._new_worker(k) for k in range(self.n)]
+        self.pending: dict[Any, tuple[int, int, int]] = {}
+        self.idle: set[int] = set(range(self.n))
+        self.out: deque = deque()
+        self._stop = False
+        self.worker_failures = 0
+        self.ps_restarts = 0
+        self.totals = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
+        self.ps_stats: dict[str, Any] = {}  # the current parameter server's stats() at the last report
+        self._prior = {"applied": 0, "dropped": 0}  # counts of parameter servers lost earlier
+        self._stats_t = time.monotonic()
+        self._dropped_logged = 0
+        self._closed = False
+
+    # ----- actors -----
+    def _run_state(self) -> tuple[dict[str, Any], dict[str, Any] | None]:
+        model_state = {k: v.detach().clone() for k, v in self.run.model.state_dict().items()}
+        opt = self.run.optimizer.state_dict() if self.run.optimizer is not None else None
+        return model_state, opt
+
+    def _new_ps(self, model_state: dict[str, Any], optimizer_state: dict[str, Any] | None):
+        cfg = self.run.cfg
+        actor = self.ray.remote(ParameterServer).options(
+            name=f"kgtool-ps-{self.tag}-{self.incarnation}", namespace=NAMESPACE, num_cpus=0, max_restarts=0)
+        return actor.remote(cfg.model, self.run.model_inputs, model_state, optimizer_state, cfg.lr, cfg.amsgrad,
+                            self.max_staleness, self.incarnation)
+
+    def _new_worker(self, k: int):
+        delays = self.options.push_delay_s
+        actor = self.ray.remote(RolloutWorker).options(
+            name=f"kgtool-worker-{self.tag}-{k}.{self.generation[k]}", namespace=NAMESPACE,
+            num_cpus=self.options.worker_cpus, max_restarts=self.options.max_restarts, max_task_retries=0)
+        return actor.remote(k, self.spec_ref, float(delays[k]) if k < len(delays) else 0.0)
+
+    # ----- the pool protocol -----
+    def start(self) -> None:
+        try:
+            self.ray.get([w.ping.remote() for w in self.workers] + [self.ps.ping.remote()], timeout=300)
+        except self.ray.exceptions.GetTimeoutError:
+            raise KgtoolError("the Ray cluster did not start the rollout workers within 5 minutes") from None
+        except self.ray.exceptions.RayError as exc:
+            raise KgtoolError(f"the Ray actors failed to start ({_first_line(exc)})") from None
+
+    @property
+    def running(self) -> bool:
+        return bool(self.pending or self.out or (not self._stop and self._left() > 0))
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def _left(self) -> int:
+        return 1 << 62 if self.budget is None else max(0, self.budget - self.claimed)
+
+    def _fill(self) -> None:
+        if self._stop:
+            return
+        for k in sorted(self.idle):
+            n = min(self.run.cfg.envs_per_worker, self._left())
+            if n <= 0:
+                return
+            self.claimed += n
+            ref = self.workers[k].run.remote(self.ps, n)
+            self.pending[ref] = (k, n, self.incarnation)
+            self.idle.discard(k)
+
+    def poll(self, timeout: float):
+        if self.out:
+            return self.out.popleft()
+        self._fill()
+        if not self.pending:
+            time.sleep(min(timeout, 0.05))
+            return self.out.popleft() if self.out else None
+        ready, _ = self.ray.wait(list(self.pending), num_returns=1, timeout=timeout)
+        if ready:
+            self._collect(ready[0])
+        if time.monotonic() - self._stats_t >= STATS_EVERY_S:
+            self._report()
+        return self.out.popleft() if self.out else None
+
+    def _collect(self, ref: Any) -> None:
+        ex = self.ray.exceptions
+        k, n, incarnation = self.pending.pop(ref)
+        try:
+            records, steps, dt, st = self.ray.get(ref)
+        except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)
+            self.claimed -= n
+            self._recover_worker(k, exc)
+            return
+        except ex.RayTaskError as exc:
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, ex.RayActorError):  # the parameter server died under the worker
+                self.claimed -= n
+                self.idle.add(k)
+                if incarnation == self.incarnation:
+                    self._recover_ps(cause)
+                return
+            self.idle.add(k)
+            self._stop = True
+            text = _first_line(cause) if isinstance(cause, BaseException) else _first_line(exc)
+            self.out.append(("error", k, text, 0, 0.0))
+            return
+        self.idle.add(k)
+        for key in self.totals:
+            self.totals[key] += st.get(key, 0)
+        self.out.append(("episodes", k, records, steps, dt))
+
+    def _recover_worker(self, k: int, exc: BaseException) -> None:
+        ex = self.ray.exceptions
+        self.worker_failures += 1
+        reason = type(exc).__name__
+        if self.worker_failures > self.options.max_restarts * self.n + self.n:
+            self._stop = True
+            self.out.append(("fatal", k, f"rollout worker {k} died ({reason}); {self.worker_failures} worker "
+                             "failures in this session, giving up", 0, 0.0))
+            return
+        try:
+            self.ray.get(self.workers[k].ping.remote(), timeout=120)
+            how = "restarted by Ray"
+        except (ex.RayActorError, ex.GetTimeoutError):
+            try:
+                self.ray.kill(self.workers[k], no_restart=True)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+            self.generation[k] += 1
+            self.workers[k] = self._new_worker(k)
+            how = "replaced by a new actor"
+        self.idle.add(k)
+        self.out.append(("log", k, f"ray: rollout worker {k} died ({reason}); {how}, training goes on", 0, 0.0))
+
+    def _recover_ps(self, exc: BaseException) -> None:
+        from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
+
+        ex = self.ray.exceptions
+        try:
+            self.ray.get(self.ps.ping.remote(), timeout=30)
+            return  # alive after all
+        except (ex.RayActorError, ex.GetTimeoutError):
+            pass
+        self.ps_restarts += 1
+        if self.ps_restarts > self.options.max_restarts:
+            self._stop = True
+            self.out.append(("fatal", -1, f"the parameter server died {self.ps_restarts} times "
+                             f"({type(exc).__name__}); giving up", 0, 0.0))
+            return
+        found = list_checkpoints(self.run.run_dir / CHECKPOINT_DIR)
+        source = "the start of this session"
+        if found:
+            data = load_checkpoint(found[-1][1])
+            self.run.model.load_state_dict(data["model_state"])
+            if self.run.optimizer is not None and data.get("optimizer_state"):
+                self.run.optimizer.load_state_dict(data["optimizer_state"])
+            source = f"{found[-1][1].name} ({int(data['episodes']):,} episodes)"
+        self.incarnation += 1
+        for key in self._prior:
+            self._prior[key] += int(self.ps_stats.get(key, 0))
+        self.ps_stats = {}
+        self.ps = self._new_ps(*self._run_state())
+        self.out.append(("log", -1, f"ray: parameter server lost ({type(exc).__name__}); recreated from {source}, "
+                         "the updates since are lost, training goes on", 0, 0.0))
+
+    def _report(self) -> None:
+        self._stats_t = time.monotonic()
+        try:
+            s = self.ray.get(self.ps.stats.remote(), timeout=30)
+        except (self.ray.exceptions.RayActorError, self.ray.exceptions.GetTimeoutError):
+            return  # a lost server is noticed (and recreated) through the workers' failing batches
+        self.ps_stats = s
+        dropped = self._dropped()
+        u = max(1, self.totals["updates"])
+        self.out.append(("scalars", -1, {
+            "ray/stale_dropped": dropped, "ray/updates_applied": int(s["applied"]) + self._prior["applied"],
+            "ray/staleness_mean": float(s["staleness_mean"]),
+            "ray/pull_ms": 1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]),
+            "ray/push_ms": 1000.0 * self.totals["push_s"] / u,
+        }, 0, 0.0))
+        if dropped > self._dropped_logged:
+            self.out.append(("log", -1, f"ray: dropped {dropped - self._dropped_logged} stale gradient(s) computed on "
+                             f"weights more than {self.max_staleness} versions old ({dropped} so far)", 0, 0.0))
+            self._dropped_logged = dropped
+
+    def _dropped(self) -> int:
+        return int(self.ps_stats.get("dropped", 0)) + self._prior["dropped"]
+
+    def sync(self) -> None:
+        """Pull the parameter server's weights and Adam state into the run's model (before a checkpoint)."""
+        ex = self.ray.exceptions
+        try:
+            state, opt, _version = self.ray.get(self.ps.get_state.remote(), timeout=300)
+        except (ex.RayActorError, ex.GetTimeoutError) as exc:
+            self._recover_ps(exc)  # the run's model now holds the latest checkpoint
+            return
+        self.run.model.load_state_dict(state)
+        if self.run.optimizer is not None and opt is not None:
+            self.run.optimizer.load_state_dict(opt)
+
+    def summary(self) -> dict[str, Any]:
+        s = self.ps_stats
+        u = max(1, self.totals["updates"])
+        dropped = self._dropped()
+        return {"ray": {
+            "address": self.options.address or "local", "max_staleness": self.max_staleness,
+            "updates_applied": int(s.get("applied", 0)) + self._prior["applied"], "stale_dropped": dropped,
+            "staleness_mean": round(float(s.get("staleness_mean", 0.0)), 3), "staleness_max": int(s.get("staleness_max", 0)),
+            "worker_failures": self.worker_failures, "ps_restarts": self.ps_restarts,
+            "pull_ms": round(1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]), 3),
+            "push_ms": round(1000.0 * self.totals["push_s"] / u, 3),
+            "bytes_per_update": int((self.totals["pull_bytes"] + self.totals["push_bytes"]) / u),
+        }}
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop = True
+        try:
+            if self.pending:
+                for ref in list(self.pending):
+                    self.ray.cancel(ref, force=False)
+                self.pending.clear()
+            self._report()
+            self.sync()
+            r = self.summary()["ray"]
+            if self.run.progress:
+                print(f"ray: {r['updates_applied']:,} updates applied, {r['stale_dropped']:,} stale gradient(s) dropped "
+                      f"(> {self.max_staleness} versions), {r['worker_failures']} worker failure(s), "
+                      f"{r['ps_restarts']} parameter-server restart(s)", file=sys.stderr)
+        finally:
+            for actor in [*self.workers, self.ps]:
+                try:
+                    self.ray.kill(actor, no_restart=True)
+                except Exception:  # noqa: BLE001 - already gone
+                    pass
+            release()
