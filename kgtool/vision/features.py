@@ -363,6 +363,16 @@ class FeatureSet:
         self._open[fp] = wf
         return wf
 
+    def encoder_artifact(self, store: ArtifactStore) -> Artifact | None:
+        """The ``encoders`` artifact the maps were computed with (None for a user checkpoint)."""
+        for u in self.artifact.manifest.get("upstream", []):
+            if u.get("stage") == "encoders":
+                try:
+                    return store.resolve(f"{u['name']}/v{u['version']}", "encoders")
+                except KgtoolError:
+                    return None
+        return None
+
     def class_head(self) -> dict[str, Any]:
         with np.load(self.artifact.file(CLASS_HEAD_FILE)) as z:
             return {"weight": z["weight"], "bias": z["bias"], "activation": str(z["activation"])}
@@ -487,6 +497,9 @@ def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None 
     for ew in worlds:
         ew.visual = fs.for_world(ew.floorplan, scene_set.world(ew.floorplan))
     inputs.upstream.append(fs.artifact)
+    enc = fs.encoder_artifact(store)
+    if enc is not None:  # so that reports name the encoder next to the features
+        inputs.upstream.append(enc)
     inputs.extra_model_inputs.update(fs.model_inputs())
     return fs
 
