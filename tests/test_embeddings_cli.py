@@ -137,14 +137,16 @@ def test_duplicates_are_counted_not_fatal(files):
     np.testing.assert_array_equal(np.load(tmp / "o/embeddings/glove/v1/embeddings.npy")[0], [2, 2, 2])
 
 
-def test_subprocess_offline_default_and_error(tmp_path: Path):
+def test_subprocess_export_and_error(files):
+    tmp, glove, vocab = files
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "kgtool", "export-glove", "--out", str(out)], capture_output=True,
-                       text=True, env=env, timeout=300)
+    out = tmp / "o"
+    p = subprocess.run([sys.executable, "-m", "kgtool", "export-glove", "--glove", str(glove), "--vocab", str(vocab),
+                        "--out", str(out)], capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stderr
-    assert "built embeddings/offline/v1" in p.stdout and "101 types x 50 dims" in p.stdout
-    assert np.load(out / "embeddings/offline/v1/embeddings.npy").shape == (101, 50)
+    assert "built embeddings/glove/v1" in p.stdout and "2 types x 3 dims" in p.stdout
+    np.testing.assert_array_equal(np.load(out / "embeddings/glove/v1/embeddings.npy"), [[2, 2, 2], [0.5, 0.25, -1]])
+    tmp_path = tmp
     p = subprocess.run([sys.executable, "-m", "kgtool", "export-glove", "--glove", str(tmp_path / "no.txt"),
                         "--out", str(out)], capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 2 and p.stderr.strip() == f"error: {tmp_path / 'no.txt'}: GloVe file not found"

@@ -63,10 +63,14 @@ def test_mjolnir_file_as_gz_and_zip(tmp_path: Path):
     with zipfile.ZipFile(zp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("glove_thorv1_300.txt", data)
     store = ArtifactStore(tmp_path / "outputs")
-    ref = load_embeddings(export_embeddings(ExportConfig(glove=txt), store).artifact)[1]
-    for p in (gz, zp):
-        got = load_embeddings(export_embeddings(ExportConfig(glove=p, name=p.suffix[1:]), store).artifact)[1]
-        np.testing.assert_array_equal(got, ref)
+    vocab = tmp_path / "vocab.txt"
+    vocab.write_text("CoffeeMachine\nBathtubBasin\nWineBottle\n")  # the first, a middle and the last line
+    ref = parse_text_file(txt)
+    for p in (txt, gz, zp):
+        r = export_embeddings(ExportConfig(glove=p, vocab=vocab, name=p.suffix[1:]), store)
+        got = load_embeddings(r.artifact)[1]
+        np.testing.assert_array_equal(got, np.float32([ref["CoffeeMachine"], ref["BathtubBasin"], ref["WineBottle"]]))
+        assert r.stats["lines_read"] == 106
 
 
 def test_real_glove_6b_lines(tmp_path: Path):
