@@ -47,8 +47,9 @@ G = GRID_SIZE
 
 # Room-side ranges in metres (min, max) per room type, calibrated against ALFRED's reachable cells.
 ROOM_SIDES: dict[str, tuple[float, float]] = {
-    "kitchen": (3.0, 5.75), "living_room": (3.5, 7.0), "bedroom": (3.0, 5.0), "bathroom": (2.25, 4.0),
+    "kitchen": (3.0, 5.75), "living_room": (3.5, 7.0), "bedroom": (2.75, 4.75), "bathroom": (2.25, 3.75),
 }
+LARGE_ROOM_PROBABILITY = {"kitchen": 0.12, "living_room": 0.12, "bedroom": 0.1, "bathroom": 0.0}
 L_SHAPE_PROBABILITY = {"kitchen": 0.3, "living_room": 0.4, "bedroom": 0.2, "bathroom": 0.15}
 
 
@@ -437,14 +438,14 @@ def _kitchen(L: _Layout) -> None:
         ("Bread", 0.95, ["counter", "table"]), ("Mug", 0.95, ["counter", "table", "near_sink", "shelf"]),
         ("Apple", 0.95, ["counter", "table"]), ("Spatula", 0.95, ["near_stove", "counter"]),
         ("Tomato", 0.9, ["counter", "table", "sink"]), ("Potato", 0.9, ["counter", "table"]),
-        ("Lettuce", 0.9, ["counter", "table"]), ("Egg", 0.8, ["counter", "sink"]),
+        ("Lettuce", 0.9, ["counter", "table"]), ("Egg", 0.95, ["counter", "sink"]),
         ("Plate", 0.9, ["counter", "table", "shelf"]), ("Bowl", 0.9, ["counter", "table", "shelf"]),
-        ("Cup", 0.85, ["counter", "table", "near_sink"]), ("Fork", 0.9, ["counter", "table"]),
-        ("Knife", 0.9, ["counter", "table"]), ("ButterKnife", 0.85, ["counter", "table"]),
+        ("Cup", 0.95, ["counter", "table", "near_sink"]), ("Fork", 0.9, ["counter", "table"]),
+        ("Knife", 0.9, ["counter", "table"]), ("ButterKnife", 0.95, ["counter", "table"]),
         ("Spoon", 0.9, ["counter", "table", "sink"]), ("SaltShaker", 0.9, ["near_stove", "counter", "table"]),
         ("PepperShaker", 0.9, ["near_stove", "counter", "table"]), ("SoapBottle", 0.9, ["near_sink", "counter"]),
-        ("DishSponge", 0.85, ["sink", "near_sink"]), ("Pan", 0.9, ["burner", "counter"]),
-        ("Pot", 0.85, ["burner", "counter"]), ("Kettle", 0.5, ["burner", "counter"]),
+        ("DishSponge", 0.95, ["sink", "near_sink"]), ("Pan", 0.9, ["burner", "counter"]),
+        ("Pot", 0.95, ["burner", "counter"]), ("Kettle", 0.5, ["burner", "counter"]),
         ("PaperTowelRoll", 0.35, ["counter"]), ("WineBottle", 0.35, ["counter", "table", "shelf"]),
         ("Glassbottle", 0.25, ["counter", "shelf"]), ("Ladle", 0.35, ["near_stove", "counter"]),
         ("HousePlant", 0.3, ["counter", "table"]), ("Vase", 0.15, ["shelf", "table", "counter"]),
@@ -574,6 +575,8 @@ def _living_room(L: _Layout) -> None:
         L.against_wall("HousePlant", (0.4, 0.9, 0.4))
     if L.chance(0.15):
         L.in_room("Ottoman", margin=0.5)
+    if L.chance(0.3):
+        L.against_wall("Chair")
     for t, p, tags in (
         ("Laptop", 0.95, ["coffee_table", "table", "sofa", "dresser"]),
         ("RemoteControl", 0.95, ["sofa", "coffee_table", "armchair", "table"]),
@@ -836,8 +839,9 @@ def _generate(floorplan: int, seed: int, visibility_check: bool, rooms: dict[str
     min_cells = {"kitchen": 25, "living_room": 60, "bedroom": 35, "bathroom": 18}[room.name]
     for attempt in range(20):
         rng = np.random.default_rng([seed, floorplan, attempt, GENERATOR_VERSION])
-        w = _snap(lo + (hi - lo) * rng.beta(1.6, 2.4))
-        d = _snap(lo + (hi - lo) * rng.beta(1.6, 2.4))
+        big = 1.35 if rng.random() < LARGE_ROOM_PROBABILITY[room.name] else 1.0  # iTHOR's long upper tail of room sizes
+        w = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
+        d = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
         L = _Layout(rng, room.name, w, d, cut=bool(rng.random() < L_SHAPE_PROBABILITY[room.name]))
         _RECIPES[room.name](L)
         reach = L.reachable()

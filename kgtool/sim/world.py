@@ -61,6 +61,7 @@ class SimConfig:
     sample_spacing: float = 0.25  # metres between an object's visibility points
     near: float = 0.05  # near clipping plane, metres
     occlusion: bool = True  # line-of-sight test against other boxes (False: frustum and distance only)
+    occluder_min_size: float = 0.15  # metres: boxes whose largest side is smaller never block the view
 
     def __post_init__(self) -> None:
         if not (self.visibility_distance > 0):
@@ -258,7 +259,8 @@ class World:
         owner = np.concatenate(owner_list) if owner_list else np.zeros(0, dtype=np.int64)
 
         # occluders: objects that are not see-through, plus wall boxes of the room shell
-        occ_obj = np.array([i for i, t in enumerate(types) if t not in SEE_THROUGH], dtype=np.int64)
+        occ_obj = np.array([i for i, t in enumerate(types)
+                            if t not in SEE_THROUGH and max(sizes[i]) >= cfg.occluder_min_size], dtype=np.int64)
         occ_min, occ_max = box_min[occ_obj], box_max[occ_obj]
         walls = self.scene.extras.get("occluders") or []
         if walls:
@@ -284,6 +286,7 @@ class World:
             np.tile(np.array(cfg.horizons, dtype=np.float64), len(cfg.rotations)),
         )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
         bases_t = np.ascontiguousarray(bases.transpose(0, 2, 1))
+        h_min, h_max = min(cfg.horizons), max(cfg.horizons)
         O = self.n_orientations
         cy = self.camera_y
         dist = cam.horizontal_distance_to_boxes(self.cell_xz, box_min, box_max) if n_obj else np.zeros((len(self.cell_xz), 0))
@@ -298,7 +301,14 @@ class World:
                 continue
             origin = np.array([self.cell_xz[k, 0], cy, self.cell_xz[k, 1]])
             sel = np.isin(owner, cand)
+            # points outside every frustum's vertical range (elevation beyond the pitch +- half the field of
+            # view) can never be seen from this cell: drop them before the line-of-sight test
+            rel_all = points[sel] - origin
+            elev = np.degrees(np.arctan2(rel_all[:, 1], np.hypot(rel_all[:, 0], rel_all[:, 2])))
+            sel[sel] = (elev < -h_min + cfg.fov / 2) & (elev > -h_max - cfg.fov / 2)
             q, q_owner = points[sel], owner[sel]
+            if len(q) == 0:
+                continue
             ok = np.ones(len(q), dtype=bool)
             # contents of closed containers: hidden unless the camera is inside the container
             for i in cand:
