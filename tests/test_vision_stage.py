@@ -237,6 +237,10 @@ def test_cli_render_and_pretrain(toy_store, tmp_path):
     assert r.exit_code == 2 and "below the renderer's minimum" in r.output
     r = _run(["render", "--view", "0.00|0.00|0|0", "--png", str(tmp_path / "a.png")], root)
     assert r.exit_code == 2 and "exactly one --floorplan" in r.output
+    # the same command under the scenes group
+    r = _run(["scenes", "render", "--floorplan", "FloorPlan17", "--view", "0.25|0.50|180|30", "--png",
+              str(tmp_path / "b.png"), "--resolution", "20"], root)
+    assert r.exit_code == 0 and (tmp_path / "b.png").is_file(), r.output
     r = _run(["features", "pretrain", "--steps", "2", "--batch-size", "2", "--input-size", "32", "--frames", "8",
               "--val-frames", "4", "-q"], root)
     assert r.exit_code == 0 and "wrote encoders/builtin-multilabel/v1: 8 frames" in r.output
