@@ -54,8 +54,10 @@ def test_targets_visible_and_present(scenes):
         for t in set(s.types) & targets:
             assert w.goal_mask(t).any(), (fp, t)
         room = DEFAULT_ROOMS[s.room_type]
-        present = [t for t in (*room.targets, *room.parents) if s.objects_of_type(t)]
-        assert len(present) >= len(room.targets) + len(room.parents) - 3, (fp, present)
+        targets_present = [t for t in room.targets if s.objects_of_type(t)]
+        parents_present = [t for t in room.parents if s.objects_of_type(t)]
+        assert len(targets_present) >= len(room.targets) - 2, (fp, targets_present)
+        assert len(parents_present) >= 3, (fp, parents_present)
 
 
 def test_kitchen_rules(scenes):
