@@ -286,3 +286,20 @@ def test_bad_thor_metadata(tmp_path):
     assert "objectId 'Mug|x|y' does not parse" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
     f.write_text(json.dumps({"777": []}))
     assert "FloorPlan777: unknown floorplan" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
+
+
+@pytest.mark.shared
+def test_cli_real_alfred_and_stats_side_by_side(tmp_path):
+    root = shared_path("alfred")
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["scenes", "import", "--from", "alfred", str(root), "--floorplans", "1,201", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "wrote scenes/alfred/v1: 2 floorplans" in r.output
+    assert "FloorPlan1: " in r.output and "Toaster" in r.output  # ALFRED has no toaster positions: reported
+    r = runner.invoke(app, ["scenes", "generate", "--floorplans", "1,201", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["scenes", "stats", "--scenes", "builtin-subset", "--scenes", "alfred", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    n1 = len(np.load(root / "layouts" / "FloorPlan1-layout.npy"))
+    assert f"| {n1} ({n1}-{n1}) |" in r.output
+    assert r.output.splitlines()[0] == "| room | measure | scenes/builtin-subset/v1 | scenes/alfred/v1 |"
