@@ -128,6 +128,15 @@ def connect(options: RayOptions, workers: int) -> bool:
             raise KgtoolError(f"cannot start a local Ray instance ({_first_line(exc)})") from None
         _OWNED = True
         return True
+    if options.address != "auto":  # fail in seconds, not after Ray's long retries, when nothing listens there
+        import socket
+
+        host, _, port = options.address.removeprefix("ray://").rpartition(":")
+        try:
+            socket.create_connection((host, int(port)), timeout=5).close()
+        except OSError as exc:
+            raise KgtoolError(f"--address {options.address}: no Ray cluster answers there ({exc.strerror or exc}); "
+                              "start one with `ray start --head` (see docs/ray.md)") from None
     try:
         ray.init(address=options.address, **common)
     except Exception as exc:  # noqa: BLE001
@@ -350,6 +359,7 @@ class RayWorkers:
         self._stats_t = time.monotonic()
         self._dropped_logged = 0
         self._closed = False
+        self._final = False  # the last stats report (after the last batch) is queued
 
     # ----- actors -----
     def _run_state(self) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -382,7 +392,7 @@ class RayWorkers:
 
     @property
     def running(self) -> bool:
-        return bool(self.pending or self.out or (not self._stop and self._left() > 0))
+        return bool(self.pending or self.out or not self._final)
 
     @property
     def stopping(self) -> bool:
@@ -410,13 +420,14 @@ class RayWorkers:
         if self.out:
             return self.out.popleft()
         self._fill()
-        if not self.pending:
-            time.sleep(min(timeout, 0.05))
-            return self.out.popleft() if self.out else None
-        ready, _ = self.ray.wait(list(self.pending), num_returns=1, timeout=timeout)
-        if ready:
-            self._collect(ready[0])
-        if time.monotonic() - self._stats_t >= STATS_EVERY_S:
+        if self.pending:
+            ready, _ = self.ray.wait(list(self.pending), num_returns=1, timeout=timeout)
+            if ready:
+                self._collect(ready[0])
+        if not self.pending and (self._stop or self._left() == 0) and not self._final:
+            self._final = True
+            self._report()  # the session's final counts reach the logs too
+        elif time.monotonic() - self._stats_t >= STATS_EVERY_S:
             self._report()
         return self.out.popleft() if self.out else None
 
@@ -560,7 +571,8 @@ class RayWorkers:
                 for ref in list(self.pending):
                     self.ray.cancel(ref, force=False)
                 self.pending.clear()
-            self._report()
+            if not self._final:
+                self._report()
             self.sync()
             r = self.summary()["ray"]
             if self.run.progress:
