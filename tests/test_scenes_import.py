@@ -169,6 +169,10 @@ def test_cli_import_stats_show_export(tmp_path):
     assert "scenes/alfred/v1" in header and "scenes/builtin-subset/v1" in header
     assert "| kitchen | reachable cells, median (range) | 25 (25-25) |" in r.output
     assert "Toaster -> StoveBurner" in r.output
+    r2 = runner.invoke(app, ["scenes", "stats", "--room", "bathroom", "--out", str(out)])
+    assert r2.exit_code == 0 and "kitchen" not in r2.output
+    r2 = runner.invoke(app, ["scenes", "stats", "--room", "garage", "--out", str(out)])
+    assert r2.exit_code == 2 and "unknown room type 'garage'" in r2.output
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["scenes/alfred/v1"]["rooms"]["kitchen"]["reachable_cells"]["median"] == 25
     png = tmp_path / "map.png"

@@ -140,6 +140,7 @@ def stats_cmd(
                                                      dir_okay=False)] = None,
     distances: Annotated[bool, typer.Option("--distances/--no-distances",
                                             help="Include the target-parent distance table.")] = True,
+    room: Annotated[Optional[str], typer.Option(help="Only this room type (kitchen, living_room, bedroom, bathroom).")] = None,
     out: OutOption = DEFAULT_OUT,
 ) -> None:
     """Per room type, side by side: reachable cells, object types, presence of targets and parents, and the
@@ -150,6 +151,9 @@ def stats_cmd(
     from kgtool.scenes.stats import format_stats_table, scene_set_stats
     from kgtool.scenes.store import load_scene_set
 
+    from kgtool.vocab import DEFAULT_ROOMS, room_by_name
+
+    rooms = {room_by_name(room).name: room_by_name(room)} if room else DEFAULT_ROOMS
     store = _store(out)
     refs = list(scenes or []) or store.names("scenes")
     if not refs:
@@ -157,8 +161,8 @@ def stats_cmd(
     named = {}
     for ref in refs:
         ss = load_scene_set(store, ref)
-        named[ss.artifact.ref if ss.artifact else str(ref)] = scene_set_stats(ss)
-    echo(format_stats_table(named, distances=distances))
+        named[ss.artifact.ref if ss.artifact else str(ref)] = scene_set_stats(ss, rooms)
+    echo(format_stats_table(named, rooms, distances=distances))
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(named, indent=1) + "\n", encoding="utf-8")

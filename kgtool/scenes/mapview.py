@@ -61,9 +61,10 @@ def draw_map(scene: Scene, path: Path, world=None, state: int | None = None, lab
         # matplotlib angles: counter-clockwise from +x; AI2-THOR rotation: clockwise from +z
         heading = 90.0 - rot
         ax.add_patch(Wedge((x, z), d, heading - half, heading + half, facecolor="gold", alpha=0.25, edgecolor="orange"))
-        dx, dz = math.sin(math.radians(rot)) * 0.3, math.cos(math.radians(rot)) * 0.3
-        ax.add_patch(Polygon([(x + dx, z + dz), (x - dz * 0.4 - dx * 0.3, z + dx * 0.4 - dz * 0.3),
-                              (x + dz * 0.4 - dx * 0.3, z - dx * 0.4 - dz * 0.3)], color="orange"))
+        fx, fz = math.sin(math.radians(rot)), math.cos(math.radians(rot))  # heading on the floor
+        px, pz = fz, -fx  # to the agent's right
+        ax.add_patch(Polygon([(x + 0.25 * fx, z + 0.25 * fz), (x - 0.1 * fx + 0.1 * px, z - 0.1 * fz + 0.1 * pz),
+                              (x - 0.1 * fx - 0.1 * px, z - 0.1 * fz - 0.1 * pz)], color="darkorange"))
         title += f"\nagent at {world.states[state]}: {len(visible_ids)} objects visible"
     ax.set_title(title, fontsize=8)
     ax.set_xlabel("x (m)")
