@@ -6,10 +6,11 @@ A line is a token and D floats separated by single ASCII spaces. The token may i
 non-breaking spaces (glove.840B has both), so a line is split on the ASCII space only and its *last* D fields
 are the vector. A word2vec / fastText header line (``<count> <dim>``) is recognised and skipped.
 
-Speed: the file is read in 4 MiB blocks. A block's lines are cut with ``bytes.split``; each line's first
-field is compared, as bytes, with the set of wanted tokens (wanted tokens never contain an ASCII space, so a
-line whose real token has spaces can only start with a wanted token when the token is a prefix; the line is
-then split properly and rejected). Nothing is decoded or converted to float unless its line is used.
+Speed: the file is read in 4 MiB blocks. A block's lines are cut one at a time from a ``BytesIO`` (so that
+each line object reuses memory that is still in the cache) and only their first field is kept; the block's
+first fields are intersected, as bytes, with the set of wanted tokens (wanted tokens never contain an ASCII
+space, so a line whose real token has spaces can only match when a wanted token is its first word; such a
+line is then split properly and rejected). Nothing is decoded or converted to float unless its line is used.
 Structure is checked per block with one vectorised count of spaces: a block whose lines have exactly D
 spaces each is clean; otherwise its lines are counted one by one, and lines with fewer than D values are
 counted as malformed and skipped (a *used* line is always checked exactly and is an error when wrong).
@@ -26,12 +27,12 @@ import os
 import queue
 import threading
 import zipfile
-from zlib import error as zlib_error
 from array import array
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Callable
+from zlib import error as zlib_error
 
 import numpy as np
 
