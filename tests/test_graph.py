@@ -530,3 +530,73 @@ def test_example_overrides_file_loads():
     m = NameMapper(TYPES, overrides=ov)
     assert TYPES[m.map("table").index] == "TableTop" and TYPES[m.map("refrigerators").index] == "Fridge"
     assert NameMapper(TYPES, overrides=ov, head_nouns=True).map("flower pot").index == -1
+
+
+# ------------------------------------------------------------------ fast path == exact path
+
+def _counts(path, fast, monkeypatch=None, forbid_exact=False):
+    import kgtool.graph.build as b
+
+    if forbid_exact:
+        def no_exact(*a, **k):
+            raise AssertionError("the fast path fell back to the exact reader")
+
+        monkeypatch.setattr(b, "iter_records", no_exact)
+    c = b.count_relationships(Path(path), NameMapper(TYPES), b.PredicateCanon(load_aliases(None)), None, fast=fast)
+    monkeypatch.undo() if forbid_exact else None
+    return (c.triples, c.name_occurrences, c.synset_occurrences, c.skipped, c.images, c.relationships,
+            {k: (m.index, m.rule) for k, m in c.synset_matches.items()})
+
+
+def test_fast_path_equals_exact_path(corpus, monkeypatch):
+    from kgtool.graph.build import DEMO_RELATIONSHIPS
+
+    assert _counts(DEMO_RELATIONSHIPS, True, monkeypatch, forbid_exact=True) == _counts(DEMO_RELATIONSHIPS, False)
+    # the corpus mixes "id" and "image_id" first keys: the fast path gives up and the result is the same
+    assert _counts(corpus["relationships"], True) == _counts(corpus["relationships"], False)
+    data = json.loads(corpus["relationships"].read_text())
+    for r in data:
+        r["image_id"] = r.pop("id", r.get("image_id"))
+    same = corpus["tmp"] / "same.json"
+    same.write_text(json.dumps([{"relationships": r["relationships"], "image_id": r["image_id"]} for r in data]))
+    pretty = corpus["tmp"] / "pretty.json"
+    pretty.write_text(json.dumps(json.loads(same.read_text()), indent=2))
+    assert _counts(same, True, monkeypatch, forbid_exact=True) == _counts(corpus["relationships"], False)
+    assert _counts(pretty, True, monkeypatch, forbid_exact=True) == _counts(corpus["relationships"], False)
+
+
+@pytest.mark.parametrize("layout", ["other first key", "nested opening", "trailing comma", "int name"])
+def test_fast_path_falls_back_to_the_exact_reader(tmp_path, layout):
+    import kgtool.graph.build as b
+
+    r = rel(end("cup"), "on", end("plate"))
+    if layout == "other first key":  # record 2 opens differently: the split merges 1 and 2, decoding fails
+        text = json.dumps([{"relationships": [r]}, {"image_id": 2, "relationships": [r, r]}])
+    elif layout == "nested opening":  # an inner object opening like an image record: a false split
+        odd = rel({"relationships": 0, "name": "cup"}, "on", end("plate"))
+        text = json.dumps([{"relationships": [odd]}, {"relationships": [r]}])
+    elif layout == "trailing comma":
+        text = json.dumps([{"relationships": [r]}])[:-1] + ",]"
+    else:
+        text = json.dumps([{"relationships": [r]}, {"relationships": [rel(end("cup"), "on", end(7))]}])
+    p = tmp_path / "relationships.json"
+    p.write_text(text)
+    calls = []
+    real = b.iter_records
+    b_iter = lambda *a, **k: (calls.append(1), real(*a, **k))[1]  # noqa: E731
+    mp = pytest.MonkeyPatch()
+    mp.setattr(b, "iter_records", b_iter)
+    try:
+        if layout in ("trailing comma", "int name"):
+            with pytest.raises(KgtoolError) as exc:
+                b.count_relationships(p, NameMapper(TYPES), b.PredicateCanon(load_aliases(None)), None)
+            assert calls and str(p) in str(exc.value)
+            assert ("invalid JSON" in str(exc.value)) if layout == "trailing comma" else \
+                ("'object.name' is not a string" in str(exc.value))
+        else:
+            c = b.count_relationships(p, NameMapper(TYPES), b.PredicateCanon(load_aliases(None)), None)
+            assert calls, "expected the exact reader to take over"
+            cup, plate = TYPES.index("Cup"), TYPES.index("Plate")
+            assert c.triples == {(cup, 0, plate): 3 if layout == "other first key" else 2}
+    finally:
+        mp.undo()

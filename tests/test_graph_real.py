@@ -113,3 +113,17 @@ def test_demo_against_mjolnir_reference(tmp_path):
     c = r.reference
     assert c["reference_edges"] == 614 and c["built_edges"] == 363
     assert 0 < c["jaccard"] < 1 and c["common_edges"] == round(c["precision"] * 363)
+
+
+@pytest.mark.parametrize("version", ["v1.0", "v1.2"])
+def test_real_samples_take_the_fast_path(version, monkeypatch):
+    import kgtool.graph.build as b
+
+    path = shared_path("vg", "samples", version, "relationships.json")
+    mapper = NameMapper(MJOLNIR_OBJECT_TYPES, load_aliases(shared_path("vg", "alias", "object_alias.txt")))
+    canon = b.PredicateCanon(load_aliases(shared_path("vg", "alias", "predicate_alias.txt")))
+    exact = b.count_relationships(path, mapper, canon, None, fast=False)
+    monkeypatch.setattr(b, "iter_records", lambda *a, **k: pytest.fail("fell back to the exact reader"))
+    fast = b.count_relationships(path, mapper, canon, None)
+    assert fast.triples == exact.triples and fast.name_occurrences == exact.name_occurrences
+    assert fast.synset_occurrences == exact.synset_occurrences and fast.skipped == exact.skipped

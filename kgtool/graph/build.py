@@ -16,7 +16,7 @@ import json
 from operator import itemgetter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from kgtool.errors import KgtoolError
 from kgtool.graph.aliases import AliasTable, load_aliases
 from kgtool.graph.compare import compare_adjacency, load_reference
 from kgtool.graph.names import Match, NameMapper, load_overrides, normalise
-from kgtool.graph.vg_reader import ReadPosition, image_id, iter_records
+from kgtool.graph.vg_reader import FastPathUnavailable, ReadPosition, image_id, iter_record_texts, iter_records
 from kgtool.vocab import Vocabulary, load_vocabulary
 
 STAGE = "graph"
@@ -186,14 +186,50 @@ class PredicateCanon:
         return self.aliases.canonical.get(p, p)
 
 
+class _FastPathFailed(Exception):
+    """The fast path met something it does not handle; the exact reader takes over."""
+
+
+def _struct_decoder():
+    """A msgspec decoder for one image record that reads only the fields build-graph needs (None if absent)."""
+    try:
+        import msgspec
+    except ImportError:  # pragma: no cover - msgspec is a dependency; the exact reader still works without it
+        return None
+
+    # defstruct, not class bodies: this module's postponed annotations could not see local classes
+    end = msgspec.defstruct("End", [("name", Optional[str], None), ("names", Optional[list], None),
+                                    ("synsets", Optional[list], None)], gc=False)
+    rel = msgspec.defstruct("Rel", [("predicate", str), ("subject", end), ("object", end)], gc=False)
+    image = msgspec.defstruct("Image", [("relationships", list[rel])], gc=False)
+    return msgspec.json.Decoder(image).decode
+
+
 def count_relationships(
     path: Path,
     mapper: NameMapper,
     canon: PredicateCanon,
     predicate_filter: frozenset[str] | None,
     on_progress: Callable[[int, int], None] | None = None,
+    fast: bool = True,
 ) -> Counts:
-    """One streaming pass over a VG relationships file; raises KgtoolError naming the record at fault."""
+    """One streaming pass over a VG relationships file; raises KgtoolError naming the record at fault.
+
+    The fast path splits the file into image records itself and decodes each with msgspec, reading only the
+    names, synsets and predicates. Anything it does not expect (a malformed file, an unusual layout) makes it
+    give up, and the exact path - the stdlib C decoder, one record at a time - reads the file from the start
+    and names the record at fault. Both give identical counts.
+    """
+    decode = _struct_decoder() if fast else None
+    if decode is not None:
+        try:
+            return _count(path, mapper, canon, predicate_filter, on_progress, decode)
+        except _FastPathFailed:
+            pass
+    return _count(path, mapper, canon, predicate_filter, on_progress, None)
+
+
+def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts:
     v = len(mapper.types)
     names: dict[str, list] = {}  # raw VG name -> [type index (-1: none), occurrences, Match]
     synset_idx: dict[str, int] = {}  # synset -> type index of its lemma (-1: none)
@@ -253,51 +289,107 @@ def count_relationships(
     gc_was_enabled = gc.isenabled()
     gc.disable()  # the loop makes no reference cycles; collections would only rescan the records
     try:
-        for rec in iter_records(path, "relationships", on_progress=on_progress, position=where):
-            n_images += 1
-            rels = rec["relationships"]
+        if decode is not None:
             try:
-                for rel in rels:
-                    s, o, p = ends(rel)
-                    sn = s.get("name") or s["names"][0]
-                    on = o.get("name") or o["names"][0]
-                    e = names_get(sn) or new_name(sn)
-                    e[1] += 1
-                    si = e[0]
-                    e = names_get(on) or new_name(on)
-                    e[1] += 1
-                    oi = e[0]
-                    if si < 0:
-                        ss = s.get("synsets")
-                        if ss:
-                            si = syn_get(ss[0], -2)
-                            if si != -1:
-                                si = by_synset(sn, ss[0], si)
-                    if oi < 0:
-                        ss = o.get("synsets")
-                        if ss:
-                            oi = syn_get(ss[0], -2)
-                            if oi != -1:
-                                oi = by_synset(on, ss[0], oi)
-                    pid = pred_get(p)
-                    if pid is None:
-                        pid = new_predicate(p)
-                    if si < 0 or oi < 0:
-                        if si < 0 and oi < 0:
-                            skip_both += 1
-                        elif si < 0:
-                            skip_s += 1
+                texts = iter_record_texts(path, on_progress=on_progress)
+                for text in texts:
+                    try:
+                        rels = decode(text).relationships
+                    except Exception:  # noqa: BLE001 - any surprise: the exact reader re-reads and explains
+                        raise _FastPathFailed from None
+                    n_images += 1
+                    try:
+                        for rel in rels:
+                            s = rel.subject
+                            o = rel.object
+                            p = rel.predicate
+                            sn = s.name or s.names[0]
+                            on = o.name or o.names[0]
+                            e = names_get(sn) or new_name(sn)
+                            e[1] += 1
+                            si = e[0]
+                            e = names_get(on) or new_name(on)
+                            e[1] += 1
+                            oi = e[0]
+                            if si < 0:
+                                ss = s.synsets
+                                if ss:
+                                    si = syn_get(ss[0], -2)
+                                    if si != -1:
+                                        si = by_synset(sn, ss[0], si)
+                            if oi < 0:
+                                ss = o.synsets
+                                if ss:
+                                    oi = syn_get(ss[0], -2)
+                                    if oi != -1:
+                                        oi = by_synset(on, ss[0], oi)
+                            pid = pred_get(p)
+                            if pid is None:
+                                pid = new_predicate(p)
+                            if si < 0 or oi < 0:
+                                if si < 0 and oi < 0:
+                                    skip_both += 1
+                                elif si < 0:
+                                    skip_s += 1
+                                else:
+                                    skip_o += 1
+                            elif pid < 0:
+                                skip_pred += 1
+                            else:
+                                key = (pid * v + si) * v + oi
+                                triples[key] = tri_get(key, 0) + 1
+                                n_matched += 1
+                    except Exception:  # noqa: BLE001
+                        raise _FastPathFailed from None
+                    n_rel += len(rels)
+            except FastPathUnavailable:
+                raise _FastPathFailed from None
+        else:
+            for rec in iter_records(path, "relationships", on_progress=on_progress, position=where):
+                n_images += 1
+                rels = rec["relationships"]
+                try:
+                    for rel in rels:
+                        s, o, p = ends(rel)
+                        sn = s.get("name") or s["names"][0]
+                        on = o.get("name") or o["names"][0]
+                        e = names_get(sn) or new_name(sn)
+                        e[1] += 1
+                        si = e[0]
+                        e = names_get(on) or new_name(on)
+                        e[1] += 1
+                        oi = e[0]
+                        if si < 0:
+                            ss = s.get("synsets")
+                            if ss:
+                                si = syn_get(ss[0], -2)
+                                if si != -1:
+                                    si = by_synset(sn, ss[0], si)
+                        if oi < 0:
+                            ss = o.get("synsets")
+                            if ss:
+                                oi = syn_get(ss[0], -2)
+                                if oi != -1:
+                                    oi = by_synset(on, ss[0], oi)
+                        pid = pred_get(p)
+                        if pid is None:
+                            pid = new_predicate(p)
+                        if si < 0 or oi < 0:
+                            if si < 0 and oi < 0:
+                                skip_both += 1
+                            elif si < 0:
+                                skip_s += 1
+                            else:
+                                skip_o += 1
+                        elif pid < 0:
+                            skip_pred += 1
                         else:
-                            skip_o += 1
-                    elif pid < 0:
-                        skip_pred += 1
-                    else:
-                        key = (pid * v + si) * v + oi
-                        triples[key] = tri_get(key, 0) + 1
-                        n_matched += 1
-            except (KeyError, TypeError, AttributeError, IndexError) as exc:
-                raise _diagnose(path, rec, where.record, exc) from None
-            n_rel += len(rels)
+                            key = (pid * v + si) * v + oi
+                            triples[key] = tri_get(key, 0) + 1
+                            n_matched += 1
+                except (KeyError, TypeError, AttributeError, IndexError) as exc:
+                    raise _diagnose(path, rec, where.record, exc) from None
+                n_rel += len(rels)
     finally:
         if gc_was_enabled:
             gc.enable()

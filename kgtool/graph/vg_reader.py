@@ -17,6 +17,7 @@ from __future__ import annotations
 import codecs
 import gzip
 import json
+import re
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -228,6 +229,10 @@ def iter_records(
                 c = skip_ws()
                 if c == "":
                     raise KgtoolError(f"{path}: truncated JSON after image record {record} ({where(len(buf))})")
+                if c == "]":
+                    raise KgtoolError(
+                        f"{path}: invalid JSON: a comma after the last image record ({record}) ({where(pos)})"
+                    )
             record += 1
             pos_info.record = record
             if c != "{":
@@ -281,3 +286,88 @@ def _is_truncation(exc: json.JSONDecodeError) -> bool:
 def image_id(record: dict) -> object:
     """The image id of a record in any VG version (``image_id`` from v1.2, ``id`` in v1.0)."""
     return record.get("image_id", record.get("id"))
+
+
+class FastPathUnavailable(Exception):
+    """The file is not laid out as :func:`iter_record_texts` expects; use :func:`iter_records` instead."""
+
+
+_FIRST_KEY = re.compile(r'\{\s*"[A-Za-z_][A-Za-z0-9_]*"\s*:')
+
+
+def iter_record_texts(
+    path: Path,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> Iterator[str]:
+    """Yield the JSON text of each top-level image record, without decoding it (the fast path).
+
+    VG's files are written by one tool, so every image record opens the same way (``{"relationships":``
+    in the real files); the first record's opening is learned and the text is split where it recurs. The
+    caller decodes each piece with a strict decoder: a piece that is not exactly one JSON object means a
+    split fell inside a record (or the file is malformed), and the caller starts again with the exact
+    reader :func:`iter_records`, which also names any error precisely. Any irregularity here raises
+    :class:`FastPathUnavailable` for the same reason. Memory stays bounded like :func:`iter_records`.
+    """
+    src = open_source(Path(path), member_hint="relationships.json")
+    utf8 = codecs.getincrementaldecoder("utf-8")("strict")
+    try:
+        def read() -> str | None:
+            data = src.stream.read(CHUNK)
+            try:
+                text = utf8.decode(data, final=not data)
+            except UnicodeDecodeError:
+                raise FastPathUnavailable("not UTF-8") from None
+            if on_progress is not None:
+                on_progress(src.position(), src.total)
+            return text if data else None
+
+        try:
+            buf = read() or ""
+            while len(buf.lstrip(_WS + "\ufeff")) < 2:
+                more = read()
+                if more is None:
+                    raise FastPathUnavailable("tiny file")
+                buf += more
+            buf = buf.lstrip(_WS + "\ufeff")
+            if not buf.startswith("["):
+                raise FastPathUnavailable("not a list")
+            start = len(buf) - len(buf[1:].lstrip(_WS))
+            while True:
+                m = _FIRST_KEY.match(buf, start)
+                if m is not None:
+                    break
+                if len(buf) - start > 4096:
+                    raise FastPathUnavailable("unusual first record")
+                more = read()
+                if more is None:
+                    raise FastPathUnavailable("unusual first record")
+                buf += more
+            opening = m.group(0)
+            eof = False
+            while True:
+                nxt = buf.find(opening, start + 1)
+                if nxt >= 0:
+                    piece = buf[start:nxt].rstrip(_WS)
+                    if not piece.endswith(","):
+                        raise FastPathUnavailable("no comma between records")
+                    yield piece[:-1]
+                    start = nxt
+                    continue
+                if eof:
+                    tail = buf[start:].rstrip(_WS)
+                    if not tail.endswith("]"):
+                        raise FastPathUnavailable("no closing bracket")
+                    yield tail[:-1].rstrip(_WS)
+                    return
+                if len(buf) - start > MAX_RECORD:
+                    raise FastPathUnavailable("record too large")
+                more = read()
+                if more is None:
+                    eof = True
+                else:
+                    buf = buf[start:] + more
+                    start = 0
+        except (OSError, EOFError, zlib.error, zipfile.BadZipFile):
+            raise FastPathUnavailable("read error") from None
+    finally:
+        src.close()
