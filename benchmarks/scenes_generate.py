@@ -27,7 +27,7 @@ def naive_visibility(world):
     centers = np.array([o.center for o in objs])
     sizes = np.array([o.size for o in objs])
     lo, hi = centers - sizes / 2, centers + sizes / 2
-    occ = [i for i, o in enumerate(objs) if o.type not in SEE_THROUGH]
+    occ = [i for i, o in enumerate(objs) if o.type not in SEE_THROUGH and max(o.size) >= cfg.occluder_min_size]
     walls = world.scene.extras.get("occluders") or []
     occ_lo = np.concatenate([lo[occ]] + [np.array([w["center"]]) - np.array([w["size"]]) / 2 for w in walls])
     occ_hi = np.concatenate([hi[occ]] + [np.array([w["center"]]) + np.array([w["size"]]) / 2 for w in walls])

@@ -294,13 +294,14 @@ class World:
 
         out_state: list[np.ndarray] = []
         out_obj: list[np.ndarray] = []
-        out_box: list[np.ndarray] = []
         for k in range(len(self.cell_xz)):
             cand = np.flatnonzero(dist[k] <= cfg.visibility_distance)
             if cand.size == 0:
                 continue
             origin = np.array([self.cell_xz[k, 0], cy, self.cell_xz[k, 1]])
-            sel = np.isin(owner, cand)
+            in_cand = np.zeros(n_obj, dtype=bool)
+            in_cand[cand] = True
+            sel = in_cand[owner]
             # points outside every frustum's vertical range (elevation beyond the pitch +- half the field of
             # view) can never be seen from this cell: drop them before the line-of-sight test
             rel_all = points[sel] - origin
@@ -337,19 +338,22 @@ class World:
             vo, vc = np.nonzero(vis)
             if vo.size == 0:
                 continue
-            objs = cand[vc]
-            cc = np.matmul(corners[objs] - origin, bases_t[vo])  # (n, 8, 3)
-            boxes, _ = cam.project_box_corners(cc, camera)
             out_state.append(k * O + vo)
-            out_obj.append(objs)
-            out_box.append(boxes)
+            out_obj.append(cand[vc])
 
         if out_state:
             st = np.concatenate(out_state).astype(np.int64)
             ob = np.concatenate(out_obj).astype(np.int32)
-            bx = np.concatenate(out_box).astype(np.float32)
             order = np.lexsort((ob, st))
-            st, ob, bx = st[order], ob[order], bx[order]
+            st, ob = st[order], ob[order]
+            # boxes of all visible (state, object) pairs at once: corners in each state's camera frame
+            cell = st // O
+            origins = np.stack([self.cell_xz[cell, 0], np.full(len(st), cy), self.cell_xz[cell, 1]], axis=1)
+            bx = np.empty((len(st), 4), dtype=np.float32)
+            for a in range(0, len(st), 65536):  # bounded memory for very large scenes
+                b = slice(a, a + 65536)
+                cc = np.matmul(corners[ob[b]] - origins[b, None, :], bases_t[st[b] % O])  # (n, 8, 3)
+                bx[b] = cam.project_box_corners(cc, camera)[0]
         else:
             st, ob, bx = np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 4), np.float32)
         self.visible_ptr = np.zeros(S + 1, dtype=np.int64)
