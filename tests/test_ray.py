@@ -1,0 +1,183 @@
+"""The Ray backend on a local Ray instance (loopback, 2 CPUs): same run artifact as the local backend, resume
+across backends, a killed worker actor does not stop training, the staleness counter, the CLI."""
+
+from __future__ import annotations
+
+import _thread
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'kgtool[ray]')")
+
+import _train_world as tw  # noqa: E402
+from kgtool.artifacts import ArtifactStore  # noqa: E402
+from kgtool.train.checkpoints import list_checkpoints, load_checkpoint, load_trained_agent  # noqa: E402
+from kgtool.train.config import TrainConfig  # noqa: E402
+from kgtool.train.ray_backend import NAMESPACE, RayOptions  # noqa: E402
+
+pytestmark = pytest.mark.ray
+torch.set_num_threads(1)
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
+             namespace=NAMESPACE)
+    yield ray
+    ray.shutdown()
+
+
+def _cfg(**kw):
+    base = dict(model="mjolnir-o", episodes=32, workers=2, hidden_size=16, envs_per_worker=8, checkpoint_every=16,
+                val_episodes_per_room=3, val_max_steps=10, lr=1e-3, keep_checkpoints=2)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _layout(path: Path) -> set[str]:
+    return {p.name for p in path.iterdir() if p.name != "tensorboard"} | {"tensorboard"}
+
+
+def _rows(path: Path) -> list[list[str]]:
+    return [line.split(",") for line in path.read_text().splitlines()[1:]]
+
+
+def test_ray_run_has_the_local_layout_and_resumes_on_the_local_backend(local_ray, tmp_path):
+    """`kgtool train --backend ray` writes the run `--backend local` writes; the run continues on local."""
+    from kgtool.cli import app
+    from kgtool.train.runs import train
+
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    res = CliRunner().invoke(app, ["train", "--backend", "ray", "--workers", "2", "--episodes", "16",
+                                   "--envs-per-worker", "4", "--val-episodes", "2", "--checkpoint-every", "8",
+                                   "--max-staleness", "3", "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert "finished: 16 episodes" in res.output and "runs/mjolnir-o/v1" in res.output
+    r = store.resolve("mjolnir-o", "runs")
+    local = train(store, TrainConfig(name="local", workers=1, episodes=16, envs_per_worker=4, checkpoint_every=8,
+                                     val_episodes_per_room=2), progress=False)  # the CLI's defaults otherwise
+    assert _layout(r.path) == _layout(local.artifact.path)
+    for path in (r.path, local.artifact.path):  # the last two and the best (validation picks it)
+        kept = [e for e, _ in list_checkpoints(path / "checkpoints")]
+        assert kept[-2:] == [8, 16] and set(kept) <= {0, 8, 16}
+    assert (r.path / "episodes.csv").read_text().splitlines()[0] == \
+        (local.artifact.path / "episodes.csv").read_text().splitlines()[0]
+    rows = _rows(r.path / "episodes.csv")
+    assert [int(x[0]) for x in rows] == list(range(1, 17)) and {x[1] for x in rows} == {"0", "1"}  # both workers
+    session = r.manifest["sessions"][0]
+    assert session["backend"] == "ray" and session["ray"]["address"] == "local"
+    assert session["ray"]["updates_applied"] >= 1 and session["ray"]["max_staleness"] == 3
+    assert r.manifest["params"] == {**local.artifact.manifest["params"], "name": None, "workers": 2}
+    first = load_checkpoint(r.path / "checkpoints" / "checkpoint-ep000000008.pt")
+    last = load_checkpoint(r.path / "checkpoints" / "checkpoint-ep000000016.pt")
+    assert not torch.equal(first["model_state"]["actor.weight"], last["model_state"]["actor.weight"])
+    assert int(last["optimizer_state"]["state"][0]["step"].item()) == session["ray"]["updates_applied"]
+    agent = load_trained_agent(store, "mjolnir-o", "last")  # what kgtool eval reads
+    assert agent.episodes_trained == 16 and agent.run.ref == "runs/mjolnir-o/v1"
+    # the Ray run continues on the local backend: optimiser state, episode count and logs carry over
+    cont = train(store, _cfg(), resume="mjolnir-o", overrides={"episodes": 24, "workers": 1}, progress=False)
+    assert cont.status == "finished" and cont.episodes == 24 and cont.artifact.ref == "runs/mjolnir-o/v2"
+    assert [s["backend"] for s in cont.artifact.manifest["sessions"]] == ["ray", "local"]
+    assert [int(x[0]) for x in _rows(cont.artifact.path / "episodes.csv")] == list(range(1, 25))
+    end = load_checkpoint(cont.artifact.path / "checkpoints" / "checkpoint-ep000000024.pt")
+    assert int(end["optimizer_state"]["state"][0]["step"].item()) > session["ray"]["updates_applied"]
+
+
+def _worker_names(run_name: str) -> dict[int, str]:
+    out = {}
+    for a in ray.util.list_named_actors(all_namespaces=True):
+        name = a["name"] if isinstance(a, dict) else a
+        if name.startswith(f"kgtool-worker-{run_name}-"):
+            out[int(name.rsplit("-", 1)[1].split(".")[0])] = name
+    return out
+
+
+@pytest.mark.slow
+def test_killing_worker_actors_does_not_stop_training(local_ray, tmp_path):
+    from kgtool.train.runs import INPROGRESS, train
+
+    store = ArtifactStore(tmp_path / "out")
+    csv_path = store.root / "runs" / "killed" / INPROGRESS / "episodes.csv"
+    seen: dict[str, int] = {}
+
+    def episodes() -> int:
+        try:
+            return max(0, len(csv_path.read_text().splitlines()) - 1)
+        except OSError:
+            return 0
+
+    def killer():
+        deadline = time.monotonic() + 240
+        try:
+            while episodes() < 4 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            names = _worker_names("killed")
+            # worker 0: its process dies, Ray restarts the actor; worker 1: killed for good, the driver respawns it
+            ray.kill(ray.get_actor(names[0], namespace=NAMESPACE), no_restart=False)
+            seen["killed_at"] = episodes()
+            while episodes() < seen["killed_at"] + 4 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            ray.kill(ray.get_actor(names[1], namespace=NAMESPACE), no_restart=True)
+            seen["second_at"] = episodes()
+            while episodes() < seen["second_at"] + 8 and time.monotonic() < deadline:
+                time.sleep(0.1)
+            seen["stopped_at"] = episodes()
+        finally:
+            _thread.interrupt_main()  # Ctrl-C: the run stops cleanly with a last checkpoint
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    r = train(store, _cfg(name="killed", episodes=100_000, envs_per_worker=4, checkpoint_every=10**6,
+                          val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
+    thread.join(timeout=30)
+    assert r.status == "interrupted", seen
+    ray_stats = r.artifact.manifest["sessions"][0]["ray"]
+    assert ray_stats["worker_failures"] == 2 and ray_stats["ps_restarts"] == 0
+    assert r.episodes >= seen["second_at"] + 8 > seen["killed_at"] + 4
+    rows = _rows(r.artifact.path / "episodes.csv")
+    assert [int(x[0]) for x in rows] == list(range(1, r.episodes + 1))
+    after = {x[1] for x in rows[seen["second_at"]:]}
+    assert after <= {"0", "1"} and len(rows) == r.episodes
+    assert [e for e, _ in list_checkpoints(r.artifact.path / "checkpoints")][-1] == r.episodes
+
+
+def test_staleness_counter_moves_when_a_worker_is_delayed(local_ray, tmp_path):
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    slow = train(store, _cfg(name="slow", episodes=8, envs_per_worker=4, rollout_steps=4, val_episodes_per_room=0),
+                 inputs=tw.tiny_inputs(), progress=False, backend="ray",
+                 ray_options=RayOptions(max_staleness=0, push_delay_s=(0.2, 0.0)))
+    st = slow.artifact.manifest["sessions"][0]["ray"]
+    assert slow.status == "finished" and slow.episodes == 8
+    assert st["stale_dropped"] > 0 and st["updates_applied"] > 0 and st["staleness_max"] == 0
+    # the count is in the TensorBoard logs too
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(slow.artifact.path / "tensorboard"))
+    acc.Reload()
+    assert acc.Scalars("ray/stale_dropped")[-1].value == st["stale_dropped"]
+
+
+def test_cli_subprocess_unreachable_address_leaves_nothing(tmp_path):
+    out = tmp_path / "out"
+    tw.tiny_store(out)
+    proc = subprocess.run([sys.executable, "-m", "kgtool", "train", "--backend", "ray", "--address", "127.0.0.1:1",
+                           "--episodes", "8", "--out", str(out), "--quiet"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "error: --address 127.0.0.1:1: no Ray cluster answers there (Connection refused); start one with "
+        "`ray start --head` (see docs/ray.md)"]
+    assert not (out / "runs").exists()
