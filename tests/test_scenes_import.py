@@ -307,3 +307,19 @@ def test_cli_real_alfred_and_stats_side_by_side(tmp_path):
     n1 = len(np.load(root / "layouts" / "FloorPlan1-layout.npy"))
     assert f"| {n1} ({n1}-{n1}) |" in r.output
     assert r.output.splitlines()[0] == "| room | measure | scenes/builtin-subset/v1 | scenes/alfred/v1 |"
+
+
+def test_savn_features_passed_through(tmp_path):
+    store = ArtifactStore(tmp_path / "o")
+    ensure_builtin_scenes(store, floorplans=(401,))
+    art, _ = export_savn(store, load_scene_set(store))
+    src = tmp_path / "savn"
+    shutil.copytree(art.path, src, ignore=shutil.ignore_patterns("manifest.json"))
+    payload = b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 64  # stands in for a feature file: never parsed
+    (src / "FloorPlan401" / "resnet18_featuremap.hdf5").write_bytes(payload)
+    r = runner.invoke(app, ["scenes", "import", "--from", "savn", str(src), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    ss = load_scene_set(store, "savn")
+    assert ss.scenes[401].extras["savn_features"].endswith("resnet18_featuremap.hdf5")
+    art2, _ = export_savn(store, ss)
+    assert (art2.path / "FloorPlan401" / "resnet18_featuremap.hdf5").read_bytes() == payload

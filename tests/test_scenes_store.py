@@ -92,3 +92,29 @@ def test_cli_bad_floorplan_subprocess(tmp_path):
     assert p.returncode == 2
     assert p.stderr.strip() == "error: floorplan 77 belongs to no known room type"
     assert not (out / "scenes").exists() or not any((out / "scenes").rglob("manifest.json"))
+
+
+def test_stats_hand_computed():
+    from kgtool.scenes.model import Scene, SceneObject
+    from kgtool.scenes.stats import format_stats_table, scene_set_stats
+    from kgtool.scenes.store import SceneSet
+
+    def o(t, x, z):
+        return SceneObject(f"{t}|{x:+.2f}|+1.00|{z:+.2f}", t, (x, 1.0, z), (0.1, 0.1, 0.1))
+
+    a = Scene(1, "kitchen", np.array([[0, 0], [0, 0.25]]), (o("Toaster", 0, 0), o("StoveBurner", 0.6, 0), o("StoveBurner", 3, 0)))
+    b = Scene(2, "kitchen", np.array([[0, 0], [0, 0.25], [0.25, 0], [0.5, 0]]),
+              (o("Toaster", 0, 0), o("Toaster", 2, 0), o("StoveBurner", 0, 1.5), o("Mug", 0, 0)))
+    st = scene_set_stats(SceneSet(None, {1: a, 2: b}))
+    k = st["rooms"]["kitchen"]
+    assert k["reachable_cells"] == {"n": 2, "median": 3.0, "min": 2.0, "max": 4.0}
+    assert k["types_per_scene"]["median"] == 2.5
+    assert k["presence"]["Toaster"] == 2 and k["presence"]["Mug"] == 1 and k["presence"]["Fridge"] == 0
+    d = k["target_parent_distance"]["Toaster|StoveBurner"]
+    # distances to the nearest burner: 0.6 (scene 1), 1.5 and 2.5 (scene 2)
+    assert d["n"] == 3 and d["median"] == pytest.approx(1.5) and d["within_1m"] == pytest.approx(1 / 3)
+    assert k["target_parent_distance"]["Mug|StoveBurner"]["median"] == pytest.approx(1.5)
+    assert k["target_parent_distance"]["Bread|Fridge"]["n"] == 0
+    table = format_stats_table({"x": st})
+    assert "| kitchen | reachable cells, median (range) | 3 (2-4) |" in table
+    assert "| kitchen | Toaster -> StoveBurner | 1.50 (33%) |" in table
