@@ -114,6 +114,12 @@ def _git_commit() -> str | None:
     return None
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 class ArtifactStore:
     """All artifact versions under one root folder (``outputs/`` by default)."""
 
@@ -329,6 +335,7 @@ class Build:
         parent = self.store.root / self.stage / self.name
         parent.mkdir(parents=True, exist_ok=True)
         self._tmp = Path(tempfile.mkdtemp(prefix=".building-", dir=parent))
+        os.chmod(self._tmp, 0o777 & ~_current_umask())  # mkdtemp makes 0700; versions are for everyone
         return self._tmp
 
     def __exit__(self, exc_type, exc, tb) -> bool:

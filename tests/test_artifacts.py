@@ -77,3 +77,18 @@ def test_bad_references(tmp_path):
         store.resolve("default/latestish", "demo")
     with pytest.raises(KgtoolError, match="input not found"):
         store.begin("demo", "default", params={}, inputs={"x": tmp_path / "nope"})
+
+
+def test_version_folder_permissions_follow_umask(tmp_path):
+    import os
+    import stat
+
+    store = ArtifactStore(tmp_path / "o")
+    old = os.umask(0o022)
+    try:
+        b = store.begin("demo", "default", params={})
+        with b as w:
+            (w / "f").write_text("")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(b.artifact.path.stat().st_mode) == 0o755
