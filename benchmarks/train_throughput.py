@@ -1,7 +1,8 @@
 """Training throughput of MJOLNIR-o: the batched trainer vs a straightforward per-step implementation.
 
 Both run the same model (same weights at the start), the same A3C loss and the same shared Adam on the same
-training floorplans, in one process with one BLAS thread, for the same wall-clock time each:
+training floorplans, in one process with one BLAS thread, for the same wall-clock time each, alternating in ``--rounds`` slices so
+that a change of machine load hits both:
 
 * baseline: one episode at a time; each step builds the context matrix from the world's visible objects,
   runs ``MjolnirO.forward_reference`` (node features built and multiplied in full), computes the step's
@@ -29,104 +30,131 @@ import numpy as np
 import torch
 
 
-def baseline_run(model, inputs, seconds: float, seed: int) -> dict:
-    """Per-step, one-episode-at-a-time training of the same model; returns steps and episodes per second."""
-    from kgtool.actions import DONE, NO_ACTION
-    from kgtool.agents.base import ObsBatch
-    from kgtool.agents.observation import cosine_matrix
-    from kgtool.rewards.shaping import EpisodeReward, RewardConfig
-    from kgtool.train.a3c import LossConfig, SharedAdam, a3c_loss
-    from kgtool.train.envs import TaskSampler
+class BaselineTrainer:
+    """Per-step, one-episode-at-a-time training of the same model (the released code's structure)."""
 
-    types = inputs.types
-    cos = cosine_matrix(inputs.word_vectors)
-    worlds = inputs.train_worlds
-    raw = inputs._raw_worlds  # the simulator Worlds, for per-step visibility
-    opt = SharedAdam(model.parameters(), lr=1e-4)
-    rng = np.random.default_rng(seed)
-    gen = torch.Generator().manual_seed(seed)
-    sampler = TaskSampler(worlds, [r.name for r in inputs.rooms], 30, rng)
-    cfg = RewardConfig()
-    index = {t: i for i, t in enumerate(types)}
-    steps = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        spec = sampler.sample()
-        ew = worlds[spec.world]
-        world = raw[ew.floorplan]
+    def __init__(self, model, inputs, seed: int):
+        from kgtool.agents.observation import cosine_matrix
+        from kgtool.train.a3c import SharedAdam
+        from kgtool.train.envs import TaskSampler
+
+        self.model, self.inputs = model, inputs
+        self.types = inputs.types
+        self.cos = cosine_matrix(inputs.word_vectors)
+        self.opt = SharedAdam(model.parameters(), lr=1e-4)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.sampler = TaskSampler(inputs.train_worlds, [r.name for r in inputs.rooms], 30, np.random.default_rng(seed))
+        self.index = {t: i for i, t in enumerate(self.types)}
+
+    def episode(self) -> int:
+        from kgtool.actions import DONE, NO_ACTION
+        from kgtool.agents.base import ObsBatch
+        from kgtool.rewards.shaping import EpisodeReward, RewardConfig
+        from kgtool.train.a3c import LossConfig, a3c_loss
+
+        model, types = self.model, self.types
+        spec = self.sampler.sample()
+        ew = self.inputs.train_worlds[spec.world]
+        world = self.inputs._raw_worlds[ew.floorplan]  # the simulator World: per-step visibility
         target = types[spec.target]
-        table = inputs.prob_tables.get(ew.room)
-        probs = {types[j]: float(table[spec.target, j]) for j in np.flatnonzero(table[spec.target])} if table is not None else {}
-        er = EpisodeReward(cfg, probs)
+        table = self.inputs.prob_tables.get(ew.room)
+        probs = ({types[j]: float(table[spec.target, j]) for j in np.flatnonzero(table[spec.target])}
+                 if table is not None else {})
+        er = EpisodeReward(RewardConfig(), probs)
         s, prev = spec.start, NO_ACTION
         state = model.initial_state(1)
         vals, logps, ents, rews = [], [], [], []
         size = float(world.config.image_size)
         for _ in range(30):
             feats = torch.zeros(1, len(types), 4)
-            best = {}
+            best: dict[int, float] = {}
             for obj, (x1, y1, x2, y2) in world.visible(s):
-                i = index.get(obj.type)
+                i = self.index.get(obj.type)
                 if i is None:
                     continue
                 area = (x2 - x1) * (y2 - y1)
                 if area >= best.get(i, -1.0):
                     best[i] = area
                     feats[0, i] = torch.tensor([1.0, (x1 + x2) / 2 / size, (y1 + y2) / 2 / size, area / size / size])
-            ctx = torch.cat([feats, cos[:, spec.target].view(1, -1, 1)], dim=-1)
+            ctx = torch.cat([feats, self.cos[:, spec.target].view(1, -1, 1)], dim=-1)
             obs = ObsBatch(ctx, torch.tensor([spec.target]), torch.tensor([prev]))
             logits, value, state = model.forward_reference(obs, state)
             logp = torch.log_softmax(logits, 1)
-            a = int(torch.multinomial(logp.exp(), 1, generator=gen))
+            a = int(torch.multinomial(logp.exp(), 1, generator=self.gen))
             s = world.step(s, a)
             visible = {o.type for o, _ in world.visible(s)}
             r = er.step(a == DONE, bool(world.goal_mask(target)[s]), visible)
-            vals.append(value[0, 0]); logps.append(logp[0, a]); ents.append(-(logp * logp.exp()).sum())
+            vals.append(value[0, 0])
+            logps.append(logp[0, a])
+            ents.append(-(logp * logp.exp()).sum())
             rews.append(r)
             prev = a
-            steps += 1
             if a == DONE:
                 break
         T = len(vals)
         loss, _ = a3c_loss(torch.stack(vals).view(T, 1), torch.stack(logps).view(T, 1), torch.stack(ents).view(T, 1),
                            torch.tensor(rews, dtype=torch.float32).view(T, 1), torch.ones(T, 1, dtype=torch.bool),
                            torch.zeros(1), LossConfig())
-        opt.zero_grad()
+        self.opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 100.0)
-        opt.step()
-        episodes += 1
-    wall = time.perf_counter() - t0
-    return {"steps_per_s": steps / wall, "episodes_per_s": episodes / wall, "steps": steps, "episodes": episodes,
-            "wall_s": wall}
+        self.opt.step()
+        return T
+
+    def run(self, seconds: float) -> tuple[int, int, float]:
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            steps += self.episode()
+            episodes += 1
+        return steps, episodes, time.perf_counter() - t0
 
 
-def batched_run(model, inputs, seconds: float, seed: int, envs: int) -> dict:
-    from kgtool.agents.observation import cosine_matrix
-    from kgtool.rewards.shaping import RewardConfig
-    from kgtool.train.a3c import LossConfig, SharedAdam, run_batch
-    from kgtool.train.envs import BatchedEnv, TaskSampler
+class BatchedTrainer:
+    """kgtool's worker loop body: ``run_batch`` over ``envs`` episodes stepped together."""
 
-    opt = SharedAdam(model.parameters(), lr=1e-4)
-    env = BatchedEnv(inputs.train_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(), inputs.prob_tables)
-    sampler = TaskSampler(inputs.train_worlds, [r.name for r in inputs.rooms], 30, np.random.default_rng(seed))
-    gen = torch.Generator().manual_seed(seed)
+    def __init__(self, model, inputs, seed: int, envs: int):
+        from kgtool.agents.observation import cosine_matrix
+        from kgtool.rewards.shaping import RewardConfig
+        from kgtool.train.a3c import SharedAdam
+        from kgtool.train.envs import BatchedEnv, TaskSampler
 
-    def update(loss):
-        opt.zero_grad()
+        self.model, self.envs = model, envs
+        self.opt = SharedAdam(model.parameters(), lr=1e-4)
+        self.env = BatchedEnv(inputs.train_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(), inputs.prob_tables)
+        self.sampler = TaskSampler(inputs.train_worlds, [r.name for r in inputs.rooms], 30, np.random.default_rng(seed))
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def _update(self, loss) -> None:
+        self.opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 100.0)
-        opt.step()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), 100.0)
+        self.opt.step()
 
-    steps = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        recs, n = run_batch(model, env, sampler.sample_many(envs), generator=gen, loss_cfg=LossConfig(), update=update)
-        steps += n
-        episodes += len(recs)
-    wall = time.perf_counter() - t0
-    return {"steps_per_s": steps / wall, "episodes_per_s": episodes / wall, "steps": steps, "episodes": episodes,
-            "wall_s": wall}
+    def run(self, seconds: float) -> tuple[int, int, float]:
+        from kgtool.train.a3c import LossConfig, run_batch
+
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            recs, n = run_batch(self.model, self.env, self.sampler.sample_many(self.envs), generator=self.gen,
+                                loss_cfg=LossConfig(), update=self._update)
+            steps += n
+            episodes += len(recs)
+        return steps, episodes, time.perf_counter() - t0
+
+
+def interleaved(trainers: dict, seconds: float, rounds: int) -> dict:
+    """Alternate the trainers in ``rounds`` slices of ``seconds / rounds`` each, so machine load hits both."""
+    totals = {k: [0, 0, 0.0] for k in trainers}
+    for _ in range(rounds):
+        for k, t in trainers.items():
+            s, e, w = t.run(seconds / rounds)
+            totals[k][0] += s
+            totals[k][1] += e
+            totals[k][2] += w
+    return {k: {"steps": s, "episodes": e, "wall_s": w, "steps_per_s": s / w, "episodes_per_s": e / w}
+            for k, (s, e, w) in totals.items()}
 
 
 def scaling_run(store, inputs, workers: int, seconds: float, envs: int) -> dict:
@@ -146,7 +174,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="benchmarks/_work/out", help="artifact store holding graph, embeddings, "
                     "m and scenes (kgtool build-graph, export-glove, scenes generate, build-m --room ...)")
-    ap.add_argument("--seconds", type=float, default=60.0, help="wall time of each measurement")
+    ap.add_argument("--seconds", type=float, default=60.0, help="wall time of each implementation (and of each "
+                    "scaling run)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternate baseline and batched this many times")
     ap.add_argument("--envs", type=int, default=8, help="episodes per worker stepped together")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-scaling", action="store_true", help="skip the 1 vs 2 worker runs")
@@ -178,9 +208,10 @@ def main() -> None:
         m.load_state_dict(state)
         return m.train()
 
-    base = baseline_run(fresh(), inputs, args.seconds, args.seed)
+    res = interleaved({"baseline": BaselineTrainer(fresh(), inputs, args.seed),
+                       "batched": BatchedTrainer(fresh(), inputs, args.seed, args.envs)}, args.seconds, args.rounds)
+    base, ours = res["baseline"], res["batched"]
     print(f"baseline (per step, 1 episode): {base['steps_per_s']:.1f} steps/s, {base['episodes_per_s']:.2f} ep/s")
-    ours = batched_run(fresh(), inputs, args.seconds, args.seed, args.envs)
     print(f"batched ({args.envs} episodes):     {ours['steps_per_s']:.1f} steps/s, {ours['episodes_per_s']:.2f} ep/s")
     print(f"speed-up: {ours['steps_per_s'] / base['steps_per_s']:.2f}x steps/s, "
           f"{ours['episodes_per_s'] / base['episodes_per_s']:.2f}x episodes/s")

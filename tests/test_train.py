@@ -352,3 +352,4 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
     w = store.resolve("mjolnir-o-w", "runs")
     assert not [u for u in w.manifest["upstream"] if u["stage"] == "m"]  # no M needed without partial rewards
     assert w.manifest["params"]["partial_reward"] is False
+
