@@ -478,10 +478,10 @@ def _chairs(L: _Layout, table: SceneObject, n: int) -> None:
         pz = cz + dz * (sz / 2 + d / 2 - 0.1)
         ww, dd = (w, d) if dz else (d, w)
         rect = (px - ww / 2, px + ww / 2, pz - dd / 2, pz + dd / 2)
-        if L.free(rect, gap=0.0) or True:
-            if rect[0] > L.x0 + 0.3 and rect[1] < L.x1 - 0.3 and rect[2] > L.z0 + 0.3 and rect[3] < L.z1 - 0.3:
-                L.blocks.append(rect)
-                L.add("Chair", (px, h / 2, pz), (ww, h, dd))
+        # chairs are tucked under the table (their footprint overlaps it): only keep them off the walls
+        if rect[0] > L.x0 + 0.3 and rect[1] < L.x1 - 0.3 and rect[2] > L.z0 + 0.3 and rect[3] < L.z1 - 0.3:
+            L.blocks.append(rect)
+            L.add("Chair", (px, h / 2, pz), (ww, h, dd))
 
 
 def _with_drawers(L: _Layout, furniture: SceneObject, n: int, wall: str | None) -> None:
@@ -702,10 +702,11 @@ def _bathroom(L: _Layout) -> None:
                     L.add("ShowerDoor", (t.center[0] + ia * (t.size[0] / 2), 1.0, t.center[2]), (0.04, 1.6, t.size[2] * 0.6))
     if tub is None:
         # a shower stall in a corner: glass side, glass door
+        # reserve the stall's floor (placed like any floor object, then removed: it is space, not an object)
         res = L.against_wall("Cart", (0.9, 0.05, 0.9), walls=walls[0], gap=0.0)
         if res is not None:
             o, wall = res
-            L.objects.remove(o)  # the stall itself is floor space taken, not an object
+            L.objects.remove(o)
             ia, ib = L.inward(wall)
             cx, _, cz = o.center
             if wall in "NS":

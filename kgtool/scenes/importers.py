@@ -210,8 +210,8 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
     Boxes come from ``axisAlignedBoundingBox`` (``center``, ``size``) when present, else from the size table
     around ``position``. The metadata holds no reachable grid: it is taken from ``layouts`` (an ALFRED
     layouts folder with ``FloorPlanN-layout.npy``) when given, else from ``reachablePositions`` in the dump,
-    else derived: lattice points on the ``Floor`` box (or the objects' extent) at least 0.2 m from every
-    floor-standing box, largest connected part.
+    else derived: lattice points on the ``Floor`` box clipped to the objects' extent, at least 0.2 m from
+    every box that reaches between 5 cm and 1.8 m above the floor, largest connected part (an estimate).
     """
     mapper = mapper or TypeMapper()
     sizes = sizes or DEFAULT_SIZES
@@ -318,14 +318,21 @@ def _derive_reachable(floor_box, objects: list[SceneObject], blocks) -> np.ndarr
     from scipy.ndimage import label
 
     g = 0.25
+    if not objects and floor_box is None:
+        return np.zeros((0, 2))
+    ext = None
+    if objects:  # furniture lines the walls: the objects' extent bounds the room better than the floor slab
+        c = np.array([o.center for o in objects])
+        s = np.array([o.size for o in objects])
+        ext = ((c[:, 0] - s[:, 0] / 2).min(), (c[:, 0] + s[:, 0] / 2).max(),
+               (c[:, 2] - s[:, 2] / 2).min(), (c[:, 2] + s[:, 2] / 2).max())
     if floor_box is not None:
         (cx, _, cz), (sx, _, sz) = floor_box
         x0, x1, z0, z1 = cx - sx / 2, cx + sx / 2, cz - sz / 2, cz + sz / 2
-    elif objects:
-        c = np.array([o.center for o in objects])
-        x0, x1, z0, z1 = c[:, 0].min(), c[:, 0].max(), c[:, 2].min(), c[:, 2].max()
+        if ext is not None and len(objects) >= 5:  # a handful of objects says nothing about the walls
+            x0, x1, z0, z1 = max(x0, ext[0]), min(x1, ext[1]), max(z0, ext[2]), min(z1, ext[3])
     else:
-        return np.zeros((0, 2))
+        x0, x1, z0, z1 = ext  # type: ignore[misc]
     xs = np.arange(math.ceil((x0 + 0.2) / g), math.floor((x1 - 0.2) / g) + 1) * g
     zs = np.arange(math.ceil((z0 + 0.2) / g), math.floor((z1 - 0.2) / g) + 1) * g
     gx, gz = np.meshgrid(xs, zs, indexing="ij")
