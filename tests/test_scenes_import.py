@@ -323,3 +323,29 @@ def test_savn_features_passed_through(tmp_path):
     assert ss.scenes[401].extras["savn_features"].endswith("resnet18_featuremap.hdf5")
     art2, _ = export_savn(store, ss)
     assert (art2.path / "FloorPlan401" / "resnet18_featuremap.hdf5").read_bytes() == payload
+
+
+@pytest.mark.shared
+def test_savn_real_episodes_reachable_in_alfred_import():
+    """SAVN's real bathroom test episodes, on ALFRED's layouts of the same floorplans: wherever the start pose
+    is a state and the target type has a position, the simulator finds a path to seeing it."""
+    from kgtool.sim.world import format_state_key
+    from kgtool.vocab import floorplan_number
+
+    episodes = json.loads(shared_path("savn", "bathroom_test.json").read_text())
+    scenes = {s.floorplan: s for s in import_alfred(shared_path("alfred"), floorplans=(421, 422))}
+    worlds = {fp: World(s) for fp, s in scenes.items()}
+    checked = reachable = 0
+    for e in episodes:
+        fp = floorplan_number(e["scene"])
+        if fp not in worlds or e["goal_object_type"] not in scenes[fp].types:
+            continue
+        w = worlds[fp]
+        st = e["state"]
+        key = format_state_key(st["x"], st["z"], st["rotation"], st["horizon"])
+        if key not in w.state_index:
+            continue
+        checked += 1
+        reachable += int(w.distance_to(e["goal_object_type"])[w.state_index[key]] >= 1)
+    assert checked >= 20
+    assert reachable / checked >= 0.9, (reachable, checked)
