@@ -349,3 +349,17 @@ def test_savn_real_episodes_reachable_in_alfred_import():
         reachable += int(w.distance_to(e["goal_object_type"])[w.state_index[key]] >= 1)
     assert checked >= 20
     assert reachable / checked >= 0.9, (reachable, checked)
+
+
+def test_savn_without_boxes_projects_them(tmp_path):
+    store = ArtifactStore(tmp_path / "o")
+    ensure_builtin_scenes(store, floorplans=(401,))
+    ss = load_scene_set(store)
+    art, _ = export_savn(store, ss)
+    folder = tmp_path / "FloorPlan401"
+    shutil.copytree(art.path / "FloorPlan401", folder)
+    (folder / "objects_bb.json").unlink()
+    [scene] = import_savn(folder)
+    w0, w1 = ss.world(401), World(scene)
+    np.testing.assert_array_equal(w1.visible_obj, w0.visible_obj)
+    np.testing.assert_allclose(w1.visible_box, w0.visible_box, atol=1e-3)  # the same projection

@@ -400,14 +400,22 @@ class World:
         ob = np.array([p[1] for p in pairs], dtype=np.int32)
         bx = np.zeros((len(pairs), 4), dtype=np.float32)
         stored = offline.get("boxes") or {}
-        camera = self.config.camera
+        missing = []
         for j, (s, i) in enumerate(pairs):
             b = (stored.get(self.states[s]) or {}).get(self.objects[i].object_id)
             if b is None:
-                x, y, z, r, h = self.pose(s)
-                o = self.objects[i]
-                b = cam.project_box(o.center, o.size, (x, y, z), r, h, camera) or (0.0, 0.0, 0.0, 0.0)
-            bx[j] = b
+                missing.append(j)
+            else:
+                bx[j] = b
+        if missing:  # no stored box: project the object's 3-D box from that state (all at once)
+            m = np.array(missing)
+            centers, sizes = self._object_arrays()
+            corners = cam.box_corners(centers, sizes)
+            cell = self.state_cell[st[m]]
+            origins = np.stack([self.cell_xz[cell, 0], np.full(len(m), self.camera_y), self.cell_xz[cell, 1]], axis=1)
+            bases = cam.camera_bases(self.state_rotation[st[m]], self.state_horizon[st[m]])
+            cc = np.matmul(corners[ob[m]] - origins[:, None, :], bases.transpose(0, 2, 1))
+            bx[m] = cam.project_box_corners(cc, self.config.camera)[0]
         self.visible_ptr = np.zeros(S + 1, dtype=np.int64)
         np.cumsum(np.bincount(st, minlength=S), out=self.visible_ptr[1:])
         self.visible_obj, self.visible_box = ob, bx
