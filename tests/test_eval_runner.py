@@ -109,3 +109,22 @@ def test_sampling_seeded_and_workers_agree():
     assert by_seed[0] != by_seed[1]
     # random lengths vary (sampled, not argmax)
     assert len(set(by_seed[0])) > 1
+
+
+def test_visual_model_without_features_is_one_error(tmp_path):
+    from types import SimpleNamespace
+
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.errors import KgtoolError
+    from kgtool.evaluate.runner import attach_visual_features
+
+    m = scripted([DONE], label="baseline")
+    m.model_name = "baseline"  # a registered model that reads ResNet feature maps
+    m.run = SimpleNamespace(ref="runs/baseline/v1")
+    sset = FakeSceneSet([corridor_scene()])
+    with pytest.raises(KgtoolError, match="FloorPlan21: no visual features"):
+        attach_visual_features(ArtifactStore(tmp_path), [m], sset, [21])
+    # context-matrix models are left alone
+    plain = scripted([DONE])
+    plain.run = SimpleNamespace(ref="runs/x/v1")
+    assert attach_visual_features(ArtifactStore(tmp_path), [plain], sset, [21]) == []

@@ -149,3 +149,9 @@ def test_real_savn_list_on_other_scenes(store_dir):
     assert res.exit_code == 2
     assert res.output.strip() == f"error: {path}: record 1: FloorPlan28 is not in scenes scenes/small/v1"
     assert not (store_dir / "episodes" / "savnreal").exists()
+
+
+def test_same_run_twice(store_dir):
+    res = runner.invoke(app, ["eval", "--out", str(store_dir), "--run", "tiny", "--run", "tiny/v1", "--name", "dup"])
+    assert res.exit_code == 2
+    assert res.output.strip() == "error: the same run is given twice: tiny, tiny/v1"

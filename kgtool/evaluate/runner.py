@@ -440,6 +440,39 @@ def validate_config(cfg: EvalConfig) -> None:
         raise KgtoolError("nothing to evaluate: give --run RUN (repeatable) and/or --random")
 
 
+def attach_visual_features(store: ArtifactStore, models: Sequence[EvalModel], scene_set,
+                           floorplans: Sequence[int]) -> list[Artifact]:
+    """Models that read ResNet feature maps (``ModelSpec.needs_features``) get a visual observation builder
+    over the scene set's features artifact (or, without one, the scenes' own SAVN feature files); every
+    floorplan's maps are opened here, so a missing one is one clear error before any work starts."""
+    from kgtool.agents.registry import model_spec
+
+    used: dict[str, Artifact] = {}
+    for m in models:
+        if m.run is None:
+            continue
+        try:
+            needs = model_spec(m.model_name).needs_features
+        except KgtoolError:
+            needs = False
+        if not needs:
+            continue
+        from kgtool.vision.features import load_features
+        from kgtool.vision.observe import VisualObservationBuilder
+
+        if not isinstance(m.builder, VisualObservationBuilder):
+            try:
+                fs = load_features(store, scenes=scene_set.artifact)
+            except KgtoolError:
+                fs = None  # the scenes' own SAVN resnet18_featuremap.hdf5 files, if they have them
+            m.builder = VisualObservationBuilder.wrap(m.builder, fs)
+            if fs is not None:
+                used[fs.artifact.ref] = fs.artifact
+        for fp in floorplans:
+            m.builder.maps(scene_set.world(fp), [0])
+    return list(used.values())
+
+
 def _reward_tables(store: ArtifactStore, models: Sequence[EvalModel], rooms: Sequence[str]
                    ) -> tuple[dict[tuple[int, str], np.ndarray], dict[str, Artifact]]:
     """Per (model, room) the Pr(target | type) table of the room's M, from the run's upstream when it names
@@ -486,6 +519,7 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
 
     scene_set = load_scene_set(store, cfg.scenes if cfg.scenes is not None else _scenes_ref_of(ep_artifact))
     check_inputs(models, episodes, scene_set, source)
+    feature_artifacts = attach_visual_features(store, models, scene_set, sorted({e.floorplan for e in episodes}))
     reachable = [e for e in episodes if e.optimal_length >= 1]
     if not reachable:
         raise KgtoolError(f"{source}: no episode has a reachable target")
@@ -499,7 +533,8 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     params["runs"] = [m.run.ref for m in models if m.run is not None]
     params["stop"] = list(cfg.stop)
     inputs = {f"checkpoint_{i}": m.checkpoint for i, m in enumerate(models) if m.checkpoint is not None}
-    upstream = [ep_artifact, scene_set.artifact] + [m.run for m in models if m.run is not None] + list(m_used.values())
+    upstream = ([ep_artifact, scene_set.artifact] + [m.run for m in models if m.run is not None]
+                + list(m_used.values()) + feature_artifacts)
     build = store.begin("eval", cfg.name, params=params, inputs=inputs, upstream=upstream)
     report_name = "report.html" if cfg.report == "html" else "report.md"
     if build.existing is not None and not force:
