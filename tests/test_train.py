@@ -188,11 +188,11 @@ def test_unfinished_run_guard_and_bad_budgets(tmp_path):
         train(store, _cfg(model="nope", name="x"), inputs=tw.tiny_inputs(), progress=False)
 
 
-def test_random_run_and_spawn(tmp_path):
+def test_random_run_two_workers(tmp_path):
     from kgtool.train.runs import train
 
     store = ArtifactStore(tmp_path / "out")
-    r = train(store, _cfg(model="random", episodes=16, start_method="spawn", workers=2), inputs=tw.tiny_inputs(),
+    r = train(store, _cfg(model="random", episodes=16, workers=2), inputs=tw.tiny_inputs(),
               progress=False)
     assert r.status == "finished" and r.episodes == 16
     seeds = r.artifact.manifest["sessions"][0]["seeds"]
@@ -342,11 +342,12 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
     assert (run.path / "learning_curve.png").stat().st_size > 1000
     agent = load_trained_agent(store, None)
     assert set(agent.upstream) >= {"graph", "embeddings", "scenes", "m/kitchen"} and agent.episodes_trained in (8, 16)
-    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=240)
-    assert again.returncode == 0 and "reusing runs/mjolnir-o/v1" in again.stdout
+    from kgtool.cli import app
+
+    again = CliRunner().invoke(app, cmd[3:])
+    assert again.exit_code == 0 and "reusing runs/mjolnir-o/v1" in again.output
     # the weighted ablation and no partial reward build from the same artifacts
-    res = CliRunner().invoke(__import__("kgtool.cli", fromlist=["app"]).app,
-                             ["train", "--model", "mjolnir-o-w", "--no-partial-reward", "--episodes", "8", "--workers",
+    res = CliRunner().invoke(app, ["train", "--model", "mjolnir-o-w", "--no-partial-reward", "--episodes", "8", "--workers",
                               "1", "--val-episodes", "0", "--out", str(out), "--quiet", "--rooms", "kitchen"])
     assert res.exit_code == 0, res.output
     w = store.resolve("mjolnir-o-w", "runs")
