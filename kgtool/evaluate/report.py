@@ -190,7 +190,8 @@ def plot_room_bars(agg: dict[str, Any], rooms: Sequence[str], path: Path) -> Pat
     plt = _pyplot()
     models = list(agg)
     groups = list(rooms) + ["overall"]
-    fig, axes = plt.subplots(1, 2, figsize=(max(7.0, 1.6 * len(groups) * max(1, len(models)) / 2), 3.8), dpi=110)
+    width = min(14.0, max(7.0, 2.0 + 0.6 * len(groups) * max(1, len(models))))
+    fig, axes = plt.subplots(1, 2, figsize=(width, 3.8), dpi=110)
     width = 0.8 / max(1, len(models))
     x = np.arange(len(groups))
     for ax, metric in zip(axes, ("sr", "spl")):
