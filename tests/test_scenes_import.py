@@ -363,3 +363,22 @@ def test_savn_without_boxes_projects_them(tmp_path):
     w0, w1 = ss.world(401), World(scene)
     np.testing.assert_array_equal(w1.visible_obj, w0.visible_obj)
     np.testing.assert_allclose(w1.visible_box, w0.visible_box, atol=1e-3)  # the same projection
+
+
+def test_savn_other_horizons(tmp_path):
+    from kgtool.scenes.savn import write_savn_scene
+    from kgtool.scenes.generator import generate_scene
+    from kgtool.sim.world import SimConfig
+
+    cfg = SimConfig(horizons=(-30, 0, 30, 60))
+    w0 = World(generate_scene(403), cfg)
+    write_savn_scene(w0, tmp_path / "data" / "FloorPlan403")
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["scenes", "import", "--from", "savn", str(tmp_path / "data"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    ss = load_scene_set(ArtifactStore(out), "savn")
+    w1 = ss.world(403)  # the set's own configuration by default
+    assert w1.config.horizons == (-30, 0, 30, 60) and w1.states == w0.states
+    np.testing.assert_array_equal(w1.visible_obj, w0.visible_obj)
+    with pytest.raises(KgtoolError, match="horizons"):
+        ss.world(403, SimConfig())

@@ -45,6 +45,7 @@ class SceneSet:
     world_files: dict[int, Path] = field(default_factory=dict)
     rooms: dict[str, RoomType] = field(default_factory=lambda: DEFAULT_ROOMS)
     _worlds: dict[tuple[int, str], World] = field(default_factory=dict, repr=False)
+    default_config: SimConfig | None = None  # the stored arrays' configuration (what world() uses by default)
 
     def floorplans(self, room: str | None = None, split: str | None = None) -> list[int]:
         """Floorplan numbers present in the set, optionally of one room type and split (train/val/test/...)."""
@@ -71,9 +72,12 @@ class SceneSet:
         return self.scenes[n]
 
     def world(self, floorplan: int | str, config: SimConfig | None = None) -> World:
-        """The World of a floorplan (precomputed arrays when the configuration matches; cached)."""
+        """The World of a floorplan (precomputed arrays when the configuration matches; cached).
+
+        ``config`` None means the configuration the set was stored with (``SimConfig()`` for the built-in set;
+        an imported SAVN set keeps the horizons and rotation step of its data)."""
         scene = self.scene(floorplan)
-        config = config or SimConfig()
+        config = config or self.default_config or SimConfig()
         key = (scene.floorplan, config.key())
         w = self._worlds.get(key)
         if w is None:
@@ -186,17 +190,20 @@ def load_scene_folder(path: Path, artifact: Artifact | None = None,
         if entry.get("world"):
             world_files[int(fp)] = Path(path) / entry["world"]
     cfg = index.get("sim_config")
-    stored = None
+    stored, stored_cfg = None, None
     if cfg:
         cfg = dict(cfg)
         cfg.pop("sim_version", None)
         cfg["horizons"] = tuple(cfg["horizons"])
         try:
             stored_cfg = SimConfig(**cfg)
-            stored = stored_cfg.key() if json.loads(stored_cfg.key()) == index["sim_config"] else None
-        except TypeError:
-            stored = None
-    return SceneSet(artifact, scenes, stored, world_files, rooms or DEFAULT_ROOMS)
+            if json.loads(stored_cfg.key()) == index["sim_config"]:
+                stored = stored_cfg.key()
+            else:  # written by another simulator version: recompute, but keep its camera and lattice
+                stored = None
+        except (TypeError, KgtoolError):
+            stored, stored_cfg = None, None
+    return SceneSet(artifact, scenes, stored, world_files, rooms or DEFAULT_ROOMS, default_config=stored_cfg)
 
 
 @dataclass
@@ -296,7 +303,7 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
     if not scenes:
         raise KgtoolError(f"{path}: no scenes to import")
     name = cfg.name or cfg.format
-    sim = SimConfig()
+    sim = _offline_config(scenes)
     params = {"import": asdict(cfg), "sim_config": json.loads(sim.key()), "type_map": mapper.table,
               "sizes": None if sizes is None else str(sizes)}
     inputs = {"source": path, "type_map": type_map, "sizes": sizes, "layouts": layouts}
@@ -315,3 +322,21 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
         build.extra["unmapped_types"] = mapper.unmapped
     assert build.artifact is not None
     return ScenesResult(build.artifact, False, len(scenes), build.extra["stats"], dict(mapper.unmapped), warnings)
+
+
+def _offline_config(scenes: list[Scene]) -> SimConfig:
+    """SimConfig() unless the scenes carry offline data (SAVN) on another lattice: then its horizons and
+    rotation step, so that the stored worlds reproduce the data."""
+    from kgtool.sim.world import parse_state_key
+
+    hs: set[int] = set()
+    rots: set[int] = set()
+    for s in scenes:
+        for key in (s.extras.get("offline") or {}).get("nodes") or []:
+            _, _, r, h = parse_state_key(key)
+            hs.add(h)
+            rots.add(r)
+    if not hs:
+        return SimConfig()
+    step = 90 if all(r % 90 == 0 for r in rots) else 45
+    return SimConfig(horizons=tuple(sorted(hs)), rotation_step=step)
