@@ -302,7 +302,7 @@ def test_visual_models_learn_a_supervised_signal():
             opt.zero_grad()
             loss.backward()
             opt.step()
-        assert float(loss) < first * 0.8, name
+        assert float(loss.detach()) < first * 0.8, name
 
 
 # ----------------------------------------------------------------------------------------------- SAVN HDF5
