@@ -354,3 +354,27 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
     assert not [u for u in w.manifest["upstream"] if u["stage"] == "m"]  # no M needed without partial rewards
     assert w.manifest["params"]["partial_reward"] is False
 
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_cleanly_with_a_usable_checkpoint(tmp_path):
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    cmd = [sys.executable, "-m", "kgtool", "train", "--episodes", "100000", "--workers", "1", "--envs-per-worker", "4",
+           "--val-episodes", "2", "--checkpoint-every", "1000", "--out", str(out), "--quiet", "--name", "ctrlc"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    csv_path = out / "runs" / "ctrlc" / ".inprogress" / "episodes.csv"
+    deadline = time.time() + 90
+    while time.time() < deadline and not (csv_path.is_file() and len(csv_path.read_text().splitlines()) > 20):
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted; continue with: kgtool train --resume ctrlc" in stdout
+    run = store.resolve("ctrlc", "runs")
+    m = run.manifest
+    assert m["status"] == "interrupted" and m["episodes_trained"] > 16
+    assert not (out / "runs" / "ctrlc" / ".inprogress").exists()
+    agent = load_trained_agent(store, "ctrlc", "last")
+    assert agent.episodes_trained == m["episodes_trained"]  # the last checkpoint holds every episode counted
