@@ -11,6 +11,8 @@ Files written into the eval artifact:
   intervals and seed spread, per stopping rule;
 - ``episodes.csv``: one row per (stopping rule, model, seed, episode);
 - ``trajectories.json``: the visited state keys of every episode of the first stopping rule and seed;
+- ``savn_results.json``: per stopping rule and model, the means in the layout of SAVN / MJOLNIR's released
+  evaluation (``GreaterThan/1/success``...), for scripts written for their outputs;
 - ``figures/*.png``: learning curves, SR/SPL bars per room and model, top-down trajectory maps.
 """
 
@@ -548,6 +550,12 @@ def write_report(
         "paper_source": paper.PAPER_SOURCE,
     }
     (folder / "results.json").write_text(json.dumps(_jsonable(results), indent=1) + "\n", encoding="utf-8")
+    # the released SAVN / MJOLNIR evaluation's layout, one object per stopping rule and model
+    from kgtool.evaluate.savn_format import savn_summary
+
+    savn = {stop: {label: savn_summary([t.result for t in traces[stop] if t.result.model == label])
+                   for label in aggs[stop]} for stop in cfg.stop}
+    (folder / "savn_results.json").write_text(json.dumps(_jsonable(savn), indent=1) + "\n", encoding="utf-8")
     return results
 
 
