@@ -120,6 +120,8 @@ def _bad(tmp_path: Path, kind: str) -> tuple[list, str]:
     rel.write_text(ok_rel, encoding="utf-8")
     if kind == "missing file":
         return ["--relationships", tmp_path / "nope.json"], f"{tmp_path / 'nope.json'}: relationships file not found"
+    if kind == "folder instead of file":
+        return ["--relationships", tmp_path], f"{tmp_path}: relationships file is not a file"
     if kind == "missing alias file":
         return ["--relationships", rel, "--object-aliases", tmp_path / "x.txt"], "object alias file not found"
     if kind == "truncated JSON":
@@ -162,7 +164,7 @@ def _bad(tmp_path: Path, kind: str) -> tuple[list, str]:
 
 
 @pytest.mark.parametrize("kind", [
-    "missing file", "missing alias file", "truncated JSON", "record missing keys", "not VG schema",
+    "missing file", "folder instead of file", "missing alias file", "truncated JSON", "record missing keys", "not VG schema",
     "not VG schema (records)", "non-UTF-8", "empty corpus", "bad alias file", "threshold below 1",
     "unknown vocabulary format", "bad reference", "bad overrides",
 ])
