@@ -6,9 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
+
+from eval_helpers import make_run
 
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
@@ -20,37 +21,6 @@ REPO = Path(__file__).resolve().parent.parent
 def _err_line(result) -> str:
     text = (result.stderr if hasattr(result, "stderr") else result.output).strip()
     return text
-
-
-def make_run(store: ArtifactStore, name: str, types: tuple[str, ...], with_checkpoint: bool = True):
-    """A runs artifact holding one checkpoint of an untrained (tiny) MJOLNIR-o over ``types``."""
-    import torch
-
-    from kgtool.agents.registry import make_model
-    from kgtool.train.checkpoints import save_checkpoint
-
-    rng = np.random.default_rng(0)
-    v = len(types)
-    adj = (rng.random((v, v)) < 0.4).astype(np.int64)
-    wv = rng.normal(size=(v, 8)).astype(np.float32)
-    inputs = {"types": types, "adjacency": adj, "adjacency_weighted": adj, "word_vectors": wv, "hidden_size": 16,
-              "dropout": 0.0, "train_adjacency": False}
-    torch.manual_seed(0)
-    model = make_model("mjolnir-o", **inputs)
-    build = store.begin("runs", name, params={"model": "mjolnir-o", "types": list(types)})
-    with build as wd:
-        (wd / "config.json").write_text('{"model": "mjolnir-o"}')
-        (wd / "validation.csv").write_text("episode,sr,spl,length,reward,episodes,checkpoint,best\n"
-                                           "10,0.1,0.05,20,0,8,x,0\n20,0.3,0.1,18,0,8,x,1\n")
-        if with_checkpoint:
-            save_checkpoint(wd / "checkpoints", {
-                "model_name": "mjolnir-o", "model_state": model.state_dict(), "optimizer_state": None,
-                "episodes": 20, "frames": 400, "config": {}, "model_inputs": inputs,
-                "observation": {"types": list(types), "word_vectors": wv}, "validation": None,
-            })
-        else:
-            (wd / "checkpoints").mkdir()
-    return build.artifact
 
 
 @pytest.mark.parametrize("args, message", [

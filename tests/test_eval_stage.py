@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_eval_cli import make_run
+from eval_helpers import make_run
 from typer.testing import CliRunner
 
 from kgtool.artifacts import ArtifactStore
