@@ -54,7 +54,7 @@ def test_pipeline_tiny_end_to_end(tmp_path):
     stages = [ln.split()[0] for ln in lines if re.match(r"^\w+ +\S+/\S+/v\d+ +(built|reused)", ln)]
     assert stages == ["graph", "embeddings", "scenes", "m", "m", "m", "m", "train", "train", "train", "episodes",
                       "eval"]
-    assert all(" built " in ln for ln in lines if re.match(r"^(graph|train|eval) ", ln))
+    assert all(" built " in ln for ln in lines if re.match(r"^(graph|train|eval) +\S+/\S+/v\d+ ", ln))
     report = Path(lines[-1].removeprefix("report: "))
     md = report.read_text()
     for label in ("| mjolnir-o |", "| mjolnir-o-no-g |", "| mjolnir-o-w |", "| Random |"):
