@@ -117,6 +117,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         spec = model_spec(m)
         if spec.needs_features:
             raise KgtoolError(f"model {m!r} needs visual features; the pipeline trains context-matrix models only")
+        if not spec.trainable:
+            raise KgtoolError(f"model {m!r} has nothing to train; the Random baseline is evaluated by default "
+                              "(--no-random leaves it out)")
     if cfg.report not in REPORT_FORMATS:
         raise KgtoolError(f"unknown report format {cfg.report!r}; use {' or '.join(REPORT_FORMATS)}")
     for s in cfg.stop:

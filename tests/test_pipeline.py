@@ -35,6 +35,7 @@ def test_budgets():
     (["--models", "nope"], "error: unknown model 'nope'"),
     (["--models", "baseline"], "error: model 'baseline' needs visual features"),
     (["--report", "pdf"], "error: unknown report format 'pdf'; use md or html"),
+    (["--models", "mjolnir-o,random"], "error: model 'random' has nothing to train"),
     (["--models", "", "--no-random"], "error: nothing to evaluate: no models and no Random"),
 ])
 def test_bad_options(tmp_path, args, message):
