@@ -79,36 +79,41 @@ def _render_job(args):
     from kgtool.vision.render import Renderer
 
     worlds = _worlds(fps)
-    frames, secs = 0, 0.0
+    frames, secs, cpu = 0, 0.0, 0.0
     for fp, world in worlds.items():
         r = Renderer.for_world(world, resolution)
         states = _sample(world, n)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for s in states:
             pose = r.pose_of_state(world, int(s))
             naive_render(r, pose) if naive else r.render(pose)
         secs += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         frames += len(states)
-    return frames, secs
+    return frames, secs, cpu
 
 
 def bench_render(floorplans, resolutions, n, procs, naive_n):
     out = {}
     for res in resolutions:
-        frames, secs = _render_job((floorplans, res, n, False))
+        frames, secs, cpu = _render_job((floorplans, res, n, False))
         one = frames / secs
-        nf, ns = _render_job((floorplans, res, naive_n, True))
+        one_cpu = frames / cpu
+        nf, ns, ncpu = _render_job((floorplans, res, naive_n, True))
         naive = nf / ns
+        naive_cpu = nf / ncpu
         # the same work split over `procs` processes running at once: frames / slowest process's render time
         shares = [floorplans[i::procs] for i in range(procs)]
         with mp.get_context("spawn").Pool(procs) as pool:
             results = pool.map(_render_job, [(sh, res, n, False) for sh in shares if sh])
-        many = sum(f for f, _ in results) / max(max(s for _, s in results), 1e-9)
-        out[res] = {"fps_1proc": round(one, 2), "fps_naive_1proc": round(naive, 2),
-                    "speedup_vs_naive": round(one / naive, 2), f"fps_{procs}proc": round(many, 2),
+        many = sum(r[0] for r in results) / max(max(r[1] for r in results), 1e-9)
+        out[res] = {"fps_1proc": round(one, 2), "fps_per_cpu_second": round(one_cpu, 2),
+                    "fps_naive_1proc": round(naive, 2), "fps_naive_per_cpu_second": round(naive_cpu, 2),
+                    "speedup_vs_naive": round(one_cpu / naive_cpu, 2), f"fps_{procs}proc": round(many, 2),
                     "proc_scaling": round(many / one, 2)}
-        print(f"render {res}x{res}: {one:.1f} frames/s (naive {naive:.1f}, x{one / naive:.1f}); "
-              f"{procs} procs {many:.1f} frames/s (x{many / one:.2f})", flush=True)
+        print(f"render {res}x{res}: {one:.1f} frames/s wall, {one_cpu:.1f} per CPU-second (naive {naive_cpu:.1f} "
+              f"per CPU-second, x{one_cpu / naive_cpu:.1f}); {procs} procs {many:.1f} frames/s wall "
+              f"(x{many / one:.2f})", flush=True)
     return out
 
 
@@ -127,12 +132,14 @@ def bench_encode(input_sizes, batch, procs, frames_n, reps):
         for threads in sorted({1, procs}):
             torch.set_num_threads(threads)
             encode_frames(model, frames[:2], size)  # warm-up
-            best = 0.0
+            best = best_cpu = 0.0
             for _ in range(reps):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 encode_frames(model, frames, size)
                 best = max(best, batch / (time.perf_counter() - t0))
+                best_cpu = max(best_cpu, batch / (time.process_time() - c0))
             rec[f"fps_{threads}thread"] = round(best, 2)
+            rec[f"fps_per_cpu_second_{threads}thread"] = round(best_cpu, 2)
         torch.set_num_threads(1)
         t0 = time.perf_counter()
         for i in range(frames_n):
@@ -182,14 +189,15 @@ def main() -> None:
         proj = {}
         for res in resolutions:
             for size in sizes:
-                r1 = result["render"][res]["fps_1proc"]
-                e1 = result["encode"][size]["fps_1thread"]
-                per_frame = 1 / r1 + 1 / e1  # seconds per state on one core
+                # per state, seconds of one free core (CPU time: independent of the other users' load)
+                per_frame = 1 / result["render"][res]["fps_per_cpu_second"] + \
+                    1 / result["encode"][size]["fps_per_cpu_second_1thread"]
+                wall_frame = 1 / result["render"][res]["fps_1proc"] + 1 / result["encode"][size]["fps_1thread"]
                 one = states * per_frame
-                many = one / min(args.procs, 2) / 1.0
-                proj[f"{res}->{size}"] = {"hours_1core": round(one / 3600, 2),
-                                         f"hours_{args.procs}cores_ideal": round(many / 3600, 2),
-                                         "hours_1core_horizon0_only": round(one / 2 / 3600, 2)}
+                proj[f"{res}->{size}"] = {"hours_1free_core": round(one / 3600, 2),
+                                         f"hours_{args.procs}free_cores": round(one / args.procs / 3600, 2),
+                                         "hours_2free_cores_horizon0_only": round(one / 2 / 2 / 3600, 2),
+                                         "hours_1core_at_measured_load": round(states * wall_frame / 3600, 2)}
         result["projection"] = proj
         print(f"built-in set: {result['builtin']}")
         for k, v in proj.items():
