@@ -9,8 +9,8 @@ a second run with the same options only re-reads the artifacts.
 
 Budgets (``--budget``):
 
-- ``tiny``: seconds per stage, for CI and smoke tests (a few dozen training episodes per model, 5 evaluation
-  episodes per room);
+- ``tiny``: for CI and smoke tests, about 2 minutes on 2 cores, most of it generating the built-in scenes
+  (48 training episodes per model, 5 evaluation episodes per room);
 - ``small`` (default): about 15 minutes in total on 2 cores (training episodes per model and evaluation
   episodes as in :data:`BUDGETS`);
 - ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three

@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def pipeline_cmd(
         budget: Annotated[str, typer.Option(
-            "--budget", help="tiny (CI, seconds), small (about 15 min on 2 cores), paper (3M episodes per model), "
+            "--budget", help="tiny (CI, about 2 min), small (about 15 min on 2 cores), paper (3M episodes per model), "
                              "or a number of training episodes per model.")] = "small",
         models: Annotated[Optional[str], typer.Option(
             "--models", help="Comma-separated models to train and evaluate. Default: mjolnir-o and its "
