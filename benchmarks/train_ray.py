@@ -32,6 +32,60 @@ from pathlib import Path
 import torch
 
 
+class CpuMeter:
+    """CPU seconds (user + sys) of this process and all its descendants (worker processes; for Ray the GCS,
+    raylet and actor processes), sampled from /proc every 0.2 s so processes that end are counted too."""
+
+    def __init__(self):
+        import threading
+
+        self.tick = os.sysconf("SC_CLK_TCK")
+        self.first: dict[int, float] = {}
+        self.last: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _sample(self) -> None:
+        me = os.getpid()
+        parent: dict[int, int] = {}
+        cpu: dict[int, float] = {}
+        for d in os.listdir("/proc"):
+            if not d.isdigit():
+                continue
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    f = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parent[int(d)] = int(f[1])
+            cpu[int(d)] = (int(f[11]) + int(f[12])) / self.tick
+        for pid, c in cpu.items():
+            q, hops = pid, 0
+            while q not in (0, 1, me) and hops < 20:
+                q, hops = parent.get(q, 0), hops + 1
+            if q == me:
+                self.first.setdefault(pid, c)
+                self.last[pid] = c
+
+    def _loop(self) -> None:
+        while not self._stop.wait(0.2):
+            self._sample()
+
+    def __enter__(self):
+        self._sample()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    @property
+    def seconds(self) -> float:
+        return sum(self.last[p] - self.first[p] for p in self.last)
+
+
 def trainer_run(inputs, backend: str, workers: int, seconds: float, envs: int, root: Path) -> dict:
     from kgtool.artifacts import ArtifactStore
     from kgtool.train.config import TrainConfig
@@ -40,7 +94,8 @@ def trainer_run(inputs, backend: str, workers: int, seconds: float, envs: int, r
     cfg = TrainConfig(model="mjolnir-o", minutes=seconds / 60, workers=workers, envs_per_worker=envs,
                       val_episodes_per_room=0, checkpoint_every=10**9, checkpoint_minutes=10**6, name=f"bench-{backend}")
     t0 = time.perf_counter()
-    r = train(ArtifactStore(root / backend), cfg, inputs=inputs, progress=False, backend=backend)
+    with CpuMeter() as meter:
+        r = train(ArtifactStore(root / backend), cfg, inputs=inputs, progress=False, backend=backend)
     total = time.perf_counter() - t0
     session = r.artifact.manifest["sessions"][-1]
     # steady state: from the first to the last episode record (leaves out starting the workers / actors)
@@ -52,7 +107,8 @@ def trainer_run(inputs, backend: str, workers: int, seconds: float, envs: int, r
     out = {"backend": backend, "workers": workers, "episodes": r.session_episodes, "frames": r.frames,
            "wall_s": r.wall_s, "total_s": total, "first_episode_s": w0,
            "episodes_per_s": (e1 - e0) / (w1 - w0), "frames_per_s": (f1 - f0) / (w1 - w0),
-           "episodes_per_s_with_start": r.session_episodes / r.wall_s}
+           "episodes_per_s_with_start": r.session_episodes / r.wall_s,
+           "cpu_s": meter.seconds, "cpu_ms_per_episode": 1000 * meter.seconds / max(1, r.session_episodes)}
     if "ray" in session:
         out["ray"] = session["ray"]
     return out
@@ -198,11 +254,13 @@ def main() -> None:
             r = runs[backend]
             print(f"{backend:5s}: {r['episodes']} episodes in {r['wall_s']:.1f} s; steady state {r['episodes_per_s']:.2f} "
                   f"ep/s, {r['frames_per_s']:.0f} frames/s; first episode after {r['first_episode_s']:.1f} s; "
-                  f"{r['episodes_per_s_with_start']:.2f} ep/s counting the start (whole call {r['total_s']:.1f} s)",
-                  flush=True)
+                  f"{r['episodes_per_s_with_start']:.2f} ep/s counting the start (whole call {r['total_s']:.1f} s); "
+                  f"CPU {r['cpu_s']:.1f} s = {r['cpu_ms_per_episode']:.1f} ms per episode", flush=True)
     result.update(runs)
     result["ratio_ray_over_local"] = runs["ray"]["episodes_per_s"] / runs["local"]["episodes_per_s"]
-    print(f"ray / local episodes/s (steady state): {result['ratio_ray_over_local']:.3f}")
+    result["cpu_ratio_ray_over_local"] = runs["ray"]["cpu_ms_per_episode"] / runs["local"]["cpu_ms_per_episode"]
+    print(f"ray / local episodes/s (steady state): {result['ratio_ray_over_local']:.3f}; CPU per episode: "
+          f"{result['cpu_ratio_ray_over_local']:.3f}")
     if "ray" in runs["ray"]:
         s = runs["ray"]["ray"]
         print(f"ray run: {s['updates_applied']} updates, {s['stale_dropped']} stale dropped, staleness mean "

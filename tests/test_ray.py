@@ -152,6 +152,64 @@ def test_killing_worker_actors_does_not_stop_training(local_ray, tmp_path):
     assert [e for e, _ in list_checkpoints(r.artifact.path / "checkpoints")][-1] == r.episodes
 
 
+def _actor_names(prefix: str) -> list[str]:
+    names = []
+    for a in ray.util.list_named_actors(all_namespaces=True):
+        name = a["name"] if isinstance(a, dict) else a
+        if name.startswith(prefix):
+            names.append(name)
+    return names
+
+
+@pytest.mark.slow
+def test_losing_the_parameter_server_loses_at_most_one_checkpoint_interval(local_ray, tmp_path):
+    from kgtool.train.runs import INPROGRESS, train
+
+    store = ArtifactStore(tmp_path / "out")
+    folder = store.root / "runs" / "ps" / INPROGRESS
+    seen: dict[str, object] = {}
+
+    def episodes() -> int:
+        try:
+            return max(0, len((folder / "episodes.csv").read_text().splitlines()) - 1)
+        except OSError:
+            return 0
+
+    def killer():
+        deadline = time.monotonic() + 240
+        try:
+            while not list_checkpoints(folder / "checkpoints")[-1:] or \
+                    list_checkpoints(folder / "checkpoints")[-1][0] < 8:
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.1)
+            seen["checkpoint"] = list_checkpoints(folder / "checkpoints")[-1][0]
+            (name,) = _actor_names("kgtool-ps-ps-")
+            ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
+            seen["killed_at"] = episodes()
+            while episodes() < int(seen["killed_at"]) + 12 and time.monotonic() < deadline:
+                time.sleep(0.1)
+        finally:
+            _thread.interrupt_main()
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    r = train(store, _cfg(name="ps", episodes=100_000, envs_per_worker=4, checkpoint_every=8, keep_checkpoints=50,
+                          val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
+    thread.join(timeout=30)
+    st = r.artifact.manifest["sessions"][0]["ray"]
+    assert r.status == "interrupted" and st["ps_restarts"] == 1, (seen, st)
+    assert r.episodes >= int(seen["killed_at"]) + 12
+    # the new server started from the latest checkpoint written before the loss, and training went on from it
+    (restored,) = st["ps_restored_from"]
+    ck = {e: p for e, p in list_checkpoints(r.artifact.path / "checkpoints")}
+    start = int(restored.split("ep")[1].split(".")[0])
+    assert int(seen["checkpoint"]) <= start <= int(seen["killed_at"]) and ck[start].name == restored
+    last, base = load_checkpoint(ck[r.episodes]), load_checkpoint(ck[start])
+    assert not torch.equal(last["model_state"]["actor.weight"], base["model_state"]["actor.weight"])
+    assert int(last["optimizer_state"]["state"][0]["step"].item()) > int(base["optimizer_state"]["state"][0]["step"].item())
+
+
 def test_staleness_counter_moves_when_a_worker_is_delayed(local_ray, tmp_path):
     from kgtool.train.runs import train
 

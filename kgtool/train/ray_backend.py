@@ -353,6 +353,7 @@ class RayWorkers:
         self._stop = False
         self.worker_failures = 0
         self.ps_restarts = 0
+        self.restored_from: list[str | None] = []  # checkpoint each recreated parameter server started from
         self.totals = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
         self.ps_stats: dict[str, Any] = {}  # the current parameter server's stats() at the last report
         self._prior = {"applied": 0, "dropped": 0}  # counts of parameter servers lost earlier
@@ -436,11 +437,7 @@ class RayWorkers:
         k, n, incarnation = self.pending.pop(ref)
         try:
             records, steps, dt, st = self.ray.get(ref)
-        except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)
-            self.claimed -= n
-            self._recover_worker(k, exc)
-            return
-        except ex.RayTaskError as exc:
+        except ex.RayTaskError as exc:  # first: Ray makes it an instance of its cause's class too
             cause = getattr(exc, "cause", None)
             if isinstance(cause, ex.RayActorError):  # the parameter server died under the worker
                 self.claimed -= n
@@ -452,6 +449,10 @@ class RayWorkers:
             self._stop = True
             text = _first_line(cause) if isinstance(cause, BaseException) else _first_line(exc)
             self.out.append(("error", k, text, 0, 0.0))
+            return
+        except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)
+            self.claimed -= n
+            self._recover_worker(k, exc)
             return
         self.idle.add(k)
         for key in self.totals:
@@ -504,6 +505,7 @@ class RayWorkers:
             if self.run.optimizer is not None and data.get("optimizer_state"):
                 self.run.optimizer.load_state_dict(data["optimizer_state"])
             source = f"{found[-1][1].name} ({int(data['episodes']):,} episodes)"
+        self.restored_from.append(found[-1][1].name if found else None)
         self.incarnation += 1
         for key in self._prior:
             self._prior[key] += int(self.ps_stats.get(key, 0))
@@ -556,6 +558,7 @@ class RayWorkers:
             "updates_applied": int(s.get("applied", 0)) + self._prior["applied"], "stale_dropped": dropped,
             "staleness_mean": round(float(s.get("staleness_mean", 0.0)), 3), "staleness_max": int(s.get("staleness_max", 0)),
             "worker_failures": self.worker_failures, "ps_restarts": self.ps_restarts,
+            "ps_restored_from": list(self.restored_from),
             "pull_ms": round(1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]), 3),
             "push_ms": round(1000.0 * self.totals["push_s"] / u, 3),
             "bytes_per_update": int((self.totals["pull_bytes"] + self.totals["push_bytes"]) / u),
