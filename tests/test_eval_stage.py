@@ -155,3 +155,14 @@ def test_same_run_twice(store_dir):
     res = runner.invoke(app, ["eval", "--out", str(store_dir), "--run", "tiny", "--run", "tiny/v1", "--name", "dup"])
     assert res.exit_code == 2
     assert res.output.strip() == "error: the same run is given twice: tiny, tiny/v1"
+
+
+def test_reuse_whatever_the_reference_form(store_dir):
+    store = ArtifactStore(store_dir)
+    ep = store.resolve("default", "episodes")
+    base = ["eval", "--out", str(store_dir), "--random", "--bootstrap", "50", "--name", "forms", "--workers", "1"]
+    first = runner.invoke(app, base)
+    assert first.exit_code == 0 and "wrote eval/forms/v1" in first.output
+    for extra in (["--episodes", "default"], ["--episodes", str(ep.path)], ["--episodes", "episodes/default/v1"]):
+        again = runner.invoke(app, [*base, *extra])
+        assert again.exit_code == 0 and again.output.startswith("reusing eval/forms/v1"), extra

@@ -531,6 +531,9 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     params = asdict(cfg)
     params.pop("workers")
     params["runs"] = [m.run.ref for m in models if m.run is not None]
+    # references as resolved, so that "default", a folder path or None naming the same list reuse one version
+    params["episodes"] = ep_artifact.ref
+    params["scenes"] = scene_set.artifact.ref
     params["stop"] = list(cfg.stop)
     inputs = {f"checkpoint_{i}": m.checkpoint for i, m in enumerate(models) if m.checkpoint is not None}
     upstream = ([ep_artifact, scene_set.artifact] + [m.run for m in models if m.run is not None]
