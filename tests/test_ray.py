@@ -94,80 +94,24 @@ def test_ray_run_has_the_local_layout_and_resumes_on_the_local_backend(local_ray
     assert int(end["optimizer_state"]["state"][0]["step"].item()) > session["ray"]["updates_applied"]
 
 
-def _worker_names(run_name: str) -> dict[int, str]:
-    out = {}
-    for a in ray.util.list_named_actors(all_namespaces=True):
-        name = a["name"] if isinstance(a, dict) else a
-        if name.startswith(f"kgtool-worker-{run_name}-"):
-            out[int(name.rsplit("-", 1)[1].split(".")[0])] = name
-    return out
-
-
-@pytest.mark.slow
-def test_killing_worker_actors_does_not_stop_training(local_ray, tmp_path):
-    from kgtool.train.runs import INPROGRESS, train
-
-    store = ArtifactStore(tmp_path / "out")
-    csv_path = store.root / "runs" / "killed" / INPROGRESS / "episodes.csv"
-    seen: dict[str, int] = {}
-
-    def episodes() -> int:
-        try:
-            return max(0, len(csv_path.read_text().splitlines()) - 1)
-        except OSError:
-            return 0
-
-    def killer():
-        deadline = time.monotonic() + 240
-        try:
-            while episodes() < 4 and time.monotonic() < deadline:
-                time.sleep(0.1)
-            names = _worker_names("killed")
-            # worker 0: its process dies, Ray restarts the actor; worker 1: killed for good, the driver respawns it
-            ray.kill(ray.get_actor(names[0], namespace=NAMESPACE), no_restart=False)
-            seen["killed_at"] = episodes()
-            while episodes() < seen["killed_at"] + 4 and time.monotonic() < deadline:
-                time.sleep(0.1)
-            ray.kill(ray.get_actor(names[1], namespace=NAMESPACE), no_restart=True)
-            seen["second_at"] = episodes()
-            while episodes() < seen["second_at"] + 8 and time.monotonic() < deadline:
-                time.sleep(0.1)
-            seen["stopped_at"] = episodes()
-        finally:
-            _thread.interrupt_main()  # Ctrl-C: the run stops cleanly with a last checkpoint
-
-    thread = threading.Thread(target=killer, daemon=True)
-    thread.start()
-    r = train(store, _cfg(name="killed", episodes=100_000, envs_per_worker=4, checkpoint_every=10**6,
-                          val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
-    thread.join(timeout=30)
-    assert r.status == "interrupted", seen
-    ray_stats = r.artifact.manifest["sessions"][0]["ray"]
-    assert ray_stats["worker_failures"] == 2 and ray_stats["ps_restarts"] == 0
-    assert r.episodes >= seen["second_at"] + 8 > seen["killed_at"] + 4
-    rows = _rows(r.artifact.path / "episodes.csv")
-    assert [int(x[0]) for x in rows] == list(range(1, r.episodes + 1))
-    after = {x[1] for x in rows[seen["second_at"]:]}
-    assert after <= {"0", "1"} and len(rows) == r.episodes
-    assert [e for e, _ in list_checkpoints(r.artifact.path / "checkpoints")][-1] == r.episodes
-
-
 def _actor_names(prefix: str) -> list[str]:
     names = []
     for a in ray.util.list_named_actors(all_namespaces=True):
         name = a["name"] if isinstance(a, dict) else a
         if name.startswith(prefix):
             names.append(name)
-    return names
+    return sorted(names)
 
 
 @pytest.mark.slow
-def test_losing_the_parameter_server_loses_at_most_one_checkpoint_interval(local_ray, tmp_path):
+def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_ray, tmp_path):
+    """Worker 0's process dies (Ray restarts it), worker 1 is killed for good (the driver replaces it), then
+    the parameter server is lost (recreated from the latest checkpoint); training goes on through all three."""
     from kgtool.train.runs import INPROGRESS, train
 
     store = ArtifactStore(tmp_path / "out")
-    folder = store.root / "runs" / "ps" / INPROGRESS
-    seen: dict[str, object] = {}
+    folder = store.root / "runs" / "killed" / INPROGRESS
+    seen: dict[str, int] = {}
 
     def episodes() -> int:
         try:
@@ -175,36 +119,53 @@ def test_losing_the_parameter_server_loses_at_most_one_checkpoint_interval(local
         except OSError:
             return 0
 
+    def last_checkpoint() -> int:
+        found = list_checkpoints(folder / "checkpoints")
+        return found[-1][0] if found else -1
+
     def killer():
         deadline = time.monotonic() + 240
-        try:
-            while not list_checkpoints(folder / "checkpoints")[-1:] or \
-                    list_checkpoints(folder / "checkpoints")[-1][0] < 8:
+
+        def wait(cond):
+            while not cond():
                 if time.monotonic() > deadline:
-                    return
+                    raise TimeoutError(seen)
                 time.sleep(0.1)
-            seen["checkpoint"] = list_checkpoints(folder / "checkpoints")[-1][0]
-            (name,) = _actor_names("kgtool-ps-ps-")
-            ray.kill(ray.get_actor(name, namespace=NAMESPACE), no_restart=True)
-            seen["killed_at"] = episodes()
-            while episodes() < int(seen["killed_at"]) + 12 and time.monotonic() < deadline:
-                time.sleep(0.1)
+
+        try:
+            wait(lambda: episodes() >= 4)
+            w0, w1 = _actor_names("kgtool-worker-killed-")
+            ray.kill(ray.get_actor(w0, namespace=NAMESPACE), no_restart=False)
+            seen["w0"] = episodes()
+            wait(lambda: episodes() >= seen["w0"] + 4)
+            ray.kill(ray.get_actor(w1, namespace=NAMESPACE), no_restart=True)
+            seen["w1"] = episodes()
+            wait(lambda: episodes() >= seen["w1"] + 4 and last_checkpoint() >= 8)
+            seen["checkpoint"] = last_checkpoint()
+            (ps,) = _actor_names("kgtool-ps-killed-")
+            ray.kill(ray.get_actor(ps, namespace=NAMESPACE), no_restart=True)
+            seen["ps"] = episodes()
+            wait(lambda: episodes() >= seen["ps"] + 12)
         finally:
-            _thread.interrupt_main()
+            _thread.interrupt_main()  # Ctrl-C: the run stops cleanly with a last checkpoint
 
     thread = threading.Thread(target=killer, daemon=True)
     thread.start()
-    r = train(store, _cfg(name="ps", episodes=100_000, envs_per_worker=4, checkpoint_every=8, keep_checkpoints=50,
+    r = train(store, _cfg(name="killed", episodes=100_000, envs_per_worker=4, checkpoint_every=8, keep_checkpoints=50,
                           val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
     thread.join(timeout=30)
+    assert r.status == "interrupted" and set(seen) == {"w0", "w1", "checkpoint", "ps"}, seen
     st = r.artifact.manifest["sessions"][0]["ray"]
-    assert r.status == "interrupted" and st["ps_restarts"] == 1, (seen, st)
-    assert r.episodes >= int(seen["killed_at"]) + 12
+    assert st["worker_failures"] == 2 and st["ps_restarts"] == 1, st
+    assert r.episodes >= seen["ps"] + 12
+    rows = _rows(r.artifact.path / "episodes.csv")
+    assert [int(x[0]) for x in rows] == list(range(1, r.episodes + 1))  # nothing counted twice, nothing skipped
+    assert {x[1] for x in rows[seen["w1"]:]} == {"0", "1"}  # both workers (restarted, replaced) still train
     # the new server started from the latest checkpoint written before the loss, and training went on from it
     (restored,) = st["ps_restored_from"]
     ck = {e: p for e, p in list_checkpoints(r.artifact.path / "checkpoints")}
     start = int(restored.split("ep")[1].split(".")[0])
-    assert int(seen["checkpoint"]) <= start <= int(seen["killed_at"]) and ck[start].name == restored
+    assert seen["checkpoint"] <= start <= seen["ps"] and ck[start].name == restored
     last, base = load_checkpoint(ck[r.episodes]), load_checkpoint(ck[start])
     assert not torch.equal(last["model_state"]["actor.weight"], base["model_state"]["actor.weight"])
     assert int(last["optimizer_state"]["state"][0]["step"].item()) > int(base["optimizer_state"]["state"][0]["step"].item())
