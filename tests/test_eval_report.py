@@ -154,3 +154,13 @@ def test_identical_policies_are_flagged(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "| a − b (identical episodes) | 0.0 [0.0, 0.0] |" in md
     assert "b: every episode ended exactly as for a" in md
+
+
+def test_savn_layout_file(report_dir):
+    out, _ = report_dir
+    savn = json.loads((out / "savn_results.json").read_text())
+    m = savn["sampled"]["mjolnir-o"]
+    assert m["success"] == 1.0 and m["GreaterThan/1/spl"] == 1.0 and m["ep_length"] == 3.0
+    assert m["GreaterThan/5/success"] is None  # no episode with l >= 5 here: null, not a made-up 0
+    assert m["done_count"] == 1.0 and m["total_time"] > 0
+    assert savn["sampled+env"]["mjolnir-o-no-g"]["done_count"] == 0.0

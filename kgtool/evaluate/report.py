@@ -553,7 +553,8 @@ def write_report(
     # the released SAVN / MJOLNIR evaluation's layout, one object per stopping rule and model
     from kgtool.evaluate.savn_format import savn_summary
 
-    savn = {stop: {label: savn_summary([t.result for t in traces[stop] if t.result.model == label])
+    savn = {stop: {label: savn_summary([t.result for t in traces[stop] if t.result.model == label],
+                                       seconds=sum(t.seconds for t in traces[stop] if t.result.model == label))
                    for label in aggs[stop]} for stop in cfg.stop}
     (folder / "savn_results.json").write_text(json.dumps(_jsonable(savn), indent=1) + "\n", encoding="utf-8")
     return results

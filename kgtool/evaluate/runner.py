@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import time
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -84,6 +85,7 @@ class EpisodeTrace:
 
     result: EpisodeResult
     states: list[int]
+    seconds: float = 0.0  # wall-clock share of its chunk (chunk time / episodes in the chunk)
 
 
 @dataclass
@@ -347,8 +349,12 @@ def _run_task(task: _Task) -> tuple[_Task, list[EpisodeTrace]]:
     world = scene_set.world(task.floorplan)
     probs = _WORK["reward_tables"].get((task.model, room))
     parents = _WORK["parents"].get(room, ())
+    t0 = time.perf_counter()
     traces = run_episodes(m, world, eps, task.stop, limit, chunk_seed(task.seed, task.floorplan), parents, probs,
                           eval_seed=task.seed)
+    share = (time.perf_counter() - t0) / max(1, len(traces))
+    for t in traces:
+        t.seconds = share
     return task, traces
 
 
