@@ -130,15 +130,12 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
     if len({m.label for m in models}) < len(models):
         raise KgtoolError(f"the same run is given twice: {', '.join(cfg.runs)}")
     if cfg.random:
-        import torch
-
         from kgtool.agents.base import RandomAgent
         from kgtool.agents.observation import ObservationBuilder
 
         types = models[0].types if models else DEFAULT_VOCABULARY.types
         builder = ObservationBuilder(types, np.zeros((len(types), 1), dtype=np.float32))
         models.append(EvalModel(RANDOM_LABEL, "random", RandomAgent().eval(), builder, tuple(types)))
-        del torch
     if not models:
         raise KgtoolError("nothing to evaluate: give --run RUN (repeatable) and/or --random")
     return models
