@@ -190,29 +190,44 @@ def overhead(inputs, updates: int) -> dict:
             "local_update_ms": 1000 * med(local_times), "ray_update_ms": 1000 * med(times),
             "ray_pull_ms": 1000 * med(pulls), "ray_push_ms": 1000 * med(pushes),
             "ray_put_grads_ms": 1000 * med(ser), "ps_apply_ms": float(stats["apply_ms"]),
+            "ps_apply_cpu_ms": float(stats["apply_cpu_ms"]),
             "overhead_ms": 1000 * (med(times) - med(local_times)),
             "ray_update_p90_ms": 1000 * float(np.percentile(times, 90))}
 
 
 def projection(local: dict, oh: dict, envs: int, gbit: tuple[float, ...], workers: tuple[int, ...]) -> list[dict]:
-    """Cluster episodes/s: each worker's update cycle = compute + transfer; the parameter server's serial work
-    per update (apply + its share of the transfers through its network link) caps the whole cluster."""
-    # compute per update of one worker, from the local run: one update per batch of `envs` episodes
-    per_worker_eps = local["episodes_per_s"] / local["workers"]
-    compute_s = envs / per_worker_eps
-    rows = []
+    """Cluster episodes/s with one dedicated core per worker.
+
+    A worker's cycle per update (one update per batch of ``envs`` episodes at the default rollout length) is
+    its compute, ``envs`` x the local backend's CPU seconds per episode (measured, so independent of how
+    loaded this machine was), plus the wire time of one weight pull and one gradient push over the link, plus
+    the measured per-update cost of the Ray calls on loopback (which includes the server's Adam step). The
+    parameter server applies updates one at a time (CPU time of its Adam step, measured) and every update's
+    bytes pass through its link, so the cluster cannot exceed ``envs / (apply + bytes / link)`` episodes/s.
+    """
+    compute_s = envs * local["cpu_ms_per_episode"] / 1000
     moved = oh["weight_bytes"] + oh["grad_bytes"]
+    rows = []
     for g in gbit:
         link = g * 1e9 / 8  # bytes/s
-        transfer_s = moved / link + oh["ray_update_ms"] / 1000  # wire time + the measured per-update cost
-        cycle = compute_s + transfer_s
-        ps_s = oh["ps_apply_ms"] / 1000 + moved / link  # every update passes through the server's link
-        cap = envs / ps_s
+        cycle = compute_s + moved / link + oh["ray_update_ms"] / 1000
+        cap = envs / (oh.get("ps_apply_cpu_ms", oh["ps_apply_ms"]) / 1000 + moved / link)
         for w in workers:
             eps = min(w * envs / cycle, cap)
             rows.append({"gbit": g, "workers": w, "episodes_per_s": eps, "ps_bound": w * envs / cycle > cap,
-                         "cap_episodes_per_s": cap, "cycle_s": cycle})
+                         "cap_episodes_per_s": cap, "cycle_s": cycle, "compute_s": compute_s,
+                         "hours_for_5M": 5e6 / eps / 3600})
     return rows
+
+
+def print_projection(proj: list[dict]) -> None:
+    for row in proj:
+        print(f"projection {row['gbit']:g} Gbit/s, {row['workers']:3d} workers: {row['episodes_per_s']:7.1f} ep/s "
+              f"(5M episodes in {row['hours_for_5M']:.1f} h){'  parameter-server bound' if row['ps_bound'] else ''}")
+
+
+GBIT = (1.0, 10.0, 25.0)
+WORKERS = (1, 2, 4, 8, 16, 64)
 
 
 def main() -> None:
@@ -223,8 +238,13 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=8, help="episodes per worker stepped together")
     ap.add_argument("--updates", type=int, default=40, help="timed updates of the overhead measurement")
     ap.add_argument("--json", help="also write the results to this JSON file")
+    ap.add_argument("--reproject", metavar="JSON", help="only recompute the projection from an earlier --json file")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    if args.reproject:
+        saved = json.loads(Path(args.reproject).read_text())
+        print_projection(projection(saved["local"], saved["overhead"], saved["envs"], GBIT, WORKERS))
+        return
 
     import ray
 
@@ -272,12 +292,10 @@ def main() -> None:
     print(f"per update: local copy + Adam {oh['local_update_ms']:.2f} ms; ray pull {oh['ray_pull_ms']:.2f} + push "
           f"{oh['ray_push_ms']:.2f} = {oh['ray_update_ms']:.2f} ms (p90 {oh['ray_update_p90_ms']:.2f}); overhead "
           f"{oh['overhead_ms']:.2f} ms; ray.put(gradient) {oh['ray_put_grads_ms']:.2f} ms; server apply "
-          f"{oh['ps_apply_ms']:.2f} ms")
-    proj = projection(runs["local"], oh, args.envs, (1.0, 10.0), (2, 8, 32, 64, 128))
+          f"{oh['ps_apply_ms']:.2f} ms ({oh['ps_apply_cpu_ms']:.2f} ms CPU)")
+    proj = projection(runs["local"], oh, args.envs, GBIT, WORKERS)
     result["projection"] = proj
-    for row in proj:
-        print(f"projection {row['gbit']:g} Gbit/s, {row['workers']:3d} workers: {row['episodes_per_s']:8.1f} ep/s"
-              f"{'  (parameter-server bound)' if row['ps_bound'] else ''}")
+    print_projection(proj)
     result["machine"]["load_avg_end"] = os.getloadavg()
     ray.shutdown()
     if args.json:

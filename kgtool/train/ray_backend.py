@@ -192,6 +192,7 @@ class ParameterServer:
         self.applied = self.dropped = 0
         self.staleness_sum = self.staleness_max = 0
         self.apply_s = 0.0
+        self.apply_cpu_s = 0.0
         self._cache: tuple[int, dict[str, np.ndarray]] | None = None
 
     def ping(self) -> int:
@@ -217,7 +218,7 @@ class ParameterServer:
         if stale < 0 or stale > self.max_staleness or self.optimizer is None:
             self.dropped += 1
             return self.version
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for p, g in zip(self.params, grads):
             p.grad = None if g is None else torch.from_numpy(g)
         self.optimizer.step()
@@ -228,13 +229,14 @@ class ParameterServer:
         self.staleness_sum += stale
         self.staleness_max = max(self.staleness_max, stale)
         self.apply_s += time.perf_counter() - t0
+        self.apply_cpu_s += time.process_time() - c0
         return self.version
 
     def stats(self) -> dict[str, Any]:
         n = max(1, self.applied)
         return {"version": self.version, "incarnation": self.incarnation, "applied": self.applied,
                 "dropped": self.dropped, "staleness_mean": self.staleness_sum / n, "staleness_max": self.staleness_max,
-                "apply_ms": 1000.0 * self.apply_s / n}
+                "apply_ms": 1000.0 * self.apply_s / n, "apply_cpu_ms": 1000.0 * self.apply_cpu_s / n}
 
     def get_state(self) -> tuple[dict[str, Any], dict[str, Any] | None, int]:
         """(model state dict, optimiser state dict, version): what a checkpoint stores."""
@@ -570,10 +572,12 @@ class RayWorkers:
         self._closed = True
         self._stop = True
         try:
-            if self.pending:
-                for ref in list(self.pending):
+            for ref in list(self.pending):  # only after an error or a second Ctrl-C: their episodes are dropped
+                try:
                     self.ray.cancel(ref, force=False)
-                self.pending.clear()
+                except Exception:  # noqa: BLE001 - finished or gone meanwhile
+                    pass
+            self.pending.clear()
             if not self._final:
                 self._report()
             self.sync()
