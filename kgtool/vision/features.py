@@ -1,8 +1,8 @@
 """The rendering and feature-extraction stages, and the reader the visual models' trainer uses.
 
 * ``render_scenes`` -> ``frames/<name>/vN/FloorPlan<N>/images.hdf5``: SAVN's ``images.hdf5`` layout, one uint8
-  (R, R, 3) RGB frame per state key. Frames are big (270 KB per state at 300 x 300, ~100 GB for the whole
-  built-in set), so this is meant for a few floorplans (``--floorplan``) or a reduced resolution.
+  (R, R, 3) RGB frame per state key, gzip-compressed (standard HDF5; the flat-shaded frames shrink several
+  times over the 270 KB of a raw 300 x 300 frame).
 * ``build_features`` -> ``features/<name>/vN/FloorPlan<N>/resnet18_featuremap.hdf5``: SAVN's layout, one
   float32 (512, 7, 7) ResNet-18 conv map per state key; frames are rendered and encoded batch by batch and
   never stored. Beside them ``class_head.npz`` (the encoder's classification head, for Scene Priors) and
@@ -426,7 +426,7 @@ def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scen
             for fp, world in worlds.items():
                 renderer = Renderer.for_world(world, r)
                 with SavnWriter(work / f"FloorPlan{fp}" / IMAGES_FILE, (r, r, 3), "uint8",
-                                {"kgtool": "images", "resolution": r}) as writer:
+                                {"kgtool": "images", "resolution": r}, compression="gzip") as writer:
                     for start in range(0, world.n_states, 64):
                         states = range(start, min(world.n_states, start + 64))
                         writer.write([world.states[s] for s in states], renderer.render_world_states(world, states))

@@ -23,7 +23,8 @@ FEATURE_SHAPE = (512, 7, 7)
 class SavnWriter:
     """Writes one dataset per state key into an HDF5 file, batch by batch."""
 
-    def __init__(self, path: Path, shape: tuple[int, ...], dtype: str, attrs: dict | None = None):
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: str, attrs: dict | None = None,
+                 compression: str | None = None):
         import h5py
 
         self.path = Path(path)
@@ -34,6 +35,8 @@ class SavnWriter:
         for k, v in (attrs or {}).items():
             self._h5.attrs[k] = v
         self.count = 0
+        # gzip is part of every HDF5 build, so compressed files stay readable by any HDF5 reader
+        self._ds_kw = {"compression": "gzip", "compression_opts": 4} if compression == "gzip" else {}
 
     def write(self, keys: Sequence[str], arrays: np.ndarray) -> None:
         if len(keys) != len(arrays):
@@ -41,7 +44,7 @@ class SavnWriter:
         for key, arr in zip(keys, arrays):
             if tuple(arr.shape) != self.shape:
                 raise ValueError(f"{key}: array shape {arr.shape}, expected {self.shape}")
-            self._h5.create_dataset(key, data=np.asarray(arr, dtype=self.dtype))
+            self._h5.create_dataset(key, data=np.asarray(arr, dtype=self.dtype), **self._ds_kw)
             self.count += 1
 
     def close(self) -> None:
