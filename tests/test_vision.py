@@ -291,8 +291,8 @@ def test_visual_models_learn_a_supervised_signal():
 
     torch.manual_seed(0)
     for name in ("baseline", "mjolnir-r", "scene-priors"):
-        model = make_model(name, **_inputs(), dropout=0.0)
-        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+        model = make_model(name, **_inputs(), dropout=0.0, hidden_size=32)
+        opt = torch.optim.Adam(model.parameters(), lr=3e-3)
         obs = _obs()
         want = torch.tensor([0, 1, 2])
         first = None
