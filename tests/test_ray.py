@@ -91,7 +91,16 @@ def test_ray_run_has_the_local_layout_and_resumes_on_the_local_backend(local_ray
     assert [s["backend"] for s in cont.artifact.manifest["sessions"]] == ["ray", "local"]
     assert [int(x[0]) for x in _rows(cont.artifact.path / "episodes.csv")] == list(range(1, 25))
     end = load_checkpoint(cont.artifact.path / "checkpoints" / "checkpoint-ep000000024.pt")
-    assert int(end["optimizer_state"]["state"][0]["step"].item()) > session["ray"]["updates_applied"]
+    steps = int(end["optimizer_state"]["state"][0]["step"].item())
+    assert steps > session["ray"]["updates_applied"]
+    # ... and back onto Ray: the parameter server starts from the local session's weights and Adam state
+    again = train(store, _cfg(), resume="mjolnir-o", overrides={"episodes": 32, "workers": 2}, progress=False,
+                  backend="ray")
+    assert again.episodes == 32 and again.artifact.ref == "runs/mjolnir-o/v3"
+    assert [s["backend"] for s in again.artifact.manifest["sessions"]] == ["ray", "local", "ray"]
+    final = load_checkpoint(again.artifact.path / "checkpoints" / "checkpoint-ep000000032.pt")
+    assert int(final["optimizer_state"]["state"][0]["step"].item()) == \
+        steps + again.artifact.manifest["sessions"][2]["ray"]["updates_applied"]
 
 
 def _actor_names(prefix: str) -> list[str]:
