@@ -572,7 +572,7 @@ class RayWorkers:
         self._closed = True
         self._stop = True
         try:
-            for ref in list(self.pending):  # only after an error or a second Ctrl-C: their episodes are dropped
+            for ref in list(self.pending):  # left only when the loop ended on an exception: dropped
                 try:
                     self.ray.cancel(ref, force=False)
                 except Exception:  # noqa: BLE001 - finished or gone meanwhile
