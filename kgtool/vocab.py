@@ -212,6 +212,46 @@ def floorplan_number(floorplan: int | str) -> int:
     return int(text)
 
 
+def parse_floorplan_list(text: str, label: str = "--floorplans", known_only: bool = True) -> tuple[int, ...]:
+    """``"1-5,201,FloorPlan301"`` -> (1, 2, 3, 4, 5, 201, 301), in the order given, without repeats.
+
+    With ``known_only`` every number must belong to one of the default room types.
+    """
+    out: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if "-" in part and not part.startswith("-"):
+            a, _, b = part.partition("-")
+            lo, hi = floorplan_number(a.strip()), floorplan_number(b.strip())
+            if hi < lo:
+                raise KgtoolError(f"{label}: range {part!r} runs backwards")
+            nums = list(range(lo, hi + 1))
+        else:
+            nums = [floorplan_number(part)]
+        for n in nums:
+            if known_only:
+                room_of_floorplan(n)
+            if n not in out:
+                out.append(n)
+    if not out:
+        raise KgtoolError(f"{label}: no floorplan given")
+    return tuple(out)
+
+
+def format_ranges(numbers) -> str:
+    """(1, 2, 3, 5, 7, 8) -> ``"1-3, 5, 7-8"``; ``"none"`` for no numbers."""
+    nums = sorted(numbers)
+    parts, i = [], 0
+    while i < len(nums):
+        j = i
+        while j + 1 < len(nums) and nums[j + 1] == nums[j] + 1:
+            j += 1
+        parts.append(f"{nums[i]}" if i == j else f"{nums[i]}-{nums[j]}")
+        i = j + 1
+    return ", ".join(parts) or "none"
+
+
 def floorplan_id(number: int) -> str:
     return f"FloorPlan{number}"
 

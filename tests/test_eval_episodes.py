@@ -89,7 +89,7 @@ def test_bad_episode_records(records, message):
 def test_bad_episode_file(tmp_path):
     p = tmp_path / "e.json"
     p.write_text("[\n{")
-    with pytest.raises(KgtoolError, match=r"e.json: invalid JSON \(line 2\)"):
+    with pytest.raises(KgtoolError, match=r"e.json: invalid JSON: .* \(line 2\)"):
         read_episodes_file(p)
 
 

@@ -67,7 +67,7 @@ def test_load_and_worlds(built):
 
 def test_parse_floorplan_list():
     assert parse_floorplan_list("1-3,201,FloorPlan301") == (1, 2, 3, 201, 301)
-    for bad, msg in (("31", "no known room type"), ("x", "not a floorplan id"), ("5-2", "empty"), (",", "no floorplans")):
+    for bad, msg in (("31", "no known room type"), ("x", "not a floorplan id"), ("5-2", "runs backwards"), (",", "no floorplan given")):
         with pytest.raises(KgtoolError, match=msg):
             parse_floorplan_list(bad)
 

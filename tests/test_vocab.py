@@ -70,3 +70,32 @@ def test_user_rooms_file(tmp_path):
     rooms = load_rooms(p)
     assert rooms["office"].train == (1, 2, 3, 4) and rooms["office"].test == (5, 6)
     assert rooms["office"].val == (4,)
+
+
+def test_floorplan_lists_and_ranges():
+    from kgtool.vocab import format_ranges, parse_floorplan_list
+
+    assert parse_floorplan_list("3, 1-2,FloorPlan2,401") == (3, 1, 2, 401)
+    assert parse_floorplan_list("900-901", known_only=False) == (900, 901)
+    with pytest.raises(KgtoolError, match="--floorplans: range '5-2' runs backwards"):
+        parse_floorplan_list("5-2")
+    with pytest.raises(KgtoolError, match="no known room"):
+        parse_floorplan_list("900")
+    assert format_ranges([5, 1, 2, 3, 8, 9]) == "1-3, 5, 8-9"
+    assert format_ranges([]) == "none"
+
+
+def test_read_json_errors(tmp_path):
+    from kgtool.jsonio import read_json
+
+    p = tmp_path / "x.json"
+    with pytest.raises(KgtoolError, match="x.json: type map not found"):
+        read_json(p, "type map")
+    p.write_text('{"a": 1,}')
+    with pytest.raises(KgtoolError, match=r"x.json: invalid JSON: .* \(line 1\)"):
+        read_json(p)
+    p.write_bytes(b'{"a": "\xff"}')
+    with pytest.raises(KgtoolError, match=r"not UTF-8 text \(byte 8\)"):
+        read_json(p)
+    p.write_text('[1, 2]')
+    assert read_json(p) == [1, 2]

@@ -31,24 +31,10 @@ class SceneFormat(str, Enum):
 
 
 def parse_floorplans(text: str) -> tuple[int, ...]:
-    """``"1-20"``, ``"1,3,5-7"``, ``"FloorPlan3"`` -> floorplan numbers."""
-    from kgtool.vocab import floorplan_number
+    """``"1-20"``, ``"1,3,5-7"``, ``"FloorPlan3"`` -> floorplan numbers (any number: user rooms too)."""
+    from kgtool.vocab import parse_floorplan_list
 
-    out: list[int] = []
-    for part in (p.strip() for p in text.split(",")):
-        if not part:
-            continue
-        if "-" in part:
-            a, _, b = part.partition("-")
-            lo, hi = floorplan_number(a), floorplan_number(b)
-            if hi < lo:
-                raise KgtoolError(f"--floorplans: range {part!r} runs backwards")
-            out.extend(range(lo, hi + 1))
-        else:
-            out.append(floorplan_number(part))
-    if not out:
-        raise KgtoolError("--floorplans: no floorplan given")
-    return tuple(out)
+    return parse_floorplan_list(text, "--floorplans", known_only=False)
 
 
 def _names(text: str | None) -> tuple[str, ...] | None:

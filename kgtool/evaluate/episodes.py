@@ -22,6 +22,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_json
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
 
 EPISODES_FILE = "episodes.json"
@@ -110,14 +111,7 @@ def episodes_from_records(records: Any, source: str) -> list[Episode]:
 def read_episodes_file(path: Path | str) -> list[Episode]:
     """Read an ``episodes.json`` file (this project's format)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: episode list not found") from None
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON (line {exc.lineno}): {exc.msg}") from None
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    data = read_json(path, "episode list")
     return episodes_from_records(data, str(path))
 
 
@@ -310,12 +304,7 @@ def read_savn_episodes(path: Path | str, rooms: dict[str, RoomType] | None = Non
     from kgtool.sim.world import format_state_key
 
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: SAVN episode list not found") from None
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON (line {exc.lineno}): {exc.msg}") from None
+    data = read_json(path, "SAVN episode list")
     if not isinstance(data, list) or not data:
         raise KgtoolError(f"{path}: expected a non-empty JSON list of SAVN episodes")
     out = []

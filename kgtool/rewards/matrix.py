@@ -32,7 +32,7 @@ import numpy as np
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene
-from kgtool.vocab import DEFAULT_VOCABULARY, RoomType, Vocabulary, room_by_name
+from kgtool.vocab import DEFAULT_VOCABULARY, RoomType, Vocabulary, format_ranges, room_by_name
 
 STAGE = "m"
 DISTANCES = ("3d", "floor")
@@ -550,7 +550,7 @@ def matrix_markdown(m: PartialRewardMatrix, cfg: MConfig, source_label: str, cou
     lines = [
         f"# Partial reward matrix M: {m.room}",
         "",
-        f"Pr(target | parent) from {source_label}, {len(plans)} floorplans ({_ranges(plans)}), radius "
+        f"Pr(target | parent) from {source_label}, {len(plans)} floorplans ({format_ranges(plans)}), radius "
         f"{cfg.radius:g} m, {'3-D centre' if cfg.distance == '3d' else 'floor-plane (x-z)'} distance, counting "
         f"{unit}; each row normalised over the parents. Largest entry of each row in bold; \"-\" = never within "
         f"the radius.",
@@ -583,18 +583,6 @@ def matrix_markdown(m: PartialRewardMatrix, cfg: MConfig, source_label: str, cou
         lines.append(f"| {t} | {int(counts.total[i].sum())} | {int(counts.target_instances[i])} | "
                      f"{int(counts.lonely_targets[i])} |")
     return "\n".join(lines) + "\n"
-
-
-def _ranges(nums: Sequence[int]) -> str:
-    nums = sorted(nums)
-    parts, i = [], 0
-    while i < len(nums):
-        j = i
-        while j + 1 < len(nums) and nums[j + 1] == nums[j] + 1:
-            j += 1
-        parts.append(f"{nums[i]}" if i == j else f"{nums[i]}-{nums[j]}")
-        i = j + 1
-    return ", ".join(parts)
 
 
 def _write_outputs(folder: Path, m: PartialRewardMatrix, counts: Counts, cfg: MConfig, source_label: str,

@@ -28,7 +28,6 @@ Only the 101 vocabulary type names are used. The output depends only on (seed, f
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Sequence
 

@@ -9,7 +9,6 @@ the size table :data:`kgtool.scenes.sizes.DEFAULT_SIZES` centred on the object's
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_json
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
@@ -27,17 +27,6 @@ FORMATS = ("alfred", "thor-metadata", "savn")
 AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor
 _FLOORPLAN_FILE = re.compile(r"^FloorPlan(\d+)(?:_physics)?-layout\.npy$")
 _FALLBACK_SIZE = (0.3, 0.3, 0.3)
-
-
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: file not found") from None
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
 
 
 def _room_name(floorplan: int) -> str:
@@ -112,7 +101,7 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
     agent_y: dict[int, float] = {}
     if trajectories is not None:
         for tf in sorted(trajectories.glob("*.json")):
-            data = _read_json(tf)
+            data = read_json(tf)
             scene = data.get("scene") if isinstance(data, dict) else None
             if not isinstance(scene, dict) or "object_poses" not in scene:
                 raise KgtoolError(f"{tf}: not an ALFRED trajectory (no scene.object_poses)")
@@ -154,10 +143,10 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
         for req in (objects_file, openable_file):
             if not req.is_file():
                 raise KgtoolError(f"{layouts}: missing required file {req.name} for FloorPlan{fp}")
-        present = _read_json(objects_file)
+        present = read_json(objects_file)
         if not isinstance(present, list):
             raise KgtoolError(f"{objects_file}: expected a list of object types")
-        openable = _read_json(openable_file)
+        openable = read_json(openable_file)
         if not isinstance(openable, dict):
             raise KgtoolError(f"{openable_file}: expected an object {{objectId: [x, z, rotation, horizon]}}")
         objects: list[SceneObject] = []
@@ -219,7 +208,7 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
     path = Path(path)
     if path.is_dir():
         raise KgtoolError(f"{path}: expected a JSON file of AI2-THOR metadata, got a folder")
-    data = _read_json(path)
+    data = read_json(path)
     groups: list[tuple[int, list, dict]] = []
     if isinstance(data, dict) and "objects" in data and isinstance(data["objects"], list):
         fp = floorplan if floorplan is not None else _floorplan_from(data.get("sceneName"), path)
@@ -391,7 +380,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         missing = [f for f in SAVN_REQUIRED if not (folder / f).is_file()]
         if missing:
             raise KgtoolError(f"{folder}: missing required file{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
-        meta = _read_json(folder / "metadata.json") if (folder / "metadata.json").is_file() else {}
+        meta = read_json(folder / "metadata.json") if (folder / "metadata.json").is_file() else {}
         fp_text = meta.get("floorplan", folder.name)
         try:
             fp = floorplan_number(fp_text if isinstance(fp_text, int) else str(fp_text))
@@ -404,7 +393,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
             room = _room_name(fp)
         # graph
         gpath = folder / "graph.json"
-        graph = _read_json(gpath)
+        graph = read_json(gpath)
         if not isinstance(graph, dict) or "nodes" not in graph:
             raise KgtoolError(f"{gpath}: not a networkx node-link graph (no \"nodes\")")
         links = graph.get("links", graph.get("edges", []))
@@ -424,7 +413,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 raise KgtoolError(f"{gpath}: link {i} has no source/target") from None
         # grid
         grid_path = folder / "grid.json"
-        grid = _read_json(grid_path)
+        grid = read_json(grid_path)
         if not isinstance(grid, list):
             raise KgtoolError(f"{grid_path}: expected a list of positions {{x, y, z}}")
         pts, ys = [], []
@@ -438,13 +427,13 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         reach = np.array(pts, dtype=np.float64).reshape(-1, 2)
         # objects and visibility
         vpath = folder / "visible_object_map.json"
-        vis = _read_json(vpath)
+        vis = read_json(vpath)
         if not isinstance(vis, dict):
             raise KgtoolError(f"{vpath}: expected an object {{objectId: [state keys]}}")
         boxes = None
         bpath = folder / "objects_bb.json"
         if bpath.is_file():
-            boxes = _read_json(bpath)
+            boxes = read_json(bpath)
             if not isinstance(boxes, dict):
                 raise KgtoolError(f"{bpath}: expected an object {{state key: {{objectId: [x1, y1, x2, y2]}}}}")
         objects: list[SceneObject] = []

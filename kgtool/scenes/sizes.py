@@ -9,10 +9,10 @@ there, rounded, and typical iTHOR sizes otherwise. Users override them with a JS
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_json
 
 DEFAULT_SIZES: dict[str, tuple[float, float, float]] = {
     # furniture and fixtures
@@ -60,12 +60,7 @@ def load_size_table(path: Path | str | None) -> dict[str, tuple[float, float, fl
     if path is None:
         return table
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: size table not found") from None
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+    data = read_json(path, "size table")
     if not isinstance(data, dict):
         raise KgtoolError(f"{path}: a size table is a JSON object {{\"Type\": [x, y, z]}}")
     for t, v in data.items():

@@ -28,7 +28,8 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene
 from kgtool.sim.world import SimConfig, World
-from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, format_ranges, room_by_name
+from kgtool.vocab import parse_floorplan_list  # noqa: F401  (part of this module's interface)
 
 STAGE = "scenes"
 INDEX = "index.json"
@@ -68,7 +69,7 @@ class SceneSet:
         if n not in self.scenes:
             where = self.artifact.ref if self.artifact else "this scene set"
             raise KgtoolError(f"unknown floorplan FloorPlan{n}: not in {where} "
-                              f"({len(self.scenes)} floorplans: {_ranges(sorted(self.scenes))})")
+                              f"({len(self.scenes)} floorplans: {format_ranges(sorted(self.scenes))})")
         return self.scenes[n]
 
     def world(self, floorplan: int | str, config: SimConfig | None = None) -> World:
@@ -89,42 +90,6 @@ class SceneSet:
                 w = World(scene, config)
             self._worlds[key] = w
         return w
-
-
-def parse_floorplan_list(text: str) -> tuple[int, ...]:
-    """``"1-5,201,FloorPlan301"`` -> (1, 2, 3, 4, 5, 201, 301); every number must be a known floorplan."""
-    from kgtool.vocab import floorplan_number, room_of_floorplan
-
-    out: list[int] = []
-    for part in (p.strip() for p in text.split(",")):
-        if not part:
-            continue
-        if "-" in part and not part.startswith("-"):
-            a, _, b = part.partition("-")
-            lo, hi = floorplan_number(a), floorplan_number(b)
-            if hi < lo:
-                raise KgtoolError(f"floorplan range {part!r} is empty")
-            nums = list(range(lo, hi + 1))
-        else:
-            nums = [floorplan_number(part)]
-        for n in nums:
-            room_of_floorplan(n)  # unknown floorplan -> one clear line
-            if n not in out:
-                out.append(n)
-    if not out:
-        raise KgtoolError(f"no floorplans in {text!r}")
-    return tuple(out)
-
-
-def _ranges(nums: list[int]) -> str:
-    out, i = [], 0
-    while i < len(nums):
-        j = i
-        while j + 1 < len(nums) and nums[j + 1] == nums[j] + 1:
-            j += 1
-        out.append(f"{nums[i]}" if i == j else f"{nums[i]}-{nums[j]}")
-        i = j + 1
-    return ", ".join(out) or "none"
 
 
 def write_scene_set(workdir: Path, scenes: Iterable[Scene], precompute: bool = True,

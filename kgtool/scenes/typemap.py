@@ -16,11 +16,11 @@ Users override or extend the table with a JSON file ``{"Type": "VocabType" | nul
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_json
 from kgtool.vocab import DEFAULT_VOCABULARY, Vocabulary
 
 DEFAULT_TYPE_MAP: dict[str, str | None] = {
@@ -67,12 +67,7 @@ def load_type_map(path: Path | str | None) -> dict[str, str | None]:
     if path is None:
         return table
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: type map not found") from None
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+    data = read_json(path, "type map")
     if not isinstance(data, dict) or not all(isinstance(k, str) and (v is None or isinstance(v, str))
                                              for k, v in data.items()):
         raise KgtoolError(f"{path}: a type map is a JSON object {{\"SourceType\": \"VocabType\" or null}}")
