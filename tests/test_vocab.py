@@ -95,7 +95,7 @@ def test_read_json_errors(tmp_path):
     with pytest.raises(KgtoolError, match=r"x.json: invalid JSON: .* \(line 1\)"):
         read_json(p)
     p.write_bytes(b'{"a": "\xff"}')
-    with pytest.raises(KgtoolError, match=r"not UTF-8 text \(byte 8\)"):
+    with pytest.raises(KgtoolError, match=r"not UTF-8 text \(byte 7\)"):
         read_json(p)
     p.write_text('[1, 2]')
     assert read_json(p) == [1, 2]
