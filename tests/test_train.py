@@ -199,6 +199,19 @@ def test_random_run_two_workers(tmp_path):
     assert len(seeds) == 2 and seeds[0] != seeds[1]
 
 
+def test_one_worker_run_is_reproducible_from_its_seed(tmp_path):
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    finals = []
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        r = train(store, _cfg(episodes=16, name=name, seed=seed, val_episodes_per_room=0), inputs=tw.tiny_inputs(),
+                  progress=False)
+        finals.append(load_checkpoint(r.artifact.path / "checkpoints" / "checkpoint-ep000000016.pt")["model_state"])
+    assert torch.equal(finals[0]["lstm.weight_ih"], finals[1]["lstm.weight_ih"])
+    assert not torch.equal(finals[0]["lstm.weight_ih"], finals[2]["lstm.weight_ih"])
+
+
 def test_spawn_workers_update_the_shared_model(tmp_path):
     from kgtool.train.runs import train
 

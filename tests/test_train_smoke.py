@@ -23,12 +23,12 @@ def test_smoke_training_beats_random(tmp_path):
     from kgtool.train.runs import train
 
     inputs = tw.tiny_inputs(targets=("Mug",))
-    cfg = TrainConfig(model="mjolnir-o", episodes=1200, workers=2, seed=0, hidden_size=32, envs_per_worker=4,
-                      lr=1e-2, checkpoint_every=400, val_episodes_per_room=40, val_max_steps=30)
+    cfg = TrainConfig(model="mjolnir-o", episodes=1200, workers=1, seed=0, hidden_size=32, envs_per_worker=4,
+                      lr=5e-3, checkpoint_every=400, val_episodes_per_room=40, val_max_steps=30)
     store = ArtifactStore(tmp_path / "out")
     result = train(store, cfg, inputs=inputs, progress=False)
     assert result.status == "finished" and result.episodes == 1200
-    agent = load_trained_agent(store, "mjolnir-o", "best")
+    agent = load_trained_agent(store, "mjolnir-o", "last")  # deterministic with one worker
     env = BatchedEnv(inputs.val_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(), inputs.prob_tables)
     episodes = draw_validation_episodes(inputs.val_worlds, ["kitchen"], 100, seed=123, max_steps=30)
     trained = evaluate_policy(agent.model, env, episodes, seed=1)
@@ -36,3 +36,10 @@ def test_smoke_training_beats_random(tmp_path):
     print(f"trained SR {trained['sr']:.2f} SPL {trained['spl']:.2f}; random SR {random['sr']:.2f}")
     assert trained["sr"] > random["sr"] + 0.15
     assert trained["spl"] > random["spl"]
+    # the learning curve shows it: training success in the last third above the first third
+    import csv
+
+    with open(result.artifact.path / "episodes.csv", newline="") as fh:
+        success = [int(r["success"]) for r in csv.DictReader(fh)]
+    third = len(success) // 3
+    assert sum(success[-third:]) > sum(success[:third]) * 1.5

@@ -174,6 +174,7 @@ class _Run:
         self.params = params
         self.spec = model_spec(cfg.model)
         self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout)
+        torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
         self.model = make_model(cfg.model, **self.model_inputs)
         self.trainable = has_parameters(self.model)
         self.optimizer = SharedAdam(self.model.parameters(), lr=cfg.lr, amsgrad=cfg.amsgrad) if self.trainable else None
