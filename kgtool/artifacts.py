@@ -243,33 +243,28 @@ class ArtifactStore:
 
     def _cached_sha256(self, path: Path) -> str:
         """sha256 of a file, cached by (absolute path, size, mtime) so multi-GB inputs hash once."""
+        known = self.known_sha256(path)
+        if known is not None:
+            return known
         st = path.stat()
-        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
-        cache_path = self.root / _HASH_CACHE
-        with _hash_lock:
-            cache: dict[str, str] = {}
-            if cache_path.is_file():
-                try:
-                    cache = json.loads(cache_path.read_text())
-                except (json.JSONDecodeError, OSError):
-                    cache = {}
-            if key in cache:
-                return cache[key]
         try:
             digest = sha256_file(path)
         except OSError as exc:
             raise KgtoolError(f"{path}: cannot read ({exc.strerror})") from None
         if st.st_size >= 1 << 20:  # only worth remembering for large files
-            with _hash_lock:
-                try:
-                    self.root.mkdir(parents=True, exist_ok=True)
-                    cache[key] = digest
-                    tmp = cache_path.with_suffix(f".{os.getpid()}.tmp")
-                    tmp.write_text(json.dumps(cache))
-                    os.replace(tmp, cache_path)
-                except OSError:
-                    pass
+            self.remember_sha256(path, digest, st)
         return digest
+
+    @staticmethod
+    def _hash_key(path: Path, st: os.stat_result) -> str:
+        return f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+
+    def _read_hash_cache(self) -> dict[str, str]:
+        cache_path = self.root / _HASH_CACHE
+        try:
+            return json.loads(cache_path.read_text()) if cache_path.is_file() else {}
+        except (json.JSONDecodeError, OSError):
+            return {}
 
     def known_sha256(self, path: Path) -> str | None:
         """The cached sha256 of a file when the hash cache has it for its current size and mtime, else None.
@@ -277,16 +272,9 @@ class ArtifactStore:
         Lets a stage that streams a large input anyway hash it on the way instead of reading it twice.
         """
         path = Path(path)
-        st = path.stat()
-        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
-        cache_path = self.root / _HASH_CACHE
+        key = self._hash_key(path, path.stat())
         with _hash_lock:
-            if cache_path.is_file():
-                try:
-                    return json.loads(cache_path.read_text()).get(key)
-                except (json.JSONDecodeError, OSError):
-                    return None
-        return None
+            return self._read_hash_cache().get(key)
 
     def remember_sha256(self, path: Path, digest: str, stat: os.stat_result | None = None) -> None:
         """Put a sha256 computed while streaming ``path`` into the hash cache.
@@ -298,16 +286,12 @@ class ArtifactStore:
         st = path.stat()
         if stat is not None and (stat.st_size, stat.st_mtime_ns) != (st.st_size, st.st_mtime_ns):
             return
-        key = f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
         cache_path = self.root / _HASH_CACHE
         with _hash_lock:
-            try:
-                cache = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
-            except (json.JSONDecodeError, OSError):
-                cache = {}
+            cache = self._read_hash_cache()
+            cache[self._hash_key(path, st)] = digest
             try:
                 self.root.mkdir(parents=True, exist_ok=True)
-                cache[key] = digest
                 tmp = cache_path.with_suffix(f".{os.getpid()}.tmp")
                 tmp.write_text(json.dumps(cache))
                 os.replace(tmp, cache_path)

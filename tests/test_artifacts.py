@@ -92,3 +92,18 @@ def test_version_folder_permissions_follow_umask(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(b.artifact.path.stat().st_mode) == 0o755
+
+
+def test_large_input_hash_is_cached_until_the_file_changes(tmp_path):
+    import os
+
+    big = tmp_path / "big.bin"
+    big.write_bytes(b"a" * (1 << 20))
+    store = ArtifactStore(tmp_path / "o")
+    assert store.known_sha256(big) is None
+    first = store.describe_input(big)["sha256"]
+    assert first == sha256_file(big) and store.known_sha256(big) == first
+    big.write_bytes(b"b" * (1 << 20))
+    os.utime(big, ns=(1, 1))  # a new mtime: the cached hash no longer applies
+    assert store.known_sha256(big) is None
+    assert store.describe_input(big)["sha256"] == sha256_file(big) != first
