@@ -63,6 +63,17 @@ def _norm_col_init(weight: torch.Tensor, std: float) -> None:
         weight.copy_(w)
 
 
+def init_policy_head(lstm: nn.LSTMCell, actor: nn.Linear, critic: nn.Linear) -> None:
+    """The released code's initialisation of the LSTM + actor-critic head shared by every A3C model."""
+    _norm_col_init(actor.weight, 0.01)
+    _norm_col_init(critic.weight, 1.0)
+    for lin in (actor, critic):
+        nn.init.zeros_(lin.bias)
+    for name, p in lstm.named_parameters():
+        if "bias" in name:
+            nn.init.zeros_(p)
+
+
 class MjolnirO(nn.Module):
     """MJOLNIR-o (``use_context_layer=True``) or its no-g ablation (``False``)."""
 
@@ -110,13 +121,7 @@ class MjolnirO(nn.Module):
         self.lstm = nn.LSTMCell(ACTION_EMBED + v * CONTEXT_DIM + g, hidden_size)
         self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
         self.critic = nn.Linear(hidden_size, 1)
-        _norm_col_init(self.actor.weight, 0.01)
-        _norm_col_init(self.critic.weight, 1.0)
-        for lin in (self.actor, self.critic):
-            nn.init.zeros_(lin.bias)
-        for name, p in self.lstm.named_parameters():
-            if "bias" in name:
-                nn.init.zeros_(p)
+        init_policy_head(self.lstm, self.actor, self.critic)
         self._cache: torch.Tensor | None = None
 
     # ----- recurrent state -----

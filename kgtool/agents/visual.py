@@ -30,7 +30,7 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.mjolnir import MjolnirO, _norm_col_init, normalize_adjacency
+from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
 from kgtool.agents.registry import register_model
 from kgtool.errors import KgtoolError
 
@@ -84,13 +84,7 @@ class _RecurrentActorCritic(nn.Module):
         self.lstm = nn.LSTMCell(in_dim, hidden_size)
         self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
         self.critic = nn.Linear(hidden_size, 1)
-        _norm_col_init(self.actor.weight, 0.01)
-        _norm_col_init(self.critic.weight, 1.0)
-        for lin in (self.actor, self.critic):
-            nn.init.zeros_(lin.bias)
-        for name, p in self.lstm.named_parameters():
-            if "bias" in name:
-                nn.init.zeros_(p)
+        init_policy_head(self.lstm, self.actor, self.critic)
 
     def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
         w = self.actor.weight
