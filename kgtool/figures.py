@@ -28,18 +28,21 @@ def heatmap(
     vmin: float | None = None,
     vmax: float | None = None,
     colorbar_label: str = "",
-    mesh: bool = False,
+    mesh: bool | None = None,
 ) -> Path:
     """Write a labelled heatmap PNG. Cells are annotated with their values when the matrix is small.
 
     ``mesh=True`` draws the cells as a mesh (pcolormesh) instead of an image: the same picture, with far less
-    memory for large figures (imshow resamples to a float canvas of the whole figure: ~140 MB at 101 x 101).
+    memory for large figures (imshow resamples to a float canvas of the whole figure: ~140 MB at 101 x 101);
+    the default (``None``) uses the mesh for matrices larger than 20 x 20.
     """
     plt = _pyplot()
     matrix = np.asarray(matrix, dtype=float)
     n_rows, n_cols = matrix.shape
     if annotate is None:
         annotate = n_rows * n_cols <= 120
+    if mesh is None:
+        mesh = max(n_rows, n_cols) > 20
     cell = 0.42 if max(n_rows, n_cols) <= 20 else 0.16
     width = max(4.0, 2.5 + cell * n_cols)
     height = max(3.0, 1.8 + cell * n_rows)
