@@ -11,8 +11,8 @@ Budgets (``--budget``):
 
 - ``tiny``: for CI and smoke tests, about 2 minutes on 2 cores, most of it generating the built-in scenes
   (48 training episodes per model, 5 evaluation episodes per room);
-- ``small`` (default): about 15 minutes in total on 2 cores (training episodes per model and evaluation
-  episodes as in :data:`BUDGETS`);
+- ``small`` (default): about 15 minutes in total on 2 cores (15,000 training episodes per model at the
+  short-budget learning rate 2e-3, 100 evaluation episodes per room);
 - ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three
   evaluation seeds) — days on a workstation;
 - an integer N: N training episodes per model, otherwise ``small``.
@@ -43,13 +43,16 @@ class Budget:
     eval_per_room: int  # evaluation episodes per room type
     eval_seeds: int  # evaluation seeds
     bootstrap: int = 2000  # bootstrap resamples of the intervals
+    lr: float | None = None  # learning rate; None = the trainer's default, the paper's 1e-4
 
 
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", train_episodes=48, envs_per_worker=4, val_episodes_per_room=2, checkpoint_every=24,
                    eval_per_room=5, eval_seeds=1, bootstrap=200),
-    "small": Budget("small", train_episodes=1200, envs_per_worker=8, val_episodes_per_room=8,
-                    checkpoint_every=400, eval_per_room=100, eval_seeds=1),
+    # A short budget makes a few thousand Adam steps, too few at the paper's 1e-4 (see BENCHMARKS.md,
+    # training: 1e-3 showed no change in 2,400 episodes, 2e-3 learned); the paper preset keeps 1e-4.
+    "small": Budget("small", train_episodes=15_000, envs_per_worker=8, val_episodes_per_room=25,
+                    checkpoint_every=5000, eval_per_room=100, eval_seeds=1, lr=2e-3),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3),
 }
@@ -176,7 +179,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             model=model, episodes=budget.train_episodes, workers=workers, seed=cfg.seed,
             envs_per_worker=budget.envs_per_worker, val_episodes_per_room=budget.val_episodes_per_room,
             checkpoint_every=budget.checkpoint_every, graph=str(g.artifact.path), embeddings=str(e.artifact.path),
-            scenes=scenes_ref,
+            scenes=scenes_ref, **({"lr": budget.lr} if budget.lr is not None else {}),
         )
         unfinished = store.root / "runs" / tcfg.run_name / ".inprogress"
         restart = unfinished.is_dir() and not force
