@@ -290,10 +290,11 @@ class _Layout:
             dx = np.maximum(np.maximum(xa - gx, gx - xb), 0)
             dz = np.maximum(np.maximum(za - gz, gz - zb), 0)
             ok &= np.hypot(dx, dz) >= AGENT_RADIUS - 1e-9
-        return _largest_component(ok, gx, gz)
+        return largest_component(ok, gx, gz)
 
 
-def _largest_component(ok: np.ndarray, gx: np.ndarray, gz: np.ndarray) -> np.ndarray:
+def largest_component(ok: np.ndarray, gx: np.ndarray, gz: np.ndarray) -> np.ndarray:
+    """(x, z) of the cells in the largest 4-connected region of the boolean grid ``ok``."""
     from scipy.ndimage import label
 
     labels, n = label(ok)

@@ -304,7 +304,7 @@ def _floorplan_from(scene_name, path: Path) -> int:
 
 
 def _derive_reachable(floor_box, objects: list[SceneObject], blocks) -> np.ndarray:
-    from scipy.ndimage import label
+    from kgtool.scenes.generator import largest_component
 
     g = 0.25
     if not objects and floor_box is None:
@@ -330,13 +330,7 @@ def _derive_reachable(floor_box, objects: list[SceneObject], blocks) -> np.ndarr
         dx = np.maximum(np.maximum(xa - gx, gx - xb), 0)
         dz = np.maximum(np.maximum(za - gz, gz - zb), 0)
         ok &= np.hypot(dx, dz) >= 0.2
-    labels, n = label(ok)
-    if n == 0:
-        return np.zeros((0, 2))
-    counts = np.bincount(labels.ravel())
-    counts[0] = 0
-    keep = labels == int(np.argmax(counts))
-    return np.stack([gx[keep], gz[keep]], axis=1)
+    return largest_component(ok, gx, gz)
 
 
 # ============================================================================ SAVN offline folders
