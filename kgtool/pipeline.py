@@ -1,7 +1,8 @@
 """`kgtool pipeline`: every stage in order on the embedded defaults, reusing what is up to date.
 
     build-graph (demo VG corpus) -> export-glove (offline source) -> scenes (built-in) -> build-m (four
-    rooms) -> train (MJOLNIR-o and its ablations, within a budget) -> episodes -> eval (vs Random) -> report
+    rooms) -> [encoder -> features, when a visual model is chosen] -> train (MJOLNIR-o and its ablations by
+    default, within a budget) -> episodes -> eval (vs Random) -> report
 
 Each stage is called as a FUNCTION (no subprocesses), with its artifact passed explicitly to the next stage,
 so a stage is reused exactly when its own fingerprint (parameters, inputs, upstream versions) is unchanged:
@@ -16,6 +17,12 @@ Budgets (``--budget``):
 - ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three
   evaluation seeds) — days on a workstation;
 - an integer N: N training episodes per model, otherwise ``small``.
+
+Visual models (``--models mjolnir-r,baseline,scene-priors``) add two stages before training: the stand-in
+ResNet-18 encoder (pretrained on the built-in scenes' training floorplans; skipped with ``--resnet-weights``)
+and the feature maps of every state of every built-in floorplan. Both are computed once and reused. The
+budget sets their size (``small``: frames rendered at 112 x 112, encoded at 112, float16 maps: about half an
+hour and 12 GB on 2 free cores; ``paper``: AI2-THOR's 300 x 300 frames at 224, float32).
 """
 
 from __future__ import annotations
@@ -44,17 +51,26 @@ class Budget:
     eval_seeds: int  # evaluation seeds
     bootstrap: int = 2000  # bootstrap resamples of the intervals
     lr: float | None = None  # learning rate; None = the trainer's default, the paper's 1e-4
+    # visual models only: the features stage (kgtool features build) and the stand-in encoder's pretraining
+    feature_resolution: int = 112  # rendered frame side (pixels)
+    feature_input_size: int = 112  # encoder input side (224 gives a native 7 x 7 map)
+    feature_dtype: str = "float16"  # dtype of the stored maps
+    pretrain_steps: int = 500  # optimiser steps of the stand-in encoder
+    pretrain_frames: int = 4096  # training frames of the stand-in encoder
+    pretrain_input_size: int = 112  # frame side of the stand-in's pretraining
 
 
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget("tiny", train_episodes=48, envs_per_worker=4, val_episodes_per_room=2, checkpoint_every=24,
-                   eval_per_room=5, eval_seeds=1, bootstrap=200),
+                   eval_per_room=5, eval_seeds=1, bootstrap=200, feature_resolution=32, feature_input_size=32,
+                   pretrain_steps=10, pretrain_frames=256, pretrain_input_size=32),
     # A short budget makes a few thousand Adam steps, too few at the paper's 1e-4 (see BENCHMARKS.md,
     # training: 1e-3 showed no change in 2,400 episodes, 2e-3 learned); the paper preset keeps 1e-4.
     "small": Budget("small", train_episodes=15_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=100, eval_seeds=1, lr=2e-3),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
-                    checkpoint_every=5000, eval_per_room=250, eval_seeds=3),
+                    checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
+                    feature_input_size=224, feature_dtype="float32"),
 }
 
 
@@ -81,6 +97,7 @@ class PipelineConfig:
     seed: int = 0  # seed of the scenes, training and episode draw
     stop: tuple[str, ...] = ("sampled", "sampled+env")  # stopping rules evaluated (first: Tables 1-2)
     report: str = "md"  # md or html
+    resnet_weights: str | None = None  # visual models: a torchvision ResNet-18 checkpoint instead of the stand-in
 
 
 @dataclass
@@ -118,8 +135,6 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         raise KgtoolError("nothing to evaluate: no models and no Random")
     for m in cfg.models:
         spec = model_spec(m)
-        if spec.needs_features:
-            raise KgtoolError(f"model {m!r} needs visual features; the pipeline trains context-matrix models only")
         if not spec.trainable:
             raise KgtoolError(f"model {m!r} has nothing to train; the Random baseline is evaluated by default "
                               "(--no-random leaves it out)")
@@ -128,6 +143,20 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     for s in cfg.stop:
         if s not in STOP_RULES:
             raise KgtoolError(f"unknown stopping rule {s!r}; use {' or '.join(STOP_RULES)}")
+    visual = [m for m in cfg.models if model_spec(m).needs_features]
+    weights = None
+    if cfg.resnet_weights is not None:
+        from pathlib import Path
+
+        weights = Path(cfg.resnet_weights)
+        if not visual:
+            raise KgtoolError("--resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); "
+                              "none is chosen")
+        if not weights.is_file():
+            raise KgtoolError(f"{weights}: no such checkpoint file")
+        from kgtool.vision.resnet import load_resnet18_state_dict
+
+        load_resnet18_state_dict(weights)  # a bad checkpoint fails here, before any stage runs
     workers = cfg.workers or default_workers()
     result = PipelineResult()
 
@@ -169,6 +198,11 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     for mr in ms:
         record("m", mr.artifact, mr.reused)
 
+    # 4b. visual models: the encoder and the feature maps of every state
+    features_ref = None
+    if visual:
+        features_ref = str(_visual_stages(store, budget, scenes_ref, weights, workers, force, progress, record).path)
+
     # 5. training
     from kgtool.train.config import TrainConfig
     from kgtool.train.runs import train
@@ -185,7 +219,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         restart = unfinished.is_dir() and not force
         if restart:  # an interrupted earlier attempt: the pipeline restarts it (kgtool train --resume continues)
             say(f"train        discarding the unfinished run {unfinished} and training {model} again")
-        tr = train(store, tcfg, force=force or restart, progress=progress)
+        tr = train(store, tcfg, force=force or restart, progress=progress,
+                   features=features_ref if model in visual else None)
         if tr.artifact is None:
             raise KgtoolError(f"training {model} did not finish ({tr.status}); rerun to continue it")
         if tr.status not in ("finished", "reused"):
@@ -213,6 +248,30 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     result.table = ev.table
     result.eval_artifact = ev.artifact
     return result
+
+
+def _visual_stages(store: ArtifactStore, budget: Budget, scenes_ref: str, weights, workers: int, force: bool,
+                   progress: bool, record) -> Artifact:
+    """The stand-in encoder (unless a checkpoint is given) and the features artifact the visual runs read."""
+    from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features
+    from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder
+
+    encoder_ref = None
+    if weights is None:
+        pcfg = PretrainConfig(steps=budget.pretrain_steps, frames=budget.pretrain_frames,
+                              input_size=budget.pretrain_input_size)
+        enc = pretrain_encoder(store, pcfg, scenes_ref, force=force, threads=workers, show_progress=progress)
+        mean_ap = enc.stats.get("val_mean_average_precision")
+        record("encoder", enc.artifact, enc.reused, "(stand-in)" if mean_ap is None else f"(held-out mAP {mean_ap:.3f})")
+        encoder_ref = str(enc.artifact.path)
+    fcfg = FeaturesConfig(resolution=budget.feature_resolution, input_size=budget.feature_input_size,
+                          dtype=budget.feature_dtype)
+    fr = build_features(store, fcfg, RuntimeConfig(workers=workers), scenes_ref=scenes_ref, resnet_weights=weights,
+                        encoder_ref=encoder_ref, force=force, show_progress=progress)
+    record("features", fr.artifact, fr.reused,
+           f"({(fr.stats or fr.artifact.manifest.get('stats', {})).get('states', 0):,} states, "
+           f"{budget.feature_resolution} -> {budget.feature_input_size})")
+    return fr.artifact
 
 
 def _with_bar(enabled: bool, label: str, total: int, fn):

@@ -33,16 +33,64 @@ def test_budgets():
 @pytest.mark.parametrize("args, message", [
     (["--budget", "huge"], "error: unknown budget 'huge'; use tiny, small, paper or a number of training episodes"),
     (["--models", "nope"], "error: unknown model 'nope'"),
-    (["--models", "baseline"], "error: model 'baseline' needs visual features"),
+    (["--models", "mjolnir-o", "--resnet-weights", "{ckpt}"],
+     "error: --resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); none is chosen"),
+    (["--models", "baseline", "--resnet-weights", "{ckpt}"], "error: {ckpt}: not a readable torch checkpoint"),
     (["--report", "pdf"], "error: unknown report format 'pdf'; use md or html"),
     (["--models", "mjolnir-o,random"], "error: model 'random' has nothing to train"),
     (["--models", "", "--no-random"], "error: nothing to evaluate: no models and no Random"),
 ])
 def test_bad_options(tmp_path, args, message):
-    res = runner.invoke(app, ["pipeline", "--out", str(tmp_path), *args])
+    out = tmp_path / "outputs"
+    ckpt = tmp_path / "not-a-checkpoint.pth"
+    ckpt.write_text("these are not weights\n")
+    args = [a.replace("{ckpt}", str(ckpt)) for a in args]
+    res = runner.invoke(app, ["pipeline", "--out", str(out), *args])
     assert res.exit_code == 2, res.output
-    assert res.output.strip().splitlines()[-1].startswith(message)
-    assert not any(tmp_path.iterdir())  # validated before any stage ran
+    assert res.output.strip().splitlines()[-1].startswith(message.replace("{ckpt}", str(ckpt)))
+    assert not out.exists()  # validated before any stage ran
+
+
+def test_visual_models_add_the_encoder_and_features_stages(tmp_path):
+    """With a visual model chosen, the pipeline pretrains the stand-in encoder and builds the features of
+    every floorplan, at the budget's sizes; a second call reuses both; a checkpoint replaces the encoder."""
+    import torch
+
+    from tests.test_vision import fake_torchvision_state
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.pipeline import _visual_stages
+    from kgtool.scenes.store import write_scene_set
+
+    import _train_world as tw
+
+    store = ArtifactStore(tmp_path / "out")
+    with store.begin("scenes", "tiny", params={"tiny": 1}) as work:
+        write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
+    scenes_ref = str(store.resolve("tiny", "scenes").path)
+    lines: list[tuple[str, str, bool]] = []
+
+    def record(stage, artifact, reused, note=""):
+        lines.append((stage, artifact.ref, reused))
+
+    budget = BUDGETS["tiny"]
+    first = _visual_stages(store, budget, scenes_ref, None, 1, False, False, record)
+    assert lines == [("encoder", "encoders/builtin-multilabel/v1", False), ("features", "features/tiny/v1", False)]
+    m = first.manifest
+    assert (m["params"]["resolution"], m["params"]["input_size"], m["params"]["dtype"]) == (32, 32, "float16")
+    assert m["params"]["floorplans"] == [1, 2, 17] and m["encoder"]["kind"] == "pretrained-builtin"
+    enc = store.resolve("builtin-multilabel/v1", "encoders").manifest["params"]
+    assert (enc["steps"], enc["frames"], enc["input_size"]) == (10, 256, 32)
+
+    lines.clear()
+    assert _visual_stages(store, budget, scenes_ref, None, 1, False, False, record).path == first.path
+    assert lines == [("encoder", "encoders/builtin-multilabel/v1", True), ("features", "features/tiny/v1", True)]
+
+    lines.clear()
+    ckpt = tmp_path / "r18.pth"
+    torch.save(fake_torchvision_state(), ckpt)
+    with_weights = _visual_stages(store, budget, scenes_ref, ckpt, 1, False, False, record)
+    assert lines == [("features", "features/tiny/v2", False)]
+    assert with_weights.manifest["encoder"]["kind"] == "checkpoint"
 
 
 @pytest.mark.slow

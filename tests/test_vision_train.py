@@ -114,3 +114,32 @@ def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
 
     ref = load_features(visual_store, feats).for_world(2, expect.world(2)).numpy([3])
     assert np.array_equal(obs.features.numpy(), ref)
+
+
+def test_training_reads_the_features_artifact_it_is_given(tmp_path):
+    """With two features artifacts for one scene set, ``train(features=...)`` reads the one it is given and
+    records it; without it, the latest."""
+    from tests.test_vision import fake_torchvision_state
+    from kgtool.scenes.store import write_scene_set
+    from kgtool.train.runs import train
+    from kgtool.vision.features import FeaturesConfig, build_features
+
+    store = ArtifactStore(tmp_path / "out")
+    with store.begin("scenes", "tiny", params={"tiny": 1}) as work:
+        write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
+    ckpt = tmp_path / "r18.pth"
+    torch.save(fake_torchvision_state(), ckpt)
+    for dtype in ("float32", "float16"):
+        build_features(store, FeaturesConfig(resolution=32, input_size=32, dtype=dtype), scenes_ref="tiny",
+                       resnet_weights=ckpt, show_progress=False)
+
+    def features_upstream(run) -> list[str]:
+        return [f"{u['stage']}/{u['name']}/v{u['version']}" for u in run.artifact.manifest["upstream"]
+                if u["stage"] == "features"]
+
+    chosen = train(store, _cfg("baseline", episodes=8, checkpoint_every=8, name="chosen"),
+                   inputs=tw.tiny_inputs(), progress=False, features="features/tiny/v1")
+    latest = train(store, _cfg("baseline", episodes=8, checkpoint_every=8, name="latest"),
+                   inputs=tw.tiny_inputs(), progress=False)
+    assert features_upstream(chosen) == ["features/tiny/v1"]
+    assert features_upstream(latest) == ["features/tiny/v2"]

@@ -26,6 +26,9 @@ def register(app: typer.Typer) -> None:
         graph: Annotated[Optional[str], typer.Option("--graph", help="Graph artifact (default: latest).")] = None,
         embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
         scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
+        features: Annotated[Optional[str], typer.Option(
+            "--features", help="Visual models: the features artifact to read (default: the latest of the scene "
+                               "set).")] = None,
         no_partial_reward: Annotated[bool, typer.Option("--no-partial-reward", help="Train without MJOLNIR's partial "
                                                         "rewards (the plain SAVN reward).")] = False,
         train_adjacency: Annotated[bool, typer.Option("--train-adjacency", help="Train the normalised adjacency "
@@ -84,7 +87,7 @@ def register(app: typer.Typer) -> None:
         else:
             cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
             result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
-                           ray_options=ray_options)
+                           ray_options=ray_options, features=features)
         if result.reused:
             return
         for m in result.messages:

@@ -546,7 +546,7 @@ def _check_not_running(run_dir: Path) -> dict[str, Any]:
 def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, force: bool = False,
           progress: bool = True, inputs: TrainingInputs | None = None,
           overrides: dict[str, Any] | None = None, log: Callable[[str], None] | None = None,
-          backend: str = "local", ray_options: Any = None) -> TrainResult:
+          backend: str = "local", ray_options: Any = None, features: str | None = None) -> TrainResult:
     """Train (or resume) a run; returns when the budget is spent or on Ctrl-C, with the finished version.
 
     ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
@@ -554,6 +554,8 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     resume (budgets, workers). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
     ``backend``: ``local`` (worker processes on this machine) or ``ray`` (a parameter server and rollout
     workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_backend.RayOptions``); same run either way.
+    ``features``: visual models only, the features artifact to read (default: the latest of the scene set;
+    a resumed run keeps its own).
     """
     import torch
 
@@ -591,7 +593,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
         from kgtool.vision.features import attach_visual_inputs
 
-        attach_visual_inputs(store, inputs, refs.get("features"))
+        attach_visual_inputs(store, inputs, refs.get("features", features))
     params = cfg.to_dict()
     if resumed_from:
         params["resumed_from"] = resumed_from
