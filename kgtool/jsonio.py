@@ -1,27 +1,42 @@
-"""Reading a user's JSON file with the one-line errors every stage gives."""
+"""Reading a user's text or JSON file with the one-line errors every stage gives."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from kgtool.errors import KgtoolError
 
 
-def read_json(path: Path | str, what: str = "file") -> Any:
-    """Parse a JSON file; a missing file, non-UTF-8 bytes or bad JSON become one KgtoolError line.
+def read_text(path: Path | str, what: str = "file", encoding: str = "utf-8") -> str:
+    """The text of a user's file; a missing file, a folder or non-UTF-8 bytes become one KgtoolError line.
 
     ``what`` names the file in the "not found" message (``"type map"`` -> ``x.json: type map not found``).
     """
     path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return path.read_text(encoding=encoding)
     except FileNotFoundError:
         raise KgtoolError(f"{path}: {what} not found") from None
     except IsADirectoryError:
         raise KgtoolError(f"{path}: {what} is a folder, not a file") from None
     except UnicodeDecodeError as exc:
         raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+
+
+def rule_lines(text: str) -> Iterator[tuple[int, str]]:
+    """(line number, content) of each line that is not blank once its ``#`` comment is cut off."""
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip(" \t\r")
+        if line:
+            yield lineno, line
+
+
+def read_json(path: Path | str, what: str = "file") -> Any:
+    """Parse a JSON file; a missing file, non-UTF-8 bytes or bad JSON become one KgtoolError line."""
+    path = Path(path)
+    try:
+        return json.loads(read_text(path, what))
     except json.JSONDecodeError as exc:
         raise KgtoolError(f"{path}: invalid JSON: {exc.msg} (line {exc.lineno})") from None

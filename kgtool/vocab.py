@@ -83,17 +83,13 @@ def load_vocabulary(path: Path | str | None) -> Vocabulary:
     """
     if path is None:
         return DEFAULT_VOCABULARY
+    from kgtool.jsonio import read_text, rule_lines
+
     path = Path(path)
-    if not path.is_file():
-        raise KgtoolError(f"{path}: vocabulary file not found")
     suffix = path.suffix.lower()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    text = read_text(path, "vocabulary file")
     if suffix == ".txt":
-        types = [line.split("#", 1)[0].strip() for line in text.splitlines()]
-        types = [t for t in types if t]
+        types = [line for _, line in rule_lines(text)]
     elif suffix == ".json":
         try:
             data = json.loads(text)

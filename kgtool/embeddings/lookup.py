@@ -117,18 +117,11 @@ def load_aliases(path: Path | str) -> dict[str, tuple[str, ...]]:
 
     The right-hand words are split on ASCII spaces and tabs only (a non-breaking space stays inside a token).
     """
+    from kgtool.jsonio import read_text, rule_lines
+
     path = Path(path)
-    if not path.is_file():
-        raise KgtoolError(f"{path}: aliases file not found")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     aliases: dict[str, tuple[str, ...]] = {}
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.split("#", 1)[0].strip(" \t\r")
-        if not line:
-            continue
+    for lineno, line in rule_lines(read_text(path, "aliases file")):
         if "->" not in line:
             raise KgtoolError(f"{path}: expected 'Type -> word [word ...]' (line {lineno})")
         left, right = line.split("->", 1)

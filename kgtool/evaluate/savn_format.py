@@ -53,11 +53,10 @@ def savn_summary(results: Sequence[EpisodeResult], seconds: float | None = None)
 
 def read_savn_results(path: Path | str) -> list[tuple[str, str, dict[str, Any]]]:
     """(checkpoint, split, metrics) triples of a released ``final_result_*.txt`` (concatenated JSON values)."""
+    from kgtool.jsonio import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: results file not found") from None
+    text = read_text(path, "results file")
     decoder = json.JSONDecoder()
     values: list[Any] = []
     i = 0

@@ -119,19 +119,13 @@ class Overrides:
 def load_overrides(path: Path | str | None, types: tuple[str, ...]) -> Overrides:
     if path is None:
         return Overrides()
+    from kgtool.jsonio import read_text, rule_lines
+
     path = Path(path)
-    if not path.is_file():
-        raise KgtoolError(f"{path}: mapping overrides file not found")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (invalid byte at offset {exc.start})") from None
+    text = read_text(path, "mapping overrides file")
     known = set(types)
     ov = Overrides(source=str(path))
-    for lineno, line in enumerate(text.splitlines(), 1):
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
+    for lineno, line in rule_lines(text):
         if "!=" in line:
             left, right = line.split("!=", 1)
             forbid = True

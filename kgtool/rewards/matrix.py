@@ -203,13 +203,10 @@ def read_c2p_json(path: Path, room: str) -> dict[str, dict[str, float]]:
 
     Room keys match without regard to case, ``_`` and ``-`` (``Living_Room`` is ``living_room``).
     """
+    from kgtool.jsonio import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise KgtoolError(f"{path}: file not found") from None
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    text = read_text(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

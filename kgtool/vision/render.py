@@ -168,7 +168,6 @@ class Renderer:
         """uint8 (R, R, 3) RGB frame of a pose; with ``return_ids`` also int32 (R, R) object index per pixel
         (index into ``scene.objects``, -1 for floor, walls and ceiling)."""
         r = self.resolution
-        n_pix = r * r
         basis = camera_basis(pose.rotation, pose.horizon)
         origin = np.array([pose.x, pose.height, pose.z])
         dirs = self._cam_dirs_flat @ basis.astype(np.float32)  # (P, 3) world directions, camera-depth units
