@@ -143,3 +143,31 @@ def test_training_reads_the_features_artifact_it_is_given(tmp_path):
                    inputs=tw.tiny_inputs(), progress=False)
     assert features_upstream(chosen) == ["features/tiny/v1"]
     assert features_upstream(latest) == ["features/tiny/v2"]
+
+
+def test_cli_train_features_option(tmp_path):
+    """``kgtool train --features REF`` reads that features artifact; an unknown one is one line, exit 2."""
+    from typer.testing import CliRunner
+
+    from tests.test_vision import fake_torchvision_state
+    from kgtool.cli import app
+    from kgtool.vision.features import FeaturesConfig, build_features
+
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    ckpt = tmp_path / "r18.pth"
+    torch.save(fake_torchvision_state(), ckpt)
+    for dtype in ("float32", "float16"):
+        build_features(store, FeaturesConfig(resolution=32, input_size=32, dtype=dtype), scenes_ref="tiny",
+                       resnet_weights=ckpt, show_progress=False)
+    base = ["train", "--model", "baseline", "--episodes", "4", "--workers", "1", "--envs-per-worker", "4",
+            "--val-episodes", "0", "--rooms", "kitchen", "--out", str(out), "--quiet"]
+    runner = CliRunner()
+    bad = runner.invoke(app, base + ["--features", "features/tiny/v7"])
+    assert bad.exit_code == 2, bad.output
+    assert bad.output.strip().splitlines() == [f"error: no artifact features/tiny/v7 under {out}"]
+    assert not list((out / "runs").glob("baseline/v*"))
+    res = runner.invoke(app, base + ["--features", "features/tiny/v1"])
+    assert res.exit_code == 0, res.output
+    run = store.resolve("baseline", "runs")
+    assert [(u["name"], u["version"]) for u in run.manifest["upstream"] if u["stage"] == "features"] == [("tiny", 1)]
