@@ -299,6 +299,9 @@ def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts
                         raise _FastPathFailed from None
                     n_images += 1
                     try:
+                        # The same steps as the exact path's loop below, written out twice on purpose: this
+                        # runs once per relationship (tens of millions), here on msgspec structs, there on
+                        # dicts, and a shared per-relationship function would add a call to every one.
                         for rel in rels:
                             s = rel.subject
                             o = rel.object
