@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
@@ -133,8 +134,11 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     budget = budget_from(cfg.budget)
     if not cfg.models and not cfg.random:
         raise KgtoolError("nothing to evaluate: no models and no Random")
+    visual: list[str] = []  # the chosen models that read image features
     for m in cfg.models:
         spec = model_spec(m)
+        if spec.needs_features:
+            visual.append(m)
         if not spec.trainable:
             raise KgtoolError(f"model {m!r} has nothing to train; the Random baseline is evaluated by default "
                               "(--no-random leaves it out)")
@@ -143,11 +147,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     for s in cfg.stop:
         if s not in STOP_RULES:
             raise KgtoolError(f"unknown stopping rule {s!r}; use {' or '.join(STOP_RULES)}")
-    visual = [m for m in cfg.models if model_spec(m).needs_features]
     weights = None
     if cfg.resnet_weights is not None:
-        from pathlib import Path
-
         weights = Path(cfg.resnet_weights)
         if not visual:
             raise KgtoolError("--resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); "
@@ -269,7 +270,7 @@ def _visual_stages(store: ArtifactStore, budget: Budget, scenes_ref: str, weight
     fr = build_features(store, fcfg, RuntimeConfig(workers=workers), scenes_ref=scenes_ref, resnet_weights=weights,
                         encoder_ref=encoder_ref, force=force, show_progress=progress)
     record("features", fr.artifact, fr.reused,
-           f"({(fr.stats or fr.artifact.manifest.get('stats', {})).get('states', 0):,} states, "
+           f"({fr.stats.get('states', 0):,} states, "
            f"{budget.feature_resolution} -> {budget.feature_input_size})")
     return fr.artifact
 
