@@ -116,22 +116,28 @@ def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
     assert np.array_equal(obs.features.numpy(), ref)
 
 
-def test_training_reads_the_features_artifact_it_is_given(tmp_path):
-    """With two features artifacts for one scene set, ``train(features=...)`` reads the one it is given and
-    records it; without it, the latest."""
+def _two_features_versions(store: ArtifactStore, tmp_path) -> None:
+    """features/tiny/v1 (float32) and v2 (float16) of the store's tiny scene set, from a fake checkpoint."""
     from tests.test_vision import fake_torchvision_state
-    from kgtool.scenes.store import write_scene_set
-    from kgtool.train.runs import train
     from kgtool.vision.features import FeaturesConfig, build_features
 
-    store = ArtifactStore(tmp_path / "out")
-    with store.begin("scenes", "tiny", params={"tiny": 1}) as work:
-        write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
     ckpt = tmp_path / "r18.pth"
     torch.save(fake_torchvision_state(), ckpt)
     for dtype in ("float32", "float16"):
         build_features(store, FeaturesConfig(resolution=32, input_size=32, dtype=dtype), scenes_ref="tiny",
                        resnet_weights=ckpt, show_progress=False)
+
+
+def test_training_reads_the_features_artifact_it_is_given(tmp_path):
+    """With two features artifacts for one scene set, ``train(features=...)`` reads the one it is given and
+    records it; without it, the latest."""
+    from kgtool.scenes.store import write_scene_set
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    with store.begin("scenes", "tiny", params={"tiny": 1}) as work:
+        write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
+    _two_features_versions(store, tmp_path)
 
     def features_upstream(run) -> list[str]:
         return [f"{u['stage']}/{u['name']}/v{u['version']}" for u in run.artifact.manifest["upstream"]
@@ -149,17 +155,11 @@ def test_cli_train_features_option(tmp_path):
     """``kgtool train --features REF`` reads that features artifact; an unknown one is one line, exit 2."""
     from typer.testing import CliRunner
 
-    from tests.test_vision import fake_torchvision_state
     from kgtool.cli import app
-    from kgtool.vision.features import FeaturesConfig, build_features
 
     out = tmp_path / "out"
     store = tw.tiny_store(out)
-    ckpt = tmp_path / "r18.pth"
-    torch.save(fake_torchvision_state(), ckpt)
-    for dtype in ("float32", "float16"):
-        build_features(store, FeaturesConfig(resolution=32, input_size=32, dtype=dtype), scenes_ref="tiny",
-                       resnet_weights=ckpt, show_progress=False)
+    _two_features_versions(store, tmp_path)
     base = ["train", "--model", "baseline", "--episodes", "4", "--workers", "1", "--envs-per-worker", "4",
             "--val-episodes", "0", "--rooms", "kitchen", "--out", str(out), "--quiet"]
     runner = CliRunner()
