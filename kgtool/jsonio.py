@@ -25,10 +25,13 @@ def read_text(path: Path | str, what: str = "file", encoding: str = "utf-8") -> 
         raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
 
 
-def rule_lines(text: str) -> Iterator[tuple[int, str]]:
-    """(line number, content) of each line that is not blank once its ``#`` comment is cut off."""
+def rule_lines(text: str, strip: str | None = None) -> Iterator[tuple[int, str]]:
+    """(line number, content) of each line that is not blank once its ``#`` comment is cut off.
+
+    ``strip``: the characters trimmed from both ends (``None``: any whitespace, as ``str.strip``).
+    """
     for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.split("#", 1)[0].strip(" \t\r")
+        line = raw.split("#", 1)[0].strip(strip)
         if line:
             yield lineno, line
 

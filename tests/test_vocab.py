@@ -99,3 +99,19 @@ def test_read_json_errors(tmp_path):
         read_json(p)
     p.write_text('[1, 2]')
     assert read_json(p) == [1, 2]
+
+
+def test_rule_lines_trim_any_whitespace_unless_told():
+    from kgtool.jsonio import rule_lines
+
+    text = "  Mug\u00a0 # a cup\n\n# only a comment\n\tSink\r\n"
+    assert list(rule_lines(text)) == [(1, "Mug"), (4, "Sink")]
+    assert list(rule_lines(text, strip=" \t\r")) == [(1, "Mug\u00a0"), (4, "Sink")]
+
+
+def test_vocabulary_txt_lines_are_trimmed_of_unicode_spaces(tmp_path):
+    from kgtool.vocab import load_vocabulary
+
+    path = tmp_path / "types.txt"
+    path.write_text("Mug\u00a0\n\u2003Sink\n", encoding="utf-8")
+    assert load_vocabulary(path).types == ("Mug", "Sink")

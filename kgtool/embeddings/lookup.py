@@ -121,7 +121,7 @@ def load_aliases(path: Path | str) -> dict[str, tuple[str, ...]]:
 
     path = Path(path)
     aliases: dict[str, tuple[str, ...]] = {}
-    for lineno, line in rule_lines(read_text(path, "aliases file")):
+    for lineno, line in rule_lines(read_text(path, "aliases file"), strip=" \t\r"):
         if "->" not in line:
             raise KgtoolError(f"{path}: expected 'Type -> word [word ...]' (line {lineno})")
         left, right = line.split("->", 1)
