@@ -153,8 +153,6 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         if not visual:
             raise KgtoolError("--resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); "
                               "none is chosen")
-        if not weights.is_file():
-            raise KgtoolError(f"{weights}: no such checkpoint file")
         from kgtool.vision.resnet import load_resnet18_state_dict
 
         load_resnet18_state_dict(weights)  # a bad checkpoint fails here, before any stage runs
