@@ -6,6 +6,10 @@ A checkpoint ``checkpoint-ep000123456.pt`` (episodes trained, zero-padded) is on
 a checkpoint is self-contained), ``observation`` (the observation builder's types and word vectors) and
 ``validation`` (the validation result of this checkpoint when it was validated). It is written to a
 temporary file and moved into place with ``os.replace``, so a kill never leaves a half-written checkpoint.
+
+Loading never runs code from the file: ``torch.load(weights_only=True)`` with an allow-list of exactly the
+numpy pieces a kgtool checkpoint holds (:data:`SAFE_NUMPY_GLOBALS`); anything else in the pickle (a function
+call, a class of another package) is refused with one line before any of it is executed.
 """
 
 from __future__ import annotations
@@ -58,9 +62,32 @@ def save_checkpoint(folder: Path, payload: dict[str, Any]) -> Path:
     return path
 
 
+def _safe_globals() -> list:
+    """The numpy globals a kgtool checkpoint needs beyond torch's own weights-only set (arrays and scalars).
+
+    Each only rebuilds an array or a scalar from bytes; the object dtype is not among them, so no pickled Python
+    object can hide inside an array. ``numpy.core`` is the module name numpy 1.x wrote.
+    """
+    import numpy as np
+    from numpy._core import multiarray
+
+    found: list = [np.ndarray, np.dtype, multiarray._reconstruct, multiarray.scalar,
+                   (multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
+                   (multiarray.scalar, "numpy.core.multiarray.scalar")]
+    for name in ("Float16DType", "Float32DType", "Float64DType", "Int8DType", "Int16DType", "Int32DType",
+                 "Int64DType", "UInt8DType", "UInt16DType", "UInt32DType", "UInt64DType", "BoolDType", "StrDType", "BytesDType"):
+        found.append(getattr(np.dtypes, name))
+    return found
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a checkpoint; one clear error when it is missing, truncated or not a kgtool checkpoint."""
+    """Read a checkpoint; one clear error when it is missing, truncated, not a kgtool checkpoint or unsafe.
+
+    Unsafe: the pickle names any global outside torch's weights-only set and :func:`_safe_globals` (for
+    instance a function to call); nothing of it runs.
+    """
     import pickle
+    import warnings
     import zipfile
 
     import torch
@@ -69,15 +96,35 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise KgtoolError(f"{path}: checkpoint not found")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
-    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, OSError) as exc:
-        raise KgtoolError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+        with torch.serialization.safe_globals(_safe_globals()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's pickle-protocol notice on foreign files: not the user's concern
+            data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        text = str(exc)
+        if any(k in text.lower() for k in ("weights only load failed", "unsupported global", "unsupported operand")):
+            raise KgtoolError(_refusal(path, text)) from None
+        raise KgtoolError(f"{path}: corrupt checkpoint (UnpicklingError: {text.splitlines()[0][:120]})") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError, TypeError, KeyError, IndexError,
+            AttributeError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
+        first = (str(exc).splitlines() or [""])[0][:120]
+        raise KgtoolError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise KgtoolError(f"{path}: not a kgtool training checkpoint")
     for key in ("model_name", "model_state", "episodes", "model_inputs"):
         if key not in data:
             raise KgtoolError(f"{path}: corrupt checkpoint (no {key})")
     return data
+
+
+def _refusal(path: Path, message: str) -> str:
+    """The one line for a pickle that torch's weights-only unpickler refused (names the global it met)."""
+    m = re.search(r"unsupported (?:global: )?GLOBAL ([\w.]+)", message, re.IGNORECASE)
+    if m:
+        return (f"{path}: refused: the checkpoint calls or builds {m.group(1)}, which a kgtool checkpoint never "
+                "does; nothing of it was run")
+    m = re.search(r"unsupported operand (\d+)", message, re.IGNORECASE)
+    detail = f"pickle operand {m.group(1)}" if m else "objects outside the allow-list"
+    return f"{path}: corrupt checkpoint (not a torch checkpoint kgtool can read safely: {detail}; nothing of it was run)"
 
 
 def prune_checkpoints(folder: Path, keep_last: int, protect: set[Path] | None = None) -> None:
