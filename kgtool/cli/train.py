@@ -34,7 +34,9 @@ def register(app: typer.Typer) -> None:
         train_adjacency: Annotated[bool, typer.Option("--train-adjacency", help="Train the normalised adjacency "
                                                       "(the released code did, silently).")] = False,
         resume: Annotated[Optional[str], typer.Option("--resume", help="Continue a run: NAME (its unfinished "
-                                                      "folder, else its latest version) or NAME/vN.")] = None,
+                                                      "folder, else its latest version) or NAME/vN; only budgets, "
+                                                      "workers, --lr, checkpoint and validation options may be "
+                                                      "given with it.")] = None,
         lr: Annotated[Optional[float], typer.Option("--lr", help="Learning rate (paper: 1e-4).")] = None,
         envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
                                                                "per worker (default 8).")] = None,
@@ -78,12 +80,11 @@ def register(app: typer.Typer) -> None:
         if train_adjacency:
             given["train_adjacency"] = True
         store = ArtifactStore(out)
-        if resume is not None:
-            overrides = {k: v for k, v in given.items()
-                         if v is not None and k in ("episodes", "minutes", "workers", "checkpoint_every",
-                                                    "checkpoint_minutes")}
+        if resume is not None:  # every option given is applied or refused (train.config.RESUME_CHANGEABLE)
+            overrides = {k: v for k, v in given.items() if v is not None}
             result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
-                           overrides=overrides, log=echo, backend=backend, ray_options=ray_options)
+                           overrides=overrides, log=echo, backend=backend, ray_options=ray_options,
+                           features=features)
         else:
             cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
             result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,

@@ -36,6 +36,13 @@ class SharedAdam(torch.optim.Optimizer):
                 state["exp_avg_sq"] = torch.zeros_like(p.data)
                 state["max_exp_avg_sq"] = torch.zeros_like(p.data)
 
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:  # type: ignore[override]
+        """Restore the moments of a checkpoint but keep this optimiser's learning rate (a resume may change it)."""
+        lrs = [group["lr"] for group in self.param_groups]
+        super().load_state_dict(state_dict)
+        for group, lr in zip(self.param_groups, lrs):
+            group["lr"] = lr
+
     def share_memory(self) -> "SharedAdam":
         for group in self.param_groups:
             for p in group["params"]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import Any, Mapping
 
 from kgtool.errors import KgtoolError
 
@@ -140,3 +140,35 @@ class TrainConfig:
 
     def with_(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
+
+
+RESUME_CHANGEABLE: frozenset[str] = frozenset({
+    "episodes", "minutes", "workers", "envs_per_worker", "lr", "checkpoint_every", "checkpoint_minutes",
+    "val_episodes_per_room", "start_method",
+})
+"""The TrainConfig fields a resumed run may change (budgets, parallelism, learning rate, checkpointing, the
+number of validation episodes); every other field defines the run, and giving it on resume is refused."""
+
+_FLAGS = {"val_episodes_per_room": "--val-episodes", "partial_reward": "--no-partial-reward"}
+
+
+def option_flag(field_name: str) -> str:
+    """The command-line flag of a TrainConfig field (``lr`` -> ``--lr``)."""
+    return _FLAGS.get(field_name, "--" + field_name.replace("_", "-"))
+
+
+def refuse_fixed_on_resume(ref: str, overrides: Mapping[str, Any], *, features: str | None = None,
+                           force: bool = False) -> None:
+    """Raise one KgtoolError naming every option given with ``--resume`` that cannot change mid-run.
+
+    ``overrides``: the TrainConfig fields given (None = not given); ``features`` / ``force``: the train
+    stage's other options, which a resumed run cannot take either (it keeps its features artifact).
+    """
+    names = [f.name for f in fields(TrainConfig)]
+    fixed = [option_flag(n) for n in names if overrides.get(n) is not None and n not in RESUME_CHANGEABLE]
+    fixed += sorted(k for k in overrides if k not in names)
+    fixed += [flag for flag, given in (("--features", features is not None), ("--force", force)) if given]
+    if fixed:
+        changeable = ", ".join(option_flag(n) for n in names if n in RESUME_CHANGEABLE)
+        raise KgtoolError(f"{ref}: {', '.join(fixed)} cannot be given with --resume (a resumed run keeps "
+                          f"its own); changeable on resume: {changeable}")

@@ -37,6 +37,7 @@ from kgtool.train.checkpoints import (
     CHECKPOINT_DIR, list_checkpoints, load_checkpoint, prune_checkpoints, save_checkpoint,
 )
 from kgtool.train.config import TrainConfig
+from kgtool.train.config import refuse_fixed_on_resume
 from kgtool.train.inputs import TrainingInputs, resolve_inputs
 
 STAGE = "runs"
@@ -551,7 +552,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
 
     ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
     version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
-    resume (budgets, workers). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
+    resume (``kgtool.train.config.RESUME_CHANGEABLE``; any other is refused). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
     ``backend``: ``local`` (worker processes on this machine) or ``ray`` (a parameter server and rollout
     workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_backend.RayOptions``); same run either way.
     ``features``: visual models only, the features artifact to read (default: the latest of the scene set;
@@ -573,6 +574,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     checkpoint = None
     resumed_from = None
     if resume is not None:
+        refuse_fixed_on_resume(resume, overrides or {}, features=features, force=force)
         cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, overrides or {})
         spec = model_spec(cfg.model)
     else:
