@@ -220,8 +220,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             say(f"train        discarding the unfinished run {unfinished} and training {model} again")
         tr = train(store, tcfg, force=force or restart, progress=progress,
                    features=features_ref if model in visual else None)
-        if tr.artifact is None:
-            raise KgtoolError(f"training {model} did not finish ({tr.status}); rerun to continue it")
+        if tr.artifact is None:  # Ctrl-C: the run stays unfinished, resumable, never the latest version
+            raise KgtoolError(f"training {model} was {tr.status}; it stays unfinished in {tr.run_dir} (kgtool train "
+                              f"--resume {tcfg.run_name} continues it; the next kgtool pipeline trains it again)", 130)
         if tr.status not in ("finished", "reused"):
             raise KgtoolError(f"training {model} was {tr.status}; no evaluation of a partial run")
         run_refs.append(str(tr.artifact.path))

@@ -3,6 +3,7 @@ across backends, a killed worker actor does not stop training, the staleness cou
 
 from __future__ import annotations
 
+import json
 import _thread
 import subprocess
 import sys
@@ -164,15 +165,16 @@ def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_r
                           val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
     thread.join(timeout=30)
     assert r.status == "interrupted" and set(seen) == {"w0", "w1", "checkpoint", "ps"}, seen
-    st = r.artifact.manifest["sessions"][0]["ray"]
+    assert r.artifact is None and r.run_dir == folder  # interrupted: the run stays unfinished, resumable
+    st = json.loads((folder / "state.json").read_text())["sessions"][0]["ray"]
     assert st["worker_failures"] == 2 and st["ps_restarts"] == 1, st
     assert r.episodes >= seen["ps"] + 12
-    rows = _rows(r.artifact.path / "episodes.csv")
+    rows = _rows(folder / "episodes.csv")
     assert [int(x[0]) for x in rows] == list(range(1, r.episodes + 1))  # nothing counted twice, nothing skipped
     assert {x[1] for x in rows[seen["w1"]:]} == {"0", "1"}  # both workers (restarted, replaced) still train
     # the new server started from the latest checkpoint written before the loss, and training went on from it
     (restored,) = st["ps_restored_from"]
-    ck = {e: p for e, p in list_checkpoints(r.artifact.path / "checkpoints")}
+    ck = {e: p for e, p in list_checkpoints(folder / "checkpoints")}
     start = int(restored.split("ep")[1].split(".")[0])
     assert seen["checkpoint"] <= start <= seen["ps"] and ck[start].name == restored
     last, base = load_checkpoint(ck[r.episodes]), load_checkpoint(ck[start])

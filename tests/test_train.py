@@ -224,6 +224,42 @@ def test_spawn_workers_update_the_shared_model(tmp_path):
     assert torch.equal(first["a_hat"], last["a_hat"])  # frozen adjacency
 
 
+def test_interrupted_run_never_shadows_the_finished_one(tmp_path):
+    """Ctrl-C of a second training of the same name leaves runs/<name>/v1 the latest; the interrupted run stays
+    in .inprogress (status interrupted) and --resume finishes it into v2."""
+    import _thread
+    import threading
+
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    inputs = tw.tiny_inputs()
+    first = train(store, _cfg(episodes=16, val_episodes_per_room=0), inputs=inputs, progress=False)
+    folder = store.root / "runs" / "mjolnir-o" / ".inprogress"
+
+    def ctrl_c():
+        deadline = time.monotonic() + 60
+        csv_path = folder / "episodes.csv"
+        while time.monotonic() < deadline and not (csv_path.is_file() and len(csv_path.read_text().splitlines()) > 9):
+            time.sleep(0.05)
+        _thread.interrupt_main()
+
+    threading.Thread(target=ctrl_c, daemon=True).start()
+    r = train(store, _cfg(episodes=100_000, checkpoint_every=100_000, val_episodes_per_room=0), inputs=inputs,
+              progress=False)
+    assert r.status == "interrupted" and r.artifact is None and r.run_dir == folder and r.episodes >= 8
+    assert json.loads((folder / "state.json").read_text())["status"] == "interrupted"
+    assert [e for e, _ in list_checkpoints(folder / "checkpoints")][-1] == r.episodes
+    assert store.resolve("mjolnir-o", "runs") == first.artifact  # still the latest: nothing shadows it
+    assert load_trained_agent(store, "mjolnir-o", "last").episodes_trained == 16
+    done = train(store, TrainConfig(), resume="mjolnir-o", inputs=inputs, progress=False,
+                 overrides={"episodes": r.episodes + 8})
+    assert done.status == "finished" and done.artifact.ref == "runs/mjolnir-o/v2" and done.episodes == r.episodes + 8
+    assert not folder.exists()
+    with pytest.raises(KgtoolError, match="--finish needs --resume NAME of an unfinished run"):
+        train(store, TrainConfig(), resume="mjolnir-o", inputs=inputs, progress=False, finish=True)
+
+
 _KILL_SCRIPT = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
@@ -385,9 +421,21 @@ def test_ctrl_c_stops_cleanly_with_a_usable_checkpoint(tmp_path):
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "interrupted; continue with: kgtool train --resume ctrlc" in stdout
-    run = store.resolve("ctrlc", "runs")
-    m = run.manifest
-    assert m["status"] == "interrupted" and m["episodes_trained"] > 16
-    assert not (out / "runs" / "ctrlc" / ".inprogress").exists()
+    # the interrupted run is not a version: it stays unfinished and resumable, and never shadows a finished run
+    folder = out / "runs" / "ctrlc" / ".inprogress"
+    state = json.loads((folder / "state.json").read_text())
+    assert state["status"] == "interrupted" and store.versions("runs", "ctrlc") == []
+    saved = max(e for e, _ in list_checkpoints(folder / "checkpoints"))
+    rows = (folder / "episodes.csv").read_text().splitlines()[1:]
+    assert saved > 16 and len(rows) == saved  # the last checkpoint holds every episode counted
+    with pytest.raises(KgtoolError, match="no runs/ctrlc artifact"):
+        store.resolve("ctrlc", "runs")
+    # asked for explicitly, it becomes a version as it is (status interrupted), training nothing more
+    from kgtool.cli import app
+
+    res = CliRunner().invoke(app, ["train", "--resume", "ctrlc", "--finish", "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    m = store.resolve("ctrlc", "runs").manifest
+    assert m["status"] == "interrupted" and m["episodes_trained"] == saved and not folder.exists()
     agent = load_trained_agent(store, "ctrlc", "last")
-    assert agent.episodes_trained == m["episodes_trained"]  # the last checkpoint holds every episode counted
+    assert agent.episodes_trained == saved

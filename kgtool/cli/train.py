@@ -56,12 +56,15 @@ def register(app: typer.Typer) -> None:
         max_staleness: Annotated[Optional[int], typer.Option("--max-staleness", help="--backend ray: drop gradients "
                                                              "computed on weights more than K versions old "
                                                              "(default 2 x workers).")] = None,
+        finish: Annotated[bool, typer.Option("--finish", help="With --resume NAME of an unfinished (interrupted) "
+                                             "run: train nothing, make it the version runs/NAME/vN as it is.")] = False,
         quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
         out: OutOption = DEFAULT_OUT,
         force: ForceOption = False,
     ) -> None:
         """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
         from kgtool.artifacts import ArtifactStore
+        from kgtool.errors import KgtoolError
         from kgtool.train.config import TrainConfig
         from kgtool.train.ray_backend import backend_options
         from kgtool.train.runs import train
@@ -84,8 +87,10 @@ def register(app: typer.Typer) -> None:
             overrides = {k: v for k, v in given.items() if v is not None}
             result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
                            overrides=overrides, log=echo, backend=backend, ray_options=ray_options,
-                           features=features)
+                           features=features, finish=finish)
         else:
+            if finish:
+                raise KgtoolError("--finish needs --resume NAME of an unfinished run")
             cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
             result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
                            ray_options=ray_options, features=features)
@@ -96,7 +101,9 @@ def register(app: typer.Typer) -> None:
         if result.best:
             echo(f"best checkpoint (validation floorplans): {result.best['checkpoint']}  "
                  f"SR {100 * result.best['sr']:.1f}%  SPL {100 * result.best['spl']:.1f}%")
-        echo(f"wrote {result.artifact.path if result.artifact else result.run_dir}")
-        if result.status == "interrupted":
-            echo(f"interrupted; continue with: kgtool train --resume {result.artifact.name if result.artifact else ''}")
+        if result.artifact is None:  # interrupted: nothing became a version
+            name = result.run_dir.parent.name
+            echo(f"interrupted; continue with: kgtool train --resume {name} (or keep it as a version as it is: "
+                 f"kgtool train --resume {name} --finish)")
             raise typer.Exit(130)
+        echo(f"wrote {result.artifact.path}")

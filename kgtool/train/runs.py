@@ -6,11 +6,15 @@ Life of a run folder (``<out>/runs/<name>/``):
   ``running``, the pid, the upstream artifact versions, one entry per session with its worker seeds),
   ``checkpoints/``, ``episodes.csv``, ``validation.csv``, ``best.json``, ``tensorboard/``. The folder is
   hidden, so it is never mistaken for a version;
-* when the budget is reached, or on Ctrl-C / SIGTERM (after a last checkpoint), it becomes the finished
-  version ``<name>/vN`` by one rename through the artifact store (manifest with status ``finished`` or
-  ``interrupted``, ``learning_curve.png`` added). A finished version is never modified;
-* after a crash or SIGKILL the ``.inprogress`` folder stays; ``--resume <name>`` continues it from its last
-  checkpoint (rows of the logs after that checkpoint are dropped, so nothing is counted twice);
+* when the budget is reached it becomes the finished version ``<name>/vN`` by one rename through the
+  artifact store (manifest with status ``finished``, ``learning_curve.png`` added). A finished version is
+  never modified;
+* on Ctrl-C / SIGTERM (after a last checkpoint) it stays ``.inprogress`` with status ``interrupted``, so a
+  short interrupted session never becomes the latest ``runs/<name>`` that ``kgtool eval --run <name>``
+  would pick; ``--resume <name>`` continues it, ``--resume <name> --finish`` makes it a version as it is
+  (status ``interrupted``), when asked for;
+* after a crash or SIGKILL the ``.inprogress`` folder stays too; ``--resume <name>`` continues it from its
+  last checkpoint (rows of the logs after that checkpoint are dropped, so nothing is counted twice);
 * ``--resume <name>/vN`` (or a finished name) continues a finished version into a new version.
 """
 
@@ -547,8 +551,13 @@ def _check_not_running(run_dir: Path) -> dict[str, Any]:
 def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, force: bool = False,
           progress: bool = True, inputs: TrainingInputs | None = None,
           overrides: dict[str, Any] | None = None, log: Callable[[str], None] | None = None,
-          backend: str = "local", ray_options: Any = None, features: str | None = None) -> TrainResult:
-    """Train (or resume) a run; returns when the budget is spent or on Ctrl-C, with the finished version.
+          backend: str = "local", ray_options: Any = None, features: str | None = None,
+          finish: bool = False) -> TrainResult:
+    """Train (or resume) a run; returns when the budget is spent (with the finished version) or on Ctrl-C
+    (``artifact`` None: the run stays in its ``.inprogress`` folder with status ``interrupted``).
+
+    ``finish`` (with ``resume`` of an unfinished run): train nothing, make the run a version as it is (status
+    ``interrupted``).
 
     ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
     version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
@@ -573,9 +582,13 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     messages: list[str] = []
     checkpoint = None
     resumed_from = None
+    if finish and (resume is None or not _inprogress_dir(store, str(resume).strip("/").split("/")[-1]).is_dir()):
+        raise KgtoolError(f"--finish needs --resume NAME of an unfinished run ({resume or 'none given'} is not one)")
     if resume is not None:
         refuse_fixed_on_resume(resume, overrides or {}, features=features, force=force)
         cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, overrides or {})
+        if finish and checkpoint is None:
+            raise KgtoolError(f"{run_dir}: the unfinished run has no checkpoint to keep; --resume trains it")
         spec = model_spec(cfg.model)
     else:
         spec = model_spec(cfg.model)
@@ -621,7 +634,17 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
         state["resumed_from"] = resumed_from
     run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
     run.backend, run.ray_options = backend, ray_options
-    status, session_eps, wall = run.train()
+    if finish:
+        status, session_eps, wall = "interrupted", 0, 0.0
+    else:
+        status, session_eps, wall = run.train()
+    if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
+        run.state["status"] = "interrupted"
+        _write_json(run_dir / "state.json", run.state)
+        messages.append(f"interrupted: {run.episodes:,} episodes, {run.frames:,} frames; the run stays unfinished "
+                        f"in {run_dir}")
+        return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
+                           run.last_validation, messages)
     art = _finalize(store, cfg, run, status, params, inputs)
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
     return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
