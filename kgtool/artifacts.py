@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from kgtool import __version__
+from kgtool.builds import BUILD_PREFIX, OWNER, remove_stale, write_owner
 from kgtool.errors import KgtoolError
 
 MANIFEST = "manifest.json"
@@ -318,8 +319,14 @@ class Build:
     def __enter__(self) -> Path:
         parent = self.store.root / self.stage / self.name
         parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=".building-", dir=parent))
+        remove_stale(self.store.root, self.stage)  # what killed builds of this stage left (never a live one)
+        self._tmp = Path(tempfile.mkdtemp(prefix=BUILD_PREFIX, dir=parent))
         os.chmod(self._tmp, 0o777 & ~_current_umask())  # mkdtemp makes 0700; versions are for everyone
+        try:
+            write_owner(self._tmp)
+        except BaseException:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            raise
         return self._tmp
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -335,6 +342,7 @@ class Build:
         return False
 
     def _finish(self, tmp: Path) -> Artifact:
+        (tmp / OWNER).unlink(missing_ok=True)  # the writer's record is not part of the version
         outputs = {}
         for f in sorted(p for p in tmp.rglob("*") if p.is_file()):
             rel = f.relative_to(tmp).as_posix()

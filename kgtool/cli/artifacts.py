@@ -1,4 +1,4 @@
-"""`kgtool artifacts list|show`: what exists in the store and where it came from."""
+"""`kgtool artifacts list|show|verify|gc`: what exists in the store, where it came from, whether it is intact."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.cli.common import DEFAULT_OUT, OutOption, echo, handle_errors
 from kgtool.errors import KgtoolError
 
-artifacts_app = typer.Typer(help="List and describe artifact versions.", no_args_is_help=True)
+artifacts_app = typer.Typer(help="List, describe and verify artifact versions; remove what crashed builds left.",
+                            no_args_is_help=True)
 
 
 @artifacts_app.command("list")
@@ -79,3 +80,58 @@ def show_artifact(
     for key in m:
         if key not in skip:
             echo(f"  {key}: {json.dumps(m[key], default=str)[:2000]}")
+
+
+@artifacts_app.command("verify")
+@handle_errors
+def verify_artifacts(
+    ref: Annotated[Optional[str], typer.Argument(help="One version (stage, stage/name, stage/name/vN or a version "
+                                                      "folder, as show takes it); default: every version.")] = None,
+    out: OutOption = DEFAULT_OUT,
+) -> None:
+    """Re-hash every output against its manifest; report missing, changed and unexpected files, the build
+    folders crashed builds left and unfinished runs. Exit 1 on any mismatch."""
+    from kgtool.verify import verify_store
+
+    store = ArtifactStore(out)
+    report = verify_store(store, ref)
+    bad = {f.ref for f in report.findings}
+    for r, n in report.checked:
+        if r not in bad:
+            echo(f"ok          {r}  ({n} files)")
+    for f in report.findings:
+        echo(f"{f.kind.upper():11s} {f.ref}" + (f"  {f.file}" if f.file else "") + (f"  ({f.detail})" if f.detail else ""))
+    for b in report.builds:
+        label = {"stale": "stale build", "live": "building", "unknown": "build?"}[b.state]
+        hint = "; kgtool artifacts gc removes it" if b.state == "stale" else ""
+        echo(f"{label:11s} {b.path}  ({b.reason}{hint})")
+    for folder, status in report.unfinished:
+        echo(f"unfinished  {folder}  (training run, status {status}; kgtool train --resume {folder.parent.name})")
+    stale = sum(b.state == "stale" for b in report.builds)
+    checked = {r for r, _ in report.checked}
+    not_versions = len(bad - checked)  # vN folders without a manifest
+    echo(f"{len(checked)} versions checked, {len(bad & checked)} with mismatches"
+         + (f"; {not_versions} version folder{'s' if not_versions != 1 else ''} without a manifest" if not_versions else "")
+         + (f"; {stale} stale build folder{'s' if stale != 1 else ''}" if stale else ""))
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+@artifacts_app.command("gc")
+@handle_errors
+def gc_artifacts(
+    out: OutOption = DEFAULT_OUT,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Only say what would be removed.")] = False,
+) -> None:
+    """Remove the hidden build folders of builds whose process is gone (never a version, never a folder that
+    a live process is writing)."""
+    from kgtool.verify import collect_garbage
+
+    res = collect_garbage(ArtifactStore(out), dry_run=dry_run)
+    verb = "would remove" if dry_run else "removed"
+    for b, size in res.removed:
+        echo(f"{verb} {b.path}  ({size / 1e6:.1f} MB; {b.reason})")
+    for b in res.kept:
+        echo(f"kept {b.path}  ({b.reason})")
+    total = sum(size for _, size in res.removed)
+    echo(f"{verb} {len(res.removed)} stale build folder{'s' if len(res.removed) != 1 else ''} ({total / 1e6:.1f} MB)")
