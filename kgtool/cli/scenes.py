@@ -102,6 +102,70 @@ def import_cmd(
     _report(result, f"imported from {from_} {path}")
 
 
+@scenes_app.command("scrape")
+@handle_errors
+def scrape_cmd(
+    floorplans: Annotated[str, typer.Option(
+        help="Floorplans to record, e.g. '1-30,201-230,301-330,401-430' (all of iTHOR's rooms) or '21-30'.")],
+    name: Annotated[str, typer.Option(help="Name of the two artifacts, savn/<name> and scenes/<name>.")] = "thor",
+    grid_size: Annotated[float, typer.Option(help="AI2-THOR gridSize, metres between positions.")] = 0.25,
+    fov: Annotated[float, typer.Option(help="Field of view, degrees (MJOLNIR: 100; AI2-THOR's default: 90).")] = 100.0,
+    visibility_distance: Annotated[float, typer.Option(help="AI2-THOR visibilityDistance, metres (the paper's 1.5).")] = 1.5,
+    rotation_step: Annotated[int, typer.Option(help="Degrees between recorded headings: 45 (MJOLNIR) or 90.")] = 45,
+    horizons: Annotated[str, typer.Option(help="Camera pitches recorded, degrees, positive looks down.")] = "0,30",
+    image_size: Annotated[int, typer.Option(help="Square frame side in pixels (boxes are given in it).")] = 300,
+    state_metadata: Annotated[bool, typer.Option(
+        "--state-metadata/--no-state-metadata",
+        help="Write SAVN's raw per-state event.metadata (state_metadata.json, about 100 kB per state).")] = True,
+    images: Annotated[bool, typer.Option("--images/--no-images", help="Write images.hdf5, one frame per state.")] = False,
+    platform: Annotated[str, typer.Option(
+        help="x11 (an X server: $DISPLAY or --x-display) or cloud (AI2-THOR's headless CloudRendering).")] = "x11",
+    x_display: Annotated[Optional[str], typer.Option(help="X display for --platform x11, e.g. ':0'.")] = None,
+    double: Annotated[Optional[str], typer.Option(
+        help="Drive kgtool's simulator double over this scenes artifact instead of AI2-THOR (dry runs, tests).")] = None,
+    type_map: Annotated[Optional[Path], typer.Option(
+        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True, dir_okay=False)] = None,
+    precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
+                                             help="Store the simulator arrays in the scenes artifact.")] = True,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    r"""Record floorplans from a live AI2-THOR controller (pip install 'kgtool\[thor]') as SAVN/MJOLNIR offline
+    data (savn/<name>: grid.json, graph.json, visible_object_map.json, objects_bb.json, per-state metadata,
+    optionally images.hdf5) and as a kgtool scene set (scenes/<name>) for every other stage.
+
+    Every reachable position x rotation x horizon is visited with TeleportFull (MJOLNIR's defaults below).
+    Resumable: after a crash, rerun the same command; it continues at the first unfinished floorplan.
+    Headless machines: --platform cloud, or an X server such as Xvfb (docs/scenes.md)."""
+    from kgtool.errors import KgtoolError
+    from kgtool.scenes.store import parse_floorplan_list
+    from kgtool.thor.controller import AI2ThorSource, DoubleSource
+    from kgtool.thor.scrape import ScrapeConfig, scrape_scenes
+
+    try:
+        hs = tuple(int(h) for h in horizons.split(",") if h.strip())
+    except ValueError:
+        raise KgtoolError(f"--horizons {horizons!r}: expected integers like 0,30") from None
+    cfg = ScrapeConfig(floorplans=parse_floorplan_list(floorplans), name=name, grid_size=grid_size, fov=fov,
+                       visibility_distance=visibility_distance, rotation_step=rotation_step, horizons=hs,
+                       image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute)
+    store = _store(out)
+    if double is not None:
+        from kgtool.scenes.store import load_scene_set
+
+        source = DoubleSource(load_scene_set(store, double))
+    else:
+        source = AI2ThorSource(platform, x_display)
+    with _progress(len(cfg.floorplans), "scraping floorplans") as advance:
+        result = scrape_scenes(store, cfg, source, type_map=type_map, force=force, log=echo, progress=advance)
+    if result.reused:
+        echo(f"reusing {result.savn.ref} (inputs and parameters unchanged; --force rebuilds)")
+    else:
+        echo(f"wrote {result.savn.ref}: {len(cfg.floorplans)} floorplans in SAVN offline format -> {result.savn.path}"
+             + (f" ({len(result.resumed)} recorded by an earlier, interrupted run)" if result.resumed else ""))
+    _report(result.scenes, f"scraped from {'the simulator double' if double else 'AI2-THOR'}")
+
+
 @scenes_app.command("export")
 @handle_errors
 def export_cmd(

@@ -42,9 +42,9 @@ def _size_of(t: str, sizes: dict[str, tuple[float, float, float]]) -> tuple[floa
 
 
 def _scene(floorplan: int, room: str, reachable: np.ndarray, objects: list[SceneObject], source: str,
-           where: Path, extras: dict[str, Any]) -> Scene:
+           where: Path, extras: dict[str, Any], grid_size: float = 0.25) -> Scene:
     try:
-        return Scene(floorplan, room, reachable, tuple(objects), source=source, extras=extras)
+        return Scene(floorplan, room, reachable, tuple(objects), source=source, extras=extras, grid_size=grid_size)
     except KgtoolError as exc:
         raise KgtoolError(f"{where}: {exc}") from None
 
@@ -490,17 +490,18 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         feats = folder / "resnet18_featuremap.hdf5"
         if feats.is_file():
             extras["savn_features"] = str(feats.resolve())
-        cells = {(round(x / 0.25), round(z / 0.25)) for x, z in reach.tolist()}
+        g = float(meta.get("grid_size", 0.25))  # a scrape with another --grid-size records its lattice
+        cells = {(round(x / g), round(z / g)) for x, z in reach.tolist()}
         extra_cells = set()
         for key in nodes:
             x, z, _, _ = parse_state_key(key)
-            c = (round(x / 0.25), round(z / 0.25))
+            c = (round(x / g), round(z / g))
             if c not in cells:
                 extra_cells.add(c)
         if extra_cells:
             warnings.append(f"FloorPlan{fp}: {len(extra_cells)} graph positions not in grid.json were added")
-            reach = np.concatenate([reach, np.array(sorted(extra_cells), dtype=float) * 0.25])
-        scenes.append(_scene(fp, room, reach, objects, "savn", grid_path, extras))
+            reach = np.concatenate([reach, np.array(sorted(extra_cells), dtype=float) * g])
+        scenes.append(_scene(fp, room, reach, objects, "savn", grid_path, extras, g))
         if progress is not None:
             progress(1)
     if not scenes:

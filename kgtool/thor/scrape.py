@@ -1,0 +1,208 @@
+"""The ``kgtool scenes scrape`` stage: offline navigation data from a live AI2-THOR controller.
+
+For each chosen floorplan it records every reachable position x rotation x horizon
+(:func:`kgtool.thor.record.record_floorplan`) and writes two artifacts:
+
+* ``savn/<name>/vN/FloorPlanN/``: SAVN/MJOLNIR's offline layout (``grid.json``, ``graph.json``,
+  ``visible_object_map.json``, ``objects_bb.json``, ``metadata.json``, ``state_metadata.json``, optionally
+  ``images.hdf5``): point SAVN's or MJOLNIR's ``offline_data_dir`` at the version folder;
+* ``scenes/<name>/vN/``: the same floorplans as a kgtool scene set (the SAVN importer over the first
+  artifact), which every later stage reads.
+
+Resumable per floorplan: each finished floorplan is kept under ``<out>/.scrape/<name>-<fingerprint>/`` until
+the artifacts are written, so a rerun of the same command after a crash (Unity's or the machine's) starts at
+the first unfinished floorplan. Nothing appears under ``savn/`` or ``scenes/`` before every floorplan is done.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.errors import KgtoolError
+from kgtool.sim.world import SimConfig
+from kgtool.thor.record import ControllerFailure, record_floorplan
+from kgtool.vocab import room_of_floorplan
+
+STAGE = "savn"
+WORK = ".scrape"
+DONE = "scrape.json"  # marker (and counts) of a finished floorplan in the work folder
+
+
+@dataclass(frozen=True)
+class ScrapeConfig:
+    """Parameters of ``kgtool scenes scrape`` (defaults: MJOLNIR's camera and lattice)."""
+
+    floorplans: tuple[int, ...]
+    name: str = "thor"  # artifact name: savn/<name> and scenes/<name>
+    grid_size: float = 0.25  # metres between reachable positions (AI2-THOR's gridSize)
+    fov: float = 100.0  # field of view, degrees (MJOLNIR: 100; AI2-THOR's default 90)
+    visibility_distance: float = 1.5  # metres (the paper's; SAVN used 1.0)
+    rotation_step: int = 45  # degrees between recorded headings (45 or 90)
+    horizons: tuple[int, ...] = (0, 30)  # camera pitches recorded, degrees, positive looks down
+    image_size: int = 300  # square frame side, pixels (boxes are given in it)
+    state_metadata: bool = True  # write SAVN's raw {state: event.metadata} (large: ~100 kB per state)
+    images: bool = False  # write images.hdf5 (one frame per state)
+    precompute: bool = True  # store the simulator arrays in the scenes artifact
+
+    def __post_init__(self) -> None:
+        if not self.floorplans:
+            raise KgtoolError("no floorplans to scrape; pass --floorplans, e.g. 1-30,201-230,301-330,401-430")
+        for fp in self.floorplans:
+            room_of_floorplan(fp)  # unknown number -> one clear line
+        if not (self.grid_size > 0):
+            raise KgtoolError(f"grid size must be positive, got {self.grid_size}")
+        # the camera and lattice checks are the simulator's (one place for them)
+        SimConfig(visibility_distance=self.visibility_distance, fov=self.fov, image_size=self.image_size,
+                  horizons=self.horizons, rotation_step=self.rotation_step)
+        object.__setattr__(self, "horizons", tuple(int(h) for h in self.horizons))
+
+    # what AI2-THOR's Controller reads
+    @property
+    def width(self) -> int:
+        return self.image_size
+
+    @property
+    def height(self) -> int:
+        return self.image_size
+
+    def data_params(self) -> dict[str, Any]:
+        """The parameters that change the recorded data (the artifact fingerprint's)."""
+        d = asdict(self)
+        for k in ("name", "precompute", "floorplans"):
+            d.pop(k)
+        d["floorplans"] = sorted(self.floorplans)
+        return d
+
+
+@dataclass
+class ScrapeResult:
+    """What the scrape stage returns."""
+
+    savn: Artifact
+    scenes: Any  # kgtool.scenes.store.ScenesResult
+    reused: bool
+    scraped: list[int] = field(default_factory=list)  # recorded by this run
+    resumed: list[int] = field(default_factory=list)  # finished by an interrupted earlier run, kept
+    counts: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Path | str | None = None,
+                  force: bool = False, log: Callable[[str], None] | None = None,
+                  progress: Callable[[int], None] | None = None) -> ScrapeResult:
+    """Record ``cfg.floorplans`` from ``source``'s controller (:mod:`kgtool.thor.controller`) and write the
+    ``savn/<name>`` and ``scenes/<name>`` artifacts. ``progress(1)`` is called per finished floorplan."""
+    from kgtool.scenes.store import ImportConfig, import_scenes
+    from kgtool.scenes.typemap import load_type_map
+
+    log = log or (lambda _line: None)
+    load_type_map(type_map)  # a bad type map fails now, not after hours of recording
+    params = {"scrape": cfg.data_params(), "controller": source.identity()}
+    build = store.begin(STAGE, cfg.name, params=params)
+    if build.existing is not None and not force:
+        scenes = import_scenes(store, ImportConfig(format="savn", name=cfg.name, precompute=cfg.precompute),
+                               build.existing.path, type_map=type_map)
+        return ScrapeResult(build.existing, scenes, True, counts=build.existing.manifest.get("scenes", {}))
+    work = store.root / WORK / f"{cfg.name}-{build.fingerprint[:16]}"
+    finished = [fp for fp in cfg.floorplans if (work / f"FloorPlan{fp}" / DONE).is_file()]
+    todo = [fp for fp in cfg.floorplans if fp not in finished]
+    if finished:
+        log(f"resuming: {len(finished)} floorplans already recorded in {work}")
+    scraped = _record_all(cfg, source, work, todo, log, progress)
+    counts = {}
+    with build as workdir:
+        for fp in cfg.floorplans:
+            src = work / f"FloorPlan{fp}"
+            counts[src.name] = json.loads((src / DONE).read_text(encoding="utf-8"))
+            _link_tree(src, workdir / src.name)
+        build.extra["scenes"] = counts
+    assert build.artifact is not None
+    scenes = import_scenes(store, ImportConfig(format="savn", name=cfg.name, precompute=cfg.precompute),
+                           build.artifact.path, type_map=type_map, force=force)
+    shutil.rmtree(work, ignore_errors=True)
+    return ScrapeResult(build.artifact, scenes, False, scraped, finished, counts)
+
+
+def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, progress) -> list[int]:
+    if not todo:
+        return []
+    controller = source.start(cfg, f"FloorPlan{todo[0]}")
+    done: list[int] = []
+    try:
+        known = _scenes_in_build(controller)
+        unknown = [fp for fp in todo if known and f"FloorPlan{fp}_physics" not in known and f"FloorPlan{fp}" not in known]
+        if unknown:
+            raise KgtoolError(f"the controller does not know scene{'s' if len(unknown) > 1 else ''} "
+                              f"{', '.join(f'FloorPlan{fp}' for fp in unknown)} ({len(known)} scenes in its build)")
+        for i, fp in enumerate(todo):
+            t0 = time.perf_counter()
+            try:
+                controller.reset(scene=f"FloorPlan{fp}")
+            except ValueError as exc:
+                raise KgtoolError(f"the controller does not know scene FloorPlan{fp} ({' '.join(str(exc).split())[:160]})"
+                                  ) from None
+            except Exception as exc:  # noqa: BLE001 - a crash while loading counts as a failure mid-floorplan
+                raise _failure(fp, work, len(done), ControllerFailure(fp, "reset", exc)) from None
+            partial = work / f".FloorPlan{fp}.partial"
+            shutil.rmtree(partial, ignore_errors=True)
+            info = {"room_type": room_of_floorplan(fp).name, "source": "ai2thor-scrape",
+                    "scrape": {k: v for k, v in cfg.data_params().items() if k != "floorplans"}}
+            try:
+                counts = record_floorplan(controller, fp, partial, grid=cfg.grid_size, rotation_step=cfg.rotation_step,
+                                          horizons=cfg.horizons, state_metadata=cfg.state_metadata, images=cfg.images,
+                                          scene_info=info)
+            except ControllerFailure as f:
+                shutil.rmtree(partial, ignore_errors=True)
+                raise _failure(fp, work, len(done), f) from None
+            except BaseException:
+                shutil.rmtree(partial, ignore_errors=True)
+                raise
+            counts["seconds"] = round(time.perf_counter() - t0, 2)
+            (partial / DONE).write_text(json.dumps(counts) + "\n", encoding="utf-8")
+            os.replace(partial, work / f"FloorPlan{fp}")
+            done.append(fp)
+            log(f"FloorPlan{fp}: {counts['states']} states ({counts['cells']} positions), {counts['links']} links, "
+                f"{counts['visible_objects']} of {counts['objects']} objects seen"
+                + (f", {counts['failed_teleports']} teleports failed" if counts["failed_teleports"] else "")
+                + f", {counts['seconds']:.1f} s  [{i + 1}/{len(todo)}]")
+            if progress is not None:
+                progress(1)
+    finally:
+        try:
+            controller.stop()
+        except Exception:  # noqa: BLE001 - stopping a crashed Unity may fail too; the result stands
+            pass
+    return done
+
+
+def _failure(fp: int, work: Path, n_done: int, f: ControllerFailure) -> KgtoolError:
+    kept = (f"{n_done} floorplan{'s' if n_done != 1 else ''} finished in this run are kept in {work}; "
+            if n_done else "")
+    return KgtoolError(f"FloorPlan{fp}: the controller failed at {f}; {kept}rerun the same command to resume "
+                       f"from FloorPlan{fp}")
+
+
+def _scenes_in_build(controller) -> set[str]:
+    try:
+        names = getattr(controller, "scenes_in_build", None)
+    except Exception:  # noqa: BLE001 - old builds have no GetScenesInBuild: skip the early check
+        return set()
+    return set(names or ())
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    """Hard-link (else copy) a finished floorplan's files into the build folder (multi-GB frames, no copy)."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for f in sorted(src.iterdir()):
+        if f.name == DONE or not f.is_file():
+            continue
+        try:
+            os.link(f, dst / f.name)
+        except OSError:
+            shutil.copyfile(f, dst / f.name)
