@@ -204,11 +204,14 @@ def stats_cmd(
                                                      dir_okay=False)] = None,
     distances: Annotated[bool, typer.Option("--distances/--no-distances",
                                             help="Include the target-parent distance table.")] = True,
+    visibility: Annotated[bool, typer.Option("--visibility/--no-visibility",
+                                             help="Include the target visibility (share of states seeing each "
+                                                  "target; loads every World).")] = True,
     room: Annotated[Optional[str], typer.Option(help="Only this room type (kitchen, living_room, bedroom, bathroom).")] = None,
     out: OutOption = DEFAULT_OUT,
 ) -> None:
-    """Per room type, side by side: reachable cells, object types, presence of targets and parents, and the
-    distance between each target and its parents."""
+    """Per room type, side by side: reachable cells, object types, presence of targets and parents, the share
+    of states from which each target is visible, and the distance between each target and its parents."""
     import json
 
     from kgtool.errors import KgtoolError
@@ -225,7 +228,7 @@ def stats_cmd(
     named = {}
     for ref in refs:
         ss = load_scene_set(store, ref)
-        named[ss.artifact.ref if ss.artifact else str(ref)] = scene_set_stats(ss, rooms)
+        named[ss.artifact.ref if ss.artifact else str(ref)] = scene_set_stats(ss, rooms, visibility=visibility)
     echo(format_stats_table(named, rooms, distances=distances))
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)

@@ -16,14 +16,16 @@ Each floorplan is a room of its type (kitchen 1-30, living room 201-230, bedroom
    stove, a pan on a burner, soap by the sink or the bathtub, a pillow on the bed or the sofa, a remote on
    the sofa or the coffee table, a laptop on a desk or table, an alarm clock on a night stand...), extra
    instances inside fridges, cabinets and drawers (hidden, as in iTHOR with closed doors), plus distractor
-   types of the 101-type vocabulary.
+   types of the 101-type vocabulary; then (version 2) a second visible instance of some pickupable targets
+   (:data:`EXTRA_INSTANCE_PROBABILITY`, calibrated on ALFRED's target visibility).
 4. **Reachable grid**: lattice points at least 0.2 m (the agent's radius) from walls and furniture, the
    largest 4-connected component.
 5. **Checks**: every room's targets and parents are placed in most floorplans of their room type, and every
    target type present is visible from at least one reachable state (with the default SimConfig); an
    object that is not is moved to another receptacle, and dropped after a few tries.
 
-Only the 101 vocabulary type names are used. The output depends only on (seed, floorplan, GENERATOR_VERSION).
+Only the 101 vocabulary type names are used. The output depends only on (seed, floorplan, GENERATOR_VERSION);
+version 2 kept version 1's layout stream, so its rooms differ from version 1's only by the extra instances.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ from kgtool.scenes.model import GRID_SIZE, Scene, SceneObject, make_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, room_of_floorplan
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: extra visible instances of pickupable targets (the layout draws are version 1's)
+_LAYOUT_STREAM = 1  # the version whose random stream draws the layout; version 2 kept it, so rooms did not move
 WALL_HEIGHT = 2.6
 WALL_THICKNESS = 0.1
 AGENT_RADIUS = 0.2
@@ -50,6 +53,16 @@ ROOM_SIDES: dict[str, tuple[float, float]] = {
 }
 LARGE_ROOM_PROBABILITY = {"kitchen": 0.12, "living_room": 0.12, "bedroom": 0.1, "bathroom": 0.0}
 L_SHAPE_PROBABILITY = {"kitchen": 0.3, "living_room": 0.4, "bedroom": 0.2, "bathroom": 0.15}
+# Per room type and pickupable target, the chance that each instance standing on an open receptacle gets one
+# more visible instance, put by the same rule. iTHOR's floorplans as ALFRED arranges them hold 1.2-2.9 visible
+# instances of such a target where built-in rooms held about one; these values bring the share of states from
+# which each target is visible to ALFRED's (docs/scenes.md, "Target visibility"). Fixtures, appliances and
+# furniture (Toaster, Painting, ArmChair...) stay single, as in iTHOR.
+EXTRA_INSTANCE_PROBABILITY: dict[str, dict[str, float]] = {
+    "kitchen": {"Spatula": 1.0, "Bread": 1.0, "Apple": 0.5},
+    "living_room": {"RemoteControl": 1.0, "Vase": 1.0},
+    "bedroom": {"AlarmClock": 1.0, "CD": 0.5},
+}
 
 
 def _snap(v: float) -> float:
@@ -87,6 +100,7 @@ class _Layout:
         self.occluders: list[dict] = []
         self.cut: tuple[float, float, float, float] | None = None
         self.last_wall = "S"
+        self.put_tags: dict[str, tuple[str, ...]] = {}  # objectId -> the receptacle tags it was put with
         t = WALL_THICKNESS
         for cx, cz, sx, sz in (((self.x0 + self.x1) / 2, self.z0 - t / 2, width + 2 * t, t),
                                ((self.x0 + self.x1) / 2, self.z1 + t / 2, width + 2 * t, t),
@@ -268,7 +282,9 @@ class _Layout:
                    for p0, p1, q0, q1 in s.placed):
                 continue
             s.placed.append(rect)
-            return self.add(otype, (xa + ww / 2, s.y + h / 2 + 0.001, za + dd / 2), (ww, h, dd), s.owner)
+            o = self.add(otype, (xa + ww / 2, s.y + h / 2 + 0.001, za + dd / 2), (ww, h, dd), s.owner)
+            self.put_tags[o.object_id] = tuple(tags)
+            return o
         return None
 
     def remove(self, o: SceneObject) -> None:
@@ -839,12 +855,14 @@ def _generate(floorplan: int, seed: int, visibility_check: bool, rooms: dict[str
     lo, hi = ROOM_SIDES[room.name]
     min_cells = {"kitchen": 25, "living_room": 60, "bedroom": 35, "bathroom": 18}[room.name]
     for attempt in range(20):
-        rng = np.random.default_rng([seed, floorplan, attempt, GENERATOR_VERSION])
+        rng = np.random.default_rng([seed, floorplan, attempt, _LAYOUT_STREAM])
         big = 1.35 if rng.random() < LARGE_ROOM_PROBABILITY[room.name] else 1.0  # iTHOR's long upper tail of room sizes
         w = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
         d = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
         L = _Layout(rng, room.name, w, d, cut=bool(rng.random() < L_SHAPE_PROBABILITY[room.name]))
         _RECIPES[room.name](L)
+        # its own stream, so the layout and every other object are those of version 1
+        _extra_instances(L, room, np.random.default_rng([seed, floorplan, attempt, _LAYOUT_STREAM, 2]))
         reach = L.reachable()
         if len(reach) < min_cells:
             continue
@@ -854,6 +872,25 @@ def _generate(floorplan: int, seed: int, visibility_check: bool, rooms: dict[str
             scene, world = _ensure_visible(L, scene, floorplan, room.name, reach, seed)
         return scene, world
     raise KgtoolError(f"FloorPlan{floorplan}: the generator found no layout with {min_cells}+ reachable cells")
+
+
+def _extra_instances(L: _Layout, room: RoomType, rng: np.random.Generator) -> None:
+    """One more visible instance, with EXTRA_INSTANCE_PROBABILITY, of each pickupable target standing on an
+    open receptacle, put by the rule that placed it (the same receptacle kinds)."""
+    table = EXTRA_INSTANCE_PROBABILITY.get(room.name, {})
+    if not table:
+        return
+    inside = {s.owner for s in L.surfaces if s.inside}
+    main, L.rng = L.rng, rng
+    try:
+        for t in room.targets:
+            p = table.get(t, 0.0)
+            for o in [o for o in L.objects if o.type == t and o.receptacle and o.receptacle not in inside]:
+                tags = L.put_tags.get(o.object_id)
+                if p > 0 and tags and rng.random() < p:
+                    L.put(t, [g for g in tags if not g.endswith("_in")])
+    finally:
+        L.rng = main
 
 
 def _scene(L: _Layout, floorplan: int, room: str, reach: np.ndarray, seed: int) -> Scene:

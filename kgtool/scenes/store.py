@@ -8,7 +8,8 @@ Layout of ``<out>/scenes/<name>/vN/``::
                                                      "n_states": ..., "n_objects": ...}, ...}}
     scenes/FloorPlanN.json     Scene.to_dict(): reachable grid, objects (id, type, centre, size), extras
     worlds/FloorPlanN.npz      World.arrays() for the default SimConfig (transitions, CSR visibility)
-    stats.json                 per room type: reachable cells, object types per scene, parent-target distances
+    stats.json                 per room type: reachable cells, object types per scene, parent-target distances,
+                               target visibility (share of states seeing each target)
     manifest.json
 
 Later stages read it only through :func:`load_scene_set`. A World for the stored configuration loads from its
@@ -215,7 +216,8 @@ def generate_builtin(store: ArtifactStore, seed: int = 0, force: bool = False, p
         worlds = {s.floorplan: w for s, w in pairs if w is not None}
         write_scene_set(workdir, scenes, precompute=precompute, config=sim, worlds=worlds)
         stats = scene_set_stats(SceneSet(None, {s.floorplan: s for s in scenes}, sim.key(), {},
-                                         DEFAULT_ROOMS, {(f, sim.key()): w for f, w in worlds.items()}))
+                                         DEFAULT_ROOMS, {(f, sim.key()): w for f, w in worlds.items()}),
+                                visibility=bool(worlds))
         (workdir / "stats.json").write_text(json.dumps(stats, indent=1) + "\n", encoding="utf-8")
         build.extra["stats"] = _summary(stats)
         build.extra["n_scenes"] = len(scenes)
@@ -277,8 +279,11 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
         return ScenesResult(build.existing, True, len(scenes), build.existing.manifest.get("stats", {}),
                             dict(mapper.unmapped), warnings)
     with build as workdir:
-        write_scene_set(workdir, scenes, precompute=cfg.precompute, config=sim, progress=progress)
-        stats = scene_set_stats(SceneSet(None, {s.floorplan: s for s in scenes}))
+        index = write_scene_set(workdir, scenes, precompute=cfg.precompute, config=sim, progress=progress)
+        # the target visibility reads the worlds just stored; without them it would compute every World again
+        world_files = {int(fp): workdir / e["world"] for fp, e in index["floorplans"].items() if e.get("world")}
+        stats = scene_set_stats(SceneSet(None, {s.floorplan: s for s in scenes}, sim.key(), world_files,
+                                         default_config=sim), visibility=cfg.precompute)
         (workdir / "stats.json").write_text(json.dumps(stats, indent=1) + "\n", encoding="utf-8")
         report = {"unmapped_types": mapper.unmapped, "dropped_types": mapper.dropped, "warnings": warnings}
         (workdir / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
