@@ -9,20 +9,39 @@ from typing import Any, Iterator
 from kgtool.errors import KgtoolError
 
 
+_UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
+
+
+def decode_text(path: Path | str, data: bytes, encoding: str = "utf-8") -> str:
+    """Bytes of a user's file as text: a UTF-8 byte-order mark (Windows editors write one) is dropped, a
+    UTF-16 file or other non-UTF-8 bytes become one KgtoolError line naming the file and the byte."""
+    if encoding.lower().replace("-", "").replace("_", "") in ("utf8", "utf8sig"):
+        if data.startswith(_UTF16_BOMS):
+            raise KgtoolError(f"{path}: UTF-16 text (byte-order mark {data[:2].hex()}); save it as UTF-8")
+        encoding = "utf-8-sig"
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+
+
 def read_text(path: Path | str, what: str = "file", encoding: str = "utf-8") -> str:
     """The text of a user's file; a missing file, a folder or non-UTF-8 bytes become one KgtoolError line.
 
-    ``what`` names the file in the "not found" message (``"type map"`` -> ``x.json: type map not found``).
+    A leading UTF-8 byte-order mark is dropped; line ends may be LF or CRLF (``str.splitlines``, which
+    :func:`rule_lines` uses, takes both). ``what`` names the file in the "not found" message (``"type map"``
+    -> ``x.json: type map not found``).
     """
     path = Path(path)
     try:
-        return path.read_text(encoding=encoding)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise KgtoolError(f"{path}: {what} not found") from None
     except IsADirectoryError:
         raise KgtoolError(f"{path}: {what} is a folder, not a file") from None
-    except UnicodeDecodeError as exc:
-        raise KgtoolError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise KgtoolError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    return decode_text(path, data, encoding)
 
 
 def rule_lines(text: str, strip: str | None = None) -> Iterator[tuple[int, str]]:

@@ -264,14 +264,16 @@ def load_rooms(path: Path | str | None) -> dict[str, RoomType]:
     path = Path(path)
     if not path.is_file():
         raise KgtoolError(f"{path}: rooms file not found")
+    from kgtool.jsonio import read_text
+
     try:
         if path.suffix.lower() == ".json":
-            data = json.loads(path.read_text(encoding="utf-8"))
+            data = json.loads(read_text(path, "rooms file"))
         elif path.suffix.lower() == ".toml":
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            data = tomllib.loads(read_text(path, "rooms file"))
         else:
             raise KgtoolError(f"{path}: unknown rooms format {path.suffix!r}; use .json or .toml")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         raise KgtoolError(f"{path}: cannot parse rooms file: {exc}") from None
     if not isinstance(data, dict) or not data:
         raise KgtoolError(f"{path}: expected a mapping of room name to room definition")

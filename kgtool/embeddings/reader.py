@@ -242,6 +242,24 @@ def _open_stream(path: Path, member: str | None, hasher: _Hasher | None):
     return read_raw, raw.close, "none", None, os.fstat(raw.fileno()).st_size, raw.tell
 
 
+def _without_bom(path: Path, read: Callable[[int], bytes]) -> Callable[[int], bytes]:
+    """``read`` with a leading UTF-8 byte-order mark dropped (else the first token is never found); a UTF-16
+    file is one error line. The sha256 is of the file's bytes as they are, BOM included."""
+    first = [True]
+
+    def wrapped(n: int) -> bytes:
+        data = read(n)
+        if first[0]:
+            first[0] = False
+            if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+                raise KgtoolError(f"{path}: UTF-16 text (byte-order mark {data[:2].hex()}); save it as UTF-8")
+            if data.startswith(b"\xef\xbb\xbf"):
+                data = data[3:]
+        return data
+
+    return wrapped
+
+
 def _detect(path: Path, lines: list[bytes], dim: int | None) -> tuple[int, bool, int]:
     """(D, header line present, trailing spaces per line) from the first lines of the file."""
     sample = [ln.rstrip(b"\r") for ln in lines[:SAMPLE_LINES + 1]]
@@ -312,6 +330,7 @@ def scan_glove(
     hasher = _Hasher() if compute_sha256 else None
     try:
         read, close, compression, member_name, total, position = _open_stream(path, member, hasher)
+        read = _without_bom(path, read)
     except BaseException:
         if hasher is not None:
             hasher.abandon()

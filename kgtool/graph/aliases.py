@@ -55,7 +55,7 @@ def load_aliases(path: Path | str | None) -> AliasTable:
     except OSError as exc:
         raise KgtoolError(f"{path}: cannot read ({exc.strerror})") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # -sig: a byte-order mark is not part of the first term
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
         raise KgtoolError(f"{path}: not UTF-8 text (invalid byte at offset {exc.start}, line {line})") from None

@@ -28,7 +28,7 @@ def load_reference(path: Path | str, types: tuple[str, ...]) -> np.ndarray:
             raise KgtoolError(f"{path}: not a readable .npy array ({exc})") from None
     elif suffix == ".csv":
         try:
-            with open(path, newline="", encoding="utf-8") as fh:
+            with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a BOM is not part of the first cell
                 rows = [r for r in csv.reader(fh) if r]
         except UnicodeDecodeError:
             raise KgtoolError(f"{path}: not UTF-8 text") from None
