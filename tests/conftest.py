@@ -1,4 +1,5 @@
-"""Shared test fixtures: the path to the real reference data, skipping cleanly when it is absent."""
+"""Shared test fixtures: the path to the real reference data (``KGTOOL_SHARED``, by default ``../shared``),
+skipping cleanly with what is missing when it is absent (docs/contributing.md)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,24 @@ SHARED = Path(os.environ.get("KGTOOL_SHARED", REPO.parent / "shared"))
 SHARED_DATA = SHARED / "data"
 
 
+# What each reference folder holds, in the words of a user who may want to get it (docs/data.md says where).
+NEEDS = {
+    "alfred": "ALFRED's iTHOR layouts and trajectories (data/alfred: layouts/, trajectories/)",
+    "thor-metadata": "AI2-THOR object metadata and AI2-THOR's event.metadata JSON schema (data/thor-metadata)",
+    "mjolnir": "the MJOLNIR release's small data files: objects.txt, adjmat.npy, 300-d GloVe, c2p_prob (data/mjolnir)",
+    "savn": "SAVN's released evaluation episode lists and GloVe map (data/savn)",
+    "vg": "Visual Genome's alias files and a few real annotation records (data/vg)",
+    "glove": "a few real lines of GloVe glove.6B.50d.txt (data/glove)",
+}
+
+
 def shared_path(*parts: str) -> Path:
-    """A path inside ../shared/data, skipping the test with a clear reason when it is not there."""
+    """A path inside the reference data folder, skipping the test with a reason a user understands when absent."""
     p = SHARED_DATA.joinpath(*parts)
     if not p.exists():
-        pytest.skip(f"real reference data not available: {p} (set KGTOOL_SHARED to the shared/ folder)")
+        what = NEEDS.get(parts[0], "real reference data") if parts else "real reference data"
+        pytest.skip(f"needs {what}: {'/'.join(parts)} is not under {SHARED_DATA}; point KGTOOL_SHARED at a "
+                    f"folder holding data/{parts[0] if parts else ''} (docs/data.md says where to get it)")
     return p
 
 

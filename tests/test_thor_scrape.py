@@ -112,6 +112,17 @@ def test_double_events_validate_against_ai2thor_schema():
     jsonschema.validate(json.loads(json.dumps(bad.metadata)), schema)
 
 
+
+def test_recorded_state_metadata_validates(tmp_path):
+    jsonschema = pytest.importorskip("jsonschema", reason="the schema test needs the jsonschema package (kgtool[dev])")
+    schema = json.loads(shared_path("thor-metadata", "metadata-schema.json").read_text())
+    ctrl = ThorDouble({1: tiny_scene()}, scene="FloorPlan1")
+    record_floorplan(ctrl, 1, tmp_path, grid=0.25, rotation_step=45, horizons=(0, 30))
+    states = json.loads((tmp_path / "state_metadata.json").read_text())
+    validator = jsonschema.Draft7Validator(schema)
+    assert len(states) == 32 and all(validator.is_valid(m) for m in states.values())
+
+
 # ----------------------------------------------------------------- round trip against the SAVN export
 def test_round_trip_matches_savn_export(built, tmp_path):
     root = _copy_store(built, tmp_path / "outputs")
@@ -148,7 +159,6 @@ def test_round_trip_matches_savn_export(built, tmp_path):
 def test_images_and_state_metadata(built, tmp_path):
     import h5py
 
-    jsonschema = pytest.importorskip("jsonschema", reason="the schema test needs the jsonschema package (kgtool[dev])")
     root = _copy_store(built, tmp_path / "outputs")
     store = ArtifactStore(root)
     cfg = ScrapeConfig(floorplans=(401,), name="img", images=True, image_size=64)
@@ -158,9 +168,7 @@ def test_images_and_state_metadata(built, tmp_path):
     with h5py.File(folder / "images.hdf5", "r") as f:
         assert len(f) == n and f[next(iter(f))].shape == (64, 64, 3) and f[next(iter(f))].dtype == np.uint8
     states = json.loads((folder / "state_metadata.json").read_text())
-    assert len(states) == n
-    schema = json.loads(shared_path("thor-metadata", "metadata-schema.json").read_text())
-    jsonschema.validate(next(iter(states.values())), schema)
+    assert len(states) == n and all(v["lastActionSuccess"] for v in states.values())
 
 
 # ----------------------------------------------------------------- a controller that crashes mid-floorplan
