@@ -8,13 +8,29 @@ from typing import Sequence
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend (imported on first use: matplotlib is slow to import)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     return plt
+
+
+_pyplot = pyplot  # the old private name, kept for callers not yet moved to pyplot()
+
+
+def moving_mean(x: Sequence[float] | np.ndarray, values: Sequence[float] | np.ndarray,
+                window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The learning-curve moving mean: ``(x[window-1:], mean of each window of values)``.
+
+    ``window`` defaults to a twentieth of the points, between 1 and 2000.
+    """
+    x = np.asarray(x, dtype=float)
+    values = np.asarray(values, dtype=float)
+    win = int(window) if window is not None else int(max(1, min(len(x) // 20 or 1, 2000)))
+    return x[win - 1:], np.convolve(values, np.ones(win) / win, mode="valid")
 
 
 def heatmap(
@@ -36,7 +52,7 @@ def heatmap(
     memory for large figures (imshow resamples to a float canvas of the whole figure: ~140 MB at 101 x 101);
     the default (``None``) uses the mesh for matrices larger than 20 x 20.
     """
-    plt = _pyplot()
+    plt = pyplot()
     matrix = np.asarray(matrix, dtype=float)
     n_rows, n_cols = matrix.shape
     if annotate is None:

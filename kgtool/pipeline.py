@@ -278,12 +278,10 @@ def _with_bar(enabled: bool, label: str, total: int, fn):
     """Run ``fn(tick)`` under a rich progress bar on stderr (``tick(k)`` advances it)."""
     if not enabled:
         return fn(None)
-    from rich.console import Console
-    from rich.progress import Progress
+    from kgtool.console import progress_bar
 
-    with Progress(console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task(label, total=total)
-        return fn(lambda k=1: bar.advance(task, k))
+    with progress_bar(True, label, total) as tick:
+        return fn(tick)
 
 
 def pipeline_params(cfg: PipelineConfig) -> dict:

@@ -70,6 +70,12 @@ def model_spec(name: str) -> ModelSpec:
         raise KgtoolError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}") from None
 
 
+def model_names() -> list[str]:
+    """Every registered model name, sorted (the visual models included when their package is present)."""
+    _load_optional_models()
+    return sorted(MODELS)
+
+
 def make_model(name: str, **inputs: Any) -> nn.Module:
     """Build the registered model ``name`` from the inputs listed in the module docstring."""
     return model_spec(name)(**inputs)

@@ -135,3 +135,8 @@ def gc_artifacts(
         echo(f"kept {b.path}  ({b.reason})")
     total = sum(size for _, size in res.removed)
     echo(f"{verb} {len(res.removed)} stale build folder{'s' if len(res.removed) != 1 else ''} ({total / 1e6:.1f} MB)")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `artifacts` group to the main app."""
+    app.add_typer(artifacts_app, name="artifacts")

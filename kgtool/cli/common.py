@@ -1,4 +1,10 @@
-"""Shared plumbing of the CLI: one-line errors, exit codes, the output-root option."""
+"""Shared plumbing of the CLI: one-line errors, exit codes, the output-root option, help that reads right.
+
+Every command is a module-level function wrapped in ``handle_errors``; each ``kgtool.cli.<stage>`` module adds
+its commands in ``register(app)``. Option help may name choices known only to the stages (``{models}``,
+``{rooms}``, ``{stops}``, ``{budgets}``, ``{reports}``): a command registered with ``cls=ChoicesHelp`` fills
+them in when its help is shown, so ``kgtool --help`` does not import torch to list the models.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +16,9 @@ from pathlib import Path
 from typing import Annotated, Callable, TypeVar
 
 import typer
+import typer.core
 
+from kgtool.console import reusing_message
 from kgtool.errors import KgtoolError
 
 F = TypeVar("F", bound=Callable)
@@ -54,3 +62,74 @@ def handle_errors(func: F) -> F:
 
 def echo(message: str = "") -> None:
     typer.echo(message)
+
+
+def echo_reused(ref: str, redo: str = "rebuilds") -> None:
+    """``reusing <ref> (inputs and parameters unchanged; --force rebuilds)``."""
+    echo(reusing_message(ref, redo))
+
+
+def _model_names() -> str:
+    from kgtool.agents.registry import model_names  # torch: only when a help page lists the models
+
+    return ", ".join(model_names())
+
+
+def _room_names() -> str:
+    from kgtool.vocab import DEFAULT_ROOMS
+
+    return ", ".join(DEFAULT_ROOMS)
+
+
+def _stop_rules() -> str:
+    from kgtool.evaluate.runner import STOP_RULES
+
+    return ", ".join(STOP_RULES)
+
+
+def _budget_names() -> str:
+    from kgtool.pipeline import BUDGETS
+
+    return ", ".join(BUDGETS)
+
+
+def _report_formats() -> str:
+    from kgtool.evaluate.runner import REPORT_FORMATS
+
+    return ", ".join(REPORT_FORMATS)
+
+
+HELP_CHOICES: dict[str, Callable[[], str]] = {
+    "{models}": _model_names, "{rooms}": _room_names, "{stops}": _stop_rules, "{budgets}": _budget_names,
+    "{reports}": _report_formats,
+}
+
+
+class ChoicesHelp(typer.core.TyperCommand):
+    """A command whose option help names choices (``HELP_CHOICES``) filled in when the help is shown."""
+
+    def format_help(self, ctx, formatter) -> None:  # type: ignore[no-untyped-def]
+        for param in self.params:
+            text = getattr(param, "help", None)
+            if text and "{" in text:
+                for key, names in HELP_CHOICES.items():
+                    if key in text:
+                        text = text.replace(key, names())
+                param.help = text
+        super().format_help(ctx, formatter)
+
+
+def _flags_take_no_value() -> None:
+    """Show flags as ``--force``, not ``--force <bool>``: newer Typer versions print a type for every option."""
+    original = getattr(typer.core.TyperOption, "display_type_rich", None)
+    if original is None or getattr(original, "_kgtool_flags", False):
+        return
+
+    def display_type_rich(self, ctx):  # type: ignore[no-untyped-def]
+        return None if self.is_flag else original(self, ctx)
+
+    display_type_rich._kgtool_flags = True  # type: ignore[attr-defined]
+    typer.core.TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_flags_take_no_value()

@@ -7,65 +7,66 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 
 # paths are checked by the stage, not by click: a bad path is one clear line naming the file
 
 
+@handle_errors
+def export_glove_cmd(
+    glove: Annotated[Optional[Path], typer.Option(
+        "--glove", help="GloVe text file: .txt, .txt.gz, or the .zip as distributed (e.g. glove.840B.300d.zip)."
+        " Default: the embedded offline source (packaged glove.6B 50-d vectors).")] = None,
+    vocab: Annotated[Optional[Path], typer.Option(
+        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = None,
+    words: Annotated[Optional[str], typer.Option(
+        "--words", help="Extra types appended to the vocabulary, comma-separated (e.g. 'TVStand,Bottle').")] = None,
+    aliases: Annotated[Optional[Path], typer.Option(
+        "--aliases", help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = None,
+    dim: Annotated[Optional[int], typer.Option(
+        "--dim", help="Expected number of values per line; default: detected from the file.")] = None,
+    member: Annotated[Optional[str], typer.Option(
+        "--member", help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = None,
+    allow_missing: Annotated[bool, typer.Option(
+        "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, instead of an error.")] = False,
+    name: Annotated[Optional[str], typer.Option(
+        "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, else 'offline'.")] = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Word-vector table of the vocabulary: embeddings.npy, vocab.txt, CSV, SAVN/MJOLNIR HDF5, cosine heatmap."""
+    import sys
+
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.embeddings.export import ExportConfig, export_embeddings
+
+    extra = tuple(w.strip() for w in words.split(",") if w.strip()) if words else ()
+    cfg = ExportConfig(glove=glove, vocab=vocab, words=extra, aliases=aliases, dim=dim, member=member,
+                       allow_missing=allow_missing, name=name)
+    result = export_embeddings(
+        cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
+        log=lambda m: typer.echo(f"note: {m}", err=True),
+    )
+    a = result.artifact
+    if result.reused:
+        echo_reused(a.ref)
+    else:
+        echo(f"built {a.ref}")
+    src = result.source
+    what = src.get("path") or f"{src.get('package')} {src.get('package_version', '')}".strip()
+    echo(f"  source: {src.get('kind')} {what}")
+    rules = ", ".join(f"{r} {c}" for r, c in sorted(result.rule_counts.items(), key=lambda x: -x[1]))
+    echo(f"  {len(result.types)} types x {result.dim} dims; rules: {rules}")
+    s = result.stats
+    if s.get("lines_read") is not None:
+        echo(f"  {s['lines_read']:,} lines read, {s.get('malformed_lines', 0):,} malformed skipped, "
+             f"{s.get('duplicates', 0):,} duplicate tokens (first kept)")
+    if result.missing:
+        echo(f"  missing (zero vectors): {', '.join(result.missing)}")
+    echo(f"  {a.path}/embeddings.npy  (also vocab.txt, embeddings.csv, embeddings.hdf5, cosine.npy, cosine.png)")
+
+
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("export-glove")
-    @handle_errors
-    def export_glove_cmd(
-        glove: Annotated[Optional[Path], typer.Option(
-            "--glove", help="GloVe text file: .txt, .txt.gz, or the .zip as distributed (e.g. glove.840B.300d.zip)."
-            " Default: the embedded offline source (packaged glove.6B 50-d vectors).")] = None,
-        vocab: Annotated[Optional[Path], typer.Option(
-            "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = None,
-        words: Annotated[Optional[str], typer.Option(
-            "--words", help="Extra types appended to the vocabulary, comma-separated (e.g. 'TVStand,Bottle').")] = None,
-        aliases: Annotated[Optional[Path], typer.Option(
-            "--aliases", help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = None,
-        dim: Annotated[Optional[int], typer.Option(
-            "--dim", help="Expected number of values per line; default: detected from the file.")] = None,
-        member: Annotated[Optional[str], typer.Option(
-            "--member", help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = None,
-        allow_missing: Annotated[bool, typer.Option(
-            "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, instead of an error.")] = False,
-        name: Annotated[Optional[str], typer.Option(
-            "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, else 'offline'.")] = None,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
-    ) -> None:
-        """Word-vector table of the vocabulary: embeddings.npy, vocab.txt, CSV, SAVN/MJOLNIR HDF5, cosine heatmap."""
-        import sys
-
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.embeddings.export import ExportConfig, export_embeddings
-
-        extra = tuple(w.strip() for w in words.split(",") if w.strip()) if words else ()
-        cfg = ExportConfig(glove=glove, vocab=vocab, words=extra, aliases=aliases, dim=dim, member=member,
-                           allow_missing=allow_missing, name=name)
-        result = export_embeddings(
-            cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
-            log=lambda m: typer.echo(f"note: {m}", err=True),
-        )
-        a = result.artifact
-        if result.reused:
-            echo(f"reusing {a.ref} (inputs and parameters unchanged; --force rebuilds)")
-        else:
-            echo(f"built {a.ref}")
-        src = result.source
-        what = src.get("path") or f"{src.get('package')} {src.get('package_version', '')}".strip()
-        echo(f"  source: {src.get('kind')} {what}")
-        rules = ", ".join(f"{r} {c}" for r, c in sorted(result.rule_counts.items(), key=lambda x: -x[1]))
-        echo(f"  {len(result.types)} types x {result.dim} dims; rules: {rules}")
-        s = result.stats
-        if s.get("lines_read") is not None:
-            echo(f"  {s['lines_read']:,} lines read, {s.get('malformed_lines', 0):,} malformed skipped, "
-                 f"{s.get('duplicates', 0):,} duplicate tokens (first kept)")
-        if result.missing:
-            echo(f"  missing (zero vectors): {', '.join(result.missing)}")
-        echo(f"  {a.path}/embeddings.npy  (also vocab.txt, embeddings.csv, embeddings.hdf5, cosine.npy, cosine.png)")
+    app.command("export-glove", cls=ChoicesHelp)(export_glove_cmd)

@@ -8,10 +8,11 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 
 
-def _table_lines(table: dict[str, dict[str, float]]) -> list[str]:
+def table_lines(table: dict[str, dict[str, float]]) -> list[str]:
+    """The results table of ``kgtool eval`` / ``kgtool pipeline`` as printed lines."""
     def f(v):
         return "   —" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:5.1f}"
 
@@ -22,91 +23,92 @@ def _table_lines(table: dict[str, dict[str, float]]) -> list[str]:
     return lines
 
 
+@handle_errors
+def episodes_cmd(
+    per_room: Annotated[int, typer.Option("--per-room", help="Episodes per room type (paper: 250).")] = 250,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the draw.")] = 0,
+    rooms: Annotated[str, typer.Option(
+        "--rooms", help="Comma-separated room types ({rooms}), in this order.")] = "kitchen,living_room,bedroom,bathroom",
+    floorplans: Annotated[Optional[str], typer.Option(
+        "--floorplans", help="Floorplans to draw from, e.g. 21-30,221-230. Default: each room's test split.")] = None,
+    scenes: Annotated[Optional[str], typer.Option(
+        "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
+    savn: Annotated[Optional[list[Path]], typer.Option(
+        "--savn", exists=True, dir_okay=False, readable=True,
+        help="Read SAVN episode lists (<room>_test.json) instead of drawing; repeatable.")] = None,
+    name: Annotated[Optional[str], typer.Option(
+        "--name", help="Artifact name (default: 'default', or 'savn' with --savn).")] = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Draw (or import from SAVN) the evaluation episode list every model is evaluated on."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.cli.rewards import parse_floorplans
+    from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes, import_savn_episodes
+    from kgtool.vocab import room_by_name
+
+    store = ArtifactStore(out)
+    if savn:
+        res = import_savn_episodes(store, list(savn), name=name or "savn", scenes=scenes, force=force)
+    else:
+        room_names = tuple(room_by_name(r).name for r in rooms.split(",") if r.strip())
+        cfg = EpisodesConfig(per_room=per_room, seed=seed, rooms=room_names,
+                             floorplans=parse_floorplans(floorplans) if floorplans else None,
+                             name=name or "default", scenes=scenes)
+        res = generate_episodes(store, cfg, force=force)
+    if res.reused:
+        echo_reused(res.artifact.ref)
+    else:
+        echo(f"wrote {res.artifact.ref}: {len(res.episodes)} episodes "
+             f"({', '.join(f'{n} {r}' for r, n in res.counts.items())})")
+    echo(f"  {res.artifact.path / 'episodes.json'}")
+
+@handle_errors
+def eval_cmd(
+    run: Annotated[Optional[list[str]], typer.Option(
+        "--run", help="A training run to evaluate (name, name/vN or a version folder); repeatable.")] = None,
+    random: Annotated[bool, typer.Option("--random", help="Also evaluate the Random baseline.")] = False,
+    checkpoint: Annotated[str, typer.Option(
+        "--checkpoint", help="best (chosen on validation), last, or a checkpoint file.")] = "best",
+    episodes: Annotated[Optional[str], typer.Option(
+        "--episodes", help="Episode list artifact (default: episodes/default, drawn when missing).")] = None,
+    scenes: Annotated[Optional[str], typer.Option(
+        "--scenes", help="Scenes artifact (default: the one the episode list was drawn from).")] = None,
+    stop: Annotated[Optional[list[str]], typer.Option(
+        "--stop", help="Stopping rule, one of {stops}: sampled (only Done ends a success), sampled+env (the "
+                       "environment also ends the episode when it sees the target); repeatable, the first fills "
+                       "Tables 1 and 2 (default sampled).")] = None,
+    seeds: Annotated[int, typer.Option("--seeds", help="Evaluation seeds (the policy samples).")] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="First evaluation seed.")] = 0,
+    workers: Annotated[int, typer.Option("--workers", help="Processes; 0 = every core.")] = 0,
+    report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = "md",
+    max_steps: Annotated[int, typer.Option("--max-steps", help="Step limit of an episode.")] = 100,
+    max_steps_living_room: Annotated[int, typer.Option(
+        "--max-steps-living-room", help="Step limit in living rooms.")] = 200,
+    bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = 2000,
+    name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = "default",
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Evaluate runs (and Random) on one episode list; write report.md, results.json, episodes.csv."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.evaluate.runner import EvalConfig, evaluate
+
+    cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
+                     scenes=scenes, stop=tuple(stop or ("sampled",)), seeds=seeds, seed=seed,
+                     max_steps=max_steps, max_steps_living_room=max_steps_living_room, report=report,
+                     bootstrap=bootstrap, name=name, workers=workers)
+    res = evaluate(ArtifactStore(out), cfg, force=force)
+    if res.reused:
+        echo_reused(res.artifact.ref)
+    else:
+        echo(f"wrote {res.artifact.ref}: {res.n_episodes} episodes from {res.episodes.ref if res.episodes else '?'}")
+    for line in table_lines(res.table):
+        echo(line)
+    echo(f"report: {res.report}")
+
+
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("episodes")
-    @handle_errors
-    def episodes_cmd(
-        per_room: Annotated[int, typer.Option("--per-room", help="Episodes per room type (paper: 250).")] = 250,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the draw.")] = 0,
-        rooms: Annotated[str, typer.Option(
-            "--rooms", help="Comma-separated room types, in this order.")] = "kitchen,living_room,bedroom,bathroom",
-        floorplans: Annotated[Optional[str], typer.Option(
-            "--floorplans", help="Floorplans to draw from, e.g. 21-30,221-230. Default: each room's test split.")] = None,
-        scenes: Annotated[Optional[str], typer.Option(
-            "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
-        savn: Annotated[Optional[list[Path]], typer.Option(
-            "--savn", exists=True, dir_okay=False, readable=True,
-            help="Read SAVN episode lists (<room>_test.json) instead of drawing; repeatable.")] = None,
-        name: Annotated[Optional[str], typer.Option(
-            "--name", help="Artifact name (default: 'default', or 'savn' with --savn).")] = None,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-    ) -> None:
-        """Draw (or import from SAVN) the evaluation episode list every model is evaluated on."""
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.cli.rewards import parse_floorplans
-        from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes, import_savn_episodes
-        from kgtool.vocab import room_by_name
-
-        store = ArtifactStore(out)
-        if savn:
-            res = import_savn_episodes(store, list(savn), name=name or "savn", scenes=scenes, force=force)
-        else:
-            room_names = tuple(room_by_name(r).name for r in rooms.split(",") if r.strip())
-            cfg = EpisodesConfig(per_room=per_room, seed=seed, rooms=room_names,
-                                 floorplans=parse_floorplans(floorplans) if floorplans else None,
-                                 name=name or "default", scenes=scenes)
-            res = generate_episodes(store, cfg, force=force)
-        if res.reused:
-            echo(f"reusing {res.artifact.ref} (inputs and parameters unchanged; --force rebuilds)")
-        else:
-            echo(f"wrote {res.artifact.ref}: {len(res.episodes)} episodes "
-                 f"({', '.join(f'{n} {r}' for r, n in res.counts.items())})")
-        echo(f"  {res.artifact.path / 'episodes.json'}")
-
-    @app.command("eval")
-    @handle_errors
-    def eval_cmd(
-        run: Annotated[Optional[list[str]], typer.Option(
-            "--run", help="A training run to evaluate (name, name/vN or a version folder); repeatable.")] = None,
-        random: Annotated[bool, typer.Option("--random", help="Also evaluate the Random baseline.")] = False,
-        checkpoint: Annotated[str, typer.Option(
-            "--checkpoint", help="best (chosen on validation), last, or a checkpoint file.")] = "best",
-        episodes: Annotated[Optional[str], typer.Option(
-            "--episodes", help="Episode list artifact (default: episodes/default, drawn when missing).")] = None,
-        scenes: Annotated[Optional[str], typer.Option(
-            "--scenes", help="Scenes artifact (default: the one the episode list was drawn from).")] = None,
-        stop: Annotated[Optional[list[str]], typer.Option(
-            "--stop", help="Stopping rule: sampled (only Done ends a success) or sampled+env (the environment "
-                           "also ends the episode when it sees the target); repeatable, the first fills "
-                           "Tables 1 and 2.")] = None,
-        seeds: Annotated[int, typer.Option("--seeds", help="Evaluation seeds (the policy samples).")] = 1,
-        seed: Annotated[int, typer.Option("--seed", help="First evaluation seed.")] = 0,
-        workers: Annotated[int, typer.Option("--workers", help="Processes; 0 = every core.")] = 0,
-        report: Annotated[str, typer.Option("--report", help="Report format: md or html.")] = "md",
-        max_steps: Annotated[int, typer.Option("--max-steps", help="Step limit of an episode.")] = 100,
-        max_steps_living_room: Annotated[int, typer.Option(
-            "--max-steps-living-room", help="Step limit in living rooms.")] = 200,
-        bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = 2000,
-        name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = "default",
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-    ) -> None:
-        """Evaluate runs (and Random) on one episode list; write report.md, results.json, episodes.csv."""
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.evaluate.runner import EvalConfig, evaluate
-
-        cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
-                         scenes=scenes, stop=tuple(stop or ("sampled",)), seeds=seeds, seed=seed,
-                         max_steps=max_steps, max_steps_living_room=max_steps_living_room, report=report,
-                         bootstrap=bootstrap, name=name, workers=workers)
-        res = evaluate(ArtifactStore(out), cfg, force=force)
-        if res.reused:
-            echo(f"reusing {res.artifact.ref} (inputs and parameters unchanged; --force rebuilds)")
-        else:
-            echo(f"wrote {res.artifact.ref}: {res.n_episodes} episodes from {res.episodes.ref if res.episodes else '?'}")
-        for line in _table_lines(res.table):
-            echo(line)
-        echo(f"report: {res.report}")
+    app.command("episodes", cls=ChoicesHelp)(episodes_cmd)
+    app.command("eval", cls=ChoicesHelp)(eval_cmd)

@@ -7,94 +7,95 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 
 # paths are checked by the stage, not by click: a bad path is one clear line, not a usage dump
 
 
+@handle_errors
+def build_graph_cmd(
+    relationships: Annotated[Optional[Path], typer.Option(
+        "--relationships", help="VG relationships.json / .json.gz / .json.zip (default: data/vg/, else the"
+        " bundled demo corpus).")] = None,
+    objects: Annotated[Optional[Path], typer.Option(
+        "--objects", help="Optional VG objects.json[.gz|.zip]: object counts per name in mapping.csv.")] = None,
+    object_aliases: Annotated[Optional[Path], typer.Option(
+        "--object-aliases", help="VG object_alias.txt (default: data/vg/object_alias.txt).")] = None,
+    predicate_aliases: Annotated[Optional[Path], typer.Option(
+        "--predicate-aliases", help="VG relationship_alias.txt / predicate_alias.txt (default: in data/vg/).")] = None,
+    vocab: Annotated[Optional[Path], typer.Option(
+        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = None,
+    mapping_overrides: Annotated[Optional[Path], typer.Option(
+        "--mapping-overrides", help="Force/forbid name matches: 'Type = name, ...' / 'Type != name, ...'.")] = None,
+    predicates: Annotated[Optional[str], typer.Option(
+        "--predicates", help="Only count these canonical predicates, comma-separated (e.g. 'on,near').")] = None,
+    threshold: Annotated[int, typer.Option(
+        "--threshold", help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = 5,
+    symmetric: Annotated[bool, typer.Option(
+        "--symmetric", help="Add a->b and b->a counts before thresholding (undirected graph).")] = False,
+    no_self_loops: Annotated[bool, typer.Option("--no-self-loops", help="Zero the diagonal.")] = False,
+    fuzzy: Annotated[bool, typer.Option(
+        "--fuzzy", help="Also match close spellings (difflib ratio >= 0.88) of names nothing else matched.")] = False,
+    head_nouns: Annotated[bool, typer.Option(
+        "--head-nouns", help="Also match multi-word names by their trailing words ('coffee mug' -> Mug).")] = False,
+    reference: Annotated[Optional[Path], typer.Option(
+        "--reference", help="Compare with a reference adjacency (.npy / .csv, same node order).")] = None,
+    data_dir: Annotated[Path, typer.Option(
+        "--data-dir", help="Where default inputs are looked for.")] = Path("data/vg"),
+    name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = "default",
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Visual Genome relationships -> knowledge graph over the vocabulary types (adjacency, edges, mapping)."""
+    import sys
+
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.graph.build import GraphConfig, build_graph
+
+    preds = tuple(p.strip() for p in predicates.split(",") if p.strip()) if predicates is not None else ()
+    if predicates is not None and not preds:
+        from kgtool.errors import KgtoolError
+
+        raise KgtoolError("--predicates: give at least one predicate, e.g. --predicates on,near")
+    cfg = GraphConfig(
+        relationships=relationships, objects=objects, object_aliases=object_aliases,
+        predicate_aliases=predicate_aliases, vocab=vocab, mapping_overrides=mapping_overrides,
+        predicates=preds, threshold=threshold, symmetric=symmetric, self_loops=not no_self_loops,
+        fuzzy=fuzzy, head_nouns=head_nouns, reference=reference, name=name, data_dir=data_dir,
+    )
+    result = build_graph(
+        cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
+    )
+    for note in result.inputs.notes:
+        typer.echo(f"note: {note}", err=True)
+    a, s = result.artifact, result.stats
+    if result.reused:
+        echo_reused(a.ref)
+    else:
+        echo(f"built {a.ref}")
+    rel = s["relationships"]
+    source = "DEMO corpus" if result.inputs.is_demo else str(result.inputs.relationships)
+    echo(f"  source        {source}")
+    echo(f"  relationships {rel['read']} read, {rel['matched']} matched, "
+         + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rel["skipped"].items() if v))
+    echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (count >= {s['threshold']}), "
+         f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
+    unmatched = s.get("unmatched_types") or []
+    if unmatched:
+        shown = ", ".join(unmatched[:12]) + (" ..." if len(unmatched) > 12 else "")
+        echo(f"  unmatched     {len(unmatched)} types matched no VG name: {shown} (unmatched_types.txt)")
+    ref = result.reference
+    if ref:
+        echo(f"  reference     precision {ref['precision']:.3f}, recall {ref['recall']:.3f}, "
+             f"Jaccard {ref['jaccard']:.3f} ({ref['common_edges']} common of {ref['built_edges']} built /"
+             f" {ref['reference_edges']} reference edges)")
+        for row in (ref.get("rows_differing_most") or [])[:5]:
+            echo(f"    {row['type']:16s} {row['differing']:3d} differ  (+{len(row['only_built'])} only built,"
+                 f" -{len(row['only_reference'])} only reference)")
+    echo(f"  files         {a.path}")
+
+
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("build-graph")
-    @handle_errors
-    def build_graph_cmd(
-        relationships: Annotated[Optional[Path], typer.Option(
-            "--relationships", help="VG relationships.json / .json.gz / .json.zip (default: data/vg/, else the"
-            " bundled demo corpus).")] = None,
-        objects: Annotated[Optional[Path], typer.Option(
-            "--objects", help="Optional VG objects.json[.gz|.zip]: object counts per name in mapping.csv.")] = None,
-        object_aliases: Annotated[Optional[Path], typer.Option(
-            "--object-aliases", help="VG object_alias.txt (default: data/vg/object_alias.txt).")] = None,
-        predicate_aliases: Annotated[Optional[Path], typer.Option(
-            "--predicate-aliases", help="VG relationship_alias.txt / predicate_alias.txt (default: in data/vg/).")] = None,
-        vocab: Annotated[Optional[Path], typer.Option(
-            "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = None,
-        mapping_overrides: Annotated[Optional[Path], typer.Option(
-            "--mapping-overrides", help="Force/forbid name matches: 'Type = name, ...' / 'Type != name, ...'.")] = None,
-        predicates: Annotated[Optional[str], typer.Option(
-            "--predicates", help="Only count these canonical predicates, comma-separated (e.g. 'on,near').")] = None,
-        threshold: Annotated[int, typer.Option(
-            "--threshold", help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = 5,
-        symmetric: Annotated[bool, typer.Option(
-            "--symmetric", help="Add a->b and b->a counts before thresholding (undirected graph).")] = False,
-        no_self_loops: Annotated[bool, typer.Option("--no-self-loops", help="Zero the diagonal.")] = False,
-        fuzzy: Annotated[bool, typer.Option(
-            "--fuzzy", help="Also match close spellings (difflib ratio >= 0.88) of names nothing else matched.")] = False,
-        head_nouns: Annotated[bool, typer.Option(
-            "--head-nouns", help="Also match multi-word names by their trailing words ('coffee mug' -> Mug).")] = False,
-        reference: Annotated[Optional[Path], typer.Option(
-            "--reference", help="Compare with a reference adjacency (.npy / .csv, same node order).")] = None,
-        data_dir: Annotated[Path, typer.Option(
-            "--data-dir", help="Where default inputs are looked for.")] = Path("data/vg"),
-        name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = "default",
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
-    ) -> None:
-        """Visual Genome relationships -> knowledge graph over the vocabulary types (adjacency, edges, mapping)."""
-        import sys
-
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.graph.build import GraphConfig, build_graph
-
-        preds = tuple(p.strip() for p in predicates.split(",") if p.strip()) if predicates is not None else ()
-        if predicates is not None and not preds:
-            from kgtool.errors import KgtoolError
-
-            raise KgtoolError("--predicates: give at least one predicate, e.g. --predicates on,near")
-        cfg = GraphConfig(
-            relationships=relationships, objects=objects, object_aliases=object_aliases,
-            predicate_aliases=predicate_aliases, vocab=vocab, mapping_overrides=mapping_overrides,
-            predicates=preds, threshold=threshold, symmetric=symmetric, self_loops=not no_self_loops,
-            fuzzy=fuzzy, head_nouns=head_nouns, reference=reference, name=name, data_dir=data_dir,
-        )
-        result = build_graph(
-            cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
-        )
-        for note in result.inputs.notes:
-            typer.echo(f"note: {note}", err=True)
-        a, s = result.artifact, result.stats
-        if result.reused:
-            echo(f"reusing {a.ref} (inputs and parameters unchanged; --force rebuilds)")
-        else:
-            echo(f"built {a.ref}")
-        rel = s["relationships"]
-        source = "DEMO corpus" if result.inputs.is_demo else str(result.inputs.relationships)
-        echo(f"  source        {source}")
-        echo(f"  relationships {rel['read']} read, {rel['matched']} matched, "
-             + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rel["skipped"].items() if v))
-        echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (count >= {s['threshold']}), "
-             f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
-        unmatched = s.get("unmatched_types") or []
-        if unmatched:
-            shown = ", ".join(unmatched[:12]) + (" ..." if len(unmatched) > 12 else "")
-            echo(f"  unmatched     {len(unmatched)} types matched no VG name: {shown} (unmatched_types.txt)")
-        ref = result.reference
-        if ref:
-            echo(f"  reference     precision {ref['precision']:.3f}, recall {ref['recall']:.3f}, "
-                 f"Jaccard {ref['jaccard']:.3f} ({ref['common_edges']} common of {ref['built_edges']} built /"
-                 f" {ref['reference_edges']} reference edges)")
-            for row in (ref.get("rows_differing_most") or [])[:5]:
-                echo(f"    {row['type']:16s} {row['differing']:3d} differ  (+{len(row['only_built'])} only built,"
-                     f" -{len(row['only_reference'])} only reference)")
-        echo(f"  files         {a.path}")
+    app.command("build-graph", cls=ChoicesHelp)(build_graph_cmd)

@@ -7,45 +7,46 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.evaluate import table_lines
+
+
+@handle_errors
+def pipeline_cmd(
+    budget: Annotated[str, typer.Option(
+        "--budget", help="A preset, one of {budgets} (tiny: CI, about 2 min; small: about 15 min on 2 cores; "
+                         "paper: 3M episodes per model), or a number of training episodes per model.")] = "small",
+    models: Annotated[Optional[str], typer.Option(
+        "--models", help="Comma-separated models to train and evaluate, of {models}. Default: mjolnir-o and its "
+                         "ablations mjolnir-o-no-g, mjolnir-o-w. Visual models (mjolnir-r, baseline, "
+                         "scene-priors) add the encoder and features stages.")] = None,
+    random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
+    workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of scenes, training and the episode draw.")] = 0,
+    report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = "md",
+    resnet_weights: Annotated[Optional[Path], typer.Option(
+        "--resnet-weights", exists=True, dir_okay=False, readable=True,
+        help="Visual models: a torchvision-format ResNet-18 checkpoint (e.g. ImageNet's) to encode frames "
+             "with, instead of the stand-in pretrained on the built-in scenes.")] = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Every stage in order on the embedded defaults (graph -> embeddings -> scenes -> M -> train -> eval)."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, run_pipeline
+
+    chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else DEFAULT_MODELS
+    cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
+                         resnet_weights=str(resnet_weights) if resnet_weights is not None else None)
+    b = budget_from(budget)
+    echo(f"pipeline, budget {b.name}: {b.train_episodes:,} training episodes per model, "
+         f"{b.eval_per_room} evaluation episodes per room; artifacts under {out}")
+    res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
+    for line in table_lines(res.table):
+        echo(line)
+    echo(f"report: {res.report}")
 
 
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("pipeline")
-    @handle_errors
-    def pipeline_cmd(
-        budget: Annotated[str, typer.Option(
-            "--budget", help="tiny (CI, about 2 min), small (about 15 min on 2 cores), paper (3M episodes per model), "
-                             "or a number of training episodes per model.")] = "small",
-        models: Annotated[Optional[str], typer.Option(
-            "--models", help="Comma-separated models to train and evaluate. Default: mjolnir-o and its "
-                             "ablations mjolnir-o-no-g, mjolnir-o-w. Visual models (mjolnir-r, baseline, "
-                             "scene-priors) add the encoder and features stages.")] = None,
-        random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
-        workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of scenes, training and the episode draw.")] = 0,
-        report: Annotated[str, typer.Option("--report", help="Report format: md or html.")] = "md",
-        resnet_weights: Annotated[Optional[Path], typer.Option(
-            "--resnet-weights", exists=True, dir_okay=False, readable=True,
-            help="Visual models: a torchvision-format ResNet-18 checkpoint (e.g. ImageNet's) to encode frames "
-                 "with, instead of the stand-in pretrained on the built-in scenes.")] = None,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-    ) -> None:
-        """Every stage in order on the embedded defaults (graph -> embeddings -> scenes -> M -> train -> eval)."""
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.cli.evaluate import _table_lines
-        from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, run_pipeline
-
-        chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else DEFAULT_MODELS
-        cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
-                             resnet_weights=str(resnet_weights) if resnet_weights is not None else None)
-        b = budget_from(budget)
-        echo(f"pipeline, budget {b.name}: {b.train_episodes:,} training episodes per model, "
-             f"{b.eval_per_room} evaluation episodes per room; artifacts under {out}")
-        res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
-        for line in _table_lines(res.table):
-            echo(line)
-        echo(f"report: {res.report}")
+    app.command("pipeline", cls=ChoicesHelp)(pipeline_cmd)

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.errors import KgtoolError
 
 
@@ -53,100 +53,101 @@ def _matrix_text(m) -> str:
     return "\n".join(lines)
 
 
+@handle_errors
+def build_m(
+    room: Annotated[str, typer.Option(
+        "--room", help="kitchen, living-room, bedroom, bathroom, or 'all' (one artifact per room).")] = "kitchen",
+    scenes: Annotated[Optional[str], typer.Option(
+        "--scenes", help="Scene source: a scene artifact (e.g. builtin, alfred/v2, a version folder) or a "
+                         "path to real data (ALFRED folder, AI2-THOR metadata JSON, SAVN offline folder), "
+                         "imported on the fly. Default: the built-in scene set.")] = None,
+    scenes_format: Annotated[SceneFormat, typer.Option(
+        "--scenes-format", help="How to read --scenes when it is a path (auto detects).")] = SceneFormat.auto,
+    radius: Annotated[float, typer.Option(
+        "--radius", help="Near = object centres at most this many metres apart.")] = 1.0,
+    distance: Annotated[Distance, typer.Option(
+        "--distance", help="3d: between object centres; floor: on the x-z floor plane.")] = Distance.d3,
+    count: Annotated[CountUnit, typer.Option(
+        "--count", help="targets: target instances with an instance of the parent type near (default); "
+                        "pairs: target-parent instance pairs.")] = CountUnit.targets,
+    targets: Annotated[Optional[str], typer.Option(
+        "--targets", help="Comma-separated target types (rows). Default: the paper's list.")] = None,
+    parents: Annotated[Optional[str], typer.Option(
+        "--parents", help="Comma-separated parent types (columns). Default: the paper's list.")] = None,
+    floorplans: Annotated[Optional[str], typer.Option(
+        "--floorplans", help="Floorplans to count over, e.g. 1-20 or 1,3,5-7. Default: the training "
+                             "floorplans of the room (the first 20).")] = None,
+    split: Annotated[str, typer.Option(
+        "--split", help="Split giving the default floorplans: train, val, test, rl-train, all.")] = "train",
+    reference: Annotated[Optional[str], typer.Option(
+        "--reference", help="Compare with a reference: a c2p_prob.json-layout file, a labelled CSV, or "
+                            "'paper' (the paper's printed tables).")] = None,
+    vocab: Annotated[Optional[Path], typer.Option(
+        "--vocab", exists=True, dir_okay=False, readable=True,
+        help="Vocabulary file (.txt or .json). Default: MJOLNIR's 101 types.")] = None,
+    rooms_file: Annotated[Optional[Path], typer.Option(
+        "--rooms", exists=True, dir_okay=False, readable=True,
+        help="Room definitions (.json / .toml). Default: the paper's four rooms.")] = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Partial reward matrices M = Pr(target | parent) from object positions (paper, Appendix B)."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.rewards.compare import comparison_text, load_reference
+    from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, check_types, load_scene_source
+    from kgtool.vocab import load_rooms, load_vocabulary, room_by_name
+
+    vocabulary = load_vocabulary(vocab)
+    room_defs = load_rooms(rooms_file)
+    if room.strip().lower() == "all":
+        names = list(room_defs)
+        if floorplans or targets or parents:
+            raise KgtoolError("--floorplans, --targets and --parents need a single --room, not 'all'")
+    else:
+        names = [room_by_name(room, room_defs).name]
+    room_defs[names[0]].split(split)  # an unknown --split fails here, before any scene is loaded
+    if not (radius > 0):
+        raise KgtoolError(f"--radius must be a positive number of metres, not {radius:g}")
+    # cheap checks first, before the scene source is loaded (which may generate or import scenes)
+    if targets is not None:
+        check_types("targets", _names(targets) or (), vocabulary)
+    if parents is not None:
+        check_types("parents", _names(parents) or (), vocabulary)
+    if reference is not None:
+        for name in names:
+            load_reference(reference, name)
+    store = ArtifactStore(out)
+    cfg = MConfig(
+        names[0], radius, distance.value, count.value, _names(targets), _names(parents),
+        parse_floorplans(floorplans) if floorplans else None, split,
+    )
+    source = load_scene_source(store, scenes, scenes_format.value)
+    results = build_partial_reward_matrices(
+        store, names, cfg, source, reference=reference, force=force, vocab=vocabulary, rooms=room_defs,
+        show_progress=True,
+    )
+    if source.warnings:
+        typer.echo(f"warning: the {source.importer} importer reported {len(source.warnings)} note(s), e.g. "
+                   f"{source.warnings[0]} (all in the manifest, importer_warnings)", err=True)
+    if len(results) > 1:
+        echo(f"--room all: one artifact per room ({', '.join(r.artifact.name for r in results)})")
+    for res in results:
+        a = res.artifact
+        if res.reused:
+            echo_reused(a.ref)
+        else:
+            n_fp = len(a.manifest["params"]["floorplans"])
+            echo(f"built {a.ref}: {len(res.matrix.targets)} targets x {len(res.matrix.parents)} parents "
+                 f"from {source.label}, {n_fp} floorplans -> {a.path}")
+        for w in res.warnings:
+            typer.echo(f"warning: {w}", err=True)
+        echo(_matrix_text(res.matrix))
+        if res.comparison is not None:
+            echo(comparison_text(res.comparison))
+            if not res.reused:
+                echo(f"comparison written to {a.path / 'reference.md'} and reference.json")
+
+
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("build-m")
-    @handle_errors
-    def build_m(
-        room: Annotated[str, typer.Option(
-            "--room", help="kitchen, living-room, bedroom, bathroom, or 'all' (one artifact per room).")] = "kitchen",
-        scenes: Annotated[Optional[str], typer.Option(
-            "--scenes", help="Scene source: a scene artifact (e.g. builtin, alfred/v2, a version folder) or a "
-                             "path to real data (ALFRED folder, AI2-THOR metadata JSON, SAVN offline folder), "
-                             "imported on the fly. Default: the built-in scene set.")] = None,
-        scenes_format: Annotated[SceneFormat, typer.Option(
-            "--scenes-format", help="How to read --scenes when it is a path (auto detects).")] = SceneFormat.auto,
-        radius: Annotated[float, typer.Option(
-            "--radius", help="Near = object centres at most this many metres apart.")] = 1.0,
-        distance: Annotated[Distance, typer.Option(
-            "--distance", help="3d: between object centres; floor: on the x-z floor plane.")] = Distance.d3,
-        count: Annotated[CountUnit, typer.Option(
-            "--count", help="targets: target instances with an instance of the parent type near (default); "
-                            "pairs: target-parent instance pairs.")] = CountUnit.targets,
-        targets: Annotated[Optional[str], typer.Option(
-            "--targets", help="Comma-separated target types (rows). Default: the paper's list.")] = None,
-        parents: Annotated[Optional[str], typer.Option(
-            "--parents", help="Comma-separated parent types (columns). Default: the paper's list.")] = None,
-        floorplans: Annotated[Optional[str], typer.Option(
-            "--floorplans", help="Floorplans to count over, e.g. 1-20 or 1,3,5-7. Default: the training "
-                                 "floorplans of the room (the first 20).")] = None,
-        split: Annotated[str, typer.Option(
-            "--split", help="Split giving the default floorplans: train, val, test, rl-train, all.")] = "train",
-        reference: Annotated[Optional[str], typer.Option(
-            "--reference", help="Compare with a reference: a c2p_prob.json-layout file, a labelled CSV, or "
-                                "'paper' (the paper's printed tables).")] = None,
-        vocab: Annotated[Optional[Path], typer.Option(
-            "--vocab", exists=True, dir_okay=False, readable=True,
-            help="Vocabulary file (.txt or .json). Default: MJOLNIR's 101 types.")] = None,
-        rooms_file: Annotated[Optional[Path], typer.Option(
-            "--rooms", exists=True, dir_okay=False, readable=True,
-            help="Room definitions (.json / .toml). Default: the paper's four rooms.")] = None,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-    ) -> None:
-        """Partial reward matrices M = Pr(target | parent) from object positions (paper, Appendix B)."""
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.rewards.compare import comparison_text, load_reference
-        from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, check_types, load_scene_source
-        from kgtool.vocab import load_rooms, load_vocabulary, room_by_name
-
-        vocabulary = load_vocabulary(vocab)
-        room_defs = load_rooms(rooms_file)
-        if room.strip().lower() == "all":
-            names = list(room_defs)
-            if floorplans or targets or parents:
-                raise KgtoolError("--floorplans, --targets and --parents need a single --room, not 'all'")
-        else:
-            names = [room_by_name(room, room_defs).name]
-        room_defs[names[0]].split(split)  # an unknown --split fails here, before any scene is loaded
-        if not (radius > 0):
-            raise KgtoolError(f"--radius must be a positive number of metres, not {radius:g}")
-        # cheap checks first, before the scene source is loaded (which may generate or import scenes)
-        if targets is not None:
-            check_types("targets", _names(targets) or (), vocabulary)
-        if parents is not None:
-            check_types("parents", _names(parents) or (), vocabulary)
-        if reference is not None:
-            for name in names:
-                load_reference(reference, name)
-        store = ArtifactStore(out)
-        cfg = MConfig(
-            names[0], radius, distance.value, count.value, _names(targets), _names(parents),
-            parse_floorplans(floorplans) if floorplans else None, split,
-        )
-        source = load_scene_source(store, scenes, scenes_format.value)
-        results = build_partial_reward_matrices(
-            store, names, cfg, source, reference=reference, force=force, vocab=vocabulary, rooms=room_defs,
-            show_progress=True,
-        )
-        if source.warnings:
-            typer.echo(f"warning: the {source.importer} importer reported {len(source.warnings)} note(s), e.g. "
-                       f"{source.warnings[0]} (all in the manifest, importer_warnings)", err=True)
-        if len(results) > 1:
-            echo(f"--room all: one artifact per room ({', '.join(r.artifact.name for r in results)})")
-        for res in results:
-            a = res.artifact
-            if res.reused:
-                echo(f"reusing {a.ref} (inputs and parameters unchanged; --force rebuilds)")
-            else:
-                n_fp = len(a.manifest["params"]["floorplans"])
-                echo(f"built {a.ref}: {len(res.matrix.targets)} targets x {len(res.matrix.parents)} parents "
-                     f"from {source.label}, {n_fp} floorplans -> {a.path}")
-            for w in res.warnings:
-                typer.echo(f"warning: {w}", err=True)
-            echo(_matrix_text(res.matrix))
-            if res.comparison is not None:
-                echo(comparison_text(res.comparison))
-                if not res.reused:
-                    echo(f"comparison written to {a.path / 'reference.md'} and reference.json")
+    app.command("build-m", cls=ChoicesHelp)(build_m)

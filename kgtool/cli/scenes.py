@@ -2,29 +2,24 @@
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Iterator, Optional
+from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
 
 scenes_app = typer.Typer(help="Scenes: the built-in floorplans, importers, SAVN export, statistics, maps.",
                          no_args_is_help=True)
 
 
-@contextmanager
-def _progress(total: int, label: str) -> Iterator:
-    """A rich progress bar on stderr; yields an ``advance(n)`` callable."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+def _progress(total: int, label: str):
+    """The progress bar of the scene commands (on a terminal only); yields an ``advance(n)`` callable."""
+    import sys
 
-    console = Console(stderr=True)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, transient=True, disable=not console.is_terminal) as bar:
-        task = bar.add_task(label, total=total)
-        yield lambda n=1: bar.advance(task, n)
+    from kgtool.console import progress_bar
+
+    return progress_bar(sys.stderr.isatty(), label, total)
 
 
 def _store(out: Path):
@@ -36,7 +31,7 @@ def _store(out: Path):
 def _report(result, what: str) -> None:
     a = result.artifact
     if result.reused:
-        echo(f"reusing {a.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(a.ref)
     else:
         echo(f"wrote {a.ref}: {result.n_scenes} floorplans ({what}) -> {a.path}")
     for room, s in (result.stats or {}).items():
@@ -159,7 +154,7 @@ def scrape_cmd(
     with _progress(len(cfg.floorplans), "scraping floorplans") as advance:
         result = scrape_scenes(store, cfg, source, type_map=type_map, force=force, log=echo, progress=advance)
     if result.reused:
-        echo(f"reusing {result.savn.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(result.savn.ref)
     else:
         echo(f"wrote {result.savn.ref}: {len(cfg.floorplans)} floorplans in SAVN offline format -> {result.savn.path}"
              + (f" ({len(result.resumed)} recorded by an earlier, interrupted run)" if result.resumed else ""))
@@ -189,7 +184,7 @@ def export_cmd(
     with _progress(len(plans) or len(ss.scenes), "exporting") as advance:
         art, reused = export_savn(store, ss, floorplans=plans, name=name, force=force, progress=advance)
     if reused:
-        echo(f"reusing {art.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(art.ref)
     else:
         echo(f"wrote {art.ref}: {len(art.manifest.get('scenes', {}))} floorplans in SAVN offline format -> {art.path}")
     echo(f"  use it as SAVN/MJOLNIR's offline_data_dir: {art.path}")

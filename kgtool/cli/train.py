@@ -6,104 +6,109 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
+from kgtool.train.config import PAPER_EPISODES, TrainConfig
+
+
+@handle_errors
+def train_cmd(
+    model: Annotated[Optional[str], typer.Option("--model", help="Registered model: {models} (default "
+                                                 f"{TrainConfig.model}).")] = None,
+    episodes: Annotated[Optional[int], typer.Option("--episodes", help="Total training episodes of the run "
+                                                    f"(default {PAPER_EPISODES:,} when no --minutes).")] = None,
+    minutes: Annotated[Optional[float], typer.Option("--minutes", help="Wall-clock budget of this invocation.")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="A3C worker processes (default: cores).")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help=f"Master seed (default {TrainConfig.seed}).")] = None,
+    name: Annotated[Optional[str], typer.Option("--name", help="Run name (default: the model name).")] = None,
+    graph: Annotated[Optional[str], typer.Option("--graph", help="Graph artifact (default: latest).")] = None,
+    embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
+    scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
+    features: Annotated[Optional[str], typer.Option(
+        "--features", help="Visual models: the features artifact to read (default: the latest of the scene "
+                           "set).")] = None,
+    no_partial_reward: Annotated[bool, typer.Option("--no-partial-reward", help="Train without MJOLNIR's partial "
+                                                    "rewards (the plain SAVN reward).")] = False,
+    train_adjacency: Annotated[bool, typer.Option("--train-adjacency", help="Train the normalised adjacency "
+                                                  "(the released code did, silently).")] = False,
+    resume: Annotated[Optional[str], typer.Option("--resume", help="Continue a run: NAME (its unfinished "
+                                                  "folder, else its latest version) or NAME/vN; only budgets, "
+                                                  "workers, --lr, checkpoint and validation options may be "
+                                                  "given with it.")] = None,
+    lr: Annotated[Optional[float], typer.Option("--lr", help=f"Learning rate (default {TrainConfig.lr:g}, "
+                                                 "the paper's).")] = None,
+    envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
+                                                           f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
+    checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
+                                                            "checkpoints + validation (default "
+                                                            f"{TrainConfig.checkpoint_every}).")] = None,
+    checkpoint_minutes: Annotated[Optional[float], typer.Option("--checkpoint-minutes", help="... or minutes "
+                                                                f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
+    val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
+                                                        f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
+    start_method: Annotated[Optional[str], typer.Option("--start-method", help="Worker start method: fork or spawn (default "
+                                                         f"{TrainConfig.start_method}).")] = None,
+    rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on, of "
+                                                 "{rooms} (default: all; rooms the scene set lacks are "
+                                                 "skipped).")] = None,
+    backend: Annotated[str, typer.Option("--backend", help="local (worker processes on this machine) or ray "
+                                         "(a Ray cluster; pip install 'kgtool\\[ray]', docs/ray.md).")] = "local",
+    address: Annotated[Optional[str], typer.Option("--address", help="--backend ray: auto or HOST:PORT of a "
+                                                   "running cluster (default: a private local instance).")] = None,
+    max_staleness: Annotated[Optional[int], typer.Option("--max-staleness", help="--backend ray: drop gradients "
+                                                         "computed on weights more than K versions old "
+                                                         "(default 2 x workers).")] = None,
+    finish: Annotated[bool, typer.Option("--finish", help="With --resume NAME of an unfinished (interrupted) "
+                                         "run: train nothing, make it the version runs/NAME/vN as it is.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+) -> None:
+    """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.errors import KgtoolError
+    from kgtool.train.ray_backend import backend_options
+    from kgtool.train.runs import train
+
+    ray_options = backend_options(backend, address, max_staleness)
+    given = {
+        "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
+        "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
+        "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
+        "val_episodes_per_room": val_episodes, "start_method": start_method,
+    }
+    if rooms is not None:
+        given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())
+    if no_partial_reward:
+        given["partial_reward"] = False
+    if train_adjacency:
+        given["train_adjacency"] = True
+    store = ArtifactStore(out)
+    if resume is not None:  # every option given is applied or refused (train.config.RESUME_CHANGEABLE)
+        overrides = {k: v for k, v in given.items() if v is not None}
+        result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
+                       overrides=overrides, log=echo, backend=backend, ray_options=ray_options,
+                       features=features, finish=finish)
+    else:
+        if finish:
+            raise KgtoolError("--finish needs --resume NAME of an unfinished run")
+        cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
+        result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
+                       ray_options=ray_options, features=features)
+    if result.reused:
+        return
+    for m in result.messages:
+        echo(m)
+    if result.best:
+        echo(f"best checkpoint (validation floorplans): {result.best['checkpoint']}  "
+             f"SR {100 * result.best['sr']:.1f}%  SPL {100 * result.best['spl']:.1f}%")
+    if result.artifact is None:  # interrupted: nothing became a version
+        name = result.run_dir.parent.name
+        echo(f"interrupted; continue with: kgtool train --resume {name} (or keep it as a version as it is: "
+             f"kgtool train --resume {name} --finish)")
+        raise typer.Exit(130)
+    echo(f"wrote {result.artifact.path}")
 
 
 def register(app: typer.Typer) -> None:
     """Add this stage's commands to the main app."""
-
-    @app.command("train")
-    @handle_errors
-    def train_cmd(
-        model: Annotated[Optional[str], typer.Option("--model", help="Registered model: mjolnir-o, mjolnir-o-no-g, "
-                                                     "mjolnir-o-w, random, ... (default mjolnir-o).")] = None,
-        episodes: Annotated[Optional[int], typer.Option("--episodes", help="Total training episodes of the run "
-                                                        "(default 3,000,000 when no --minutes).")] = None,
-        minutes: Annotated[Optional[float], typer.Option("--minutes", help="Wall-clock budget of this invocation.")] = None,
-        workers: Annotated[Optional[int], typer.Option("--workers", help="A3C worker processes (default: cores).")] = None,
-        seed: Annotated[Optional[int], typer.Option("--seed", help="Master seed (default 0).")] = None,
-        name: Annotated[Optional[str], typer.Option("--name", help="Run name (default: the model name).")] = None,
-        graph: Annotated[Optional[str], typer.Option("--graph", help="Graph artifact (default: latest).")] = None,
-        embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
-        scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
-        features: Annotated[Optional[str], typer.Option(
-            "--features", help="Visual models: the features artifact to read (default: the latest of the scene "
-                               "set).")] = None,
-        no_partial_reward: Annotated[bool, typer.Option("--no-partial-reward", help="Train without MJOLNIR's partial "
-                                                        "rewards (the plain SAVN reward).")] = False,
-        train_adjacency: Annotated[bool, typer.Option("--train-adjacency", help="Train the normalised adjacency "
-                                                      "(the released code did, silently).")] = False,
-        resume: Annotated[Optional[str], typer.Option("--resume", help="Continue a run: NAME (its unfinished "
-                                                      "folder, else its latest version) or NAME/vN; only budgets, "
-                                                      "workers, --lr, checkpoint and validation options may be "
-                                                      "given with it.")] = None,
-        lr: Annotated[Optional[float], typer.Option("--lr", help="Learning rate (paper: 1e-4).")] = None,
-        envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
-                                                               "per worker (default 8).")] = None,
-        checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
-                                                                "checkpoints + validation (default 5000).")] = None,
-        checkpoint_minutes: Annotated[Optional[float], typer.Option("--checkpoint-minutes", help="... or minutes "
-                                                                    "(default 5).")] = None,
-        val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
-                                                            "type (default 25).")] = None,
-        start_method: Annotated[Optional[str], typer.Option("--start-method", help="fork or spawn.")] = None,
-        rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on "
-                                                     "(default: all four; rooms the scene set lacks are skipped).")] = None,
-        backend: Annotated[str, typer.Option("--backend", help="local (worker processes on this machine) or ray "
-                                             "(a Ray cluster; pip install 'kgtool\\[ray]', docs/ray.md).")] = "local",
-        address: Annotated[Optional[str], typer.Option("--address", help="--backend ray: auto or HOST:PORT of a "
-                                                       "running cluster (default: a private local instance).")] = None,
-        max_staleness: Annotated[Optional[int], typer.Option("--max-staleness", help="--backend ray: drop gradients "
-                                                             "computed on weights more than K versions old "
-                                                             "(default 2 x workers).")] = None,
-        finish: Annotated[bool, typer.Option("--finish", help="With --resume NAME of an unfinished (interrupted) "
-                                             "run: train nothing, make it the version runs/NAME/vN as it is.")] = False,
-        quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-    ) -> None:
-        """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
-        from kgtool.artifacts import ArtifactStore
-        from kgtool.errors import KgtoolError
-        from kgtool.train.config import TrainConfig
-        from kgtool.train.ray_backend import backend_options
-        from kgtool.train.runs import train
-
-        ray_options = backend_options(backend, address, max_staleness)
-        given = {
-            "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
-            "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
-            "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
-            "val_episodes_per_room": val_episodes, "start_method": start_method,
-        }
-        if rooms is not None:
-            given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())
-        if no_partial_reward:
-            given["partial_reward"] = False
-        if train_adjacency:
-            given["train_adjacency"] = True
-        store = ArtifactStore(out)
-        if resume is not None:  # every option given is applied or refused (train.config.RESUME_CHANGEABLE)
-            overrides = {k: v for k, v in given.items() if v is not None}
-            result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
-                           overrides=overrides, log=echo, backend=backend, ray_options=ray_options,
-                           features=features, finish=finish)
-        else:
-            if finish:
-                raise KgtoolError("--finish needs --resume NAME of an unfinished run")
-            cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
-            result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
-                           ray_options=ray_options, features=features)
-        if result.reused:
-            return
-        for m in result.messages:
-            echo(m)
-        if result.best:
-            echo(f"best checkpoint (validation floorplans): {result.best['checkpoint']}  "
-                 f"SR {100 * result.best['sr']:.1f}%  SPL {100 * result.best['spl']:.1f}%")
-        if result.artifact is None:  # interrupted: nothing became a version
-            name = result.run_dir.parent.name
-            echo(f"interrupted; continue with: kgtool train --resume {name} (or keep it as a version as it is: "
-                 f"kgtool train --resume {name} --finish)")
-            raise typer.Exit(130)
-        echo(f"wrote {result.artifact.path}")
+    app.command("train", cls=ChoicesHelp)(train_cmd)

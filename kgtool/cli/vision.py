@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, handle_errors
+from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.errors import KgtoolError
 
 features_app = typer.Typer(help="ResNet-18 feature maps per state (SAVN's resnet18_featuremap.hdf5).",
@@ -74,35 +74,36 @@ def _render(out: Path, scenes: str | None, floorplan: list[str] | None, resoluti
     cfg = RenderConfig(resolution=resolution, horizons=hz, floorplans=fps)
     res = render_scenes(_store(out), cfg, scenes, name, force, show_progress=not quiet)
     if res.reused:
-        echo(f"reusing {res.artifact.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(res.artifact.ref)
     else:
         s = res.stats
         echo(f"wrote {res.artifact.ref}: {s['frames']} frames of {s['floorplans']} floorplan(s) at "
              f"{resolution}x{resolution}, {s['frames_per_second']} frames/s ({res.artifact.path})")
 
 
+@handle_errors
+def render_cmd(
+    floorplan: FloorplanOption = None,
+    resolution: ResolutionOption = 300,
+    horizons: HorizonsOption = "0,30",
+    view: Annotated[Optional[str], typer.Option("--view", help="One state key x|z|rotation|horizon (with --png).")] = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Write that state's frame to this PNG.", dir_okay=False)] = None,
+    scenes: ScenesOption = None,
+    name: NameOption = None,
+    out: OutOption = DEFAULT_OUT,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Render egocentric RGB frames (SAVN images.hdf5 per floorplan), or one state's frame to a PNG."""
+    _render(out, scenes, floorplan, resolution, horizons, view, png, name, force, quiet)
+
+
 def register(app: typer.Typer) -> None:
     """Add `render` and the `features` group to the main app (and `render` to `scenes` when it exists)."""
-
-    def render(
-        floorplan: FloorplanOption = None,
-        resolution: ResolutionOption = 300,
-        horizons: HorizonsOption = "0,30",
-        view: Annotated[Optional[str], typer.Option("--view", help="One state key x|z|rotation|horizon (with --png).")] = None,
-        png: Annotated[Optional[Path], typer.Option("--png", help="Write that state's frame to this PNG.", dir_okay=False)] = None,
-        scenes: ScenesOption = None,
-        name: NameOption = None,
-        out: OutOption = DEFAULT_OUT,
-        force: ForceOption = False,
-        quiet: QuietOption = False,
-    ) -> None:
-        """Render egocentric RGB frames (SAVN images.hdf5 per floorplan), or one state's frame to a PNG."""
-        _render(out, scenes, floorplan, resolution, horizons, view, png, name, force, quiet)
-
-    app.command("render")(handle_errors(render))
+    app.command("render")(render_cmd)
     for group in getattr(app, "registered_groups", []):
         if group.name == "scenes" and group.typer_instance is not None:
-            group.typer_instance.command("render")(handle_errors(render))
+            group.typer_instance.command("render")(render_cmd)
     app.add_typer(features_app, name="features")
 
 
@@ -145,7 +146,7 @@ def features_build(
     enc = res.artifact.manifest.get("encoder", {})
     what = enc.get("artifact") or enc.get("path")
     if res.reused:
-        echo(f"reusing {res.artifact.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(res.artifact.ref)
     else:
         s = res.stats
         echo(f"wrote {res.artifact.ref}: {s['states']} states of {s['floorplans']} floorplan(s) in "
@@ -180,7 +181,7 @@ def features_pretrain(
                          val_frames=val_frames, horizons=_horizons(horizons), seed=seed)
     res = pretrain_encoder(_store(out), cfg, scenes, name, vocab, force, threads, show_progress=not quiet)
     if res.reused:
-        echo(f"reusing {res.artifact.ref} (inputs and parameters unchanged; --force rebuilds)")
+        echo_reused(res.artifact.ref)
         return
     s = res.stats
     line = f"wrote {res.artifact.ref}: {s['train_frames']} frames, final loss {s['final_loss']:.4f}"

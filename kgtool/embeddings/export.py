@@ -17,6 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.console import byte_progress
 from kgtool.embeddings.lookup import (
     MISSING, RULE_ORDER, Candidate, candidates_for, describe_tried, load_aliases, resolve, tokens_needed,
 )
@@ -100,23 +101,6 @@ def _vocabulary(cfg: ExportConfig) -> Vocabulary:
     return vocab
 
 
-def _progress_bar(enabled: bool, label: str):
-    """A rich progress bar on stderr and its update function ``(done, total)``; a no-op when disabled."""
-    if not enabled:
-        return None, None
-    from rich.console import Console
-    from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn, TransferSpeedColumn
-
-    bar = Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
-                   TimeRemainingColumn(), console=Console(stderr=True), transient=True)
-    task = bar.add_task(label, total=None)
-
-    def update(done: int, total: int) -> None:
-        bar.update(task, completed=done, total=total)
-
-    return bar, update
-
-
 def export_embeddings(
     cfg: ExportConfig,
     store: ArtifactStore,
@@ -180,15 +164,9 @@ def export_embeddings(
             build = store.begin(STAGE, name, params=params, inputs=inputs)
             if build.existing is not None and not force:
                 return _reused(build.existing)
-        bar, update = _progress_bar(progress, f"reading {path.name}")
-        try:
-            if bar is not None:
-                bar.start()
+        with byte_progress(progress, f"reading {path.name}") as update:
             scan = scan_glove(path, wanted, dim=cfg.dim, member=cfg.member, compute_sha256=inline,
                               progress=update)
-        finally:
-            if bar is not None:
-                bar.stop()
         if inline and scan.sha256:
             store.remember_sha256(path, scan.sha256, stat=st)
         if build is None:

@@ -32,6 +32,7 @@ from kgtool.evaluate import paper
 from kgtool.evaluate.metrics import (
     END_KINDS, Metric, Summary, aggregate, aggregate_to_json, paired_difference,
 )
+from kgtool.figures import moving_mean
 
 # ----------------------------------------------------------------------------------------------------------
 # blocks and their rendering
@@ -127,7 +128,7 @@ def room_title(room: str) -> str:
 # figures
 # ----------------------------------------------------------------------------------------------------------
 def _pyplot():
-    from kgtool.figures import _pyplot as p
+    from kgtool.figures import pyplot as p
 
     return p()
 
@@ -159,9 +160,8 @@ def learning_curve(run_path: Path) -> dict[str, tuple[list[float], list[float]]]
     if train is not None:
         order = np.argsort(train[0], kind="stable")
         x, s = train[0][order], train[1][order]
-        win = int(max(1, min(len(x) // 20 or 1, 2000)))
-        sm = np.convolve(s, np.ones(win) / win, mode="valid")
-        out["train"] = (x[win - 1:].tolist(), (100 * sm).tolist())
+        xm, sm = moving_mean(x, s)
+        out["train"] = (xm.tolist(), (100 * sm).tolist())
     return out or None
 
 

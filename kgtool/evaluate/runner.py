@@ -32,6 +32,7 @@ import numpy as np
 
 from kgtool.actions import DONE, NO_ACTION
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.cores import available_cores
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.episodes import Episode, EpisodesConfig, StateLookup, generate_episodes, load_episodes
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, END_ENV, END_LIMIT, EpisodeResult
@@ -353,13 +354,6 @@ def _run_task(task: _Task) -> tuple[_Task, list[EpisodeTrace]]:
     for t in traces:
         t.seconds = share
     return task, traces
-
-
-def available_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def run_all(

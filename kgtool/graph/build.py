@@ -21,6 +21,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.graph.aliases import AliasTable, load_aliases
 from kgtool.graph.compare import compare_adjacency, load_reference
@@ -533,11 +534,11 @@ def build_graph(
     build.params = params  # the manifest shows the full config; the fingerprint stays as computed
 
     mapper = NameMapper(vocab.types, obj_aliases, overrides, fuzzy=cfg.fuzzy, head_nouns=cfg.head_nouns)
-    with _progress(progress) as bar:
-        task = bar.add(f"reading {inputs.relationships.name}")
+    with ProgressDisplay(progress) as bar:
+        task = bar.bytes_task(f"reading {inputs.relationships.name}")
         counts = count_relationships(inputs.relationships, mapper, canon, predicate_filter, on_progress=task)
         if inputs.objects is not None:
-            task = bar.add(f"reading {inputs.objects.name}")
+            task = bar.bytes_task(f"reading {inputs.objects.name}")
             counts.object_occurrences, _ = count_objects(inputs.objects, on_progress=task)
 
     result = assemble(counts, vocab, mapper, cfg)
@@ -733,38 +734,3 @@ def _write_graphml(path: Path, adjacency, weighted, counts: Counts, types, symme
         top = ";".join(f"{p}:{n}" for n, p in preds[:5])
         g.add_edge(types[i], types[j], weight=int(weighted[i, j]), predicates=top)
     nx.write_graphml(g, path)
-
-
-class _progress:
-    """rich progress bars on stderr (or nothing), one per file read."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self._bar = None
-
-    def __enter__(self) -> "_progress":
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, DownloadColumn, Progress, TimeRemainingColumn, TransferSpeedColumn
-
-            self._bar = Progress(
-                "[progress.description]{task.description}", BarColumn(), DownloadColumn(), TransferSpeedColumn(),
-                TimeRemainingColumn(), console=Console(stderr=True), transient=False,
-            )
-            self._bar.start()
-        return self
-
-    def add(self, description: str) -> Callable[[int, int], None] | None:
-        if self._bar is None:
-            return None
-        bar = self._bar
-        task = bar.add_task(description, total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        return update
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.stop()

@@ -23,6 +23,7 @@ import csv
 import io
 import json
 import math
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -30,6 +31,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene
 from kgtool.vocab import DEFAULT_VOCABULARY, RoomType, Vocabulary, format_ranges, room_by_name
@@ -693,13 +695,8 @@ def build_partial_reward_matrix(
 def _count_with_progress(scenes: Sequence[Scene], cfg: MConfig, show: bool) -> Counts:
     if not show:
         return count_near(scenes, cfg.targets or (), cfg.parents or (), cfg.radius, cfg.distance, cfg.count)
-    from rich.console import Console
-    from rich.progress import Progress
-
-    import sys
-
-    with Progress(console=Console(stderr=True), transient=True, disable=not sys.stderr.isatty()) as bar:
-        task = bar.add_task(f"counting {cfg.room}", total=len(scenes))
+    with ProgressDisplay(sys.stderr.isatty(), transient=True) as bar:
+        task = bar.task(f"counting {cfg.room}", len(scenes), unit="floorplans")
         return count_near(scenes, cfg.targets or (), cfg.parents or (), cfg.radius, cfg.distance, cfg.count,
                           progress=lambda k: bar.update(task, completed=k))
 

@@ -12,9 +12,9 @@ from kgtool.scenes.model import Scene
 def draw_map(scene: Scene, path: Path, world=None, state: int | None = None, label_small: bool = True) -> Path:
     """Write a PNG map of ``scene``. With ``world`` and ``state``: the agent, its view cone (visibility
     distance, field of view) and the objects visible from that state highlighted."""
-    from kgtool.figures import _pyplot
+    from kgtool.figures import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.patches import Polygon, Rectangle, Wedge
 
     r = scene.reachable

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Mapping
 
+from kgtool.cores import available_cores
 from kgtool.errors import KgtoolError
 
 PAPER_EPISODES = 3_000_000
 
 
-def default_workers() -> int:
-    """The machine's cores (those this process may use)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
+default_workers = available_cores  # the machine's cores (those this process may use)
 
 
 @dataclass(frozen=True)

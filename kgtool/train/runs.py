@@ -36,6 +36,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.console import ProgressDisplay, reusing_message
 from kgtool.errors import KgtoolError
 from kgtool.train.checkpoints import (
     CHECKPOINT_DIR, list_checkpoints, load_checkpoint, prune_checkpoints, save_checkpoint,
@@ -130,31 +131,21 @@ def _session_seeds(seed: int, session: int, workers: int) -> list[int]:
 class _Progress:
     def __init__(self, enabled: bool, total: int | None, minutes: float | None, start: int):
         self.enabled = enabled
-        self._p = None
-        if not enabled:
-            return
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-        self._p = Progress(TextColumn("[bold]train[/]"), BarColumn(), TextColumn("{task.description}"),
-                           TimeElapsedColumn(), console=Console(stderr=True), transient=False,
-                           refresh_per_second=4)
         self.by_time = total is None
         self.total = float(minutes * 60) if self.by_time else float(total)
-        self._p.start()
-        self._task = self._p.add_task("starting", total=self.total, completed=0 if self.by_time else start)
+        self._p = ProgressDisplay(enabled).__enter__()  # a bar on a terminal, one summary line a minute in a log
+        self._p.interval_s = 60.0
+        self._task = self._p.task("train", self.total, completed=0 if self.by_time else start,
+                                  unit="s" if self.by_time else "episodes", detail="starting")
 
     def update(self, text: str, episodes: int, elapsed: float) -> None:
-        if self._p is not None:
-            self._p.update(self._task, description=text, completed=min(self.total, elapsed if self.by_time else episodes))
+        self._p.update(self._task, detail=text, completed=min(self.total, elapsed if self.by_time else episodes))
 
     def log(self, text: str) -> None:
-        if self._p is not None:
-            self._p.console.print(text)
+        self._p.log(text)
 
     def stop(self) -> None:
-        if self._p is not None:
-            self._p.stop()
+        self._p.__exit__(None, None, None)
 
 
 # ----------------------------------------------------------------------------------------------- the run
@@ -493,7 +484,7 @@ def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C
 # ----------------------------------------------------------------------------------------------- learning curve
 def learning_curve(run_dir: Path, out: Path, title: str = "") -> Path | None:
     """success rate and reward (moving averages) against episodes, with the validation SR; a PNG."""
-    from kgtool.figures import _pyplot
+    from kgtool.figures import moving_mean, pyplot
 
     ep_path = run_dir / "episodes.csv"
     if not ep_path.is_file():
@@ -505,12 +496,10 @@ def learning_curve(run_dir: Path, out: Path, title: str = "") -> Path | None:
     x = data["episode"].astype(float)
     s = data["success"].astype(float)
     r = data["reward"].astype(float)
-    win = int(max(1, min(len(x) // 20 or 1, 2000)))
-    kernel = np.ones(win) / win
-    sm = np.convolve(s, kernel, mode="valid")
-    rm = np.convolve(r, kernel, mode="valid")
-    xm = x[win - 1:]
-    plt = _pyplot()
+    xm, sm = moving_mean(x, s)
+    _, rm = moving_mean(x, r)
+    win = len(x) - len(xm) + 1
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, dpi=110)
     a1.plot(xm, 100 * sm, label=f"training (moving mean of {win})", color="tab:blue")
     val_path = run_dir / "validation.csv"
@@ -616,7 +605,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
         build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
         ex = build.existing
         if ex is not None and ex.manifest.get("status") == "finished":
-            msg = f"reusing {ex.ref} (inputs and parameters unchanged; --force retrains)"
+            msg = reusing_message(ex.ref, "retrains")
             say(msg)
             m = ex.manifest
             return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,

@@ -219,9 +219,9 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
 
 
 def _loss_plot(losses: list[float], path: Path, stats: dict[str, Any]) -> None:
-    from kgtool.figures import _pyplot
+    from kgtool.figures import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=110)
     steps = np.arange(1, len(losses) + 1)
     ax.plot(steps, losses, lw=0.8, alpha=0.5, label="batch loss")

@@ -1,10 +1,11 @@
-"""A small rich progress display on stderr (nothing when disabled), used by the rendering, pretraining and
-feature-extraction loops."""
+"""The progress display of the rendering, pretraining and feature-extraction loops (kgtool.console's, with the
+interface these loops use)."""
 
 from __future__ import annotations
 
-import sys
 from typing import Any
+
+from kgtool.console import ProgressDisplay
 
 
 class Progress:
@@ -12,36 +13,17 @@ class Progress:
 
     def __init__(self, enabled: bool = True):
         self.enabled = enabled
-        self._progress: Any = None
+        self._display = ProgressDisplay(enabled)
 
     def __enter__(self) -> "Progress":
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress as RichProgress, TextColumn,
-                                       TimeElapsedColumn, TimeRemainingColumn)
-
-            self._progress = RichProgress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
-                TimeElapsedColumn(), TimeRemainingColumn(), console=Console(file=sys.stderr), transient=False,
-            )
-            self._progress.__enter__()
+        self._display.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
+        self._display.__exit__(*exc)
 
     def task(self, description: str, total: int) -> Any:
-        if self._progress is None:
-            return None
-        return self._progress.add_task(description, total=total, rate="")
+        return self._display.task(description, total)
 
     def advance(self, task: Any, k: int = 1, description: str | None = None, rate: str | None = None) -> None:
-        if self._progress is None or task is None:
-            return
-        kw: dict[str, Any] = {}
-        if description is not None:
-            kw["description"] = description
-        if rate is not None:
-            kw["rate"] = rate
-        self._progress.update(task, advance=k, **kw)
+        self._display.advance(task, k, description=description, detail=rate)

@@ -279,10 +279,10 @@ def render_world(world, states: Sequence[int] | None = None, resolution: int = D
 
 def write_png(frame: np.ndarray, path: Path) -> Path:
     """Write a uint8 (H, W, 3) image to a PNG file (matplotlib's writer; no extra dependency)."""
-    from kgtool.figures import _pyplot
+    from kgtool.figures import pyplot
 
     path = Path(path)
     if path.parent and not path.parent.exists():
         raise KgtoolError(f"{path.parent}: folder does not exist")
-    _pyplot().imsave(path, np.ascontiguousarray(frame))
+    pyplot().imsave(path, np.ascontiguousarray(frame))
     return path

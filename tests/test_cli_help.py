@@ -1,0 +1,84 @@
+"""Help that reads right: choices in full, flags without a value placeholder, one style for every command."""
+
+from __future__ import annotations
+
+import inspect
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from kgtool.cli import app
+
+REPO = Path(__file__).resolve().parent.parent
+COMMANDS = ["", "build-graph", "export-glove", "build-m", "train", "episodes", "eval", "pipeline", "render",
+            "artifacts", "artifacts list", "artifacts show", "artifacts verify", "artifacts gc", "scenes",
+            "scenes generate", "scenes import", "scenes scrape", "scenes export", "scenes stats", "scenes show", "scenes render", "features", "features build",
+            "features pretrain", "features check"]
+
+
+def _help(command: str) -> str:
+    res = CliRunner().invoke(app, [*command.split(), "--help"], env={"COLUMNS": "240", "TERMINAL_WIDTH": "240"})
+    assert res.exit_code == 0, res.output
+    return res.output
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_flags_show_no_value_placeholder(command):
+    text = _help(command)
+    assert "<bool>" not in text
+    assert re.search(r"--help +Show this message and exit\.", text)
+
+
+def test_value_options_keep_their_type():
+    text = _help("build-graph")
+    assert re.search(r"--force +Rebuild even when", text)
+    assert re.search(r"--threshold +<int> ", text)
+
+
+def test_train_help_lists_every_registered_model_and_room():
+    from kgtool.agents.registry import model_names
+
+    text = " ".join(_help("train").split())
+    names = model_names()
+    assert {"mjolnir-o", "mjolnir-r", "baseline", "scene-priors", "random"} <= set(names)
+    assert f"Registered model: {', '.join(names)} (default mjolnir-o)." in text
+    assert "kitchen, living_room, bedroom, bathroom" in text
+    assert "Learning rate (default 0.0001, the paper's)." in text
+    pipeline = " ".join(_help("pipeline").split())
+    assert f"of {', '.join(names)}." in pipeline and "one of tiny, small, paper" in pipeline
+
+
+def test_eval_help_lists_stops_and_reports():
+    text = " ".join(_help("eval").split())
+    assert "Stopping rule, one of sampled, sampled+env:" in text
+    assert "Report format: md, html." in text
+
+
+def test_every_command_is_a_module_level_function():
+    import typer.main
+
+    group = typer.main.get_command(app)
+    seen = 0
+
+    def walk(cmd):
+        nonlocal seen
+        for sub in getattr(cmd, "commands", {}).values():
+            walk(sub)
+        callback = getattr(cmd, "callback", None)
+        if callback is not None and not hasattr(cmd, "commands"):
+            fn = inspect.unwrap(callback)
+            assert "<locals>" not in fn.__qualname__, fn.__qualname__
+            assert getattr(sys.modules[fn.__module__], fn.__name__) is not None
+            seen += 1
+
+    walk(group)
+    assert seen == len([c for c in COMMANDS if c not in ("", "artifacts", "scenes", "features")])
+
+
+def test_help_does_not_import_torch():
+    code = "import sys; from kgtool.cli import app; assert 'torch' not in sys.modules, 'torch imported'"
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
