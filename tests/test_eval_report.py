@@ -85,12 +85,13 @@ def test_report_links_existing_images(report_dir):
     out, _ = report_dir
     md = (out / "report.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert set(links) == {"figures/learning_curves.png", "figures/sr_spl_by_room.png", "figures/trajectories.png"}
+    assert set(links) == {"figures/learning_curves.png", "figures/sr_spl_by_room.png", "figures/trajectories.png",
+                          "figures/action_mix.png"}
     for link in links:
         data = (out / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     html = (out / "report.html").read_text()
-    assert html.count("<table>") == md.count("\n|---|") == 7
+    assert html.count("<table>") == md.count("\n|---|") == 9
     assert all(f'src="{link}"' in html for link in links)
 
 

@@ -55,10 +55,18 @@ def test_eval_report_md_and_html_then_reuse(store_dir):
     assert "wrote eval/happy/v1: 8 episodes from episodes/default/v1" in res.output
     folder = ArtifactStore(store_dir).resolve("happy", "eval").path
     for f in ("report.md", "report.html", "results.json", "episodes.csv", "trajectories.json",
-              "figures/sr_spl_by_room.png", "figures/learning_curves.png", "figures/trajectories.png"):
+              "figures/sr_spl_by_room.png", "figures/learning_curves.png", "figures/trajectories.png",
+              "failures.csv", "figures/action_mix.png"):
         assert (folder / f).is_file(), f
     md = (folder / "report.md").read_text()
     assert "| tiny |" in md and "| Random |" in md
+    # the failure breakdown: one row per model over all episodes, its outcomes adding up to 100 %
+    assert "## Where episodes fail (stop: sampled)" in md
+    fails = json.loads((folder / "results.json").read_text())["failures"]["sampled"]
+    for label in ("tiny", "Random"):
+        b = fails[label]["overall"]
+        assert b["n"] == 8 and sum(b["outcomes"].values()) == pytest.approx(1.0)
+        assert b["success"] + b["seen_not_stopped"] + b["never_seen"] == pytest.approx(1.0)
     assert "run tiny (mjolnir-o): `runs/tiny/v1`, checkpoint `checkpoint-ep000000020.pt` after 20" in md
     manifest = json.loads((folder / "manifest.json").read_text())
     assert {u["stage"] for u in manifest["upstream"]} == {"episodes", "scenes", "runs"}

@@ -10,10 +10,13 @@ Files written into the eval artifact:
 - ``results.json``: configuration, models, artifacts used, Table 1 numbers (flat), every aggregate with
   intervals and seed spread, per stopping rule;
 - ``episodes.csv``: one row per (stopping rule, model, seed, episode);
+- ``failures.csv``: per (stopping rule, model, seed, episode) its outcome, first sight of the target, parents
+  seen and actions (``kgtool.evaluate.failures``, the report's "Where episodes fail" section);
 - ``trajectories.json``: the visited state keys of every episode of the first stopping rule and seed;
 - ``savn_results.json``: per stopping rule and model, the means in the layout of SAVN / MJOLNIR's released
   evaluation (``GreaterThan/1/success``...), for scripts written for their outputs;
-- ``figures/*.png``: learning curves, SR/SPL bars per room and model, top-down trajectory maps.
+- ``figures/*.png``: learning curves, SR/SPL bars per room and model, top-down trajectory maps, the action
+  mix over episode time.
 """
 
 from __future__ import annotations
@@ -495,6 +498,15 @@ def write_report(
     blocks += [("h2", "How episodes ended (L>=1, % of episodes)"),
                ("table", ["Stop", "Model", "mean length", "mean reward"] + list(END_KINDS), rows)]
 
+    # where episodes fail
+    from kgtool.evaluate import failures
+
+    fails = {stop: failures.failure_summary(traces[stop], room_order) for stop in cfg.stop}
+    failures.write_failures_csv(folder / "failures.csv", traces)
+    failures.plot_action_mix(fails[main_stop], figs / "action_mix.png")
+    figures["action_mix"] = "figures/action_mix.png"
+    blocks += failures.failure_blocks(fails[main_stop], main_stop, room_title, figures["action_mix"])
+
     # figures
     blocks.append(("h2", "Figures"))
     if "learning_curves" in figures:
@@ -546,6 +558,7 @@ def write_report(
         "table3": table3_rows,
         "paired": paired_rows,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
+        "failures": fails,
         "figures": figures,
         "paper_source": paper.PAPER_SOURCE,
     }

@@ -82,11 +82,14 @@ class EvalModel:
 
 @dataclass
 class EpisodeTrace:
-    """What a chunk returns per episode: the result and the visited states (start first)."""
+    """What a chunk returns per episode: the result, the visited states (start first), the actions taken and
+    where the target was first in view (for the failure breakdown, ``kgtool.evaluate.failures``)."""
 
     result: EpisodeResult
     states: list[int]
     seconds: float = 0.0  # wall-clock share of its chunk (chunk time / episodes in the chunk)
+    actions: list[int] = field(default_factory=list)  # every action taken, in ACTIONS order, the final Done included
+    target_seen_step: int = -1  # index into ``states`` of the first state seeing the target (0 = start); -1 never
 
 
 @dataclass
@@ -253,6 +256,7 @@ def run_episodes(
     reward = np.zeros(n, dtype=np.float64)
     seen = np.zeros((n, len(types)), dtype=bool)
     traces: list[list[int]] = [[int(s)] for s in starts]
+    actions: list[list[int]] = [[] for _ in range(n)]
     alive = np.arange(n)
     h = model.model.initial_state(n)
     trans = world.transitions
@@ -277,7 +281,8 @@ def run_episodes(
             reward[alive] += r
             seen[alive] = new_seen
             state[alive] = nxt
-            for row, s, d in zip(alive.tolist(), nxt.tolist(), is_done.tolist()):
+            for row, s, d, act in zip(alive.tolist(), nxt.tolist(), is_done.tolist(), a.tolist()):
+                actions[row].append(act)
                 if not d:
                     traces[row].append(s)
             prev[alive] = a
@@ -304,7 +309,9 @@ def run_episodes(
             optimal_length=e.optimal_length, success=bool(success[i]), length=int(length[i]),
             reward=float(reward[i]), ended_by=str(ended[i]), parents_seen=tuple(seen_parents),
         )
-        out.append(EpisodeTrace(res, traces[i]))
+        in_view = np.flatnonzero(goal[i, traces[i]])
+        out.append(EpisodeTrace(res, traces[i], actions=actions[i],
+                                target_seen_step=int(in_view[0]) if in_view.size else -1))
     return out
 
 
