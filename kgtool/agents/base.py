@@ -26,6 +26,7 @@ class ObsBatch:
     target: torch.Tensor  # int64 (B,): target's index in the vocabulary
     prev_action: torch.Tensor  # int64 (B,): previous action, NO_ACTION (=6) at the first step
     features: torch.Tensor | None = None  # visual models: (B, 512, 7, 7) ResNet-18 conv map
+    dropout_mask: torch.Tensor | None = None  # training: the scaled keep-mask of the LSTM input (see run_batch)
 
     @property
     def batch_size(self) -> int:

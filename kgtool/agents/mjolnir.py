@@ -31,10 +31,12 @@ from torch.nn import functional as F
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
+from kgtool.agents.lstm_sequence import lstm_sequence
 from kgtool.errors import KgtoolError
 
 ACTION_EMBED = 10
 CONTEXT_DIM = 5
+PREV_ACTION_MODES = ("index", "probs")
 
 
 def normalize_adjacency(adjacency: np.ndarray) -> np.ndarray:
@@ -86,6 +88,7 @@ class MjolnirO(nn.Module):
         dropout: float = 0.25,
         use_context_layer: bool = True,
         train_adjacency: bool = False,
+        prev_action: str = "index",
     ) -> None:
         super().__init__()
         adjacency = np.asarray(adjacency)
@@ -116,7 +119,14 @@ class MjolnirO(nn.Module):
             g = graph_embedding
         else:
             g = v * CONTEXT_DIM
-        self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
+        if prev_action not in PREV_ACTION_MODES:
+            raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
+        self.prev_action = prev_action
+        if prev_action == "index":
+            self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
+        else:  # the release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
+            self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
+        self.dropout_p = float(dropout)
         self.dropout = nn.Dropout(dropout)
         self.lstm = nn.LSTMCell(ACTION_EMBED + v * CONTEXT_DIM + g, hidden_size)
         self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
@@ -125,9 +135,16 @@ class MjolnirO(nn.Module):
         self._cache: torch.Tensor | None = None
 
     # ----- recurrent state -----
-    def initial_state(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
+        """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
         z = torch.zeros(batch, self.hidden_size)
+        if self.prev_action == "probs":
+            return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
         return z, z.clone()
+
+    @property
+    def lstm_input_size(self) -> int:
+        return self.lstm.input_size
 
     # ----- the per-rollout cache -----
     def _static_term(self) -> torch.Tensor:
@@ -162,16 +179,60 @@ class MjolnirO(nn.Module):
         x = F.relu(torch.matmul(a, self.W3(x))).squeeze(-1)  # (B, V)
         return self.final_mapping(x)
 
+    def _action_input(self, obs: ObsBatch, prev_probs: torch.Tensor | None) -> torch.Tensor:
+        if self.prev_action == "index":
+            return self.embed_action(obs.prev_action)
+        return F.relu(self.embed_action(prev_probs))
+
+    def _lstm_input(self, obs: ObsBatch, graph: torch.Tensor, prev_probs: torch.Tensor | None) -> torch.Tensor:
+        joint = torch.cat([self._action_input(obs, prev_probs), obs.context.flatten(1), graph], dim=1)
+        if not self.training:
+            return joint
+        if obs.dropout_mask is not None:  # the trainer's own mask, so that its learning pass reuses it
+            return joint * obs.dropout_mask
+        return self.dropout(joint)
+
     def _head(self, obs: ObsBatch, graph: torch.Tensor, state):
-        h, c = state
-        joint = torch.cat([self.embed_action(obs.prev_action), obs.context.flatten(1), graph], dim=1)
-        h, c = self.lstm(self.dropout(joint), (h, c))
-        return self.actor(h), self.critic(h), (h, c)
+        h, c = state[0], state[1]
+        prev_probs = state[2] if self.prev_action == "probs" else None
+        h, c = self.lstm(self._lstm_input(obs, graph, prev_probs), (h, c))
+        logits = self.actor(h)
+        if self.prev_action == "probs":
+            # detached: the release also back-propagates through the previous step's probabilities, which
+            # would tie every step of the learning pass to the one before (docs/train.md)
+            return logits, self.critic(h), (h, c, F.softmax(logits, dim=1).detach())
+        return logits, self.critic(h), (h, c)
 
     def forward(self, obs: ObsBatch, state=None):
         if state is None:
             state = self.initial_state(obs.batch_size)
         return self._head(obs, self.graph_embedding(obs.context), state)
+
+    # ----- the trainer's learning pass -----
+    def sequence_extra(self, state) -> torch.Tensor | None:
+        """What the learning pass needs from the acting pass's recurrent state at a step (previous probs)."""
+        return state[2] if self.prev_action == "probs" else None
+
+    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (N, 6) and values (N,) of a whole rollout in one pass.
+
+        ``obs`` holds the N valid steps in time-major order (step t's active rows in ascending order, then
+        step t + 1's), ``valid`` (T, B) marks them, ``state0`` is the recurrent state at the rollout's start
+        and ``extra`` the concatenated :meth:`sequence_extra` of each step. Equal to calling :meth:`forward`
+        step by step with the same dropout masks (tested); with ``prev_action="probs"`` the previous
+        probabilities are the ones recorded while acting (detached in both).
+        """
+        graph = self.graph_embedding(obs.context)  # every step at once: one batch of N
+        x = self._lstm_input(obs, graph, extra)
+        lstm = self.lstm
+        xw = torch.addmm(lstm.bias_ih + lstm.bias_hh, x, lstm.weight_ih.t())  # (N, 4H)
+        T, B = valid.shape
+        padded = xw.new_zeros(T, B, xw.shape[1])
+        padded[valid] = xw
+        hs, _ = lstm_sequence(padded, state0[0], state0[1], lstm.weight_hh)
+        h = hs[valid]
+        return self.actor(h), self.critic(h).squeeze(1)
 
     def forward_reference(self, obs: ObsBatch, state=None):
         """The straightforward computation (one sample at a time, X built and multiplied in full)."""

@@ -13,7 +13,9 @@ Every factory is called with keyword arguments only and must accept (and may ign
 * ``adjacency_weighted``: (V, V) relationship counts, un-normalised;
 * ``word_vectors``: float32 (V, D) word vectors in node order;
 * ``train_adjacency``: bool, make the normalised adjacency a trainable parameter;
-* ``hidden_size`` (512), ``dropout`` (0.25).
+* ``hidden_size`` (512), ``dropout`` (0.25);
+* ``prev_action``: ``"index"`` (an embedding of the previous action) or ``"probs"`` (the release: ReLU(Linear)
+  of the previous step's action probabilities); models without the choice ignore it.
 
 ``needs_features`` marks models that read ``ObsBatch.features`` (the 512x7x7 ResNet map); ``trainable``
 is False for models without parameters (Random).
@@ -100,13 +102,13 @@ def _make_random(**_: Any) -> nn.Module:
 
 
 def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
-             dropout=0.25, **_: Any) -> nn.Module:
+             dropout=0.25, prev_action="index", **_: Any) -> nn.Module:
     from kgtool.agents.mjolnir import MjolnirO
 
     if adjacency is None or word_vectors is None:
         raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
     return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,
-                    use_context_layer=use_context_layer, train_adjacency=train_adjacency)
+                    use_context_layer=use_context_layer, train_adjacency=train_adjacency, prev_action=prev_action)
 
 
 @register_model("mjolnir-o", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")

@@ -45,6 +45,12 @@ def train_cmd(
                                                                 f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
     val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                         f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
+    dropout: Annotated[Optional[float], typer.Option("--dropout", help="Dropout on the LSTM input (default "
+                                                     f"{TrainConfig.dropout:g}; the released MJOLNIR-o applies "
+                                                     "none: 0).")] = None,
+    prev_action: Annotated[Optional[str], typer.Option("--prev-action", help="MJOLNIR-o's previous-action input: "
+                                                       f"index or probs (the release's; default "
+                                                       f"{TrainConfig.prev_action}).")] = None,
     start_method: Annotated[Optional[str], typer.Option("--start-method", help="Worker start method: fork or spawn (default "
                                                          f"{TrainConfig.start_method}).")] = None,
     rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on, of "
@@ -74,7 +80,8 @@ def train_cmd(
         "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
         "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
-        "val_episodes_per_room": val_episodes, "start_method": start_method,
+        "val_episodes_per_room": val_episodes, "start_method": start_method, "dropout": dropout,
+        "prev_action": prev_action,
     }
     if rooms is not None:
         given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())

@@ -20,6 +20,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from kgtool.agents.base import ObsBatch
+
 
 # ----------------------------------------------------------------------------------------------- optimiser
 class SharedAdam(torch.optim.Optimizer):
@@ -53,6 +55,10 @@ class SharedAdam(torch.optim.Optimizer):
     @torch.no_grad()
     def step(self, closure: Callable | None = None):  # type: ignore[override]
         loss = closure() if closure is not None else None
+        if _FUSED_ADAM is not None:
+            for group in self.param_groups:
+                self._fused_step(group)
+            return loss
         for group in self.param_groups:
             beta1, beta2 = group["betas"]
             for p in group["params"]:
@@ -77,6 +83,24 @@ class SharedAdam(torch.optim.Optimizer):
                 denom = (second.sqrt() / math.sqrt(bc2)).add_(group["eps"])
                 p.addcdiv_(exp_avg, denom, value=-group["lr"] / bc1)
         return loss
+
+
+    def _fused_step(self, group: dict[str, Any]) -> None:
+        """The same update as the loop below in one fused kernel over every parameter (a few times faster)."""
+        params = [p for p in group["params"] if p.grad is not None]
+        if not params:
+            return
+        states = [self.state[p] for p in params]
+        steps = [st["step"] for st in states]
+        torch._foreach_add_(steps, 1.0)
+        beta1, beta2 = group["betas"]
+        _FUSED_ADAM(params, [p.grad for p in params], [st["exp_avg"] for st in states],
+                    [st["exp_avg_sq"] for st in states], [st["max_exp_avg_sq"] for st in states], steps,
+                    lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
+                    amsgrad=group["amsgrad"], maximize=False)
+
+
+_FUSED_ADAM = getattr(torch, "_fused_adam_", None)  # torch >= 2.4 has a CPU kernel; else the loop
 
 
 # ----------------------------------------------------------------------------------------------- loss
@@ -168,12 +192,18 @@ def run_batch(
     rollout_steps: int = 50,
     update: Callable[[torch.Tensor], None] | None = None,
     before_rollout: Callable[[], None] | None = None,
+    sequence: bool = True,
 ) -> tuple[list[dict[str, Any]], int]:
     """Run B episodes to their end; with ``update``, compute the A3C loss per rollout and pass it on.
 
     Returns (one record per episode, environment steps taken). Without ``update`` (evaluation) no graph is
     kept. ``before_rollout`` runs before each rollout (the worker copies the shared weights there).
+    With ``sequence`` and a model that has ``forward_sequence``, the rollout is acted without a graph and
+    its loss computed in one batched learning pass (:func:`_run_batch_sequence`).
     """
+    if update is not None and sequence and hasattr(model, "forward_sequence"):
+        return _run_batch_sequence(model, env, episodes, generator=generator, loss_cfg=loss_cfg or LossConfig(),
+                                   rollout_steps=rollout_steps, update=update, before_rollout=before_rollout)
     env.reset(episodes)
     n = len(episodes)
     state = model.initial_state(n)
@@ -223,6 +253,96 @@ def run_batch(
     return env.results(), steps_taken
 
 
+def _dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> torch.Tensor | None:
+    p = float(getattr(model, "dropout_p", 0.0))
+    if not model.training or p <= 0.0:
+        return None
+    keep = torch.rand(rows, model.lstm_input_size, generator=generator) >= p
+    return keep.to(torch.float32).mul_(1.0 / (1.0 - p))
+
+
+def _cat_obs(steps: list[ObsBatch]) -> ObsBatch:
+    """The observations of a rollout's steps as one batch (time-major), with their dropout masks."""
+    masks = [o.dropout_mask for o in steps]
+    return ObsBatch(torch.cat([o.context for o in steps]), torch.cat([o.target for o in steps]),
+                    torch.cat([o.prev_action for o in steps]),
+                    dropout_mask=None if masks[0] is None else torch.cat(masks))
+
+
+def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator: torch.Generator,
+                        loss_cfg: LossConfig, rollout_steps: int, update: Callable[[torch.Tensor], None],
+                        before_rollout: Callable[[], None] | None) -> tuple[list[dict[str, Any]], int]:
+    """:func:`run_batch` with updates, in two passes per rollout.
+
+    Acting: each step is one forward without a graph (the dropout mask of every row is drawn here and kept).
+    Learning: ``model.forward_sequence`` recomputes the rollout's logits and values in one batched pass with
+    the same weights and masks, so the loss and its gradient are those of autograd through the acting steps
+    (up to float rounding), at a fraction of the cost: every weight's gradient is one matrix product.
+    """
+    env.reset(episodes)
+    n = len(episodes)
+    state = model.initial_state(n)
+    steps_taken = 0
+    while env.active.any():
+        if before_rollout is not None:
+            before_rollout()
+        state0 = _detach(state)
+        obs_steps: list[ObsBatch] = []
+        extras: list[torch.Tensor] = []
+        actions: list[torch.Tensor] = []
+        rewards: list[torch.Tensor] = []
+        valid_rows: list[torch.Tensor] = []
+        with torch.no_grad(), _rollout_cache(model):
+            for _ in range(rollout_steps):
+                rows = env.active_rows()
+                if len(rows) == 0:
+                    break
+                idx = torch.from_numpy(rows)
+                obs = env.observe(rows)
+                obs.dropout_mask = _dropout_mask(model, len(rows), generator)
+                sub = _select(state, idx)
+                extra = model.sequence_extra(sub)
+                logits, _, new = model(obs, sub)
+                state = _scatter(state, idx, new)
+                action = torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator).squeeze(1)
+                reward, _ = env.step(rows, action.numpy())
+                steps_taken += len(rows)
+                obs_steps.append(obs)
+                if extra is not None:
+                    extras.append(extra)
+                actions.append(action)
+                rewards.append(torch.from_numpy(reward.astype(np.float32)))
+                valid_rows.append(idx)
+            if not obs_steps:
+                break
+            bootstrap = torch.zeros(n)
+            rows = env.active_rows()
+            if len(rows):
+                idx = torch.from_numpy(rows)
+                _, v, _ = model(env.observe(rows), _select(state, idx))
+                bootstrap[idx] = v.squeeze(1)
+        T = len(obs_steps)
+        valid = torch.zeros(T, n, dtype=torch.bool)
+        for t, idx in enumerate(valid_rows):
+            valid[t, idx] = True
+        with _rollout_cache(model):
+            logits, values = model.forward_sequence(_cat_obs(obs_steps), valid, state0,
+                                                    torch.cat(extras) if extras else None)
+        logp_all = F.log_softmax(logits, dim=1)
+        act = torch.cat(actions)
+        logp = logp_all.gather(1, act[:, None]).squeeze(1)
+        ent = -(logp_all * logp_all.exp()).sum(1)
+
+        def grid(x: torch.Tensor) -> torch.Tensor:
+            out = x.new_zeros(T, n)
+            out[valid] = x
+            return out
+
+        loss, _ = a3c_loss(grid(values), grid(logp), grid(ent), grid(torch.cat(rewards)), valid, bootstrap, loss_cfg)
+        update(loss)
+    return env.results(), steps_taken
+
+
 # ----------------------------------------------------------------------------------------------- worker
 @dataclass
 class WorkerSpec:
@@ -241,6 +361,7 @@ class WorkerSpec:
     loss: LossConfig
     grad_clip: float
     seeds: list[int]
+    sequence_learning: bool = True
 
 
 def claim(claimed, budget: int | None, n: int) -> int:
@@ -305,7 +426,7 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
             records, steps = run_batch(
                 local, env, sampler.sample_many(n), generator=gen, loss_cfg=spec.loss,
                 rollout_steps=spec.rollout_steps, update=update if trainable else None,
-                before_rollout=sync if trainable else None,
+                before_rollout=sync if trainable else None, sequence=spec.sequence_learning,
             )
             queue.put(("episodes", rank, records, steps, time.perf_counter() - t0))
     except BaseException as exc:  # noqa: BLE001 - reported to the main process, which fails with one line

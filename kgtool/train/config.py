@@ -53,7 +53,13 @@ class TrainConfig:
     hidden_size: int = 512
     """LSTM hidden size."""
     dropout: float = 0.25
-    """Dropout on the LSTM input."""
+    """Dropout on the LSTM input (the released MJOLNIR-o defines 0.25 but never applies it: 0 is the release)."""
+    prev_action: str = "index"
+    """MJOLNIR-o's previous-action input: "index" (an embedding of the action) or "probs" (the release:
+    ReLU(Linear(6 -> 10)) of the previous step's action probabilities)."""
+    sequence_learning: bool = True
+    """Models that offer it (MJOLNIR-o and its ablations) compute each update's loss in one batched pass
+    over the rollout (same loss and gradient; see docs/train.md); False: autograd through the acting steps."""
     partial_reward: bool = True
     """Pay MJOLNIR's partial rewards (False: --no-partial-reward, the plain SAVN reward)."""
     train_adjacency: bool = False
@@ -104,6 +110,10 @@ class TrainConfig:
             raise KgtoolError(f"start method must be fork or spawn, not {self.start_method!r}")
         if not self.rooms:
             raise KgtoolError("no room types to train on")
+        if self.prev_action not in ("index", "probs"):
+            raise KgtoolError(f"--prev-action must be index or probs, not {self.prev_action!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
 
     @property
     def run_name(self) -> str:

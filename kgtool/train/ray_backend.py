@@ -306,7 +306,7 @@ class RolloutWorker:
         records, steps = run_batch(
             self.local, self.env, self.sampler.sample_many(n), generator=self.gen, loss_cfg=self.spec.loss,
             rollout_steps=self.spec.rollout_steps, update=update if self.trainable else None,
-            before_rollout=sync if self.trainable else None,
+            before_rollout=sync if self.trainable else None, sequence=self.spec.sequence_learning,
         )
         return records, steps, time.perf_counter() - t0, st
 

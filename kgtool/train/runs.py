@@ -49,7 +49,24 @@ STAGE = "runs"
 INPROGRESS = ".inprogress"
 EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "success", "length",
                   "optimal_length", "spl", "reward", "frames", "wall_s"]
-VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best"]
+VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best", "frames", "wall_s",
+              "cpu_s"]
+
+
+def _children_cpu() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def process_cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of a live process (Linux /proc), None where it cannot be read."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 @dataclass
@@ -169,7 +186,7 @@ class _Run:
         self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
         self.params = params
         self.spec = model_spec(cfg.model)
-        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout)
+        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout, cfg.prev_action)
         torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
         self.model = make_model(cfg.model, **self.model_inputs)
         self.trainable = has_parameters(self.model)
@@ -201,6 +218,30 @@ class _Run:
         self._last_saved: tuple[int, bool] | None = None
         self.progress = progress
         self.torch = torch
+        self.worker_pids: list[int] = []  # the local backend's worker processes (CPU accounting)
+        self._worker_cpu: dict[int, float] = {}
+        self._cpu0 = time.process_time()
+        self._children0 = _children_cpu()
+        self._prior_wall = float(state.get("wall_s", 0.0))
+        self._prior_cpu = float(state.get("cpu_s", 0.0))
+        self._session_t0: float | None = None
+
+    # ----- cost so far -----
+    def cost(self) -> tuple[float, float | None]:
+        """(wall seconds, CPU seconds of this process and its local workers) of the run so far, all sessions.
+
+        CPU: None with the Ray backend (its workers' time is not known here)."""
+        now = time.monotonic()
+        wall = self._prior_wall + (now - self._session_t0 if self._session_t0 is not None else 0.0)
+        if self.backend != "local":
+            return wall, None
+        for pid in self.worker_pids:
+            c = process_cpu_seconds(pid)
+            if c is not None:
+                self._worker_cpu[pid] = c
+        reaped = _children_cpu() - self._children0  # workers that were joined
+        workers = max(sum(self._worker_cpu.values()), reaped)
+        return wall, self._prior_cpu + time.process_time() - self._cpu0 + workers
 
     # ----- checkpoints and validation -----
     def payload(self, validation: dict[str, Any] | None) -> dict[str, Any]:
@@ -236,13 +277,19 @@ class _Run:
                 _write_json(self.run_dir / "best.json", self.best)
                 is_best = True
             self.last_validation = {"episodes_trained": self.episodes, **val}
-            with open(self.run_dir / "validation.csv", "a", newline="", encoding="utf-8") as fh:
+            val_csv = self.run_dir / "validation.csv"
+            if val_csv.is_file() and val_csv.read_text(encoding="utf-8").split("\n", 1)[0] != ",".join(VAL_FIELDS):
+                _truncate_csv(val_csv, VAL_FIELDS, 10**15)  # a run from before the cost columns
+            wall, cpu = self.cost()
+            with open(val_csv, "a", newline="", encoding="utf-8") as fh:
                 w = csv.DictWriter(fh, fieldnames=VAL_FIELDS)
                 if fh.tell() == 0:
                     w.writeheader()
                 w.writerow({"episode": self.episodes, "sr": f"{val['sr']:.4f}", "spl": f"{val['spl']:.4f}",
                             "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
-                            "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best)})
+                            "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best),
+                            "frames": self.frames, "wall_s": f"{wall:.1f}",
+                            "cpu_s": "" if cpu is None else f"{cpu:.1f}"})
         self._last_saved = (self.episodes, validate)
         protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
         prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
@@ -267,7 +314,8 @@ class _Run:
             return "finished", 0, 0.0
         spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
                           self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
-                          cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds)
+                          cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds,
+                          cfg.sequence_learning)
         if self.backend == "ray":
             from kgtool.train.ray_backend import RayWorkers
 
@@ -297,8 +345,10 @@ class _Run:
             old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
         except ValueError:  # not the main thread
             pass
+        self._session_t0 = t0
         try:
             pool.start()
+            self.worker_pids = [p.pid for p in getattr(pool, "procs", []) if p.pid is not None]
             while pool.running:
                 try:
                     msg = pool.poll(0.25)
@@ -356,6 +406,9 @@ class _Run:
                         self._log_validation(tb, prog, path)
                         last_ckpt_t, last_ckpt_ep = time.monotonic(), self.episodes
                         self.state["wall_s"] = prior_wall + time.monotonic() - t0
+                        cpu_now = self.cost()[1]
+                        if cpu_now is not None:
+                            self.state["cpu_s"] = cpu_now
                         _write_json(self.run_dir / "state.json", self.state)
                     sr = float(np.mean(recent_s)) if recent_s else 0.0
                     rw = float(np.mean(recent_r)) if recent_r else 0.0
@@ -373,7 +426,10 @@ class _Run:
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
         wall = time.monotonic() - t0
+        total_wall, total_cpu = self.cost()
         self.state["wall_s"] = prior_wall + wall
+        if total_cpu is not None:
+            self.state["cpu_s"] = total_cpu
         if errors:
             self.checkpoint(validate=False)
             self.state["status"] = "crashed"
@@ -656,7 +712,9 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             os.rename(child, workdir / child.name)
         build.extra.update({
             "status": status, "model": cfg.model, "episodes_trained": run.episodes, "frames": run.frames,
-            "wall_s": round(float(run.state.get("wall_s", 0.0)), 2), "sessions": run.state.get("sessions", []),
+            "wall_s": round(float(run.state.get("wall_s", 0.0)), 2),
+            "cpu_s": round(float(run.state["cpu_s"]), 1) if run.state.get("cpu_s") is not None else None,
+            "sessions": run.state.get("sessions", []),
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"),
         })
