@@ -1,4 +1,4 @@
-"""Reading a user's text or JSON file with the one-line errors every stage gives."""
+"""Reading a user's text, JSON or ``.npy`` file with the one-line errors every stage gives."""
 
 from __future__ import annotations
 
@@ -62,3 +62,24 @@ def read_json(path: Path | str, what: str = "file") -> Any:
         return json.loads(read_text(path, what))
     except json.JSONDecodeError as exc:
         raise KgtoolError(f"{path}: invalid JSON: {exc.msg} (line {exc.lineno})") from None
+
+
+def read_npy(path: Path | str, what: str = "array"):
+    """A ``.npy`` array (never a pickle); a missing, truncated or malformed file is one KgtoolError line."""
+    import numpy as np
+
+    path = Path(path)
+    if not path.is_file():
+        raise KgtoolError(f"{path}: {what} not found")
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy's "created on Python 2" notice on odd headers
+            return np.load(path, allow_pickle=False)
+    except MemoryError:
+        raise KgtoolError(f"{path}: not a readable .npy {what} (its header asks for more memory than there is)") from None
+    except Exception as exc:  # noqa: BLE001 - numpy's header parser raises ValueError, EOFError, SyntaxError,
+        # tokenize errors and more on a damaged file; all of them mean the same thing to the user
+        first = (str(exc).splitlines() or [""])[0][:120]
+        raise KgtoolError(f"{path}: not a readable .npy {what} ({type(exc).__name__}: {first})") from None

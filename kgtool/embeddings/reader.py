@@ -106,6 +106,7 @@ class _Hasher:
         self._h = hashlib.sha256()
         self._q: queue.Queue = queue.Queue(maxsize=8)
         self._stop = threading.Event()
+        self._error: str | None = None
         self._t = threading.Thread(target=self._run, name="kgtool-sha256", daemon=True)
         self._t.start()
 
@@ -122,9 +123,12 @@ class _Hasher:
         """Hash a whole file in the helper thread instead (a .zip member is not the whole file)."""
 
         def run() -> None:
-            with open(path, "rb") as fh:
-                while not self._stop.is_set() and (block := fh.read(1 << 20)):
-                    self._h.update(block)
+            try:
+                with open(path, "rb") as fh:
+                    while not self._stop.is_set() and (block := fh.read(1 << 20)):
+                        self._h.update(block)
+            except OSError as exc:  # close() reports it; a thread's traceback would reach the user's terminal
+                self._error = f"{path}: cannot read ({exc.strerror})"
 
         self._q.put(None)
         self._t.join()
@@ -134,6 +138,8 @@ class _Hasher:
     def close(self) -> str:
         self._q.put(None)
         self._t.join()
+        if self._error:
+            raise KgtoolError(self._error)
         return self._h.hexdigest()
 
     def abandon(self) -> None:

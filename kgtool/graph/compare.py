@@ -22,10 +22,9 @@ def load_reference(path: Path | str, types: tuple[str, ...]) -> np.ndarray:
     v = len(types)
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        try:
-            mat = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise KgtoolError(f"{path}: not a readable .npy array ({exc})") from None
+        from kgtool.jsonio import read_npy
+
+        mat = read_npy(path, "reference adjacency")
     elif suffix == ".csv":
         try:
             with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a BOM is not part of the first cell

@@ -17,7 +17,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.errors import KgtoolError
-from kgtool.jsonio import read_json
+from kgtool.jsonio import read_json, read_npy
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
@@ -63,14 +63,26 @@ def _dedupe(objects: list[SceneObject]) -> list[SceneObject]:
     return out
 
 
-def _finite(values, where: str) -> tuple[float, ...]:
+def _finite(values, where: str, n: int | None = None) -> tuple[float, ...]:
+    """``values`` as floats, all finite (and ``n`` of them when given); one error line otherwise."""
     try:
         vals = tuple(float(v) for v in values)
-    except (TypeError, ValueError):
-        raise KgtoolError(f"{where}: position is not numeric ({values!r})") from None
+    except (TypeError, ValueError, OverflowError):
+        raise KgtoolError(f"{where}: position is not numeric ({str(values)[:80]})") from None
     if not all(math.isfinite(v) for v in vals):
-        raise KgtoolError(f"{where}: NaN or infinite position {values!r}")
+        raise KgtoolError(f"{where}: NaN or infinite position {str(values)[:80]}")
+    if n is not None and len(vals) != n:
+        raise KgtoolError(f"{where}: expected {n} numbers, got {len(vals)}")
     return vals
+
+
+def _mapping(value: Any, where: str) -> dict:
+    """A JSON object of a source file (``{}`` when absent); anything else is one error line."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise KgtoolError(f"{where}: expected a JSON object, got {type(value).__name__}")
+    return value
 
 
 # ============================================================================ ALFRED
@@ -110,15 +122,19 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
                 fp = floorplan_number(fp_raw if isinstance(fp_raw, int) else str(fp_raw))
             except KgtoolError:
                 raise KgtoolError(f"{tf}: scene.floor_plan {fp_raw!r} is not a floorplan id") from None
-            init = scene.get("init_action") or {}
+            init = _mapping(scene.get("init_action"), f"{tf}: scene.init_action")
             if "y" in init:
-                agent_y[fp] = float(init["y"])
+                agent_y[fp] = _finite((init["y"],), f"{tf}: scene.init_action.y")[0]
+            if not isinstance(scene["object_poses"], list):
+                raise KgtoolError(f"{tf}: scene.object_poses is not a list")
             for i, pose in enumerate(scene["object_poses"]):
+                if not isinstance(pose, dict):
+                    raise KgtoolError(f"{tf}: scene.object_poses[{i}] is not an object")
                 name = str(pose.get("objectName", ""))
                 otype = name.split("_")[0]
                 if not otype or not otype[0].isalpha():
                     raise KgtoolError(f"{tf}: scene.object_poses[{i}]: objectName {name!r} does not start with a type")
-                p = pose.get("position") or {}
+                p = _mapping(pose.get("position"), f"{tf}: scene.object_poses[{i}].position")
                 xyz = _finite((p.get("x"), p.get("y"), p.get("z")), f"{tf}: scene.object_poses[{i}] ({name})")
                 poses_by_fp.setdefault(fp, []).append((otype, xyz, tf, i))
     else:
@@ -132,10 +148,7 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
         if floorplans and fp not in floorplans:
             continue
         room = _room_name(fp)
-        try:
-            reach = np.load(f, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise KgtoolError(f"{f}: cannot read the reachable grid ({exc})") from None
+        reach = read_npy(f, "reachable grid")
         if reach.ndim != 2 or reach.shape[1] != 2:
             raise KgtoolError(f"{f}: the reachable grid must be a (K, 2) array of (x, z), got shape {reach.shape}")
         objects_file = f.with_name(f"FloorPlan{fp}-objects.json")
@@ -249,12 +262,13 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
                     parse_object_id(oid)
                 except KgtoolError as exc:
                     raise KgtoolError(f"{where}: {exc}") from None
-            box = o.get("axisAlignedBoundingBox") or {}
+            box = _mapping(o.get("axisAlignedBoundingBox"), f"{where}: axisAlignedBoundingBox")
             if box.get("center") and box.get("size"):
-                c = _finite((box["center"].get("x"), box["center"].get("y"), box["center"].get("z")), where)
-                s = _finite((box["size"].get("x"), box["size"].get("y"), box["size"].get("z")), where)
+                bc, bs = _mapping(box["center"], f"{where}: box center"), _mapping(box["size"], f"{where}: box size")
+                c = _finite((bc.get("x"), bc.get("y"), bc.get("z")), where)
+                s = _finite((bs.get("x"), bs.get("y"), bs.get("z")), where)
             else:
-                p = o.get("position") or {}
+                p = _mapping(o.get("position"), f"{where}: position")
                 c = _finite((p.get("x"), p.get("y"), p.get("z")), where)
                 s = None
             if src_type == "Floor":
@@ -270,9 +284,10 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
                 continue
             size = s if s is not None else _size_of(t, sizes)
             center = c if s is not None else (c[0], c[1] + size[1] / 2, c[2])
-            parents = o.get("parentReceptacles") or []
+            parents = o.get("parentReceptacles")
+            parent = parents[0] if isinstance(parents, list) and parents and isinstance(parents[0], str) else None
             objects.append(SceneObject(oid if isinstance(oid, str) and t == src_type else make_object_id(t, center),
-                                       t, tuple(center), tuple(size), parents[0] if parents else None))  # type: ignore[arg-type]
+                                       t, tuple(center), tuple(size), parent))  # type: ignore[arg-type]
         extras: dict[str, Any] = {}
         if floor_box is not None:
             extras["floor_y"] = round(floor_box[0][1] + floor_box[1][1] / 2, 4)
@@ -281,10 +296,11 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
             lf = Path(layouts) / f"FloorPlan{fp}-layout.npy"
             if not lf.is_file():
                 raise KgtoolError(f"{layouts}: missing required file {lf.name} for FloorPlan{fp}")
-            reach, how = np.load(lf, allow_pickle=False), f"layout {lf}"
+            reach, how = read_npy(lf, "reachable grid"), f"layout {lf}"
         elif isinstance(meta.get("reachablePositions"), list):
-            reach = np.array([_finite((p.get("x"), p.get("z")), f"{path}: reachablePositions")
-                              for p in meta["reachablePositions"]]).reshape(-1, 2)
+            reach = np.array([_finite((q.get("x"), q.get("z")), f"{path}: reachablePositions")
+                              for q in (_mapping(q, f"{path}: reachablePositions") for q in meta["reachablePositions"])
+                              ]).reshape(-1, 2)
             how = "reachablePositions"
         else:
             reach, how = _derive_reachable(floor_box, objects, blocks), "derived from the floor and furniture boxes"
@@ -374,7 +390,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         missing = [f for f in SAVN_REQUIRED if not (folder / f).is_file()]
         if missing:
             raise KgtoolError(f"{folder}: missing required file{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
-        meta = read_json(folder / "metadata.json") if (folder / "metadata.json").is_file() else {}
+        meta = _mapping(read_json(folder / "metadata.json"), f"{folder / 'metadata.json'}") \
+            if (folder / "metadata.json").is_file() else {}
         fp_text = meta.get("floorplan", folder.name)
         try:
             fp = floorplan_number(fp_text if isinstance(fp_text, int) else str(fp_text))
@@ -382,8 +399,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
             raise KgtoolError(f"{folder}: cannot tell the floorplan from the folder name (expected FloorPlan<N>)") from None
         if floorplans and fp not in floorplans:
             continue
-        room = meta.get("room_type") or _room_name(fp)
-        if room not in DEFAULT_ROOMS:
+        room = meta.get("room_type")
+        if not isinstance(room, str) or room not in DEFAULT_ROOMS:
             room = _room_name(fp)
         # graph
         gpath = folder / "graph.json"
@@ -417,7 +434,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
             x, z = _finite((p.get("x"), p.get("z")), f"{grid_path}: position {i}")
             pts.append((x, z))
             if p.get("y") is not None:
-                ys.append(float(p["y"]))
+                ys.append(_finite((p["y"],), f"{grid_path}: position {i}")[0])
         reach = np.array(pts, dtype=np.float64).reshape(-1, 2)
         # objects and visibility
         vpath = folder / "visible_object_map.json"
@@ -432,7 +449,11 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 raise KgtoolError(f"{bpath}: expected an object {{state key: {{objectId: [x1, y1, x2, y2]}}}}")
         objects: list[SceneObject] = []
         id_map: dict[str, str] = {}  # source objectId -> scene objectId
-        known = {o["objectId"]: o for o in meta.get("objects", [])} if isinstance(meta.get("objects"), list) else {}
+        known = {}
+        for i, o in enumerate(meta.get("objects") if isinstance(meta.get("objects"), list) else []):
+            if not isinstance(o, dict) or not isinstance(o.get("objectId"), str):
+                raise KgtoolError(f"{folder / 'metadata.json'}: objects[{i}] is not an object with an objectId")
+            known[o["objectId"]] = o
         # metadata order first (a kgtool export: the original object order), then any other ids
         all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per]
         for oid in dict.fromkeys(all_ids):
@@ -443,11 +464,14 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 raise KgtoolError(f"{src}: {exc}") from None
             if oid in known:
                 rec = known[oid]
-                t = mapper(rec.get("objectType", src_type), room)
+                otype = rec.get("objectType", src_type)
+                if not isinstance(otype, str):
+                    raise KgtoolError(f"{folder / 'metadata.json'}: {oid}: objectType is not a string")
+                t = mapper(otype, room)
                 if t is None:
                     continue
-                center = _finite(rec["center"], f"{folder / 'metadata.json'}: {oid}")
-                size = _finite(rec["size"], f"{folder / 'metadata.json'}: {oid}")
+                center = _finite(rec.get("center"), f"{folder / 'metadata.json'}: {oid} center", 3)
+                size = _finite(rec.get("size"), f"{folder / 'metadata.json'}: {oid} size", 3)
             else:
                 t = mapper(src_type, room)
                 if t is None:
@@ -478,11 +502,12 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 row = {}
                 for oid, b in per.items():
                     if oid in id_map:
-                        row[id_map[oid]] = list(_finite(b, f"{bpath}: state {k}, {oid}"))
+                        row[id_map[oid]] = list(_finite(b, f"{bpath}: state {k}, {oid}", 4))
                 box_map[str(k)] = row
         extras: dict[str, Any] = {
             "offline": {"visible": visible, "boxes": box_map, "edges": edges, "nodes": nodes},
-            "floor_y": float(meta.get("floor_y", round(float(np.median(ys)) - AGENT_Y, 4) if ys else 0.0)),
+            "floor_y": _finite((meta.get("floor_y", round(float(np.median(ys)) - AGENT_Y, 4) if ys else 0.0),),
+                               f"{folder / 'metadata.json'}: floor_y")[0],
         }
         for k in ("room_bounds", "occluders", "wall_height"):
             if k in meta:
@@ -490,7 +515,9 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         feats = folder / "resnet18_featuremap.hdf5"
         if feats.is_file():
             extras["savn_features"] = str(feats.resolve())
-        g = float(meta.get("grid_size", 0.25))  # a scrape with another --grid-size records its lattice
+        g = _finite((meta.get("grid_size", 0.25),), f"{folder / 'metadata.json'}: grid_size")[0]  # a scrape's
+        if not 0.01 <= g <= 10:  # own --grid-size records its lattice
+            raise KgtoolError(f"{folder / 'metadata.json'}: grid_size {g} is not a lattice step in metres")
         cells = {(round(x / g), round(z / g)) for x, z in reach.tolist()}
         extra_cells = set()
         for key in nodes:

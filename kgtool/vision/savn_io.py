@@ -8,6 +8,7 @@ real SAVN download), checking the keys against the simulator's states.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Sequence
 
@@ -65,8 +66,33 @@ def _open(path: Path):
         raise KgtoolError(f"{path}: file not found")
     try:
         return h5py.File(path, "r")
-    except OSError as exc:
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
         raise KgtoolError(f"{path}: not a readable HDF5 file ({str(exc).splitlines()[0][:120]})") from None
+
+
+@contextlib.contextmanager
+def _h5_errors(path: Path):
+    """What h5py raises on a damaged file (RuntimeError, KeyError, OSError, ...) as one error line."""
+    try:
+        yield
+    except KgtoolError:
+        raise
+    except (RuntimeError, KeyError, OSError, ValueError, TypeError, AttributeError) as exc:
+        first = (str(exc).strip("'\"").splitlines() or [""])[0][:120]
+        raise KgtoolError(f"{path}: corrupt HDF5 file ({first})") from None
+
+
+def _array(path: Path, h5, key: str) -> np.ndarray:
+    """A dataset of the file as an array (a group or another object in its place is an error)."""
+    import h5py
+
+    obj = h5[key]
+    if not isinstance(obj, h5py.Dataset):
+        raise KgtoolError(f"{path}: {key!r} is not a dataset")
+    arr = np.asarray(obj)
+    if arr.dtype.kind not in "fiub":
+        raise KgtoolError(f"{path}: dataset {key!r} is not numeric ({arr.dtype})")
+    return arr
 
 
 def check_keys(path: Path, file_keys: Sequence[str], states: Sequence[str]) -> None:
@@ -89,18 +115,18 @@ def read_savn(path: Path, states: Sequence[str] | None = None, shape: tuple[int,
     """Read a SAVN-layout HDF5 file whole: (keys, stacked arrays). With ``states``, the keys must match them
     and the arrays come in ``states`` order; with ``shape``, every dataset must have it (a leading 1, as some
     exports write (1, 512, 7, 7), is accepted)."""
-    with _open(path) as h5:
+    with _open(path) as h5, _h5_errors(path):
         keys = list(h5.keys())
         if states is not None:
             check_keys(path, keys, states)
             keys = list(states)
         if not keys:
             raise KgtoolError(f"{path}: no datasets")
-        first = np.asarray(h5[keys[0]])
+        first = _array(path, h5, keys[0])
         one = _fit(path, keys[0], first, shape)
         out = np.empty((len(keys),) + one.shape, dtype=one.dtype)
         for i, key in enumerate(keys):
-            out[i] = _fit(path, key, np.asarray(h5[key]), shape or one.shape)
+            out[i] = _fit(path, key, _array(path, h5, key), shape or one.shape)
     return keys, out
 
 
@@ -129,8 +155,9 @@ class SavnFeatureFile:
         self.states = list(states)
         self._pid = os.getpid()
         self._h5 = _open(self.path)
-        check_keys(self.path, list(self._h5.keys()), self.states)
-        first = np.asarray(self._h5[self.states[0]])
+        with _h5_errors(self.path):
+            check_keys(self.path, list(self._h5.keys()), self.states)
+            first = _array(self.path, self._h5, self.states[0])
         self._fit_shape = FEATURE_SHAPE
         _fit(self.path, self.states[0], first, FEATURE_SHAPE)
         self._memory: np.ndarray | None = None
@@ -155,8 +182,9 @@ class SavnFeatureFile:
             return self._memory[idx]
         h5 = self._handle()
         out = np.empty((len(idx),) + FEATURE_SHAPE, dtype=np.float32)
-        for i, s in enumerate(idx.tolist()):
-            out[i] = _fit(self.path, self.states[s], np.asarray(h5[self.states[s]]), FEATURE_SHAPE)
+        with _h5_errors(self.path):
+            for i, s in enumerate(idx.tolist()):
+                out[i] = _fit(self.path, self.states[s], _array(self.path, h5, self.states[s]), FEATURE_SHAPE)
         return out
 
     def __getitem__(self, states):
