@@ -87,7 +87,7 @@ def _load_optional_models() -> None:
     """Import modules of other packages that register models (the visual models) when they exist."""
     import importlib
 
-    for module in ("kgtool.agents.visual",):
+    for module in ("kgtool.agents.visual", "kgtool.agents.released"):
         try:
             importlib.import_module(module)
         except ModuleNotFoundError as exc:

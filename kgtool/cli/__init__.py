@@ -9,7 +9,7 @@ from __future__ import annotations
 import typer
 
 from kgtool import __version__
-from kgtool.cli import artifacts, embeddings, evaluate, graph, rewards, scenes, train, vision
+from kgtool.cli import artifacts, embeddings, evaluate, graph, rewards, runs, scenes, train, vision
 from kgtool.cli import pipeline as pipeline_cli
 
 app = typer.Typer(
@@ -35,7 +35,7 @@ def _root(
     """kgtool: build-graph -> export-glove -> scenes -> build-m -> train -> eval (or `kgtool pipeline`)."""
 
 
-for module in (artifacts, graph, embeddings, scenes, rewards, train, evaluate, pipeline_cli, vision):
+for module in (artifacts, graph, embeddings, scenes, rewards, train, runs, evaluate, pipeline_cli, vision):
     module.register(app)  # the order of `kgtool --help`; vision after scenes (it adds `scenes render`)
 
 

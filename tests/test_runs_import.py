@@ -1,0 +1,292 @@
+"""`kgtool runs import`: released MJOLNIR-o / MJOLNIR-r / SAVN checkpoints (state dicts built here with the
+released names and shapes) mapped onto kgtool's released-forward models, checked step by step against a
+transcription of the released forward pass, evaluated by `kgtool eval`, and every bad input."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from typer.testing import CliRunner
+
+from conftest import shared_path
+from kgtool.agents.base import ObsBatch
+from kgtool.artifacts import ArtifactStore
+from kgtool.cli import app
+from kgtool.errors import KgtoolError
+from kgtool.train.checkpoints import load_trained_agent
+from kgtool.train.release_import import ImportConfig, expected_shapes, import_release
+from kgtool.vocab import DEFAULT_VOCABULARY
+
+runner = CliRunner()
+V, D, H = len(DEFAULT_VOCABULARY), 300, 512
+
+
+def released_state_dict(fmt: str, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Random tensors under the release's names and shapes (plus the unused ones the release saves)."""
+    g = torch.Generator().manual_seed(seed)
+    sd = {k: torch.randn(shape, generator=g) * 0.05 for k, shape in expected_shapes(fmt, V, D, H).items()}
+    if "A" in sd:
+        a = (torch.rand(V, V, generator=g) < 0.06).float()
+        d = a.sum(1).clamp_min(1).rsqrt()
+        sd["A"] = (d[:, None] * a * d[None, :]).T.contiguous()
+        sd["all_glove"] = torch.randn(V, D, generator=g)
+    lstm_in = sd["lstm.weight_ih"].shape[1]
+    sd["action_predict_linear.weight"] = torch.zeros(6, 2 * lstm_in)
+    sd["action_predict_linear.bias"] = torch.zeros(6)
+    if fmt == "savn":
+        sd["ll_key.weight"] = torch.zeros(518, 518)
+        sd["ll_tc.network.0.conv1.weight"] = torch.zeros(10, 40, 2)
+    return sd
+
+
+def save(sd, path: Path) -> Path:
+    torch.save(sd, path)
+    return path
+
+
+# ----------------------------------------------------------------- the released forward pass, transcribed
+def lstm_step(sd, x, h, c):
+    gates = x @ sd["lstm.weight_ih"].T + sd["lstm.bias_ih"] + h @ sd["lstm.weight_hh"].T + sd["lstm.bias_hh"]
+    i, f, gg, o = gates.chunk(4, dim=1)
+    c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(gg)
+    return torch.sigmoid(o) * torch.tanh(c), c
+
+
+def release_gcn(sd, objstate):
+    """MJOLNIR's new_gcn_embed for one frame: objstate (V, 5) whose first column is the class one-hot."""
+    a = sd["A"]
+    x = torch.cat([objstate[:, 0][None, :].repeat(V, 1), sd["all_glove"]], dim=1)
+    x = F.relu((a @ x) @ sd["W0.weight"].T)
+    x = F.relu((a @ x) @ sd["W1.weight"].T)
+    x = F.relu((a @ x) @ sd["W2.weight"].T)
+    x = F.relu((a @ torch.cat([x, objstate], dim=1)) @ sd["W3.weight"].T).view(1, V)
+    return x @ sd["final_mapping.weight"].T + sd["final_mapping.bias"]
+
+
+def release_visual(sd, feature, target_vec, probs):
+    """SAVN BaseModel's embedding for one frame: (1, 3136)."""
+    glove = F.relu(target_vec[None] @ sd["embed_glove.weight"].T + sd["embed_glove.bias"]).view(1, 64, 1, 1).repeat(1, 1, 7, 7)
+    act = F.relu(probs @ sd["embed_action.weight"].T + sd["embed_action.bias"]).view(1, 10, 1, 1).repeat(1, 1, 7, 7)
+    img = F.relu(F.conv2d(feature[None], sd["conv1.weight"], sd["conv1.bias"]))
+    x = F.relu(F.conv2d(torch.cat([img, glove, act], dim=1), sd["pointwise.weight"], sd["pointwise.bias"]))
+    return x.view(1, -1)
+
+
+def release_step(fmt, sd, objstate, feature, target_vec, probs, h, c):
+    if fmt == "mjolnir-o":
+        act = F.relu(probs @ sd["embed_action.weight"].T + sd["embed_action.bias"])
+        x = torch.cat([objstate.view(1, -1), act, release_gcn(sd, objstate)], dim=1)
+    elif fmt == "mjolnir-r":
+        x = torch.cat([release_visual(sd, feature, target_vec, probs), release_gcn(sd, objstate)], dim=1)
+    else:
+        x = release_visual(sd, feature, target_vec, probs)
+    h, c = lstm_step(sd, x, h, c)
+    logits = h @ sd["actor_linear.weight"].T + sd["actor_linear.bias"]
+    value = h @ sd["critic_linear.weight"].T + sd["critic_linear.bias"]
+    return logits, value, h, c
+
+
+def glove_text(path: Path, vectors: np.ndarray) -> Path:
+    path.write_text("".join(f"{t} " + " ".join(f"{v:.6f}" for v in row) + "\n"
+                            for t, row in zip(DEFAULT_VOCABULARY, vectors)))
+    return path
+
+
+# ----------------------------------------------------------------- the mapping computes the release
+@pytest.mark.parametrize("fmt", ["mjolnir-o", "mjolnir-r", "savn"])
+def test_imported_model_computes_the_released_forward(tmp_path, fmt):
+    sd = released_state_dict(fmt)
+    ckpt = save(sd, tmp_path / f"{fmt}.dat")
+    glove = None
+    if fmt == "savn":
+        glove = glove_text(tmp_path / "glove.txt", np.random.default_rng(1).normal(size=(V, D)).astype(np.float32))
+    store = ArtifactStore(tmp_path / "outputs")
+    res = import_release(store, ImportConfig(format=fmt), ckpt, glove=glove)
+    agent = load_trained_agent(store, res.artifact.name)
+    assert agent.model_name == {"mjolnir-o": "mjolnir-o-release", "mjolnir-r": "mjolnir-r-release",
+                                "savn": "baseline-release"}[fmt]
+    wv = agent.observation_builder.word_vectors if agent.observation_builder is not None else None
+    wv = torch.as_tensor(wv if wv is not None else np.zeros((V, D), np.float32))
+    g = torch.Generator().manual_seed(3)
+    target = DEFAULT_VOCABULARY.index("Toaster")
+    state = None
+    h, c, probs = torch.zeros(1, H), torch.zeros(1, H), torch.zeros(1, 6)
+    for _ in range(3):  # three steps: the previous probabilities feed back
+        vis = (torch.rand(V, generator=g) < 0.1).float()
+        objstate = torch.cat([vis[:, None], torch.rand(V, 3, generator=g) * vis[:, None],
+                              torch.rand(V, 1, generator=g)], dim=1)
+        feature = torch.rand(512, 7, 7, generator=g)
+        obs = ObsBatch(objstate[None], torch.tensor([target]), torch.tensor([6]), feature[None])
+        with torch.no_grad():
+            logits, value, state = agent.model(obs, state)
+            ref_logits, ref_value, h, c = release_step(fmt, sd, objstate, feature, wv[target], probs, h, c)
+        probs = F.softmax(ref_logits, dim=1)
+        assert torch.allclose(logits, ref_logits, atol=1e-5) and torch.allclose(value, ref_value, atol=1e-5)
+        assert logits.abs().max() > 1e-3  # not trivially zero
+    if fmt == "savn":
+        assert any("ll_key, ll_tc" in n and "test-time" in n for n in res.notes)
+
+
+# ----------------------------------------------------------------- the CLI, then kgtool eval
+@pytest.fixture(scope="module")
+def eval_store(tmp_path_factory) -> Path:
+    from kgtool.scenes.store import ensure_builtin_scenes
+
+    root = tmp_path_factory.mktemp("rel") / "outputs"
+    ensure_builtin_scenes(ArtifactStore(root), floorplans=(421,))
+    return root
+
+
+def test_cli_import_then_eval(eval_store, tmp_path):
+    import shutil
+
+    root = tmp_path / "outputs"
+    shutil.copytree(eval_store, root)
+    ckpt = save(released_state_dict("mjolnir-o"), tmp_path / "mjolnir_o_pretrain.dat")
+    r = runner.invoke(app, ["runs", "import", str(ckpt), "--format", "mjolnir-o", "--episodes", "6000000",
+                            "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    assert "wrote runs/mjolnir-o/v1" in r.output and "not used" in r.output and "kgtool eval --run mjolnir-o" in r.output
+    r = runner.invoke(app, ["runs", "import", str(ckpt), "--format", "mjolnir-o", "--episodes", "6000000",
+                            "--out", str(root)])
+    assert r.exit_code == 0 and "reusing runs/mjolnir-o/v1" in r.output
+    r = runner.invoke(app, ["episodes", "--per-room", "3", "--rooms", "bathroom", "--floorplans", "421",
+                            "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["eval", "--run", "mjolnir-o", "--random", "--workers", "1", "--bootstrap", "50",
+                            "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    results = json.loads(next((root / "eval").glob("*/v1/results.json")).read_text())
+    text = json.dumps(results)
+    assert "mjolnir-o" in text and "mjolnir-o-release" in text
+
+
+# ----------------------------------------------------------------- bad input
+def _fails(tmp_path, sd_or_path, fmt, *extra) -> str:
+    path = sd_or_path if isinstance(sd_or_path, Path) else save(sd_or_path, tmp_path / "x.dat")
+    r = runner.invoke(app, ["runs", "import", str(path), "--format", fmt, *extra, "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert not (tmp_path / "o" / "runs").exists() or not any((tmp_path / "o" / "runs").rglob("manifest.json"))
+    return lines[0]
+
+
+def test_missing_and_misshaped_tensors_are_named(tmp_path):
+    sd = released_state_dict("mjolnir-o")
+    del sd["W3.weight"]
+    sd["lstm.weight_ih"] = torch.zeros(2048, 1000)
+    line = _fails(tmp_path, sd, "mjolnir-o")
+    assert "does not fit the released mjolnir-o (101 nodes, 300-d vectors)" in line
+    assert "missing W3.weight" in line and "wrong shape lstm.weight_ih (2048, 1000) (expected (2048, 1027))" in line
+
+
+def test_another_models_checkpoint_is_refused(tmp_path):
+    assert "a mjolnir-r checkpoint (graph (W0, A) and visual (conv1) tensors), not mjolnir-o; pass --format mjolnir-r" \
+        in _fails(tmp_path, released_state_dict("mjolnir-r"), "mjolnir-o")
+    assert "a mjolnir-o checkpoint" in _fails(tmp_path, released_state_dict("mjolnir-o"), "savn", "--glove",
+                                              str(glove_text(tmp_path / "g.txt", np.ones((V, D)))))
+    assert "not a released MJOLNIR or SAVN checkpoint" in _fails(tmp_path, {"fc.weight": torch.zeros(2, 2)}, "mjolnir-o")
+
+
+def test_kgtool_checkpoint_and_code_are_refused(tmp_path):
+    from kgtool.train.checkpoints import save_checkpoint
+
+    own = save_checkpoint(tmp_path / "ck", {"model_name": "mjolnir-o", "model_state": {}, "episodes": 1,
+                                            "model_inputs": {"adjacency": np.zeros((2, 2))}})
+    assert "this is a kgtool training checkpoint" in _fails(tmp_path, own, "mjolnir-o")
+    marker = tmp_path / "ran"
+    evil = tmp_path / "evil.dat"
+
+    class Boom:
+        def __reduce__(self):
+            return (Path.touch, (marker,))
+
+    torch.save({"W0.weight": Boom()}, evil)
+    assert "refused: the file calls or builds getattr" in _fails(tmp_path, evil, "mjolnir-o")
+    with open(evil, "wb") as f:  # a plain pickle (protocol 4) is refused too
+        pickle.dump({"W0.weight": Boom()}, f)
+    assert "refused: the file holds objects other than tensors" in _fails(tmp_path, evil, "mjolnir-o")
+    assert not marker.exists()  # nothing of it ran
+
+
+def test_glove_must_match_the_checkpoints_table(tmp_path):
+    sd = released_state_dict("mjolnir-o")
+    vec = sd["all_glove"].numpy().copy()
+    ok = glove_text(tmp_path / "ok.txt", vec)
+    store = ArtifactStore(tmp_path / "o2")
+    import_release(store, ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m.dat"), glove=ok)
+    vec[DEFAULT_VOCABULARY.index("Mug")] += 1.0
+    bad = glove_text(tmp_path / "bad.txt", vec)
+    line = _fails(tmp_path, sd, "mjolnir-o", "--glove", str(bad))
+    assert "all_glove differs from" in line and "for 1 types (first: Mug)" in line
+
+
+def test_savn_needs_glove_and_unknown_format(tmp_path):
+    assert "--format savn needs --glove" in _fails(tmp_path, released_state_dict("savn"), "savn")
+    assert "unknown checkpoint format 'gcn'; use one of: mjolnir-o, mjolnir-r, savn" in _fails(
+        tmp_path, released_state_dict("savn"), "gcn")
+
+
+def test_release_glove_table_from_reference_data(tmp_path):
+    """MJOLNIR's own 300-d table (its text export) is accepted as --glove for a checkpoint built from it."""
+    path = shared_path("mjolnir", "glove_thorv1_300.txt")
+    from kgtool.train.release_import import read_vectors
+
+    vec, absent = read_vectors(path, tuple(DEFAULT_VOCABULARY))
+    assert vec.shape == (V, 300) and absent == []
+    sd = released_state_dict("mjolnir-o")
+    sd["all_glove"] = torch.from_numpy(vec)
+    res = import_release(ArtifactStore(tmp_path / "o"), ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m.dat"),
+                         glove=path)
+    assert res.artifact.ref == "runs/mjolnir-o/v1"
+
+
+def test_subprocess_import(tmp_path):
+    ckpt = save(released_state_dict("mjolnir-o"), tmp_path / "m.dat")
+    r = subprocess.run([sys.executable, "-m", "kgtool", "runs", "import", str(ckpt), "--format", "savn",
+                        "--glove", str(glove_text(tmp_path / "g.txt", np.ones((V, D)))), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith(f"error: {ckpt}: a mjolnir-o checkpoint")
+
+
+def test_unknown_prefix_named(tmp_path):
+    sd = released_state_dict("mjolnir-o")
+    sd["extra_head.weight"] = torch.zeros(3)
+    assert "unexpected extra_head.weight" in _fails(tmp_path, sd, "mjolnir-o")
+
+
+def test_checkpoint_not_found(tmp_path):
+    assert "checkpoint not found" in _fails(tmp_path, tmp_path / "nope.dat", "mjolnir-o")
+
+
+def test_kgtool_error_type():
+    with pytest.raises(KgtoolError):
+        ImportConfig(format="mjolnir-o", episodes=-1)
+
+
+def test_graph_file_is_read_weights_only_and_compared(tmp_path):
+    sd = released_state_dict("mjolnir-o")
+    raw = (sd["A"].T.numpy() != 0).astype(np.int64)  # the 0/1 graph the test's A was normalised from
+    torch.save(raw, tmp_path / "adjmat.dat")  # the release's adjmat.dat: a torch-saved numpy array
+    res = import_release(ArtifactStore(tmp_path / "o"), ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m.dat"),
+                         graph=tmp_path / "adjmat.dat")
+    import re
+
+    def moved(notes):
+        [note] = [n for n in notes if "differs from the normalised adjmat.dat" in n]
+        return float(re.search(r"by up to ([0-9.e+-]+) ", note).group(1))
+
+    assert moved(res.notes) < 1e-6  # kgtool's normalisation of the graph is the release's
+    sd["A"] = sd["A"] * 1.5  # a trained A moves away from the normalised graph: said, not refused
+    res = import_release(ArtifactStore(tmp_path / "o3"), ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m2.dat"),
+                         graph=tmp_path / "adjmat.dat")
+    assert moved(res.notes) == pytest.approx(0.5 * float(sd["A"].max()) / 1.5, rel=1e-4)
