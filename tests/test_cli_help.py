@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parent.parent
 COMMANDS = ["", "build-graph", "export-glove", "build-m", "train", "episodes", "eval", "pipeline", "render",
             "artifacts", "artifacts list", "artifacts show", "artifacts verify", "artifacts gc", "scenes",
             "scenes generate", "scenes import", "scenes scrape", "scenes export", "scenes stats", "scenes show", "scenes render", "features", "features build",
-            "features pretrain", "features check"]
+            "features pretrain", "features check", "runs", "runs import"]
 
 
 def _help(command: str) -> str:
@@ -76,7 +76,7 @@ def test_every_command_is_a_module_level_function():
             seen += 1
 
     walk(group)
-    assert seen == len([c for c in COMMANDS if c not in ("", "artifacts", "scenes", "features")])
+    assert seen == len([c for c in COMMANDS if c not in ("", "artifacts", "scenes", "features", "runs")])
 
 
 def test_help_does_not_import_torch():
