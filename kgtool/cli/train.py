@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
-from kgtool.train.config import PAPER_EPISODES, TrainConfig
+from kgtool.train.config import PAPER_EPISODES, TrainConfig, preset_config
 
 
 @handle_errors
@@ -63,6 +63,10 @@ def train_cmd(
     max_staleness: Annotated[Optional[int], typer.Option("--max-staleness", help="--backend ray: drop gradients "
                                                          "computed on weights more than K versions old "
                                                          "(default 2 x workers).")] = None,
+    preset: Annotated[Optional[str], typer.Option("--preset", help="Settings to start from: kgtool (the "
+                                                  "defaults, chosen for CPU-hour budgets) or paper (the paper's "
+                                                  "hyper-parameters and the release's forward pass); options "
+                                                  "given beside it win.")] = None,
     finish: Annotated[bool, typer.Option("--finish", help="With --resume NAME of an unfinished (interrupted) "
                                          "run: train nothing, make it the version runs/NAME/vN as it is.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No live progress display.")] = False,
@@ -91,6 +95,8 @@ def train_cmd(
         given["train_adjacency"] = True
     store = ArtifactStore(out)
     if resume is not None:  # every option given is applied or refused (train.config.RESUME_CHANGEABLE)
+        if preset is not None:
+            raise KgtoolError(f"{resume}: --preset cannot be given with --resume (a resumed run keeps its own)")
         overrides = {k: v for k, v in given.items() if v is not None}
         result = train(store, TrainConfig(), resume=resume, force=force, progress=not quiet,
                        overrides=overrides, log=echo, backend=backend, ray_options=ray_options,
@@ -98,7 +104,7 @@ def train_cmd(
     else:
         if finish:
             raise KgtoolError("--finish needs --resume NAME of an unfinished run")
-        cfg = TrainConfig(**{k: v for k, v in given.items() if v is not None})
+        cfg = preset_config(preset or "kgtool", **{k: v for k, v in given.items() if v is not None})
         result = train(store, cfg, force=force, progress=not quiet, log=echo, backend=backend,
                        ray_options=ray_options, features=features)
     if result.reused:

@@ -147,6 +147,24 @@ class TrainConfig:
         return replace(self, **changes)
 
 
+PRESETS: dict[str, dict[str, Any]] = {
+    "kgtool": {},
+    "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True},
+}
+"""Named settings ``kgtool train --preset`` starts from (options given beside it win). ``kgtool``: the
+defaults above, chosen on the validation floorplans for a budget of CPU-hours (BENCHMARKS.md, "time to
+quality"). ``paper``: the paper's hyper-parameters with the released code's forward pass (lr 1e-4, one
+episode per update per worker, the previous step's action probabilities as input, no dropout applied, the
+normalised adjacency trained as the release silently did)."""
+
+
+def preset_config(preset: str = "kgtool", **fields_given: Any) -> TrainConfig:
+    """A TrainConfig from a preset of :data:`PRESETS`, with ``fields_given`` on top."""
+    if preset not in PRESETS:
+        raise KgtoolError(f"unknown preset {preset!r}; use {' or '.join(PRESETS)}")
+    return TrainConfig(**{**PRESETS[preset], **fields_given})
+
+
 RESUME_CHANGEABLE: frozenset[str] = frozenset({
     "episodes", "minutes", "workers", "envs_per_worker", "lr", "checkpoint_every", "checkpoint_minutes",
     "val_episodes_per_room", "start_method",
