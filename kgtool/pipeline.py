@@ -27,6 +27,7 @@ hour and 12 GB on 2 free cores; ``paper``: AI2-THOR's 300 x 300 frames at 224, f
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -36,6 +37,15 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 
 DEFAULT_MODELS: tuple[str, ...] = ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")
+NO_PARTIAL_REWARD = ":no-pr"  # "<model>:no-pr": that model trained without partial rewards (run <model>-no-pr)
+
+
+def split_variant(entry: str) -> tuple[str, bool, str]:
+    """``"mjolnir-o:no-pr"`` -> (registry model, partial reward?, run name)."""
+    if entry.endswith(NO_PARTIAL_REWARD):
+        base = entry[: -len(NO_PARTIAL_REWARD)]
+        return base, False, f"{base}-no-pr"
+    return entry, True, entry
 ROOMS: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
 
 
@@ -51,7 +61,10 @@ class Budget:
     eval_per_room: int  # evaluation episodes per room type
     eval_seeds: int  # evaluation seeds
     bootstrap: int = 2000  # bootstrap resamples of the intervals
-    lr: float | None = None  # learning rate; None = the trainer's default, the paper's 1e-4
+    lr: float | None = None  # learning rate; None = the trainer's default (TrainConfig)
+    train_minutes: float | None = None  # a wall-clock budget per model instead of train_episodes
+    checkpoint_minutes: float | None = None  # minutes between checkpoints (None: the trainer's default)
+    models: tuple[str, ...] | None = None  # the models this budget trains when --models is not given
     # visual models only: the features stage (kgtool features build) and the stand-in encoder's pretraining
     feature_resolution: int = 112  # rendered frame side (pixels)
     feature_input_size: int = 112  # encoder input side (224 gives a native 7 x 7 map)
@@ -69,6 +82,12 @@ BUDGETS: dict[str, Budget] = {
     # training: 1e-3 showed no change in 2,400 episodes, 2e-3 learned); the paper preset keeps 1e-4.
     "small": Budget("small", train_episodes=15_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=100, eval_seeds=1, lr=2e-3),
+    # Table 3's reproduction: each MJOLNIR-o variant one hour on every core with the trainer's chosen
+    # settings (docs/train.md), 250 test episodes per room; see README for its measured wall time.
+    "repro": Budget("repro", train_episodes=0, envs_per_worker=8, val_episodes_per_room=100,
+                    checkpoint_every=10**9, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
+                    checkpoint_minutes=6.0, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
+                                                    "mjolnir-o" + NO_PARTIAL_REWARD)),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
                     feature_input_size=224, feature_dtype="float32"),
@@ -76,7 +95,7 @@ BUDGETS: dict[str, Budget] = {
 
 
 def budget_from(text: str) -> Budget:
-    """A preset name (tiny, small, paper) or a number of training episodes per model."""
+    """A preset name (tiny, small, repro, paper) or a number of training episodes per model."""
     key = str(text).strip().lower()
     if key in BUDGETS:
         return BUDGETS[key]
@@ -84,7 +103,7 @@ def budget_from(text: str) -> Budget:
         n = int(key.replace("_", ""))
         return replace(BUDGETS["small"], name=f"{n} episodes", train_episodes=n,
                        checkpoint_every=max(1, min(BUDGETS["small"].checkpoint_every, n // 3 or 1)))
-    raise KgtoolError(f"unknown budget {text!r}; use tiny, small, paper or a number of training episodes")
+    raise KgtoolError(f"unknown budget {text!r}; use {', '.join(BUDGETS)} or a number of training episodes")
 
 
 @dataclass(frozen=True)
@@ -92,7 +111,8 @@ class PipelineConfig:
     """Parameters of `kgtool pipeline`."""
 
     budget: str = "small"  # tiny | small | paper | N (training episodes per model)
-    models: tuple[str, ...] = DEFAULT_MODELS  # models to train and evaluate (registry names)
+    models: tuple[str, ...] | None = None  # models to train and evaluate (registry names, "<model>:no-pr");
+    # None: the budget's own list, else DEFAULT_MODELS
     random: bool = True  # evaluate the Random baseline too
     workers: int = 0  # processes for training and evaluation; 0 = every core
     seed: int = 0  # seed of the scenes, training and episode draw
@@ -132,10 +152,12 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
 
     say = log or (lambda _m: None)
     budget = budget_from(cfg.budget)
-    if not cfg.models and not cfg.random:
+    models = cfg.models if cfg.models is not None else (budget.models or DEFAULT_MODELS)
+    if not models and not cfg.random:
         raise KgtoolError("nothing to evaluate: no models and no Random")
     visual: list[str] = []  # the chosen models that read image features
-    for m in cfg.models:
+    for entry in models:
+        m = split_variant(entry)[0]
         spec = model_spec(m)
         if spec.needs_features:
             visual.append(m)
@@ -207,19 +229,31 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     from kgtool.train.runs import train
 
     run_refs: list[str] = []
-    for model in cfg.models:
+    for entry in models:
+        model, partial, run_name = split_variant(entry)
+        optional = {"lr": budget.lr, "checkpoint_minutes": budget.checkpoint_minutes}
         tcfg = TrainConfig(
-            model=model, episodes=budget.train_episodes, workers=workers, seed=cfg.seed,
+            model=model, name=None if run_name == model else run_name, partial_reward=partial,
+            episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,
+            workers=workers, seed=cfg.seed,
             envs_per_worker=budget.envs_per_worker, val_episodes_per_room=budget.val_episodes_per_room,
             checkpoint_every=budget.checkpoint_every, graph=str(g.artifact.path), embeddings=str(e.artifact.path),
-            scenes=scenes_ref, **({"lr": budget.lr} if budget.lr is not None else {}),
+            scenes=scenes_ref, **{k: v for k, v in optional.items() if v is not None},
         )
         unfinished = store.root / "runs" / tcfg.run_name / ".inprogress"
-        restart = unfinished.is_dir() and not force
-        if restart:  # an interrupted earlier attempt: the pipeline restarts it (kgtool train --resume continues)
-            say(f"train        discarding the unfinished run {unfinished} and training {model} again")
-        tr = train(store, tcfg, force=force or restart, progress=progress,
-                   features=features_ref if model in visual else None)
+        if unfinished.is_dir() and not force and budget.train_minutes:
+            # an interrupted hour-long run continues for what is left of its budget
+            spent = float(json.loads((unfinished / "state.json").read_text()).get("wall_s", 0.0)) / 60
+            say(f"train        continuing the unfinished run {unfinished} ({spent:.0f} of "
+                f"{budget.train_minutes:g} minutes trained)")
+            tr = train(store, tcfg, resume=tcfg.run_name, progress=progress,
+                       overrides={"minutes": max(1.0, budget.train_minutes - spent)})
+        else:
+            restart = unfinished.is_dir() and not force
+            if restart:  # an interrupted earlier attempt: restarted (kgtool train --resume continues instead)
+                say(f"train        discarding the unfinished run {unfinished} and training {model} again")
+            tr = train(store, tcfg, force=force or restart, progress=progress,
+                       features=features_ref if model in visual else None)
         if tr.artifact is None:  # Ctrl-C: the run stays unfinished, resumable, never the latest version
             raise KgtoolError(f"training {model} was {tr.status}; it stays unfinished in {tr.run_dir} (kgtool train "
                               f"--resume {tcfg.run_name} continues it; the next kgtool pipeline trains it again)", 130)

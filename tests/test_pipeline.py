@@ -31,7 +31,7 @@ def test_budgets():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--budget", "huge"], "error: unknown budget 'huge'; use tiny, small, paper or a number of training episodes"),
+    (["--budget", "huge"], "error: unknown budget 'huge'; use tiny, small, repro, paper or a number of training episodes"),
     (["--models", "nope"], "error: unknown model 'nope'"),
     (["--models", "mjolnir-o", "--resnet-weights", "{ckpt}"],
      "error: --resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); none is chosen"),
@@ -123,3 +123,27 @@ def test_pipeline_tiny_end_to_end(tmp_path):
     reused = [ln for ln in again.output.splitlines() if re.match(r"^\w+ +\S+/\S+/v\d+ +reused", ln)]
     assert len(reused) == 12
     assert time.perf_counter() - t < 60
+
+
+def test_repro_budget_trains_each_variant_for_an_hour():
+    from kgtool.pipeline import budget_from, split_variant
+
+    b = budget_from("repro")
+    assert (b.train_minutes, b.eval_per_room, b.val_episodes_per_room) == (60.0, 250, 100)
+    assert b.models == ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w", "mjolnir-o:no-pr")
+    assert split_variant("mjolnir-o:no-pr") == ("mjolnir-o", False, "mjolnir-o-no-pr")
+    assert split_variant("mjolnir-o-w") == ("mjolnir-o-w", True, "mjolnir-o-w")
+
+
+def test_no_partial_reward_variant_trains_its_own_run(tmp_path):
+    """``<model>:no-pr`` is the model without partial rewards, under its own run name."""
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.pipeline import PipelineConfig, run_pipeline
+
+    store = ArtifactStore(tmp_path / "o")
+    res = run_pipeline(store, PipelineConfig(budget="tiny", models=("mjolnir-o:no-pr",), random=False,
+                                             workers=1, stop=("sampled",)), progress=False)
+    runs = [s for s in res.stages if s.stage == "train"]
+    assert [s.artifact.split("/")[1] for s in runs] == ["mjolnir-o-no-pr"]
+    manifest = store.resolve("mjolnir-o-no-pr", "runs").manifest
+    assert manifest["params"]["partial_reward"] is False and manifest["params"]["model"] == "mjolnir-o"

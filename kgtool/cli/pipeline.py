@@ -15,10 +15,12 @@ from kgtool.cli.evaluate import table_lines
 def pipeline_cmd(
     budget: Annotated[str, typer.Option(
         "--budget", help="A preset, one of {budgets} (tiny: CI, about 2 min; small: about 15 min on 2 cores; "
-                         "paper: 3M episodes per model), or a number of training episodes per model.")] = "small",
+                         "repro: the Table 3 reproduction, one hour per MJOLNIR-o variant; paper: 3M episodes per "
+                         "model), or a number of training episodes per model.")] = "small",
     models: Annotated[Optional[str], typer.Option(
         "--models", help="Comma-separated models to train and evaluate, of {models}. Default: mjolnir-o and its "
-                         "ablations mjolnir-o-no-g, mjolnir-o-w. Visual models (mjolnir-r, baseline, "
+                         "ablations mjolnir-o-no-g, mjolnir-o-w (repro: also mjolnir-o:no-pr, MJOLNIR-o without partial "
+                         "rewards). Visual models (mjolnir-r, baseline, "
                          "scene-priors) add the encoder and features stages.")] = None,
     random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
     workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
@@ -35,12 +37,15 @@ def pipeline_cmd(
     from kgtool.artifacts import ArtifactStore
     from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, run_pipeline
 
-    chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else DEFAULT_MODELS
+    chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
     cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
                          resnet_weights=str(resnet_weights) if resnet_weights is not None else None)
     b = budget_from(budget)
-    echo(f"pipeline, budget {b.name}: {b.train_episodes:,} training episodes per model, "
-         f"{b.eval_per_room} evaluation episodes per room; artifacts under {out}")
+    per_model = (f"{b.train_minutes:g} training minutes" if b.train_minutes else f"{b.train_episodes:,} training "
+                 "episodes")
+    echo(f"pipeline, budget {b.name}: {per_model} per model "
+         f"({', '.join(chosen or b.models or DEFAULT_MODELS)}), {b.eval_per_room} evaluation episodes per room; "
+         f"artifacts under {out}")
     res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
     for line in table_lines(res.table):
         echo(line)
