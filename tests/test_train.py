@@ -439,3 +439,12 @@ def test_ctrl_c_stops_cleanly_with_a_usable_checkpoint(tmp_path):
     assert m["status"] == "interrupted" and m["episodes_trained"] == saved and not folder.exists()
     agent = load_trained_agent(store, "ctrlc", "last")
     assert agent.episodes_trained == saved
+
+
+def test_wilson_interval_of_the_validation_sr():
+    from kgtool.train.runs import wilson_interval
+
+    lo, hi = wilson_interval(0.5, 100)  # (0.5 + 1.96^2/200) / (1 + 1.96^2/100) -/+ ...
+    assert round(lo, 4) == 0.4038 and round(hi, 4) == 0.5962
+    assert wilson_interval(0.0, 10) == (0.0, pytest.approx(0.27754, abs=1e-5))
+    assert wilson_interval(0.3, 0) == (0.0, 1.0)

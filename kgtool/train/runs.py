@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import queue as queue_mod
 import shutil
@@ -51,6 +52,15 @@ EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "
                   "optimal_length", "spl", "reward", "frames", "wall_s"]
 VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best", "frames", "wall_s",
               "cpu_s"]
+
+
+def wilson_interval(rate: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval (95 % by default) of a success rate measured on ``n`` episodes."""
+    if n <= 0:
+        return 0.0, 1.0
+    centre = (rate + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def _children_cpu() -> float:
@@ -273,7 +283,8 @@ class _Run:
             key = (val["sr"], val["spl"])
             if self.best is None or key > (self.best["sr"], self.best["spl"]):
                 self.best = {"checkpoint": path.name, "episodes": self.episodes, "sr": val["sr"], "spl": val["spl"],
-                             "split": "val", "val_episodes": val["episodes"]}
+                             "split": "val", "val_episodes": val["episodes"],
+                             "sr_ci95": list(wilson_interval(val["sr"], val["episodes"]))}
                 _write_json(self.run_dir / "best.json", self.best)
                 is_best = True
             self.last_validation = {"episodes_trained": self.episodes, **val}
@@ -458,7 +469,9 @@ class _Run:
         if tb is not None:
             tb.add_scalar("val/sr", v["sr"], self.episodes)
             tb.add_scalar("val/spl", v["spl"], self.episodes)
-        prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%}  SPL {v['spl']:.1%}  ({path.name})")
+        lo, hi = wilson_interval(v["sr"], v["episodes"])
+        prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
+                 f"SPL {v['spl']:.1%}  ({path.name})")
 
 
 class _LocalWorkers:
