@@ -49,26 +49,14 @@ def _with_probs(state: Any, batch: int, hidden: int):
 
 
 class ReleasedMjolnirO(MjolnirO):
-    """MJOLNIR-o as released: ``ReLU(Linear(6 -> 10))`` of the previous action probabilities, no dropout."""
+    """MJOLNIR-o as released: ``MjolnirO(prev_action="probs", dropout=0)``, the adjacency trained."""
 
     model_name = "mjolnir-o-release"
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  train_adjacency: bool = True, **_: Any) -> None:
         super().__init__(adjacency, word_vectors, hidden_size=hidden_size, dropout=0.0, use_context_layer=True,
-                         train_adjacency=train_adjacency)
-        self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
-
-    def initial_state(self, batch: int):
-        h, c = super().initial_state(batch)
-        return h, c, torch.zeros(batch, NUM_ACTIONS)
-
-    def _head(self, obs: ObsBatch, graph: torch.Tensor, state):
-        (h, c), probs = _with_probs(state, obs.batch_size, self.hidden_size)
-        joint = torch.cat([F.relu(self.embed_action(probs)), obs.context.flatten(1), graph], dim=1)
-        h, c = self.lstm(joint, (h, c))
-        logits = self.actor(h)
-        return logits, self.critic(h), (h, c, F.softmax(logits, dim=1).detach())
+                         train_adjacency=train_adjacency, prev_action="probs")
 
 
 class ReleasedVisualEmbedding(VisualEmbedding):
