@@ -111,7 +111,7 @@ def test_imported_model_computes_the_released_forward(tmp_path, fmt):
     store = ArtifactStore(tmp_path / "outputs")
     res = import_release(store, ImportConfig(format=fmt), ckpt, glove=glove)
     agent = load_trained_agent(store, res.artifact.name)
-    assert agent.model_name == {"mjolnir-o": "mjolnir-o-release", "mjolnir-r": "mjolnir-r-release",
+    assert agent.model_name == {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release",
                                 "savn": "baseline-release"}[fmt]
     wv = agent.observation_builder.word_vectors if agent.observation_builder is not None else None
     wv = torch.as_tensor(wv if wv is not None else np.zeros((V, D), np.float32))
@@ -131,6 +131,8 @@ def test_imported_model_computes_the_released_forward(tmp_path, fmt):
         probs = F.softmax(ref_logits, dim=1)
         assert torch.allclose(logits, ref_logits, atol=1e-5) and torch.allclose(value, ref_value, atol=1e-5)
         assert logits.abs().max() > 1e-3  # not trivially zero
+    if fmt == "mjolnir-o":
+        assert agent.model.prev_action == "probs" and agent.model.train_adjacency  # MjolnirO's release variant
     if fmt == "savn":
         assert any("ll_key, ll_tc" in n and "test-time" in n for n in res.notes)
 
@@ -165,8 +167,9 @@ def test_cli_import_then_eval(eval_store, tmp_path):
                             "--out", str(root)])
     assert r.exit_code == 0, r.output
     results = json.loads(next((root / "eval").glob("*/v1/results.json")).read_text())
-    text = json.dumps(results)
-    assert "mjolnir-o" in text and "mjolnir-o-release" in text
+    assert "mjolnir-o" in json.dumps(results)
+    agent = load_trained_agent(ArtifactStore(root), "mjolnir-o")
+    assert agent.model.prev_action == "probs" and agent.model.dropout_p == 0.0 and agent.episodes_trained == 6000000
 
 
 # ----------------------------------------------------------------- bad input

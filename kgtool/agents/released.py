@@ -1,25 +1,23 @@
-"""The released forward passes of MJOLNIR-o, MJOLNIR-r and SAVN's base policy, for imported checkpoints.
+"""The released forward passes of MJOLNIR-r and SAVN's base policy, for imported checkpoints.
 
-kgtool's own models depart from the released code in two ways that change what imported weights compute:
+kgtool's visual models depart from the released code in the previous action: the release feeds the previous
+step's action *probabilities* (softmax of the last logits; zeros at the first step) through
+``ReLU(Linear(6 -> 10))``; kgtool embeds the action index (``nn.Embedding(7, 10)``, no ReLU). (Dropout, the
+other departure, does nothing in evaluation.) MJOLNIR-o has this variant in its own class
+(``MjolnirO(prev_action="probs")``, ``kgtool train --prev-action probs``); the visual models get it here.
 
-* the previous action: the release feeds the previous step's action *probabilities* (softmax of the last
-  logits; zeros at the first step) through ``ReLU(Linear(6 -> 10))``; kgtool embeds the action index
-  (``nn.Embedding(7, 10)``, no ReLU);
-* dropout: MJOLNIR-o's release never applies its dropout (kgtool: 0.25 on the LSTM input when training).
-  Evaluation runs in eval mode, where dropout does nothing, so only the first point matters there.
+The models here are kgtool's with the release's previous-action input. As ``MjolnirO(prev_action="probs")``
+does, they keep the previous step's probabilities in their recurrent state, ``(h, c, probs)``, so the
+evaluator runs them unchanged (it treats the recurrent state as an opaque tuple of (B, ...) tensors).
+Everything else is kgtool's code: the graph stream (:class:`~kgtool.agents.visual.GraphStream`) and the
+visual embedding (:class:`~kgtool.agents.visual.VisualEmbedding`'s layers) compute what the release computes
+(checked against a transcription of the released forward pass in ``tests/test_runs_import.py``). The
+released adjacency ``A`` is a trained parameter in the release, so the graph stream loads it as its
+normalised adjacency (``train_adjacency=True``).
 
-The models here are kgtool's with the release's previous-action input. They keep the previous step's
-probabilities in their recurrent state, ``(h, c, probs)``, so the trainer and the evaluator run them
-unchanged (both treat the recurrent state as an opaque tuple of (B, ...) tensors). Everything else is
-kgtool's code: the graph network (:class:`~kgtool.agents.mjolnir.MjolnirO`) and the visual embedding
-(:class:`~kgtool.agents.visual.VisualEmbedding`) compute what the release computes (checked against a
-transcription of the released forward pass in ``tests/test_runs_import.py``). The released adjacency ``A``
-is a trained parameter in the release (``nn.Parameter``, optimised with the rest), so these models load it
-as their normalised adjacency (``train_adjacency=True``).
-
-Registered models: ``mjolnir-o-release``, ``mjolnir-r-release`` and ``baseline-release`` (SAVN's
-``BaseModel``, i.e. its non-adaptive A3C policy). ``kgtool runs import`` builds them from the released
-checkpoints (:mod:`kgtool.train.release_import`).
+Registered models: ``mjolnir-r-release`` and ``baseline-release`` (SAVN's ``BaseModel``, i.e. its
+non-adaptive A3C policy), built by ``kgtool runs import`` (:mod:`kgtool.train.release_import`). They are
+for evaluating imported weights; kgtool's trainer does not train them.
 """
 
 from __future__ import annotations
@@ -33,7 +31,7 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.mjolnir import ACTION_EMBED, MjolnirO
+from kgtool.agents.mjolnir import ACTION_EMBED
 from kgtool.agents.registry import register_model
 from kgtool.agents.visual import (EMBED_DIM, HIDDEN, IMAGE_CHANNELS, TARGET_DIM, BaselineModel, GraphStream,
                                   MjolnirR, VisualEmbedding, _check_features, _need)
@@ -46,17 +44,6 @@ def _with_probs(state: Any, batch: int, hidden: int):
         return (z, z.clone()), torch.zeros(batch, NUM_ACTIONS)
     h, c, probs = state
     return (h, c), probs
-
-
-class ReleasedMjolnirO(MjolnirO):
-    """MJOLNIR-o as released: ``MjolnirO(prev_action="probs", dropout=0)``, the adjacency trained."""
-
-    model_name = "mjolnir-o-release"
-
-    def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
-                 train_adjacency: bool = True, **_: Any) -> None:
-        super().__init__(adjacency, word_vectors, hidden_size=hidden_size, dropout=0.0, use_context_layer=True,
-                         train_adjacency=train_adjacency, prev_action="probs")
 
 
 class ReleasedVisualEmbedding(VisualEmbedding):
@@ -122,13 +109,6 @@ class ReleasedMjolnirR(_ReleasedHead, MjolnirR):
 
 
 assert EMBED_DIM == IMAGE_CHANNELS * 49
-
-
-@register_model("mjolnir-o-release", description="MJOLNIR-o with the release's forward pass (imported checkpoints)")
-def _make_mjolnir_o_release(*, adjacency=None, word_vectors=None, hidden_size=512, train_adjacency=True,
-                            **_: Any) -> nn.Module:
-    _need("mjolnir-o-release", adjacency=adjacency, word_vectors=word_vectors)
-    return ReleasedMjolnirO(adjacency, word_vectors, hidden_size=hidden_size, train_adjacency=train_adjacency)
 
 
 @register_model("mjolnir-r-release", needs_features=True,

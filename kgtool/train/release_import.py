@@ -3,8 +3,9 @@
 The released files (cassieqiuyd/MJOLNIR ``pretrained_models/mjolnir_{o,r}_pretrain.dat``, allenai/savn
 ``pretrained_models/{savn,nonadaptivea3c}_pretrained.dat``) are ``torch.save(model.state_dict())`` of the
 released models. They are read with ``torch.load(weights_only=True)``: plain tensors only, no code runs.
-Their parameter names and shapes are mapped onto kgtool's released-forward models
-(:mod:`kgtool.agents.released`), and the result is written as ``runs/<name>/vN`` with one kgtool checkpoint,
+Their parameter names and shapes are mapped onto kgtool's models with the release's forward pass (MJOLNIR-o:
+``mjolnir-o`` with ``prev_action="probs"`` and no dropout; MJOLNIR-r and SAVN: :mod:`kgtool.agents.released`),
+and the result is written as ``runs/<name>/vN`` with one kgtool checkpoint,
 which ``kgtool eval --run <name>`` evaluates like a trained run.
 
 Name map (release -> kgtool), with V graph nodes, D-dimensional word vectors, H the LSTM size:
@@ -37,7 +38,7 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 
 FORMATS = ("mjolnir-o", "mjolnir-r", "savn")
-MODEL_OF = {"mjolnir-o": "mjolnir-o-release", "mjolnir-r": "mjolnir-r-release", "savn": "baseline-release"}
+MODEL_OF = {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release", "savn": "baseline-release"}
 GRAPH_KEYS = ("A", "all_glove", "W0.weight", "W1.weight", "W2.weight", "W3.weight", "final_mapping.weight",
               "final_mapping.bias")
 VISUAL_KEYS = ("conv1.weight", "conv1.bias", "embed_glove.weight", "embed_glove.bias", "pointwise.weight",
@@ -322,7 +323,7 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
                      + (" (SAVN's learned loss: kgtool runs no test-time gradient steps)" if "ll_tc" in unused else ""))
     model_name = MODEL_OF[cfg.format]
     inputs = {"types": list(types), "adjacency": adjacency, "adjacency_weighted": adjacency, "word_vectors": wv,
-              "train_adjacency": True, "hidden_size": h}
+              "train_adjacency": True, "hidden_size": h, "dropout": 0.0, "prev_action": "probs"}
     model = make_model(model_name, **inputs)
     mapped = kgtool_state_dict(cfg.format, sd, wv)
     expected = model.state_dict()
