@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from kgtool.rewards.matrix import count_near
+from kgtool.rewards.counting import count_near
 from kgtool.rewards.shaping import EpisodeReward, RewardConfig, batch_step_reward
 from kgtool.scenes.model import Scene, SceneObject, make_object_id
 from kgtool.vocab import DEFAULT_ROOMS, MJOLNIR_OBJECT_TYPES

@@ -212,7 +212,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     scenes_ref = str(sc.artifact.path)
 
     # 4. the partial reward matrices of the four rooms
-    from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, load_scene_source
+    from kgtool.rewards.config import MConfig
+    from kgtool.rewards.stage import build_partial_reward_matrices
+    from kgtool.scenes.sources import load_scene_source
 
     source = load_scene_source(store, scenes_ref, "artifact")
     ms = build_partial_reward_matrices(store, ROOMS, MConfig(), source, force=force)

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import kgtool.rewards.matrix as matrix_mod
+import kgtool.scenes.sources as sources_mod
 from kgtool.cli import app
-from kgtool.rewards.matrix import SceneSource
+from kgtool.scenes.sources import SceneSource
 from test_rewards_matrix import hand_scenes, obj, scene
 
 REPO = Path(__file__).resolve().parent.parent
@@ -40,7 +40,7 @@ def hand_source(monkeypatch):
         calls.append((spec, fmt))
         return SceneSource(all_rooms_scenes(), "hand-made")
 
-    monkeypatch.setattr(matrix_mod, "load_scene_source", fake)
+    monkeypatch.setattr(sources_mod, "load_scene_source", fake)
     return calls
 
 
@@ -117,7 +117,7 @@ def test_bad_input_one_line_exit_2(tmp_path: Path, hand_source, args, message):
 
 
 def test_no_training_floorplans_in_source(tmp_path: Path, monkeypatch):
-    monkeypatch.setattr(matrix_mod, "load_scene_source",
+    monkeypatch.setattr(sources_mod, "load_scene_source",
                         lambda store, spec=None, fmt="auto", seed=0: SceneSource(hand_scenes(), "hand-made"))
     r = run("build-m", "--room", "bedroom", "--out", str(tmp_path / "o"))
     assert r.exit_code == 2
@@ -185,3 +185,15 @@ def test_subprocess_build_m_and_reuse(subset_store: Path):
     m = load_partial_reward_matrix(ArtifactStore(subset_store), "kitchen")
     sums = m.values.sum(axis=1)
     assert np.all((np.abs(sums - 1) < 1e-9) | (sums == 0))
+
+
+def test_cli_choices_and_defaults_come_from_the_stage():
+    from kgtool.cli.rewards import CountUnit, Distance, SceneFormat
+    from kgtool.rewards.config import COUNT_UNITS, DISTANCES
+    from kgtool.scenes.importers import FORMATS
+    from kgtool.scenes.sources import SCENE_FORMATS
+
+    assert tuple(f.value for f in SceneFormat) == SCENE_FORMATS == ("auto", "artifact", *FORMATS)
+    assert tuple(d.value for d in Distance) == DISTANCES and tuple(c.value for c in CountUnit) == COUNT_UNITS
+    res = CliRunner().invoke(app, ["build-m", "--help"], env={"COLUMNS": "240"})
+    assert "[default: kitchen]" in res.output and "[default: 1.0]" in res.output and "[default: 3d]" in res.output

@@ -11,17 +11,11 @@ import pytest
 
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
-from kgtool.rewards.matrix import (
-    MConfig,
-    PartialRewardMatrix,
-    SceneSource,
-    build_partial_reward_matrices,
-    build_partial_reward_matrix,
-    count_near,
-    load_partial_reward_matrix,
-    matrix_from_c2p,
-    read_matrix_csv,
-)
+from kgtool.rewards.config import MConfig
+from kgtool.rewards.counting import count_near
+from kgtool.rewards.matrix import PartialRewardMatrix, load_partial_reward_matrix, matrix_from_c2p, read_matrix_csv
+from kgtool.rewards.stage import build_partial_reward_matrices, build_partial_reward_matrix
+from kgtool.scenes.sources import SceneSource
 from kgtool.scenes.model import Scene, SceneObject, make_object_id
 
 TARGETS = ("Mug", "Apple", "Bread")
@@ -253,7 +247,7 @@ def test_matrix_shape_checked():
 
 
 def test_scene_source_path_detection(tmp_path: Path, store_root: Path):
-    from kgtool.rewards.matrix import load_scene_source
+    from kgtool.scenes.sources import load_scene_source
 
     odd = tmp_path / "odd"
     odd.mkdir()

@@ -9,7 +9,9 @@ import pytest
 
 from conftest import shared_path
 from kgtool.artifacts import ArtifactStore
-from kgtool.rewards.matrix import MConfig, build_partial_reward_matrix, load_scene_source
+from kgtool.rewards.config import MConfig
+from kgtool.rewards.stage import build_partial_reward_matrix
+from kgtool.scenes.sources import load_scene_source
 
 pytestmark = pytest.mark.shared
 

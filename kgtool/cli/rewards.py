@@ -9,25 +9,12 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
-from kgtool.errors import KgtoolError
+from kgtool.rewards.config import COUNT_UNITS, DISTANCES, MConfig
 
-
-class Distance(str, Enum):
-    d3 = "3d"
-    floor = "floor"
-
-
-class CountUnit(str, Enum):
-    targets = "targets"
-    pairs = "pairs"
-
-
-class SceneFormat(str, Enum):
-    auto = "auto"
-    artifact = "artifact"
-    alfred = "alfred"
-    thor_metadata = "thor-metadata"
-    savn = "savn"
+Distance = Enum("Distance", {v: v for v in DISTANCES}, type=str)  # the choices of MConfig's fields
+CountUnit = Enum("CountUnit", {v: v for v in COUNT_UNITS}, type=str)
+# kgtool.scenes.sources.SCENE_FORMATS (a test keeps the two equal; importing it here would load numpy)
+SceneFormat = Enum("SceneFormat", {v: v for v in ("auto", "artifact", "alfred", "thor-metadata", "savn")}, type=str)
 
 
 def parse_floorplans(text: str) -> tuple[int, ...]:
@@ -56,20 +43,20 @@ def _matrix_text(m) -> str:
 @handle_errors
 def build_m(
     room: Annotated[str, typer.Option(
-        "--room", help="kitchen, living-room, bedroom, bathroom, or 'all' (one artifact per room).")] = "kitchen",
+        "--room", help="kitchen, living-room, bedroom, bathroom, or 'all' (one artifact per room).")] = MConfig.room,
     scenes: Annotated[Optional[str], typer.Option(
         "--scenes", help="Scene source: a scene artifact (e.g. builtin, alfred/v2, a version folder) or a "
                          "path to real data (ALFRED folder, AI2-THOR metadata JSON, SAVN offline folder), "
                          "imported on the fly. Default: the built-in scene set.")] = None,
     scenes_format: Annotated[SceneFormat, typer.Option(
-        "--scenes-format", help="How to read --scenes when it is a path (auto detects).")] = SceneFormat.auto,
+        "--scenes-format", help="How to read --scenes when it is a path (auto detects).")] = SceneFormat("auto"),
     radius: Annotated[float, typer.Option(
-        "--radius", help="Near = object centres at most this many metres apart.")] = 1.0,
+        "--radius", help="Near = object centres at most this many metres apart.")] = MConfig.radius,
     distance: Annotated[Distance, typer.Option(
-        "--distance", help="3d: between object centres; floor: on the x-z floor plane.")] = Distance.d3,
+        "--distance", help="3d: between object centres; floor: on the x-z floor plane.")] = Distance(MConfig.distance),
     count: Annotated[CountUnit, typer.Option(
         "--count", help="targets: target instances with an instance of the parent type near (default); "
-                        "pairs: target-parent instance pairs.")] = CountUnit.targets,
+                        "pairs: target-parent instance pairs.")] = CountUnit(MConfig.count),
     targets: Annotated[Optional[str], typer.Option(
         "--targets", help="Comma-separated target types (rows). Default: the paper's list.")] = None,
     parents: Annotated[Optional[str], typer.Option(
@@ -78,7 +65,7 @@ def build_m(
         "--floorplans", help="Floorplans to count over, e.g. 1-20 or 1,3,5-7. Default: the training "
                              "floorplans of the room (the first 20).")] = None,
     split: Annotated[str, typer.Option(
-        "--split", help="Split giving the default floorplans: train, val, test, rl-train, all.")] = "train",
+        "--split", help="Split giving the default floorplans: train, val, test, rl-train, all.")] = MConfig.split,
     reference: Annotated[Optional[str], typer.Option(
         "--reference", help="Compare with a reference: a c2p_prob.json-layout file, a labelled CSV, or "
                             "'paper' (the paper's printed tables).")] = None,
@@ -93,34 +80,18 @@ def build_m(
 ) -> None:
     """Partial reward matrices M = Pr(target | parent) from object positions (paper, Appendix B)."""
     from kgtool.artifacts import ArtifactStore
-    from kgtool.rewards.compare import comparison_text, load_reference
-    from kgtool.rewards.matrix import MConfig, build_partial_reward_matrices, check_types, load_scene_source
-    from kgtool.vocab import load_rooms, load_vocabulary, room_by_name
+    from kgtool.rewards.compare import comparison_text
+    from kgtool.rewards.stage import build_partial_reward_matrices, plan_rooms
+    from kgtool.scenes.sources import load_scene_source
+    from kgtool.vocab import load_rooms, load_vocabulary
 
     vocabulary = load_vocabulary(vocab)
     room_defs = load_rooms(rooms_file)
-    if room.strip().lower() == "all":
-        names = list(room_defs)
-        if floorplans or targets or parents:
-            raise KgtoolError("--floorplans, --targets and --parents need a single --room, not 'all'")
-    else:
-        names = [room_by_name(room, room_defs).name]
-    room_defs[names[0]].split(split)  # an unknown --split fails here, before any scene is loaded
-    if not (radius > 0):
-        raise KgtoolError(f"--radius must be a positive number of metres, not {radius:g}")
-    # cheap checks first, before the scene source is loaded (which may generate or import scenes)
-    if targets is not None:
-        check_types("targets", _names(targets) or (), vocabulary)
-    if parents is not None:
-        check_types("parents", _names(parents) or (), vocabulary)
-    if reference is not None:
-        for name in names:
-            load_reference(reference, name)
+    cfg = MConfig(room, radius, distance.value, count.value, _names(targets), _names(parents),
+                  parse_floorplans(floorplans) if floorplans else None, split)
+    # every check that needs no scene first: loading the source may generate or import scenes
+    names = plan_rooms(cfg, room, vocab=vocabulary, rooms=room_defs, reference=reference)
     store = ArtifactStore(out)
-    cfg = MConfig(
-        names[0], radius, distance.value, count.value, _names(targets), _names(parents),
-        parse_floorplans(floorplans) if floorplans else None, split,
-    )
     source = load_scene_source(store, scenes, scenes_format.value)
     results = build_partial_reward_matrices(
         store, names, cfg, source, reference=reference, force=force, vocab=vocabulary, rooms=room_defs,

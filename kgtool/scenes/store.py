@@ -245,13 +245,12 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
                   sizes: Path | str | None = None, layouts: Path | str | None = None, force: bool = False,
                   progress: Callable[[int], None] | None = None) -> ScenesResult:
     """The ``kgtool scenes import`` stage: read a real source, write ``scenes/<name>/vN``."""
-    from kgtool.scenes import importers
+    from kgtool.scenes.formats import check_format, read_scenes
     from kgtool.scenes.sizes import load_size_table
     from kgtool.scenes.stats import scene_set_stats
     from kgtool.scenes.typemap import TypeMapper, load_type_map
 
-    if cfg.format not in importers.FORMATS:
-        raise KgtoolError(f"unknown scene format {cfg.format!r}; use one of: {', '.join(importers.FORMATS)}")
+    check_format(cfg.format)
     path = Path(path)
     if not path.exists():
         raise KgtoolError(f"{path}: input not found")
@@ -259,14 +258,8 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
     size_table = load_size_table(sizes)
     warnings: list[str] = []
     # read and validate everything before the build starts: a bad input leaves nothing behind
-    if cfg.format == "alfred":
-        scenes = importers.import_alfred(path, mapper, size_table, cfg.floorplans, warnings=warnings)
-    elif cfg.format == "thor-metadata":
-        scenes = importers.import_thor_metadata(path, mapper, size_table, cfg.floorplan, layouts, warnings=warnings)
-        if cfg.floorplans:
-            scenes = [s for s in scenes if s.floorplan in cfg.floorplans]
-    else:
-        scenes = importers.import_savn(path, mapper, size_table, cfg.floorplans, warnings=warnings)
+    scenes = read_scenes(cfg.format, path, mapper, size_table, cfg.floorplans, cfg.floorplan, layouts,
+                         warnings=warnings)
     if not scenes:
         raise KgtoolError(f"{path}: no scenes to import")
     name = cfg.name or cfg.format
