@@ -49,7 +49,10 @@ def test_train_help_lists_every_registered_model_and_room():
     assert "kitchen, living_room, bedroom, bathroom" in text
     assert "Learning rate (default 0.0001, the paper's)." in text
     pipeline = " ".join(_help("pipeline").split())
-    assert f"of {', '.join(names)}." in pipeline and "one of tiny, small, paper" in pipeline
+    from kgtool.pipeline import BUDGETS
+
+    assert {"tiny", "small", "paper"} <= set(BUDGETS)
+    assert f"of {', '.join(names)}." in pipeline and f"one of {', '.join(BUDGETS)} (" in pipeline
 
 
 def test_eval_help_lists_stops_and_reports():
