@@ -57,7 +57,8 @@ def test_targets_visible_and_present(scenes):
         targets_present = [t for t in room.targets if s.objects_of_type(t)]
         parents_present = [t for t in room.parents if s.objects_of_type(t)]
         assert len(targets_present) >= len(room.targets) - 2, (fp, targets_present)
-        assert len(parents_present) >= 3, (fp, parents_present)
+        # 2: small bathrooms sized like iTHOR's may have no vanity (5 of ALFRED's 30 real bathrooms list 1-2)
+        assert len(parents_present) >= 2, (fp, parents_present)
 
 
 def test_kitchen_rules(scenes):

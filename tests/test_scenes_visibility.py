@@ -95,9 +95,9 @@ def _on_open_receptacle(scene: Scene, t: str) -> list[SceneObject]:
 
 
 def test_extra_instances_add_only_the_table_types(monkeypatch):
-    with_extra = generator.generate_scene(2, seed=0, visibility_check=False)
+    with_extra = generator.generate_scene(7, seed=0, visibility_check=False)
     monkeypatch.setattr(generator, "EXTRA_INSTANCE_PROBABILITY", {})
-    plain = generator.generate_scene(2, seed=0, visibility_check=False)
+    plain = generator.generate_scene(7, seed=0, visibility_check=False)
     # the layout and every other object are unchanged (the extras draw from their own stream)
     np.testing.assert_array_equal(with_extra.reachable, plain.reachable)
     ids = {o.object_id for o in plain.objects}
@@ -105,8 +105,8 @@ def test_extra_instances_add_only_the_table_types(monkeypatch):
     added = [o for o in with_extra.objects if o.object_id not in ids]
     table = {"Spatula": 1.0, "Bread": 1.0, "Apple": 0.5}  # the kitchen entry
     assert added and {o.type for o in added} <= set(table)
-    # probability 1: every Spatula and Bread on an open receptacle got its second (FloorPlan2 has the counter
-    # space; on a full counter, as in FloorPlan1, the extra finds no place and is not added)
+    # probability 1: every Spatula and Bread on an open receptacle got its second (FloorPlan7 has the counter
+    # space; on a full counter, as in FloorPlan2, the extra finds no place and is not added)
     for t in ("Spatula", "Bread"):
         assert len(_on_open_receptacle(with_extra, t)) == 2 * len(_on_open_receptacle(plain, t)) > 0
     by_id = {o.object_id: o for o in with_extra.objects}
@@ -119,3 +119,13 @@ def test_bathrooms_have_no_extra_instances(monkeypatch):
     s = generator.generate_scene(402, seed=0)
     monkeypatch.setattr(generator, "EXTRA_INSTANCE_PROBABILITY", {})
     assert generator.generate_scene(402, seed=0).to_dict() == s.to_dict()
+
+
+def test_floorplans_sized_like_ithor():
+    from kgtool.scenes.calibration import ITHOR_REACHABLE_CELLS
+
+    # one test floorplan of each room type: iTHOR's 105, 118, 82 and 31 reachable cells, met within 10 %
+    for fp in (21, 221, 321, 421):
+        cells = len(generator.generate_scene(fp, seed=0, visibility_check=False).reachable)
+        assert abs(cells / ITHOR_REACHABLE_CELLS[fp] - 1) <= generator.SIZE_TOLERANCE, (fp, cells)
+    assert [ITHOR_REACHABLE_CELLS[f] for f in (21, 221, 321, 421)] == [105, 118, 82, 31]

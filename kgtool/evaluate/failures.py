@@ -28,6 +28,7 @@ import numpy as np
 
 from kgtool.actions import ACTIONS
 from kgtool.evaluate.metrics import END_DONE_EARLY, END_LIMIT
+from kgtool.figures import pyplot
 
 SUCCESS = "success"
 DONE_SEEN = "done, target seen"
@@ -195,9 +196,7 @@ def failure_blocks(summary: dict[str, Any], stop: str, room_title, mix_figure: s
 
 def plot_action_mix(summary: dict[str, Any], path: Path) -> Path:
     """Stacked bars per model: the share of each action in each step range."""
-    from kgtool.figures import _pyplot  # matplotlib stays lazy: only a report draws
-
-    plt = _pyplot()
+    plt = pyplot()
     models = list(summary)
     fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 3.6), dpi=100, squeeze=False)
     for ax, model in zip(axes[0], models):

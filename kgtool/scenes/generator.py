@@ -2,8 +2,9 @@
 
 Each floorplan is a room of its type (kitchen 1-30, living room 201-230, bedroom 301-330, bathroom 401-430):
 
-1. **Shell**: a rectangle (sides on the 0.25 m lattice; sizes calibrated so that the reachable cells per
-   room type match iTHOR's, see docs/scenes.md), in some rooms with one corner cut out (an L-shaped room).
+1. **Shell**: a rectangle (sides on the 0.25 m lattice; since version 3 sized so that FloorPlanN has about
+   as many reachable cells as iTHOR's FloorPlanN, :data:`kgtool.scenes.calibration.ITHOR_REACHABLE_CELLS`,
+   see docs/scenes.md), in some rooms with one corner cut out (an L-shaped room).
    Walls are 2.6 m high boxes recorded in ``scene.extras["occluders"]``; they block the line of sight.
 2. **Furniture** against the walls and in the room, by room-type recipes: kitchens get counter runs (a thin
    ``CounterTop`` slab at 0.90 m over ``Cabinet`` and ``Drawer`` boxes, with a stove slot of four
@@ -24,8 +25,7 @@ Each floorplan is a room of its type (kitchen 1-30, living room 201-230, bedroom
    target type present is visible from at least one reachable state (with the default SimConfig); an
    object that is not is moved to another receptacle, and dropped after a few tries.
 
-Only the 101 vocabulary type names are used. The output depends only on (seed, floorplan, GENERATOR_VERSION);
-version 2 kept version 1's layout stream, so its rooms differ from version 1's only by the extra instances.
+Only the 101 vocabulary type names are used. The output depends only on (seed, floorplan, GENERATOR_VERSION).
 """
 
 from __future__ import annotations
@@ -36,21 +36,29 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.scenes.calibration import ITHOR_REACHABLE_CELLS
 from kgtool.scenes.model import GRID_SIZE, Scene, SceneObject, make_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, room_of_floorplan
 
-GENERATOR_VERSION = 2  # 2: extra visible instances of pickupable targets (the layout draws are version 1's)
-_LAYOUT_STREAM = 1  # the version whose random stream draws the layout; version 2 kept it, so rooms did not move
+GENERATOR_VERSION = 3  # 2: extra visible instances of pickupable targets; 3: each floorplan sized like iTHOR's
+_LAYOUT_STREAM = 1  # the random stream of the layout draws (version 1's; version 2 kept its rooms)
 WALL_HEIGHT = 2.6
 WALL_THICKNESS = 0.1
 AGENT_RADIUS = 0.2
 G = GRID_SIZE
 
-# Room-side ranges in metres (min, max) per room type, calibrated against ALFRED's reachable cells.
+# Room-side ranges in metres (min, max) per room type, calibrated against ALFRED's reachable cells; for the
+# floorplans of ITHOR_REACHABLE_CELLS the draw gives only the aspect, and the size follows iTHOR's floorplan.
 ROOM_SIDES: dict[str, tuple[float, float]] = {
     "kitchen": (3.0, 5.75), "living_room": (3.5, 7.0), "bedroom": (2.75, 4.75), "bathroom": (2.25, 3.75),
 }
+# Sizing a floorplan to its iTHOR reachable cells: the first try assumes that this share of the room's floor
+# lattice is reachable, later tries rescale the sides by sqrt(target / reached) until within SIZE_TOLERANCE;
+# after SIZE_ATTEMPTS tries the closest layout is kept.
+CELL_FILL = {"kitchen": 0.45, "living_room": 0.55, "bedroom": 0.45, "bathroom": 0.45}
+SIZE_TOLERANCE = 0.1
+SIZE_ATTEMPTS = 12
 LARGE_ROOM_PROBABILITY = {"kitchen": 0.12, "living_room": 0.12, "bedroom": 0.1, "bathroom": 0.0}
 L_SHAPE_PROBABILITY = {"kitchen": 0.3, "living_room": 0.4, "bedroom": 0.2, "bathroom": 0.15}
 # Per room type and pickupable target, the chance that each instance standing on an open receptacle gets one
@@ -390,6 +398,10 @@ def _counter_run(L: _Layout, wall: str, length: float, start: float, stove: bool
     return surfaces
 
 
+KITCHEN_TARGETS = frozenset(DEFAULT_ROOMS["kitchen"].targets)
+KITCHEN_FALLBACK = ["counter", "near_stove", "near_sink", "table", "shelf"]
+
+
 def _kitchen(L: _Layout) -> None:
     rng = L.rng
     walls = list("NSEW")
@@ -422,15 +434,18 @@ def _kitchen(L: _Layout) -> None:
         f = fr[0]
         L.surface_of(f, {"fridge_in"}, inside=True, y=f.center[1] - 0.3, height_limit=0.35)
     # appliances and targets on the counter
-    if L.chance(0.6):
-        mw = L.put("Microwave", ["counter"])
-    else:
+    # the target appliances before the microwave, so that a short counter still has room for them (the
+    # microwave then hangs on the wall), as in iTHOR's small kitchens
+    missing = []
+    if L.put("CoffeeMachine", ["counter", "near_sink"]) is None:
+        missing.append("CoffeeMachine")
+    if L.chance(0.95) and L.put("Toaster", ["near_stove", "counter"]) is None:
+        missing.append("Toaster")
+    mw = L.put("Microwave", ["counter"]) if L.chance(0.6) else None
+    if mw is None:
         mw = L.mount("Microwave", 1.6, walls=main)
     if mw is not None:
         L.surface_of(mw, {"microwave_in"}, inside=True, y=mw.center[1] - mw.size[1] / 2 + 0.03, height_limit=0.2)
-    L.put("CoffeeMachine", ["counter", "near_sink"])
-    if L.chance(0.95):
-        L.put("Toaster", ["near_stove", "counter"])
     # dining table
     if L.chance(0.85):
         t = L.in_room("TableTop", margin=0.75)
@@ -469,8 +484,10 @@ def _kitchen(L: _Layout) -> None:
         ("CreditCard", 0.12, ["counter", "table"]), ("Book", 0.1, ["shelf", "table"]),
         ("SprayBottle", 0.08, ["counter"]), ("Pen", 0.06, ["counter"]), ("Candle", 0.05, ["table"]),
     ):
-        if L.chance(p):
-            L.put(t, tags)
+        if L.chance(p) and L.put(t, tags) is None and t in KITCHEN_TARGETS:
+            L.put(t, KITCHEN_FALLBACK)  # a full counter: any open surface, rather than no target
+    for t in missing:
+        L.put(t, ["table"])
     # hidden extras inside closed receptacles
     for t in ("Egg", "Apple", "Tomato", "Lettuce", "Bread", "Potato", "Cup", "WineBottle"):
         if L.chance(0.3):
@@ -854,23 +871,46 @@ def _generate(floorplan: int, seed: int, visibility_check: bool, rooms: dict[str
                           f"known: {', '.join(_RECIPES)}")
     lo, hi = ROOM_SIDES[room.name]
     min_cells = {"kitchen": 25, "living_room": 60, "bedroom": 35, "bathroom": 18}[room.name]
-    for attempt in range(20):
+    target = ITHOR_REACHABLE_CELLS.get(floorplan)
+    min_cells = min(min_cells, target) if target else min_cells
+    scale, best = 1.0, None
+    for attempt in range(SIZE_ATTEMPTS if target else 20):
         rng = np.random.default_rng([seed, floorplan, attempt, _LAYOUT_STREAM])
         big = 1.35 if rng.random() < LARGE_ROOM_PROBABILITY[room.name] else 1.0  # iTHOR's long upper tail of room sizes
-        w = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
-        d = _snap(big * (lo + (hi - lo) * rng.beta(1.6, 2.4)))
-        L = _Layout(rng, room.name, w, d, cut=bool(rng.random() < L_SHAPE_PROBABILITY[room.name]))
+        w = lo + (hi - lo) * rng.beta(1.6, 2.4)
+        d = lo + (hi - lo) * rng.beta(1.6, 2.4)
+        if target:  # the draw gives the aspect; the size follows iTHOR's floorplan
+            if attempt == 0:
+                scale = float(np.sqrt(target * G * G / (CELL_FILL[room.name] * w * d)))
+            w, d = max(1.5, w * scale), max(1.5, d * scale)
+        else:
+            w, d = big * w, big * d
+        L = _Layout(rng, room.name, _snap(w), _snap(d), cut=bool(rng.random() < L_SHAPE_PROBABILITY[room.name]))
         _RECIPES[room.name](L)
-        # its own stream, so the layout and every other object are those of version 1
+        # its own stream, so that the extra instances leave the layout and every other object as they were
         _extra_instances(L, room, np.random.default_rng([seed, floorplan, attempt, _LAYOUT_STREAM, 2]))
         reach = L.reachable()
         if len(reach) < min_cells:
+            if target:
+                scale *= 1.15
             continue
+        if target:
+            miss = abs(len(reach) / target - 1.0)
+            if best is None or miss < best[0]:
+                best = (miss, L, reach)
+            if miss > SIZE_TOLERANCE and attempt < SIZE_ATTEMPTS - 1:
+                scale *= float(np.clip(np.sqrt(target / len(reach)), 0.7, 1.4))
+                continue
+            _, L, reach = best
         scene = _scene(L, floorplan, room.name, reach, seed)
         world = None
         if visibility_check:
             scene, world = _ensure_visible(L, scene, floorplan, room.name, reach, seed)
         return scene, world
+    if best is not None:
+        _, L, reach = best
+        scene = _scene(L, floorplan, room.name, reach, seed)
+        return _ensure_visible(L, scene, floorplan, room.name, reach, seed) if visibility_check else (scene, None)
     raise KgtoolError(f"FloorPlan{floorplan}: the generator found no layout with {min_cells}+ reachable cells")
 
 
