@@ -22,6 +22,7 @@ Typical use from a stage function::
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import hashlib
 import json
 import os
@@ -332,14 +333,38 @@ class Build:
     def __exit__(self, exc_type, exc, tb) -> bool:
         assert self._tmp is not None
         if exc_type is not None:
+            full = self._disk_full(exc)
             shutil.rmtree(self._tmp, ignore_errors=True)
+            if full:
+                raise KgtoolError(self._disk_full_message()) from None
             return False
         try:
             self.artifact = self._finish(self._tmp)
-        except BaseException:
+        except BaseException as err:
+            full = self._disk_full(err)
             shutil.rmtree(self._tmp, ignore_errors=True)
+            if full:
+                raise KgtoolError(self._disk_full_message()) from None
             raise
         return False
+
+    def _disk_full(self, exc: BaseException | None) -> bool:
+        """Whether a write failed because the disk (or quota) is full: the user's to fix, so one line."""
+        if not isinstance(exc, OSError):
+            return False
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if exc.errno is None:  # numpy's short write ("N requested and M written") carries no errno
+            try:
+                return shutil.disk_usage(self._tmp or self.store.root).free < 1 << 20
+            except OSError:
+                return False
+        return False
+
+    def _disk_full_message(self) -> str:
+        where = self.store.root / self.stage / self.name
+        return (f"{where}: no space left on the device (errno ENOSPC) while writing {self.stage}/{self.name}; the "
+                "build was discarded, nothing was kept")
 
     def _finish(self, tmp: Path) -> Artifact:
         (tmp / OWNER).unlink(missing_ok=True)  # the writer's record is not part of the version

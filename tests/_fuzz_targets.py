@@ -194,7 +194,7 @@ def check_case(target: Target, root: Path, case) -> str:
         return "ok"
     except KgtoolError as exc:
         msg = str(exc)
-        if not msg or "\n" in msg:
+        if not msg or len(msg.splitlines()) != 1 or "\x1b" in msg:
             raise AssertionError(f"{target.name}: a KgtoolError that is not one line: {msg!r}") from None
         return "error"
     finally:

@@ -201,3 +201,18 @@ def test_glove_zip_hash_thread_never_prints_a_traceback(tmp_path):
     import hashlib
 
     assert h.close() == hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def test_messages_quoting_a_file_stay_one_line(tmp_path):
+    """Found: a VG record key holding a newline made a two-line error; control characters reached the terminal."""
+    from typer.testing import CliRunner
+
+    from kgtool.cli import app
+    from kgtool.graph.build import count_objects
+
+    p = tmp_path / "objects.json"
+    p.write_text(json.dumps([{"image_id": 1, "obj\nects\u001b[2J": []}]))
+    msg = _one_line(lambda: count_objects(p), "has no 'objects' list")
+    assert "obj\\nects\\x1b[2J" in msg and len(msg.splitlines()) == 1
+    res = CliRunner().invoke(app, ["build-graph", "--relationships", str(p), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1 and "\x1b" not in res.output

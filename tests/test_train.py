@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -292,12 +293,15 @@ def test_resume_after_sigkill_continues_episode_count(tmp_path):
             time.sleep(0.2)
         else:
             pytest.fail("no checkpoint within 60 s")
+        time.sleep(random.Random(int(time.time())).uniform(0.0, 2.0))  # a random moment of the next interval
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the training process and its worker, as a crash would
         proc.wait()
     time.sleep(0.5)
     assert folder.is_dir()
     saved = max(e for e, _ in list_checkpoints(folder / "checkpoints"))
+    played = len((folder / "episodes.csv").read_text().splitlines()) - 1
+    assert 0 <= played - saved <= 16 + 4  # lost: at most one checkpoint interval (+ the batch in flight)
     store = ArtifactStore(out)
     r = train(store, TrainConfig(), resume="killme", inputs=tw.tiny_inputs(), progress=False,
               overrides={"episodes": saved + 8})

@@ -19,7 +19,7 @@ import typer
 import typer.core
 
 from kgtool.console import reusing_message
-from kgtool.errors import KgtoolError
+from kgtool.errors import KgtoolError, one_line
 
 F = TypeVar("F", bound=Callable)
 
@@ -32,7 +32,7 @@ DEFAULT_OUT = Path("outputs")
 
 def fail(message: str, code: int = 2) -> None:
     """Print ``error: message`` on stderr and exit with ``code``."""
-    typer.echo(f"error: {message}", err=True)
+    typer.echo(f"error: {one_line(message)}", err=True)
     raise typer.Exit(code)
 
 

@@ -55,10 +55,14 @@ def save_checkpoint(folder: Path, payload: dict[str, Any]) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / checkpoint_name(int(payload["episodes"]))
     tmp = folder / f".{path.name}.{os.getpid()}.tmp"
-    torch.save({"format": FORMAT, **payload}, tmp)
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        torch.save({"format": FORMAT, **payload}, tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or a kill signal: no half-written temporary left beside the checkpoints
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -1,0 +1,81 @@
+"""Run the race and kill scenarios of tests/_stress.py many rounds in a row (the CI test runs a few).
+
+One round: four processes finishing one build at the same instant (distinct versions), two real processes
+running the same stage into one fresh store (distinct versions or one reused), and for each stage a SIGKILL at
+a random moment of a --force build (the store verifies: no partial version, only stale build folders), then a
+complete build that removes what the kill left. Prints one line per round and the totals; exit 1 on any
+failure.
+
+Example (the figures in BENCHMARKS.md):
+    nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages build-graph,scenes
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import shutil
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+
+import _stress as ss  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=50)
+    ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval",
+                    help=f"comma-separated, of {', '.join(ss.STAGES)}")
+    ap.add_argument("--race-stage", default="build-graph", help="the stage two processes run at once ('' for none)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    stages = [ss.STAGES[s] for s in args.stages.split(",") if s]
+    rng = random.Random(args.seed)
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
+    work = Path(tempfile.mkdtemp(prefix="kgtool-stress-"))
+    failures = 0
+    try:
+        stores = {}
+        for st in stages:  # one store per stage, prepared once: v1 and the span kills are drawn in
+            out = work / st.name
+            stores[st.name] = (out, ss.prepare(out, st))
+            print(f"prepared {st.name}: one build {stores[st.name][1]:.1f} s", flush=True)
+        for r in range(1, args.rounds + 1):
+            t0 = time.monotonic()
+            notes = []
+            try:
+                ss.race_store(work / f"race{r}", 4)
+                notes.append("race x4 ok")
+                if args.race_stage:
+                    v = ss.race_stage(work / f"stage{r}", ss.STAGES[args.race_stage], 2)
+                    notes.append(f"{args.race_stage} x2 -> {len(v)} version{'s' if len(v) > 1 else ''}")
+                for st in stages:
+                    out, span = stores[st.name]
+                    at = ss.kill_once(out, st, span, rng)
+                    ss.finish_after_kills(out, st)
+                    notes.append(f"{st.name} killed at {at:.1f} s ok")
+                status = "ok"
+            except Exception as exc:  # noqa: BLE001 - count it and go on: the totals are the result
+                failures += 1
+                status = f"FAILED: {type(exc).__name__}: {str(exc)[:300]}"
+                traceback.print_exc()
+            finally:
+                shutil.rmtree(work / f"race{r}", ignore_errors=True)
+                shutil.rmtree(work / f"stage{r}", ignore_errors=True)
+                (work / f"race{r}.gate").unlink(missing_ok=True)
+            print(f"round {r:3d} {time.monotonic() - t0:6.1f} s  {status}  ({'; '.join(notes)})", flush=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{args.rounds - failures} of {args.rounds} rounds passed")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,164 @@
+"""Real processes racing and killed at random moments, shared by tests/test_kills_and_races.py (a few rounds in
+CI) and benchmarks/stress_kills.py (50 rounds in a row).
+
+Every scenario checks the store afterwards with :func:`kgtool.verify.verify_store`: every version matches its
+manifest (so no version is partial or corrupt), no build folder of a live process is left, and the build
+folders the killed processes left are judged stale (and are gone after the next build of the stage).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from kgtool.artifacts import ArtifactStore
+from kgtool.verify import verify_store
+
+REPO = Path(__file__).resolve().parent.parent
+TIMEOUT_S = 600
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+
+
+def kgtool(*args: str) -> list[str]:
+    return [sys.executable, "-m", "kgtool", *args]
+
+
+def run_ok(cmd: list[str]) -> float:
+    """Run a command to the end (it must succeed); its wall time."""
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT_S, env=_env(), cwd=REPO)
+    assert proc.returncode == 0, f"{' '.join(cmd[2:])} -> {proc.returncode}: {proc.stderr.strip()[-800:]}"
+    return time.monotonic() - t0
+
+
+def check_store(out: Path, stage: str | None = None, allow_stale: bool = True):
+    """The store verifies and no build folder of a live process is left; returns the report."""
+    rep = verify_store(ArtifactStore(out))
+    assert rep.ok, [f"{f.kind} {f.ref} {f.file} {f.detail}" for f in rep.findings]
+    live = [b for b in rep.builds if b.state != "stale"]
+    assert not live, [(str(b.path), b.state, b.reason) for b in live]
+    if not allow_stale:
+        assert not [b for b in rep.builds if stage is None or b.path.parent.parent.name == stage], rep.builds
+    return rep
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A cheap stage to race and kill: its command (without --out / --force) and where its versions go."""
+
+    name: str
+    args: tuple[str, ...]
+    stage: str
+    artifact: str
+    needs: tuple[tuple[str, ...], ...] = ()  # commands that build its inputs first
+
+
+STAGES = {
+    "build-graph": Stage("build-graph", ("build-graph", "--quiet"), "graph", "default"),
+    "export-glove": Stage("export-glove", ("export-glove",), "embeddings", "offline"),
+    "scenes": Stage("scenes", ("scenes", "generate", "--floorplans", "1,201"), "scenes", "builtin-subset"),
+    "build-m": Stage("build-m", ("build-m", "--room", "kitchen", "--scenes", "builtin-subset"), "m", "kitchen",
+                     (("scenes", "generate", "--floorplans", "1,2"),)),
+    "eval": Stage("eval", ("eval", "--random", "--episodes", "default", "--seeds", "1", "--bootstrap", "10",
+                           "--workers", "1"), "eval", "default",
+                  (("scenes", "generate", "--floorplans", "21"),  # a kitchen test floorplan
+                   ("episodes", "--per-room", "3", "--rooms", "kitchen", "--scenes", "builtin-subset"))),
+}
+
+
+def prepare(out: Path, st: Stage) -> float:
+    """Inputs, then one complete build (v1); returns that build's wall time (the span kills are drawn in)."""
+    for cmd in st.needs:
+        run_ok(kgtool(*cmd, "--out", str(out)))
+    return run_ok(kgtool(*st.args, "--out", str(out)))
+
+
+def kill_once(out: Path, st: Stage, span_s: float, rng: random.Random) -> float:
+    """Start a --force build, SIGKILL it (and its children) at a random moment; check the store. The moment."""
+    at = rng.uniform(0.0, span_s)
+    before = {a.version for a in ArtifactStore(out).versions(st.stage, st.artifact)}
+    proc = subprocess.Popen(kgtool(*st.args, "--force", "--out", str(out)), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=_env(), cwd=REPO, start_new_session=True)
+    time.sleep(at)
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=60)
+    time.sleep(0.05)
+    check_store(out)
+    after = {a.version for a in ArtifactStore(out).versions(st.stage, st.artifact)}
+    assert before <= after and len(after - before) <= 1, (before, after)  # at most the one finished in time
+    return at
+
+
+def finish_after_kills(out: Path, st: Stage) -> None:
+    """The next build of the stage removes what the killed builds left; the store verifies without them."""
+    run_ok(kgtool(*st.args, "--force", "--out", str(out)))
+    check_store(out, st.stage, allow_stale=False)
+
+
+_RACER = textwrap.dedent("""
+    import os, sys, time
+    from pathlib import Path
+    from kgtool.artifacts import ArtifactStore
+    out, gate = sys.argv[1], Path(sys.argv[2])
+    b = ArtifactStore(out).begin("race", "default", params={"same": True})
+    with b as w:
+        for i in range(20):
+            (w / f"part{i}.txt").write_text(f"{i}" * 1000)
+        while not gate.exists():  # every racer finishes its files, then all rename at once
+            time.sleep(0.001)
+    print(b.artifact.version)
+""")
+
+
+def race_store(out: Path, n: int = 4) -> list[int]:
+    """n processes finish the same build at the same instant: n distinct, consistent versions."""
+    gate = out.parent / f"{out.name}.gate"
+    procs = [subprocess.Popen([sys.executable, "-c", _RACER, str(out), str(gate)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(n)]
+    deadline = time.monotonic() + TIMEOUT_S
+    folder = out / "race" / "default"
+    while time.monotonic() < deadline:  # all of them inside their build
+        if folder.is_dir() and len(list(folder.glob(".building-*"))) == n:
+            break
+        assert all(p.poll() is None for p in procs), [p.communicate()[1][-800:] for p in procs if p.poll() is not None]
+        time.sleep(0.01)
+    time.sleep(0.2)
+    gate.write_text("go")
+    got = []
+    for p in procs:
+        so, se = p.communicate(timeout=TIMEOUT_S)
+        assert p.returncode == 0, se[-800:]
+        got.append(int(so.strip()))
+    assert sorted(got) == list(range(1, n + 1)), got
+    check_store(out, "race", allow_stale=False)
+    return got
+
+
+def race_stage(out: Path, st: Stage, n: int = 2) -> list[int]:
+    """n real processes run the same stage into one store at once: distinct versions or a reused one."""
+    for cmd in st.needs:
+        run_ok(kgtool(*cmd, "--out", str(out)))
+    procs = [subprocess.Popen(kgtool(*st.args, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=_env(), cwd=REPO) for _ in range(n)]
+    for p in procs:
+        _, se = p.communicate(timeout=TIMEOUT_S)
+        assert p.returncode == 0, se[-800:]
+    store = ArtifactStore(out)
+    versions = store.versions(st.stage, st.artifact)
+    assert 1 <= len(versions) <= n and [a.version for a in versions] == list(range(1, len(versions) + 1))
+    assert len({a.manifest["fingerprint"] for a in versions}) == 1
+    check_store(out, st.stage, allow_stale=False)
+    return [a.version for a in versions]
