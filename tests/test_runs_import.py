@@ -293,3 +293,36 @@ def test_graph_file_is_read_weights_only_and_compared(tmp_path):
     res = import_release(ArtifactStore(tmp_path / "o3"), ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m2.dat"),
                          graph=tmp_path / "adjmat.dat")
     assert moved(res.notes) == pytest.approx(0.5 * float(sd["A"].max()) / 1.5, rel=1e-4)
+
+
+def test_visual_release_evaluates_on_savn_scenes_with_their_features(eval_store, tmp_path):
+    """MJOLNIR-r's release on a SAVN-layout scene set that ships resnet18_featuremap.hdf5 (as the release's does)."""
+    import shutil
+
+    import h5py
+
+    root = tmp_path / "outputs"
+    shutil.copytree(eval_store, root)
+    r = runner.invoke(app, ["scenes", "export", "--format", "savn", "--scenes", "builtin-subset", "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    offline = tmp_path / "offline"
+    shutil.copytree(root / "savn" / "builtin-subset" / "v1", offline)
+    folder = offline / "FloorPlan421"
+    keys = [n["id"] for n in json.loads((folder / "graph.json").read_text())["nodes"]]
+    rng = np.random.default_rng(0)
+    with h5py.File(folder / "resnet18_featuremap.hdf5", "w") as f:
+        for k in keys:
+            f.create_dataset(k, data=rng.random((512, 7, 7), dtype=np.float32).astype(np.float16))
+    r = runner.invoke(app, ["scenes", "import", str(offline), "--from", "savn", "--name", "released-data",
+                            "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    ckpt = save(released_state_dict("mjolnir-r"), tmp_path / "mjolnir_r_pretrain.dat")
+    r = runner.invoke(app, ["runs", "import", str(ckpt), "--format", "mjolnir-r", "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["episodes", "--scenes", "released-data", "--per-room", "2", "--rooms", "bathroom",
+                            "--floorplans", "421", "--name", "rel", "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["eval", "--run", "mjolnir-r", "--episodes", "rel", "--workers", "1", "--bootstrap", "20",
+                            "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    assert "mjolnir-r" in r.output

@@ -17,7 +17,7 @@ normalised adjacency (``train_adjacency=True``).
 
 Registered models: ``mjolnir-r-release`` and ``baseline-release`` (SAVN's ``BaseModel``, i.e. its
 non-adaptive A3C policy), built by ``kgtool runs import`` (:mod:`kgtool.train.release_import`). They are
-for evaluating imported weights; kgtool's trainer does not train them.
+meant for evaluating imported weights.
 """
 
 from __future__ import annotations

@@ -111,7 +111,7 @@ def scrape_cmd(
     image_size: Annotated[int, typer.Option(help="Square frame side in pixels (boxes are given in it).")] = 300,
     state_metadata: Annotated[bool, typer.Option(
         "--state-metadata/--no-state-metadata",
-        help="Write SAVN's raw per-state event.metadata (state_metadata.json, about 100 kB per state).")] = True,
+        help="Write SAVN's raw per-state event.metadata (state_metadata.json, tens of kB per state).")] = True,
     images: Annotated[bool, typer.Option("--images/--no-images", help="Write images.hdf5, one frame per state.")] = False,
     platform: Annotated[str, typer.Option(
         help="x11 (an X server: $DISPLAY or --x-display) or cloud (AI2-THOR's headless CloudRendering).")] = "x11",

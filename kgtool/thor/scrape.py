@@ -47,7 +47,7 @@ class ScrapeConfig:
     rotation_step: int = 45  # degrees between recorded headings (45 or 90)
     horizons: tuple[int, ...] = (0, 30)  # camera pitches recorded, degrees, positive looks down
     image_size: int = 300  # square frame side, pixels (boxes are given in it)
-    state_metadata: bool = True  # write SAVN's raw {state: event.metadata} (large: ~100 kB per state)
+    state_metadata: bool = True  # write SAVN's raw {state: event.metadata} (large: tens of kB per state)
     images: bool = False  # write images.hdf5 (one frame per state)
     precompute: bool = True  # store the simulator arrays in the scenes artifact
 
