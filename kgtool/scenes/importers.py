@@ -320,7 +320,7 @@ def _floorplan_from(scene_name, path: Path) -> int:
 
 
 def _derive_reachable(floor_box, objects: list[SceneObject], blocks) -> np.ndarray:
-    from kgtool.scenes.generator import largest_component
+    from kgtool.scenes.layout import largest_component
 
     g = 0.25
     if not objects and floor_box is None:
