@@ -22,12 +22,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
+import hypothesis  # noqa: E402
 from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
 
 import _fuzz_targets as ft  # noqa: E402
 
 
-def run_target(target: ft.Target, cases: int, seed: int) -> dict:
+def run_target(target: ft.Target, cases: int, seed: int | None) -> dict:
     outcomes: Counter = Counter()
     findings: dict[str, int] = {}
     examples: dict[str, object] = {}
@@ -56,9 +57,8 @@ def run_target(target: ft.Target, cases: int, seed: int) -> dict:
 
                 shutil.rmtree(root, ignore_errors=True)
 
-        import random
-
-        random.seed(seed)
+        if seed is not None:
+            one = hypothesis.seed(seed)(one)
         t0 = time.perf_counter()
         one()
         wall = time.perf_counter() - t0
@@ -69,7 +69,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=10_000, help="cases per reader")
     ap.add_argument("--only", action="append", help="reader name (repeatable); default all")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=None, help="hypothesis seed (default: a fresh draw each run)")
     ap.add_argument("--show", action="store_true", help="print one input per finding")
     args = ap.parse_args()
     targets = ft.targets()

@@ -1,13 +1,13 @@
 """Run the race and kill scenarios of tests/_stress.py many rounds in a row (the CI test runs a few).
 
-One round: four processes finishing one build at the same instant (distinct versions), two real processes
-running the same stage into one fresh store (distinct versions or one reused), and for each stage a SIGKILL at
-a random moment of a --force build (the store verifies: no partial version, only stale build folders), then a
-complete build that removes what the kill left. Prints one line per round and the totals; exit 1 on any
-failure.
+One round: four processes finishing one build at the same instant (distinct versions) and, for each stage, a
+SIGKILL at a random moment of a --force build (the store verifies: no partial version, only stale build
+folders). Every ``--every`` rounds, and in the last, also two real processes running the same stage into one
+fresh store (distinct versions or one reused) and a complete build of each stage, which must remove what the
+kills left. Prints one line per round and the totals; exit 1 on any failure.
 
 Example (the figures in BENCHMARKS.md):
-    nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages build-graph,scenes
+    nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages build-graph --every 10
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ def main() -> int:
     ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval",
                     help=f"comma-separated, of {', '.join(ss.STAGES)}")
     ap.add_argument("--race-stage", default="build-graph", help="the stage two processes run at once ('' for none)")
+    ap.add_argument("--every", type=int, default=1, help="the stage race and the complete builds every N rounds")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     stages = [ss.STAGES[s] for s in args.stages.split(",") if s]
@@ -50,16 +51,19 @@ def main() -> int:
             t0 = time.monotonic()
             notes = []
             try:
+                full = r % args.every == 0 or r == args.rounds
                 ss.race_store(work / f"race{r}", 4)
                 notes.append("race x4 ok")
-                if args.race_stage:
+                if args.race_stage and full:
                     v = ss.race_stage(work / f"stage{r}", ss.STAGES[args.race_stage], 2)
                     notes.append(f"{args.race_stage} x2 -> {len(v)} version{'s' if len(v) > 1 else ''}")
                 for st in stages:
                     out, span = stores[st.name]
                     at = ss.kill_once(out, st, span, rng)
-                    ss.finish_after_kills(out, st)
                     notes.append(f"{st.name} killed at {at:.1f} s ok")
+                    if full:
+                        ss.finish_after_kills(out, st)
+                        notes.append(f"{st.name} rebuilt, stale folders gone")
                 status = "ok"
             except Exception as exc:  # noqa: BLE001 - count it and go on: the totals are the result
                 failures += 1
