@@ -326,3 +326,17 @@ def test_visual_release_evaluates_on_savn_scenes_with_their_features(eval_store,
                             "--out", str(root)])
     assert r.exit_code == 0, r.output
     assert "mjolnir-r" in r.output
+
+
+def test_savn_glove_covers_savn_targets(tmp_path):
+    """SAVN's real 300-d GloVe map as --glove: every target of SAVN's released episode lists has its vector."""
+    glove = shared_path("savn", "glove_map300d.txt")
+    targets = {e["goal_object_type"] for room in ("kitchen", "living_room", "bedroom", "bathroom")
+               for e in json.loads(shared_path("savn", f"{room}_test.json").read_text())}
+    res = import_release(ArtifactStore(tmp_path / "o"), ImportConfig(format="savn"),
+                         save(released_state_dict("savn"), tmp_path / "savn_pretrained.dat"), glove=glove)
+    agent = load_trained_agent(ArtifactStore(tmp_path / "o"), res.artifact.name)
+    wv = agent.observation_builder.word_vectors
+    idx = {t: i for i, t in enumerate(agent.types)}
+    assert len(targets) == 15 and all(np.abs(wv[idx[t]]).sum() > 0 for t in targets)
+    assert any("types have no vector in" in n and "they cannot be targets" in n for n in res.notes)
