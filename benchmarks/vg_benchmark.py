@@ -33,7 +33,7 @@ COUNT_PASS = """
 import sys
 from pathlib import Path
 from kgtool.graph.aliases import EMPTY
-from kgtool.graph.build import PredicateCanon, count_relationships
+from kgtool.graph.counting import PredicateCanon, count_relationships
 from kgtool.graph.names import NameMapper
 from kgtool.vocab import MJOLNIR_OBJECT_TYPES
 c = count_relationships(Path(sys.argv[1]), NameMapper(MJOLNIR_OBJECT_TYPES), PredicateCanon(EMPTY), None)

@@ -312,7 +312,7 @@ def _vg_relationships(p: Path) -> None:
 
 
 def _vg_objects(p: Path) -> None:
-    from kgtool.graph.build import count_objects
+    from kgtool.graph.counting import count_objects
 
     count_objects(p)
 

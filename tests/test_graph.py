@@ -524,7 +524,7 @@ def test_zip_and_gzip_inputs_give_the_same_graph(corpus):
 
 
 def test_example_overrides_file_loads():
-    from kgtool.graph.build import BUNDLED_DIR
+    from kgtool.graph.inputs import BUNDLED_DIR
 
     ov = load_overrides(BUNDLED_DIR / "ithor_overrides.txt", TYPES)
     m = NameMapper(TYPES, overrides=ov)
@@ -535,7 +535,7 @@ def test_example_overrides_file_loads():
 # ------------------------------------------------------------------ fast path == exact path
 
 def _counts(path, fast, monkeypatch=None, forbid_exact=False):
-    import kgtool.graph.build as b
+    import kgtool.graph.counting as b
 
     if forbid_exact:
         def no_exact(*a, **k):
@@ -549,7 +549,7 @@ def _counts(path, fast, monkeypatch=None, forbid_exact=False):
 
 
 def test_fast_path_equals_exact_path(corpus, monkeypatch):
-    from kgtool.graph.build import DEMO_RELATIONSHIPS
+    from kgtool.graph.inputs import DEMO_RELATIONSHIPS
 
     assert _counts(DEMO_RELATIONSHIPS, True, monkeypatch, forbid_exact=True) == _counts(DEMO_RELATIONSHIPS, False)
     # the corpus mixes "id" and "image_id" first keys: the fast path gives up and the result is the same
@@ -567,7 +567,7 @@ def test_fast_path_equals_exact_path(corpus, monkeypatch):
 
 @pytest.mark.parametrize("layout", ["other first key", "nested opening", "trailing comma", "int name"])
 def test_fast_path_falls_back_to_the_exact_reader(tmp_path, layout):
-    import kgtool.graph.build as b
+    import kgtool.graph.counting as b
 
     r = rel(end("cup"), "on", end("plate"))
     if layout == "other first key":  # record 2 opens differently: the split merges 1 and 2, decoding fails

@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from kgtool.cli import app
-from kgtool.graph.build import DEMO_OBJECT_ALIASES, DEMO_PREDICATE_ALIASES, DEMO_RELATIONSHIPS
+from kgtool.graph.inputs import DEMO_OBJECT_ALIASES, DEMO_PREDICATE_ALIASES, DEMO_RELATIONSHIPS
 
 runner = CliRunner()
 

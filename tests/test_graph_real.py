@@ -117,7 +117,7 @@ def test_demo_against_mjolnir_reference(tmp_path):
 
 @pytest.mark.parametrize("version", ["v1.0", "v1.2"])
 def test_real_samples_take_the_fast_path(version, monkeypatch):
-    import kgtool.graph.build as b
+    import kgtool.graph.counting as b
 
     path = shared_path("vg", "samples", version, "relationships.json")
     mapper = NameMapper(MJOLNIR_OBJECT_TYPES, load_aliases(shared_path("vg", "alias", "object_alias.txt")))

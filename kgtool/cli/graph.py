@@ -8,6 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.graph.config import GraphConfig
 
 # paths are checked by the stage, not by click: a bad path is one clear line, not a usage dump
 
@@ -30,7 +31,7 @@ def build_graph_cmd(
     predicates: Annotated[Optional[str], typer.Option(
         "--predicates", help="Only count these canonical predicates, comma-separated (e.g. 'on,near').")] = None,
     threshold: Annotated[int, typer.Option(
-        "--threshold", help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = 5,
+        "--threshold", help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = GraphConfig.threshold,
     symmetric: Annotated[bool, typer.Option(
         "--symmetric", help="Add a->b and b->a counts before thresholding (undirected graph).")] = False,
     no_self_loops: Annotated[bool, typer.Option("--no-self-loops", help="Zero the diagonal.")] = False,
@@ -41,8 +42,8 @@ def build_graph_cmd(
     reference: Annotated[Optional[Path], typer.Option(
         "--reference", help="Compare with a reference adjacency (.npy / .csv, same node order).")] = None,
     data_dir: Annotated[Path, typer.Option(
-        "--data-dir", help="Where default inputs are looked for.")] = Path("data/vg"),
-    name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = "default",
+        "--data-dir", help="Where default inputs are looked for.")] = GraphConfig.data_dir,
+    name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = GraphConfig.name,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
@@ -51,7 +52,7 @@ def build_graph_cmd(
     import sys
 
     from kgtool.artifacts import ArtifactStore
-    from kgtool.graph.build import GraphConfig, build_graph
+    from kgtool.graph.build import build_graph
 
     preds = tuple(p.strip() for p in predicates.split(",") if p.strip()) if predicates is not None else ()
     if predicates is not None and not preds:

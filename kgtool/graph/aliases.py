@@ -9,7 +9,7 @@ Read as VG's own scene-graph preprocessing reads them (``make_alias_dict`` in th
 these files come from): each term maps to the line's first term, or to that term's target when an earlier
 line already aliased it; a term listed on several lines takes the last line's target (the real files have a
 few: ``glasses``, ``stripes``), and such re-assignments are counted as ``conflicts``. Targets are resolved
-transitively. Terms are normalised like VG names (:func:`kgtool.graph.names.normalise`) before use.
+transitively. Terms are normalised like VG names (:func:`kgtool.graph.words.normalise`) before use.
 ``groups`` are the resulting classes: a target and every term that maps to it.
 """
 
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
-from kgtool.graph.names import normalise
+from kgtool.graph.words import normalise
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Name normalisation and the explainable mapping of Visual Genome names onto vocabulary types.
 
-Every VG name goes through :func:`normalise` (lower case, punctuation and underscores to spaces, apostrophes
+Every VG name goes through :func:`kgtool.graph.words.normalise` (lower case, punctuation and underscores to spaces, apostrophes
 dropped, whitespace collapsed). :class:`NameMapper` then tries, in this order, and records which rule
 matched (rules chain with ``+``, e.g. ``plural+camelcase-split`` for "arm chairs" -> ArmChair):
 
@@ -29,26 +29,17 @@ import functools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
-
 from kgtool.errors import KgtoolError
+from kgtool.graph.aliases import EMPTY, AliasTable
+from kgtool.graph.words import normalise
+from kgtool.jsonio import read_text, rule_lines
 
-if TYPE_CHECKING:  # pragma: no cover
-    from kgtool.graph.aliases import AliasTable
-
-_NON_WORD = re.compile(r"[\W_]+", re.UNICODE)
 _CAMEL = re.compile(r"(?<=[a-z0-9])(?=[A-Z])|(?<=[A-Z])(?=[A-Z][a-z])")
 _IRREGULAR = {
     "men": "man", "women": "woman", "feet": "foot", "teeth": "tooth", "mice": "mouse", "people": "person",
     "children": "child", "geese": "goose", "ottomen": "ottoman", "dice": "die",
 }
 _NO_STRIP = ("ss", "us", "is", "ous")
-
-
-def normalise(name: str) -> str:
-    """Lower case, apostrophes dropped, any other punctuation/underscore to a space, whitespace collapsed."""
-    text = name.lower().replace("'", "").replace("\u2019", "")
-    return " ".join(_NON_WORD.sub(" ", text).split())
 
 
 def camel_split(type_name: str) -> str:
@@ -119,8 +110,6 @@ class Overrides:
 def load_overrides(path: Path | str | None, types: tuple[str, ...]) -> Overrides:
     if path is None:
         return Overrides()
-    from kgtool.jsonio import read_text, rule_lines
-
     path = Path(path)
     text = read_text(path, "mapping overrides file")
     known = set(types)
@@ -168,14 +157,12 @@ class NameMapper:
     def __init__(
         self,
         types: tuple[str, ...],
-        object_aliases: "AliasTable | None" = None,
+        object_aliases: AliasTable | None = None,
         overrides: Overrides | None = None,
         fuzzy: bool = False,
         head_nouns: bool = False,
         fuzzy_cutoff: float = 0.88,
     ):
-        from kgtool.graph.aliases import EMPTY
-
         self.types = tuple(types)
         self.index = {t: i for i, t in enumerate(self.types)}
         self.aliases = object_aliases or EMPTY

@@ -16,7 +16,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from kgtool.rewards.config import COUNT_UNITS, DISTANCES, check_counting  # noqa: F401  (part of this interface)
+from kgtool.rewards.config import check_counting
 from kgtool.scenes.model import Scene
 
 _EPS = 1e-9

@@ -1,0 +1,49 @@
+"""The build-graph stage's configuration: the one place its options are named, defaulted, documented and checked."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from kgtool.errors import KgtoolError
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Everything ``build-graph`` needs; written whole into the manifest."""
+
+    relationships: Path | None = None
+    """VG relationships.json / .json.gz / .json.zip; None: ./data/vg/relationships.json[.gz|.zip], else the
+    bundled demo corpus."""
+    objects: Path | None = None
+    """Optional VG objects.json[.gz|.zip]: adds per-name object counts to mapping.csv (read only if given)."""
+    object_aliases: Path | None = None
+    """VG object_alias.txt; None: ./data/vg/object_alias.txt, the demo aliases for the demo corpus, else none."""
+    predicate_aliases: Path | None = None
+    """VG relationship_alias.txt (= predicate_alias.txt); None: looked up like object_aliases."""
+    vocab: Path | None = None
+    """Vocabulary file (.txt / .json); None: MJOLNIR's 101 types in MJOLNIR's node order."""
+    mapping_overrides: Path | None = None
+    """Overrides file forcing / forbidding name -> type matches (format in kgtool.graph.names.Overrides)."""
+    predicates: tuple[str, ...] = ()
+    """Only count these canonical predicates (after normalisation and aliasing); empty: all predicates."""
+    threshold: int = 5
+    """An edge exists where the weighted count (summed over predicates) is >= threshold (MJOLNIR: 5)."""
+    symmetric: bool = False
+    """Symmetrise: counts of a->b and b->a are added before thresholding (the diagonal is not doubled)."""
+    self_loops: bool = True
+    """Keep self-loops (a type related to itself, "plate on plate"); False zeroes the diagonal."""
+    fuzzy: bool = False
+    """Also try a fuzzy spelling match for names no other rule matched (off by default)."""
+    head_nouns: bool = False
+    """Also match multi-word names by their trailing words ("coffee mug" -> Mug; off by default)."""
+    reference: Path | None = None
+    """Reference adjacency (.npy / .csv, same node order) to compare the binary graph with."""
+    name: str = "default"
+    """Artifact name: the version lands in <out>/graph/<name>/vN/."""
+    data_dir: Path = Path("data/vg")
+    """Where the default inputs are looked for before falling back to the bundled demo corpus."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.threshold, int) or self.threshold < 1:
+            raise KgtoolError(f"--threshold must be an integer >= 1 (got {self.threshold})")
