@@ -42,6 +42,8 @@ class ModelSpec:
     trainable: bool = True
     description: str = ""
     defaults: dict[str, Any] = field(default_factory=dict)
+    rollout: str = ""  # "module:function" replacing kgtool.train.a3c.run_batch (models adapting within an episode)
+    default_lr: float | None = None  # learning rate `kgtool train` uses when --lr is not given
 
     def __call__(self, **inputs: Any) -> nn.Module:
         return self.factory(**{**self.defaults, **inputs})
@@ -52,12 +54,13 @@ MODELS: dict[str, ModelSpec] = {}
 
 def register_model(
     name: str, *, needs_features: bool = False, trainable: bool = True, description: str = "",
-    **defaults: Any,
+    rollout: str = "", default_lr: float | None = None, **defaults: Any,
 ) -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
     """Decorator registering ``factory`` under ``name`` (a later registration of the same name replaces it)."""
 
     def deco(factory: Callable[..., nn.Module]) -> Callable[..., nn.Module]:
-        MODELS[name] = ModelSpec(name, factory, needs_features, trainable, description, dict(defaults))
+        MODELS[name] = ModelSpec(name, factory, needs_features, trainable, description, dict(defaults), rollout,
+                                 default_lr)
         return factory
 
     return deco
@@ -83,11 +86,22 @@ def make_model(name: str, **inputs: Any) -> nn.Module:
     return model_spec(name)(**inputs)
 
 
+def rollout_function(model: nn.Module) -> Callable[..., Any] | None:
+    """The spec's own batch loop of ``model`` (by its ``model_name``), or None for the standard A3C loop."""
+    import importlib
+
+    spec = MODELS.get(getattr(model, "model_name", ""))
+    if spec is None or not spec.rollout:
+        return None
+    module, _, func = spec.rollout.partition(":")
+    return getattr(importlib.import_module(module), func)
+
+
 def _load_optional_models() -> None:
     """Import modules of other packages that register models (the visual models) when they exist."""
     import importlib
 
-    for module in ("kgtool.agents.visual", "kgtool.agents.released"):
+    for module in ("kgtool.agents.visual", "kgtool.agents.released", "kgtool.agents.savn"):
         try:
             importlib.import_module(module)
         except ModuleNotFoundError as exc:

@@ -30,6 +30,7 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
+from kgtool.agents.fastops import lowp_linear, lstm_cell, parse_precision
 from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
 from kgtool.agents.registry import register_model
 from kgtool.errors import KgtoolError
@@ -94,7 +95,7 @@ class _RecurrentActorCritic(nn.Module):
     def head(self, x: torch.Tensor, state: Any):
         if state is None:
             state = self.initial_state(x.shape[0])
-        h, c = self.lstm(x, state)
+        h, c = lstm_cell(x, state, self.lstm)  # = self.lstm(x, state), cheaper backward
         return self.actor(h), self.critic(h), (h, c)
 
 
@@ -173,8 +174,9 @@ class SceneGCN(nn.Module):
 
     def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
                  class_bias: torch.Tensor, class_activation: str = "softmax", node_dim: int = 512,
-                 hidden: int = 1024):
+                 hidden: int = 1024, precision: str = "float32"):
         super().__init__()
+        self._dtype = parse_precision(precision)
         if class_activation not in ("softmax", "sigmoid"):
             raise ValueError(f"class_activation must be softmax or sigmoid, not {class_activation!r}")
         wv = torch.as_tensor(word_vectors, dtype=torch.float32)
@@ -208,7 +210,10 @@ class SceneGCN(nn.Module):
         deg = a.sum(dim=1)  # (V,)
         h = deg[None, :, None] * (cls @ w_cls.T)[:, None, :] + (a @ (words @ w_words.T))[None] + self.gc1.bias
         h = F.relu(h)  # (B, V, 1024)
-        h = F.relu(torch.matmul(a, self.gc2(h)))
+        if self._dtype == torch.float32:
+            h = F.relu(torch.matmul(a, self.gc2(h)))
+        else:  # the 1024 x 1024 layer is the model's cost: its product in low precision (float32 out)
+            h = F.relu(torch.matmul(a, lowp_linear(h, self.gc2.weight, self.gc2.bias, self._dtype)))
         h = torch.matmul(a, self.gc3(h)).squeeze(-1)  # (B, V)
         return F.relu(self.mapping(h))
 
@@ -220,10 +225,11 @@ class ScenePriorsModel(_RecurrentActorCritic):
 
     def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
                  class_bias: torch.Tensor, class_activation: str = "softmax", dropout: float = 0.25,
-                 hidden_size: int = HIDDEN):
+                 hidden_size: int = HIDDEN, precision: str = "float32"):
         super().__init__(EMBED_DIM + HIDDEN, hidden_size)
         self.embed = VisualEmbedding(word_vectors, dropout)
-        self.gcn = SceneGCN(word_vectors, adjacency, class_weight, class_bias, class_activation)
+        self.gcn = SceneGCN(word_vectors, adjacency, class_weight, class_bias, class_activation,
+                            precision=precision)
 
     def forward(self, obs: ObsBatch, state: Any = None):
         x = torch.cat([self.embed(obs), self.gcn(_check_features(obs))], dim=1)
@@ -265,7 +271,7 @@ def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False,
 @register_model("scene-priors", needs_features=True,
                 description="Yang et al. 2018: encoder class scores + word vectors, 3 GCN layers, A3C LSTM")
 def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dropout=0.25,
-                       hidden_size=HIDDEN, **_: Any) -> nn.Module:
+                       hidden_size=HIDDEN, precision="float32", **_: Any) -> nn.Module:
     """``class_head``: the encoder's classification head, ``{"weight": (C, 512), "bias": (C,),
     "activation": "softmax" | "sigmoid"}`` (:meth:`kgtool.vision.features.FeatureSet.model_inputs`)."""
     _need("scene-priors", adjacency=adjacency, word_vectors=word_vectors)
@@ -275,4 +281,4 @@ def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dr
     adj = torch.from_numpy(normalize_adjacency(np.asarray(adjacency)))
     return ScenePriorsModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), adj,
                             torch.as_tensor(class_head["weight"]), torch.as_tensor(class_head["bias"]),
-                            class_head.get("activation", "softmax"), dropout, hidden_size)
+                            class_head.get("activation", "softmax"), dropout, hidden_size, precision)

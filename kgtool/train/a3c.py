@@ -199,8 +199,15 @@ def run_batch(
     Returns (one record per episode, environment steps taken). Without ``update`` (evaluation) no graph is
     kept. ``before_rollout`` runs before each rollout (the worker copies the shared weights there).
     With ``sequence`` and a model that has ``forward_sequence``, the rollout is acted without a graph and
-    its loss computed in one batched learning pass (:func:`_run_batch_sequence`).
+    its loss computed in one batched learning pass (:func:`_run_batch_sequence`). A model whose registry spec
+    names its own ``rollout`` (SAVN, kgtool.train.meta) runs that loop instead.
     """
+    from kgtool.agents.registry import rollout_function
+
+    own = rollout_function(model)
+    if own is not None:
+        return own(model, env, episodes, generator=generator, loss_cfg=loss_cfg, rollout_steps=rollout_steps,
+                   update=update, before_rollout=before_rollout)
     if update is not None and sequence and hasattr(model, "forward_sequence"):
         return _run_batch_sequence(model, env, episodes, generator=generator, loss_cfg=loss_cfg or LossConfig(),
                                    rollout_steps=rollout_steps, update=update, before_rollout=before_rollout)

@@ -214,6 +214,16 @@ def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
     raise KgtoolError(f"{checkpoint}: no such checkpoint in {folder} (use best, last, a file name or a path)")
 
 
+def _run_model(run: Artifact) -> str | None:
+    import json
+
+    path = run.path / "config.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("model") if path.is_file() else None
+    except (OSError, ValueError):
+        return None
+
+
 def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpoint: str | Path = "best"
                        ) -> TrainedAgent:
     """Load a trained run's model (``best`` on validation by default), eval mode, with its observation builder."""
@@ -224,6 +234,10 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
     run = store.resolve(run_ref, "runs")
     path = resolve_checkpoint(run.path, checkpoint)
     data = load_checkpoint(path)
+    run_model = _run_model(run)
+    if run_model is not None and data.get("model_name") != run_model:
+        raise KgtoolError(f"{path}: a checkpoint of model {data.get('model_name')}, not of run {run.ref}'s model "
+                          f"{run_model}")
     model = build_model_from_checkpoint(data)
     obs = data.get("observation") or {}
     types = tuple(obs.get("types") or data["model_inputs"].get("types") or ())

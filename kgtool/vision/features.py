@@ -330,7 +330,8 @@ class FeatureSet:
         self.encoder: dict[str, Any] = manifest.get("encoder") or json.loads(
             artifact.file(ENCODER_INFO_FILE).read_text(encoding="utf-8"))
         self.horizons = tuple(manifest.get("horizons") or manifest.get("params", {}).get("horizons") or ())
-        self._open: dict[int, SavnFeatureFile] = {}
+        self._open: dict[int, Any] = {}
+        self.use_cache = True  # False: read the HDF5 files per step (benchmarks compare the two)
 
     @property
     def floorplans(self) -> list[int]:
@@ -354,7 +355,7 @@ class FeatureSet:
         if hit is not None and hit.states == list(world.states):
             return hit
         try:
-            wf = SavnFeatureFile(self.path(fp), world.states, preload=preload)
+            wf = self._open_file(fp, world, preload)
         except KgtoolError as exc:
             if self.horizons and tuple(getattr(world.config, "horizons", ())) != self.horizons:
                 raise KgtoolError(f"{exc} [features computed for horizons {self.horizons}, the world has "
@@ -362,6 +363,16 @@ class FeatureSet:
             raise
         self._open[fp] = wf
         return wf
+
+    def _open_file(self, fp: int, world, preload: bool):
+        """The memory-mapped training cache (kgtool.vision.feature_cache) where the store can hold it, else
+        the HDF5 file itself."""
+        from kgtool.vision.feature_cache import cache_path, cache_writable, open_cached
+
+        source = self.path(fp)
+        if not preload and self.use_cache and cache_writable(self.artifact.path):
+            return open_cached(source, world.states, cache_path(self.artifact.path, fp))
+        return SavnFeatureFile(source, world.states, preload=preload)
 
     def encoder_artifact(self, store: ArtifactStore) -> Artifact | None:
         """The ``encoders`` artifact the maps were computed with (None for a user checkpoint)."""
@@ -494,6 +505,7 @@ def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None 
         inputs.extra_model_inputs.setdefault("features_source", "savn-offline")
         return None
     fs = load_features(store, features_ref) if features_ref else load_features(store, scenes=scene_set.artifact)
+    check_scene_set(fs, scene_set.artifact)
     for ew in worlds:
         ew.visual = fs.for_world(ew.floorplan, scene_set.world(ew.floorplan))
     inputs.upstream.append(fs.artifact)
@@ -502,6 +514,20 @@ def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None 
         inputs.upstream.append(enc)
     inputs.extra_model_inputs.update(fs.model_inputs())
     return fs
+
+
+def check_scene_set(fs: FeatureSet, scenes: Artifact) -> None:
+    """KgtoolError when the features were computed for another scene set (its upstream says which)."""
+    ups = [u for u in fs.artifact.manifest.get("upstream", []) if u.get("stage") == "scenes"]
+    if not ups:
+        return
+    u = ups[0]
+    same = (u.get("fingerprint") and u.get("fingerprint") == scenes.manifest.get("fingerprint")) or (
+        u.get("name") == scenes.name and int(u.get("version", -1)) == scenes.version)
+    if not same:
+        raise KgtoolError(f"{fs.artifact.path}: features of scene set scenes/{u.get('name')}/v{u.get('version')}, "
+                          f"not of {scenes.ref} (build features for it: kgtool features build --scenes "
+                          f"{scenes.name})")
 
 
 def _names_for(store: ArtifactStore, scenes: Artifact | None) -> set[str]:
@@ -521,7 +547,10 @@ def gather_features(env_worlds: Sequence[Any], world_ids: Sequence[int], states:
         visual = env_worlds[int(wid)].visual
         if visual is None:
             raise KgtoolError(f"{env_worlds[int(wid)].name}: no visual features attached (visual model)")
-        out[rows] = visual.numpy(s[rows])
+        if len(rows) == len(s) and hasattr(visual, "gather_into"):  # one world: straight from the mapped array
+            visual.gather_into(out, s)
+        else:
+            out[rows] = visual.numpy(s[rows])
     return torch.from_numpy(out)
 
 

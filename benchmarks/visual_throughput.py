@@ -1,0 +1,145 @@
+"""Training throughput of the visual models against MJOLNIR-o, measured in the same process and run.
+
+Every model runs kgtool's worker loop body (``kgtool.train.a3c.run_batch`` with A3C updates through the
+shared Adam, ``--envs`` episodes stepped together, one BLAS thread) on the same training floorplans for the
+same wall-clock time, alternating in ``--rounds`` slices so that a change of machine load hits all of them.
+The visual models read their maps either from the memory-mapped training cache (default) or, with
+``--hdf5``, straight from the SAVN-layout HDF5 files per step (the old path), so both can be compared.
+
+    python benchmarks/visual_throughput.py --out /tmp/k14/out --scenes builtin-subset --seconds 30 \\
+        --models mjolnir-o,baseline,mjolnir-r,scene-priors,scene-priors:bfloat16,savn \\
+        --json benchmarks/_work/visual.json
+
+Frames per second = environment steps per second of wall time; the ratio column divides by MJOLNIR-o's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+
+class Trainer:
+    """One model's batched A3C loop (the worker's body) on the given inputs."""
+
+    def __init__(self, name: str, inputs, seed: int, envs: int, lr: float, **extra):
+        from kgtool.agents.observation import cosine_matrix
+        from kgtool.agents.registry import make_model
+        from kgtool.rewards.shaping import RewardConfig
+        from kgtool.train.a3c import SharedAdam
+        from kgtool.train.envs import BatchedEnv, TaskSampler
+
+        torch.manual_seed(seed)
+        self.model = make_model(name, **{**inputs.model_inputs(False, 512, 0.25), **extra})
+        self.model.train()
+        self.envs = envs
+        self.opt = SharedAdam(self.model.parameters(), lr=lr)
+        self.env = BatchedEnv(inputs.train_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(),
+                              inputs.prob_tables)
+        self.sampler = TaskSampler(inputs.train_worlds, [r.name for r in inputs.rooms], 30,
+                                   np.random.default_rng(seed))
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def _update(self, loss) -> None:
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), 100.0)
+        self.opt.step()
+
+    def run(self, seconds: float) -> tuple[int, int, float]:
+        from kgtool.train.a3c import LossConfig, run_batch
+
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            recs, n = run_batch(self.model, self.env, self.sampler.sample_many(self.envs), generator=self.gen,
+                                loss_cfg=LossConfig(), update=self._update)
+            steps += n
+            episodes += len(recs)
+        return steps, episodes, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="artifact store with graph, embeddings, m, scenes, features")
+    ap.add_argument("--scenes", default=None, help="scene set (default: latest)")
+    ap.add_argument("--models", default="mjolnir-o,baseline,mjolnir-r,scene-priors")
+    ap.add_argument("--seconds", type=float, default=30.0, help="wall time of each model")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--envs", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hdf5", action="store_true", help="visual models read the HDF5 files per step (no cache)")
+    ap.add_argument("--json", help="also write the results here")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+
+    from kgtool.agents.registry import model_spec
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.train.inputs import resolve_inputs
+    from kgtool.vision.features import attach_visual_inputs
+
+    store = ArtifactStore(args.out)
+    names = [m.strip() for m in args.models.split(",") if m.strip()]
+    base = resolve_inputs(store, graph=None, embeddings=None, scenes=args.scenes,
+                          rooms=("kitchen", "living_room", "bedroom", "bathroom"), partial_reward=True,
+                          max_episode_steps=30)
+    visual = resolve_inputs(store, graph=None, embeddings=None, scenes=args.scenes,
+                            rooms=("kitchen", "living_room", "bedroom", "bathroom"), partial_reward=True,
+                            max_episode_steps=30)
+    if args.hdf5:
+        import kgtool.vision.features as vf
+
+        orig = vf.load_features
+
+        def no_cache(*a, **kw):
+            fs = orig(*a, **kw)
+            fs.use_cache = False
+            return fs
+
+        vf.load_features = no_cache
+    t0 = time.perf_counter()
+    attach_visual_inputs(store, visual, None)
+    attach_s = time.perf_counter() - t0
+    trainers = {}
+    for n in names:  # "scene-priors:bfloat16" = that model with that precision
+        model, _, precision = n.partition(":")
+        extra = {"precision": precision} if precision else {}
+        trainers[n] = Trainer(model, visual if model_spec(model).needs_features else base, args.seed, args.envs,
+                              args.lr, **extra)
+    totals = {n: [0, 0, 0.0] for n in names}
+    load = [os.getloadavg()[0]]
+    for _ in range(args.rounds):
+        for n, t in trainers.items():
+            s, e, w = t.run(args.seconds / args.rounds)
+            totals[n][0] += s
+            totals[n][1] += e
+            totals[n][2] += w
+        load.append(os.getloadavg()[0])
+    res = {n: {"frames": s, "episodes": e, "wall_s": round(w, 2), "frames_per_s": round(s / w, 1),
+               "episodes_per_s": round(e / w, 2)} for n, (s, e, w) in totals.items()}
+    ref = res.get("mjolnir-o", {}).get("frames_per_s")
+    print(f"{len(visual.train_worlds)} training floorplans, {args.envs} episodes per batch, "
+          f"{'HDF5 per step' if args.hdf5 else 'memmap cache'} (attach {attach_s:.1f} s), "
+          f"load average {', '.join(f'{x:.2f}' for x in load)}")
+    print("| model | frames | episodes | frames/s | ratio to mjolnir-o |")
+    print("|---|---|---|---|---|")
+    for n, r in res.items():
+        ratio = f"{r['frames_per_s'] / ref:.2f}" if ref else "-"
+        print(f"| {n} | {r['frames']:,} | {r['episodes']:,} | {r['frames_per_s']} | {ratio} |")
+    if args.json:
+        out = {"results": res, "load_average": load, "hdf5": args.hdf5, "envs": args.envs,
+               "seconds": args.seconds, "rounds": args.rounds, "python": platform.python_version(),
+               "torch": torch.__version__}
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""The visual models' speed-ups compute what they replace: the deferred weight gradient, the LSTM cell, the
+memory-mapped feature cache, and the bfloat16 option of Scene Priors' GCN."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from kgtool.agents.fastops import deferred_linear, lstm_cell, lowp_linear
+from kgtool.errors import KgtoolError
+
+torch.set_num_threads(1)
+
+
+def test_deferred_linear_hand_computed():
+    """Two uses of one weight in one backward pass: the gradient is the sum of both outer products, written
+    once at the end; the input gradient is the plain one."""
+    w = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], requires_grad=True)
+    x1 = torch.tensor([[1.0, 2.0]], requires_grad=True)
+    x2 = torch.tensor([[3.0, -1.0]])
+    y1 = deferred_linear(x1, w)
+    assert y1.tolist() == [[1.0, 2.0, 3.0]]
+    y2 = deferred_linear(x2, w)
+    (y1.sum() + 2 * y2.sum()).backward()
+    # d/dW of sum(W x1) + 2 sum(W x2) = 1 x1^T + 2 x2^T per row = [1+6, 2-2] = [7, 0]
+    assert w.grad.tolist() == [[7.0, 0.0], [7.0, 0.0], [7.0, 0.0]]
+    assert x1.grad.tolist() == [[2.0, 2.0]]  # column sums of W
+    # a second backward pass accumulates, as autograd does
+    deferred_linear(x2, w).sum().backward()
+    assert w.grad.tolist() == [[10.0, -1.0], [10.0, -1.0], [10.0, -1.0]]
+
+
+def test_lstm_cell_equals_torch_lstmcell_with_gradients():
+    torch.manual_seed(0)
+    cell = torch.nn.LSTMCell(5, 3)
+    xs = [torch.randn(4, 5) for _ in range(3)]
+
+    def run(step):
+        cell.zero_grad()
+        h = c = torch.zeros(4, 3)
+        total = 0.0
+        for x in xs:
+            h, c = step(x, (h, c))
+            total = total + (h * torch.arange(3.0)).sum() + c.sum()
+        total.backward()
+        return h.detach(), {k: p.grad.clone() for k, p in cell.named_parameters()}
+
+    h_ref, g_ref = run(lambda x, s: cell(x, s))
+    h_new, g_new = run(lambda x, s: lstm_cell(x, s, cell))
+    assert torch.allclose(h_ref, h_new, atol=1e-6)
+    for k in g_ref:
+        assert torch.allclose(g_ref[k], g_new[k], atol=1e-5), k
+
+
+def test_lowp_linear_is_close_to_float32():
+    torch.manual_seed(0)
+    x, w, b = torch.randn(6, 64), torch.randn(32, 64) / 8, torch.randn(32)
+    exact = torch.nn.functional.linear(x, w, b)
+    approx = lowp_linear(x, w, b)
+    assert approx.dtype == torch.float32
+    assert (approx - exact).abs().max().item() < 0.05 and not torch.equal(approx, exact)
+
+
+def test_scene_gcn_bfloat16_close_to_float32():
+    from kgtool.agents.visual import SceneGCN
+
+    torch.manual_seed(0)
+    v = 6
+    adj = torch.rand(v, v)
+    args = (torch.randn(v, 8), adj / adj.sum(1, keepdim=True), torch.randn(4, 512), torch.randn(4))
+    a32 = SceneGCN(*args, class_activation="sigmoid", node_dim=16, hidden=32)
+    a16 = SceneGCN(*args, class_activation="sigmoid", node_dim=16, hidden=32, precision="bfloat16")
+    a16.load_state_dict(a32.state_dict())
+    f = torch.randn(3, 512, 7, 7)
+    assert (a32(f) - a16(f)).abs().max().item() < 0.05
+    with pytest.raises(ValueError, match="precision must be float32 or bfloat16"):
+        SceneGCN(*args, precision="float8")
+
+
+def test_memmap_cache_equals_hdf5_and_is_reused(tmp_path):
+    """features/<name>/vN's HDF5 file -> <store>/.cache/features/<name>/vN/FloorPlan1.npy, same values (the
+    artifact's dtype), reused on the next open; another world's states are refused in one line."""
+    import os
+
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.vision.feature_cache import MemmapFeatureFile, cache_path
+    from kgtool.vision.features import FeatureSet
+    from kgtool.vision.savn_io import SavnFeatureFile, SavnWriter
+
+    store = ArtifactStore(tmp_path / "out")
+    states = ["0.00|0.00|0|0", "0.25|0.00|0|0", "0.50|0.00|90|30"]
+    maps = np.random.default_rng(0).standard_normal((3, 512, 7, 7)).astype(np.float16)
+    with store.begin("features", "tiny", params={"x": 1}) as work:
+        with SavnWriter(work / "FloorPlan1" / "resnet18_featuremap.hdf5", (512, 7, 7), "float16") as w:
+            w.write(list(reversed(states)), maps[::-1])  # file order is not the world's order
+        (work / "encoder.json").write_text("{}")
+    art = store.resolve("tiny", "features")
+
+    class W:
+        def __init__(self, s):
+            self.states = s
+
+    fs = FeatureSet(art)
+    mf = fs.for_world(1, W(states))
+    assert isinstance(mf, MemmapFeatureFile)
+    cache = cache_path(art.path, 1)
+    assert cache == (tmp_path / "out" / ".cache" / "features" / "tiny" / "v1" / "FloorPlan1.npy").resolve()
+    assert np.load(cache, mmap_mode="r").dtype == np.float16
+    assert np.array_equal(mf.numpy([2, 0]), maps[[2, 0]].astype(np.float32))
+    out = np.zeros((2, 512, 7, 7), dtype=np.float32)
+    mf.gather_into(out, [1, 1])
+    assert np.array_equal(out, maps[[1, 1]].astype(np.float32))
+    h5 = SavnFeatureFile(fs.path(1), states)
+    assert np.array_equal(h5.numpy([0, 1, 2]), mf.numpy([0, 1, 2]))
+    mtime = os.path.getmtime(cache)
+    again = FeatureSet(art).for_world(1, W(states))
+    assert os.path.getmtime(cache) == mtime and np.array_equal(again.numpy([1]), mf.numpy([1]))
+    with pytest.raises(KgtoolError, match=r"state keys do not match the scene's states \(1 of the scene's 3"):
+        FeatureSet(art).for_world(1, W(states[:2] + ["9.00|9.00|0|0"]))
+    # the pickled file (spawned workers) carries no data and maps the same file again
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(mf))
+    assert clone._array is None and np.array_equal(clone.numpy([0]), mf.numpy([0]))
+
+
+def test_deferred_linear_leaves_grad_alone_under_autograd_grad():
+    """torch.autograd.grad with respect to the input (SAVN's inner step) writes no weight gradient."""
+    w = torch.tensor([[2.0, 0.0], [0.0, 3.0]], requires_grad=True)
+    x = torch.tensor([[1.0, 1.0]], requires_grad=True)
+    (gx,) = torch.autograd.grad(deferred_linear(x, w).sum(), [x], create_graph=True)
+    assert gx.tolist() == [[2.0, 3.0]] and w.grad is None
+    (gx * torch.tensor([[1.0, 2.0]])).sum().backward()  # second order: d/dW of sum_j c_j sum_i W_ij = c
+    assert w.grad.tolist() == [[1.0, 2.0], [1.0, 2.0]]
