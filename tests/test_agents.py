@@ -90,7 +90,7 @@ def test_paper_dimensions_and_frozen_adjacency():
     assert m.W0.weight.shape == (401, 401) and m.W1.weight.shape == (401, 401) and m.W2.weight.shape == (5, 401)
     assert m.W3.weight.shape == (1, 10) and m.final_mapping.weight.shape == (512, 101)
     assert m.lstm.input_size == 10 + 505 + 512 == 1027 and m.lstm.hidden_size == 512
-    assert m.actor.out_features == 6 and m.critic.out_features == 1 and m.dropout.p == 0.25
+    assert m.actor.out_features == 6 and m.critic.out_features == 1 and m.dropout.p == 0.0  # the release applies none
     assert "a_hat" not in dict(m.named_parameters()) and "a_hat" in dict(m.named_buffers())
     no_g = make_model("mjolnir-o-no-g", adjacency=a, word_vectors=wv)
     assert no_g.lstm.input_size == 10 + 505 + 505 and not hasattr(no_g, "W3")

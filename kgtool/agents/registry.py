@@ -13,7 +13,7 @@ Every factory is called with keyword arguments only and must accept (and may ign
 * ``adjacency_weighted``: (V, V) relationship counts, un-normalised;
 * ``word_vectors``: float32 (V, D) word vectors in node order;
 * ``train_adjacency``: bool, make the normalised adjacency a trainable parameter;
-* ``hidden_size`` (512), ``dropout`` (0.25);
+* ``hidden_size`` (512), ``dropout`` (absent: the model's own default; MJOLNIR-o 0, as its release);
 * ``prev_action``: ``"index"`` (an embedding of the previous action) or ``"probs"`` (the release: ReLU(Linear)
   of the previous step's action probabilities); models without the choice ignore it.
 
@@ -116,7 +116,7 @@ def _make_random(**_: Any) -> nn.Module:
 
 
 def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
-             dropout=0.25, prev_action="index", **_: Any) -> nn.Module:
+             dropout=0.0, prev_action="index", **_: Any) -> nn.Module:
     from kgtool.agents.mjolnir import MjolnirO
 
     if adjacency is None or word_vectors is None:

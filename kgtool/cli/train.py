@@ -34,8 +34,8 @@ def train_cmd(
                                                   "folder, else its latest version) or NAME/vN; only budgets, "
                                                   "workers, --lr, checkpoint and validation options may be "
                                                   "given with it.")] = None,
-    lr: Annotated[Optional[float], typer.Option("--lr", help=f"Learning rate (default {TrainConfig.lr:g}, "
-                                                 "the paper's).")] = None,
+    lr: Annotated[Optional[float], typer.Option("--lr", help=f"Learning rate (default {TrainConfig.lr:g}; the "
+                                                 "paper's 1e-4 is --preset paper).")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
                                                            f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
     checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
@@ -45,9 +45,9 @@ def train_cmd(
                                                                 f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
     val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                         f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
-    dropout: Annotated[Optional[float], typer.Option("--dropout", help="Dropout on the LSTM input (default "
-                                                     f"{TrainConfig.dropout:g}; the released MJOLNIR-o applies "
-                                                     "none: 0).")] = None,
+    dropout: Annotated[Optional[float], typer.Option("--dropout", help="Dropout on the LSTM input (default: the "
+                                                     "model's own; MJOLNIR-o 0 as its release, the visual models "
+                                                     "0.25).")] = None,
     prev_action: Annotated[Optional[str], typer.Option("--prev-action", help="MJOLNIR-o's previous-action input: "
                                                        f"index or probs (the release's; default "
                                                        f"{TrainConfig.prev_action}).")] = None,

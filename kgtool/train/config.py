@@ -16,7 +16,12 @@ default_workers = available_cores  # the machine's cores (those this process may
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything that defines a training run. Defaults are the paper's (Appendix D, released code)."""
+    """Everything that defines a training run.
+
+    Defaults are the paper's (Appendix D, released code) except where a budget of CPU-hours asks otherwise,
+    chosen on the validation floorplans with ``benchmarks/time_to_quality.py`` (BENCHMARKS.md, "time to
+    quality"): the learning rate, episodes per update, validation size and checkpoint interval. The paper's
+    own values are ``--preset paper`` (:data:`PRESETS`)."""
 
     model: str = "mjolnir-o"
     """Registered model name (kgtool.agents.registry.MODELS)."""
@@ -32,8 +37,8 @@ class TrainConfig:
     """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
     envs_per_worker: int = 8
     """Episodes each worker steps together (one batched forward per step)."""
-    lr: float = 1e-4
-    """Shared Adam learning rate (paper: 1e-4)."""
+    lr: float = 2e-3
+    """Shared Adam learning rate (paper: 1e-4; with 8 episodes per update and an hour's budget, 2e-3)."""
     amsgrad: bool = True
     """AMSGrad variant of the shared Adam (released code)."""
     gamma: float = 0.99
@@ -52,9 +57,10 @@ class TrainConfig:
     """Step limit of a training episode."""
     hidden_size: int = 512
     """LSTM hidden size."""
-    dropout: float = 0.25
-    """Dropout on the LSTM input (the released MJOLNIR-o defines 0.25 but never applies it: 0 is the release)."""
-    prev_action: str = "index"
+    dropout: float | None = None
+    """Dropout on the LSTM input; None: the model's own (MJOLNIR-o: 0, as its release, which defines 0.25
+    but never applies it; the visual models: 0.25)."""
+    prev_action: str = "probs"
     """MJOLNIR-o's previous-action input: "index" (an embedding of the action) or "probs" (the release:
     ReLU(Linear(6 -> 10)) of the previous step's action probabilities)."""
     sequence_learning: bool = True
@@ -72,13 +78,13 @@ class TrainConfig:
     """k in R_p = Pr(t|p) R_t k."""
     rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
     """Room types training cycles over."""
-    val_episodes_per_room: int = 25
+    val_episodes_per_room: int = 250
     """Fixed validation episodes per room type (validation floorplans 17-20 of each room)."""
     val_max_steps: int = 100
     """Step limit of a validation episode (living rooms: twice this, as the released evaluation)."""
     val_seed: int = 0
     """Seed of the validation episodes and of the policy's sampling during validation."""
-    checkpoint_every: int = 5000
+    checkpoint_every: int = 50_000
     """Write a checkpoint (and validate) every this many episodes ..."""
     checkpoint_minutes: float = 5.0
     """... or this many minutes, whichever comes first."""
@@ -112,7 +118,7 @@ class TrainConfig:
             raise KgtoolError("no room types to train on")
         if self.prev_action not in ("index", "probs"):
             raise KgtoolError(f"--prev-action must be index or probs, not {self.prev_action!r}")
-        if not 0.0 <= self.dropout < 1.0:
+        if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
 
     @property
@@ -149,7 +155,8 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
-    "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True},
+    "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
+              "val_episodes_per_room": 25, "checkpoint_every": 5000},
 }
 """Named settings ``kgtool train --preset`` starts from (options given beside it win). ``kgtool``: the
 defaults above, chosen on the validation floorplans for a budget of CPU-hours (BENCHMARKS.md, "time to

@@ -42,13 +42,15 @@ class TrainingInputs:
     scenes_ref: str | None = None
     extra_model_inputs: dict[str, Any] = field(default_factory=dict)  # visual models: e.g. the encoder's class head
 
-    def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float,
+    def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float | None,
                      prev_action: str = "index") -> dict[str, Any]:
+        """The registry factory's keyword arguments (``dropout`` None: the model's own default)."""
         return {
             "types": self.types, "adjacency": self.adjacency,
             "adjacency_weighted": self.adjacency_weighted if self.adjacency_weighted is not None else self.adjacency,
             "word_vectors": self.word_vectors, "train_adjacency": train_adjacency, "hidden_size": hidden_size,
-            "dropout": dropout, "prev_action": prev_action, **self.extra_model_inputs,
+            **({} if dropout is None else {"dropout": dropout}), "prev_action": prev_action,
+            **self.extra_model_inputs,
         }
 
 
