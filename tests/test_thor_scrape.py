@@ -269,3 +269,15 @@ def test_help_documents_the_real_use():
     for word in ("AI2-THOR", "kgtool[thor]", "--platform", "cloud", "Resumable", "--fov", "--visibility-distance",
                  "--images", "--double"):
         assert word in r.output, word
+
+
+def test_cli_images_through_the_double_are_rendered(built, tmp_path):
+    import h5py
+
+    root = _copy_store(built, tmp_path / "outputs")
+    r = runner.invoke(app, ["scenes", "scrape", "--floorplans", "401", "--double", "builtin-subset", "--images",
+                            "--image-size", "16", "--no-state-metadata", "--name", "img", "--out", str(root)])
+    assert r.exit_code == 0, r.output
+    with h5py.File(root / "savn/img/v1/FloorPlan401/images.hdf5", "r") as f:
+        frame = f[next(iter(f))][()]
+    assert frame.shape == (16, 16, 3) and frame.dtype == np.uint8 and frame.std() > 0  # kgtool's renderer, not black

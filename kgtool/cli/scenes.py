@@ -97,6 +97,21 @@ def import_cmd(
     _report(result, f"imported from {from_} {path}")
 
 
+def _rendered_frames():
+    """The double's frames drawn by kgtool's renderer (one renderer per world, with the world's camera)."""
+    renderers: dict[int, object] = {}
+
+    def frame(world, state: int):
+        from kgtool.vision.render import Renderer
+
+        r = renderers.get(id(world))
+        if r is None:
+            r = renderers[id(world)] = Renderer.for_world(world, world.config.image_size)
+        return r.render(r.pose_of_state(world, state))
+
+    return frame
+
+
 @scenes_app.command("scrape")
 @handle_errors
 def scrape_cmd(
@@ -148,7 +163,7 @@ def scrape_cmd(
     if double is not None:
         from kgtool.scenes.store import load_scene_set
 
-        source = DoubleSource(load_scene_set(store, double))
+        source = DoubleSource(load_scene_set(store, double), frame_fn=_rendered_frames() if images else None)
     else:
         source = AI2ThorSource(platform, x_display)
     with _progress(len(cfg.floorplans), "scraping floorplans") as advance:
