@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
+from kgtool.rewards.config import MConfig
 from kgtool.rewards.counting import Counts
 from kgtool.rewards.matrix import PartialRewardMatrix
 from kgtool.vocab import format_ranges
-
-if TYPE_CHECKING:  # the config type only annotates (the stage module imports this one)
-    from kgtool.rewards.stage import MConfig
 
 
 def cell_text(v: float) -> str:

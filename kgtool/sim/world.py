@@ -13,107 +13,25 @@ goes to the diagonal neighbour cell (x and z both change by 0.25 m, a 0.354 m st
 in the offline SAVN data does). A move whose target cell is not reachable fails and leaves the state
 unchanged; so does ``LookUp`` at the first horizon, ``LookDown`` at the last, and ``Done``. Rotations wrap.
 
-Visibility (AI2-THOR's rule, on boxes): an object is visible from a state when
-
-1. its box lies within ``visibility_distance`` of the agent, measured on the floor plane from the agent's
-   (x, z) to the nearest point of the box's footprint (AI2-THOR collects candidates with a vertical capsule
-   of radius ``visibilityDistance`` around the agent), and
-2. at least one of its visibility points (:func:`kgtool.sim.camera.sample_points`: the centre and a grid over
-   the box surface) is inside the camera's view frustum, and the segment from the camera to that point
-   passes through no other object's box (nor a wall box from ``scene.extras["occluders"]``). See-through
-   types (:data:`SEE_THROUGH`) never block; an object whose centre is inside a closed container
-   (:data:`CLOSED_CONTAINERS`: fridge, cabinet, drawer, ...) is hidden unless the camera is inside it too.
-
-Its box is the projection of its whole 3-D box, clipped to the near plane and to the image.
+Visibility is computed by :mod:`kgtool.sim.visibility`; :class:`SimConfig` and the state keys are
+:mod:`kgtool.sim.config`'s.
 """
 
 from __future__ import annotations
 
-import json
 import random as _random
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
 from kgtool.actions import ACTIONS, DONE, LOOK_DOWN, LOOK_UP, MOVE_AHEAD, ROTATE_LEFT, ROTATE_RIGHT
 from kgtool.errors import KgtoolError
-from kgtool.scenes.model import Scene, SceneObject
-from kgtool.sim import camera as cam
+from kgtool.sim.config import SIM_VERSION, SimConfig, format_state_key, parse_state_key
+from kgtool.sim.scene import Scene, SceneObject
+from kgtool.sim.visibility import CLOSED_CONTAINERS, SEE_THROUGH, apply_offline, compute_visibility
 
-# Types whose boxes never block the line of sight (AI2-THOR's CanSeeThrough objects).
-SEE_THROUGH = frozenset({"ShowerGlass", "ShowerDoor", "Window", "Glassbottle"})
-# Closed receptacles: what is inside them (their box holds its centre) is hidden, as with closed doors.
-CLOSED_CONTAINERS = frozenset({"Fridge", "Cabinet", "Drawer", "Microwave", "Safe", "Box"})
-SIM_VERSION = 1  # bump when the precomputation changes its results (invalidates stored arrays)
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Parameters of the simulator (camera, visibility, state lattice)."""
-
-    visibility_distance: float = 1.5  # metres, floor-plane distance agent -> nearest point of the box (paper: 1.5; SAVN: 1.0)
-    image_size: int = 300  # side of the square image, in pixels, that boxes are given in
-    fov: float = 90.0  # vertical (= horizontal) field of view, degrees; AI2-THOR's default fieldOfView
-    camera_height: float = 1.5756  # camera above the floor, metres (iTHOR: agent centre 0.901 + camera 0.675)
-    horizons: tuple[int, ...] = (0, 30)  # camera pitch values, degrees, ascending; positive looks down
-    rotation_step: int = 45  # degrees per RotateLeft/RotateRight (45 or 90)
-    sample_spacing: float = 0.25  # metres between an object's visibility points
-    near: float = 0.05  # near clipping plane, metres
-    occlusion: bool = True  # line-of-sight test against other boxes (False: frustum and distance only)
-    occluder_min_size: float = 0.15  # metres: boxes whose largest side is smaller never block the view
-
-    def __post_init__(self) -> None:
-        if not (self.visibility_distance > 0):
-            raise KgtoolError(f"visibility distance must be positive, got {self.visibility_distance}")
-        if self.image_size < 1:
-            raise KgtoolError(f"image size must be at least 1 pixel, got {self.image_size}")
-        if not (0 < self.fov < 180):
-            raise KgtoolError(f"field of view must be between 0 and 180 degrees, got {self.fov}")
-        hs = tuple(int(h) for h in self.horizons)
-        if not hs or list(hs) != sorted(set(hs)) or any(abs(h) >= 90 for h in hs):
-            raise KgtoolError(f"horizons must be distinct ascending angles within (-90, 90), got {self.horizons}")
-        object.__setattr__(self, "horizons", hs)
-        if self.rotation_step not in (45, 90):
-            raise KgtoolError(f"rotation step must be 45 or 90 degrees, got {self.rotation_step}")
-
-    @property
-    def rotations(self) -> tuple[int, ...]:
-        return tuple(range(0, 360, self.rotation_step))
-
-    @property
-    def camera(self) -> cam.Camera:
-        return cam.Camera(fov=self.fov, width=self.image_size, height=self.image_size, near=self.near)
-
-    def key(self) -> str:
-        """Canonical text of the configuration (with the simulator version), for caches and artifacts."""
-        cached = self.__dict__.get("_key")
-        if cached is None:
-            cached = json.dumps({**asdict(self), "sim_version": SIM_VERSION}, sort_keys=True)
-            object.__setattr__(self, "_key", cached)
-        return cached
-
-
-def format_state_key(x: float, z: float, rotation: int, horizon: int) -> str:
-    """SAVN's state key: ``"-1.25|1.75|225|0"``."""
-    x = 0.0 if abs(x) < 5e-3 else x
-    z = 0.0 if abs(z) < 5e-3 else z
-    return f"{x:.2f}|{z:.2f}|{int(rotation)}|{int(horizon)}"
-
-
-def parse_state_key(key: str) -> tuple[float, float, int, int]:
-    """``"-1.25|1.75|225|0"`` -> ``(-1.25, 1.75, 225, 0)``; KgtoolError when it is not a state key."""
-    parts = str(key).split("|")
-    try:
-        if len(parts) != 4:
-            raise ValueError
-        x, z = float(parts[0]), float(parts[1])
-        rot, hor = float(parts[2]), float(parts[3])
-        if not (np.isfinite([x, z, rot, hor]).all() and rot == int(rot) and hor == int(hor)):
-            raise ValueError
-    except ValueError:
-        raise KgtoolError(f"{key!r} is not a state key (expected x|z|rotation|horizon, e.g. -1.25|1.75|225|0)") from None
-    return x, z, int(rot) % 360, int(hor)
+__all__ = ["CLOSED_CONTAINERS", "SEE_THROUGH", "SIM_VERSION", "SimConfig", "World", "format_state_key", "parse_state_key"]
 
 
 @dataclass
@@ -240,187 +158,13 @@ class World:
         return centers, sizes
 
     def _compute_visibility(self) -> None:
-        cfg = self.config
-        camera = cfg.camera
-        n_obj = len(self.objects)
-        S = self.n_states
-        centers, sizes = self._object_arrays()
-        box_min, box_max = centers - sizes / 2, centers + sizes / 2
-        corners = cam.box_corners(centers, sizes) if n_obj else np.zeros((0, 8, 3))
-        types = [o.type for o in self.objects]
-
-        # visibility points of every object
-        pts_list, owner_list = [], []
-        for i in range(n_obj):
-            p = cam.sample_points(centers[i], sizes[i], spacing=cfg.sample_spacing)
-            pts_list.append(p)
-            owner_list.append(np.full(len(p), i, dtype=np.int64))
-        points = np.concatenate(pts_list) if pts_list else np.zeros((0, 3))
-        owner = np.concatenate(owner_list) if owner_list else np.zeros(0, dtype=np.int64)
-
-        # occluders: objects that are not see-through, plus wall boxes of the room shell
-        occ_obj = np.array([i for i, t in enumerate(types)
-                            if t not in SEE_THROUGH and max(sizes[i]) >= cfg.occluder_min_size], dtype=np.int64)
-        occ_min, occ_max = box_min[occ_obj], box_max[occ_obj]
-        walls = self.scene.extras.get("occluders") or []
-        if walls:
-            wc = np.array([w["center"] for w in walls], dtype=np.float64)
-            ws = np.array([w["size"] for w in walls], dtype=np.float64)
-            occ_min = np.concatenate([occ_min, wc - ws / 2])
-            occ_max = np.concatenate([occ_max, wc + ws / 2])
-            occ_obj = np.concatenate([occ_obj, np.full(len(wc), -1, dtype=np.int64)])
-
-        # objects hidden inside closed containers: (object, container) pairs
-        container_of: list[list[int]] = [[] for _ in range(n_obj)]
-        vol = sizes.prod(axis=1) if n_obj else np.zeros(0)
-        for j in range(n_obj):
-            if types[j] not in CLOSED_CONTAINERS:
-                continue
-            inside = np.all((centers >= box_min[j]) & (centers <= box_max[j]), axis=1)
-            for i in np.flatnonzero(inside):
-                if i != j and types[i] not in CLOSED_CONTAINERS and vol[i] < vol[j]:
-                    container_of[i].append(j)
-
-        bases = cam.camera_bases(
-            np.repeat(np.array(cfg.rotations, dtype=np.float64), len(cfg.horizons)),
-            np.tile(np.array(cfg.horizons, dtype=np.float64), len(cfg.rotations)),
-        )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
-        bases_t = np.ascontiguousarray(bases.transpose(0, 2, 1))
-        h_min, h_max = min(cfg.horizons), max(cfg.horizons)
-        O = self.n_orientations
-        cy = self.camera_y
-        dist = cam.horizontal_distance_to_boxes(self.cell_xz, box_min, box_max) if n_obj else np.zeros((len(self.cell_xz), 0))
-        occ_dist = cam.horizontal_distance_to_boxes(self.cell_xz, occ_min, occ_max) if len(occ_min) else None
-
-        out_state: list[np.ndarray] = []
-        out_obj: list[np.ndarray] = []
-        for k in range(len(self.cell_xz)):
-            cand = np.flatnonzero(dist[k] <= cfg.visibility_distance)
-            if cand.size == 0:
-                continue
-            origin = np.array([self.cell_xz[k, 0], cy, self.cell_xz[k, 1]])
-            in_cand = np.zeros(n_obj, dtype=bool)
-            in_cand[cand] = True
-            sel = in_cand[owner]
-            # points outside every frustum's vertical range (elevation beyond the pitch +- half the field of
-            # view) can never be seen from this cell: drop them before the line-of-sight test
-            rel_all = points[sel] - origin
-            elev = np.degrees(np.arctan2(rel_all[:, 1], np.hypot(rel_all[:, 0], rel_all[:, 2])))
-            sel[sel] = (elev < -h_min + cfg.fov / 2) & (elev > -h_max - cfg.fov / 2)
-            q, q_owner = points[sel], owner[sel]
-            if len(q) == 0:
-                continue
-            ok = np.ones(len(q), dtype=bool)
-            # contents of closed containers: hidden unless the camera is inside the container
-            for i in cand:
-                for j in container_of[i]:
-                    if not np.all((origin >= box_min[j]) & (origin <= box_max[j])):
-                        ok[q_owner == i] = False
-            if cfg.occlusion and occ_dist is not None and ok.any():
-                reach = np.sqrt(((q[:, [0, 2]] - origin[[0, 2]]) ** 2).sum(axis=1)).max()
-                near_occ = np.flatnonzero(occ_dist[k] <= reach)
-                if near_occ.size:
-                    idx_ok = np.flatnonzero(ok)
-                    blocked = cam.segments_blocked(origin, q[idx_ok], occ_min[near_occ], occ_max[near_occ])
-                    # an object never occludes itself
-                    blocked &= occ_obj[near_occ][None, :] != q_owner[idx_ok][:, None]
-                    ok[idx_ok[blocked.any(axis=1)]] = False
-            if not ok.any():
-                continue
-            q, q_owner = q[ok], q_owner[ok]
-            local = np.searchsorted(cand, q_owner)
-            rel = q - origin
-            cam_pts = np.matmul(rel[None], bases_t)  # (O, P, 3)
-            inview = cam.in_frustum(cam_pts, camera)  # (O, P)
-            vis = np.zeros((O, len(cand)), dtype=bool)
-            oi, pi = np.nonzero(inview)
-            vis[oi, local[pi]] = True
-            vo, vc = np.nonzero(vis)
-            if vo.size == 0:
-                continue
-            out_state.append(k * O + vo)
-            out_obj.append(cand[vc])
-
-        if out_state:
-            st = np.concatenate(out_state).astype(np.int64)
-            ob = np.concatenate(out_obj).astype(np.int32)
-            order = np.lexsort((ob, st))
-            st, ob = st[order], ob[order]
-            # boxes of all visible (state, object) pairs at once: corners in each state's camera frame
-            cell = st // O
-            origins = np.stack([self.cell_xz[cell, 0], np.full(len(st), cy), self.cell_xz[cell, 1]], axis=1)
-            bx = np.empty((len(st), 4), dtype=np.float32)
-            for a in range(0, len(st), 65536):  # bounded memory for very large scenes
-                b = slice(a, a + 65536)
-                cc = np.matmul(corners[ob[b]] - origins[b, None, :], bases_t[st[b] % O])  # (n, 8, 3)
-                bx[b] = cam.project_box_corners(cc, camera)[0]
-        else:
-            st, ob, bx = np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 4), np.float32)
-        self.visible_ptr = np.zeros(S + 1, dtype=np.int64)
-        np.cumsum(np.bincount(st, minlength=S), out=self.visible_ptr[1:])
-        self.visible_obj = ob
-        self.visible_box = bx
+        compute_visibility(self)
 
     def _apply_offline(self, offline: dict[str, Any]) -> None:
         """Use a scene's offline data (SAVN/MJOLNIR): its graph restricts moves, its visibility map and boxes
-        replace the computed ones. Objects without stored boxes get the projection of their box."""
-        sid = self.scene.scene_id
-        nodes = offline.get("nodes") or []
-        hs = sorted({parse_state_key(k)[3] for k in nodes})
-        if hs and tuple(hs) != self.config.horizons:
-            raise KgtoolError(f"{sid}: the offline data has horizons {tuple(hs)}, the simulator is configured for "
-                              f"{self.config.horizons}; pass SimConfig(horizons={tuple(hs)})")
-        rots = sorted({parse_state_key(k)[2] for k in nodes})
-        if rots and any(r % self.config.rotation_step for r in rots):
-            raise KgtoolError(f"{sid}: the offline data has rotations {rots}, not multiples of "
-                              f"{self.config.rotation_step} degrees")
-        index = self.state_index
-        edges = offline.get("edges")
-        if edges:
-            allowed = {(index.get(a, -1), index.get(b, -1)) for a, b, *_ in edges}
-            move = self.transitions[:, MOVE_AHEAD]
-            idx = np.arange(self.n_states)
-            ok = np.array([(int(s), int(t)) in allowed for s, t in zip(idx, move)]) | (move == idx)
-            self.transitions[:, MOVE_AHEAD] = np.where(ok, move, idx)
-        obj_index = {o.object_id: i for i, o in enumerate(self.objects)}
-        pairs: list[tuple[int, int]] = []
-        for oid, keys in (offline.get("visible") or {}).items():
-            i = obj_index.get(oid)
-            if i is None:
-                continue
-            for k in keys:
-                s = index.get(k)
-                if s is None:
-                    s = index.get(format_state_key(*parse_state_key(k)))
-                if s is not None:
-                    pairs.append((s, i))
-        pairs = sorted(set(pairs))
-        S = self.n_states
-        st = np.array([p[0] for p in pairs], dtype=np.int64)
-        ob = np.array([p[1] for p in pairs], dtype=np.int32)
-        bx = np.zeros((len(pairs), 4), dtype=np.float32)
-        stored = offline.get("boxes") or {}
-        missing = []
-        for j, (s, i) in enumerate(pairs):
-            b = (stored.get(self.states[s]) or {}).get(self.objects[i].object_id)
-            if b is None:
-                missing.append(j)
-            else:
-                bx[j] = b
-        if missing:  # no stored box: project the object's 3-D box from that state (all at once)
-            m = np.array(missing)
-            centers, sizes = self._object_arrays()
-            corners = cam.box_corners(centers, sizes)
-            cell = self.state_cell[st[m]]
-            origins = np.stack([self.cell_xz[cell, 0], np.full(len(m), self.camera_y), self.cell_xz[cell, 1]], axis=1)
-            bases = cam.camera_bases(self.state_rotation[st[m]], self.state_horizon[st[m]])
-            cc = np.matmul(corners[ob[m]] - origins[:, None, :], bases.transpose(0, 2, 1))
-            bx[m] = cam.project_box_corners(cc, self.config.camera)[0]
-        self.visible_ptr = np.zeros(S + 1, dtype=np.int64)
-        np.cumsum(np.bincount(st, minlength=S), out=self.visible_ptr[1:])
-        self.visible_obj, self.visible_box = ob, bx
+        replace the computed ones (:func:`kgtool.sim.visibility.apply_offline`)."""
+        apply_offline(self, offline)
 
-    # ------------------------------------------------------------------ queries
     def visible(self, s: int) -> list[tuple[SceneObject, tuple[float, float, float, float]]]:
         """The objects visible from state ``s`` with their image boxes ``(x1, y1, x2, y2)``."""
         a, b = int(self.visible_ptr[s]), int(self.visible_ptr[s + 1])
