@@ -37,6 +37,18 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 
 DEFAULT_MODELS: tuple[str, ...] = ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")
+#: ``--models all``: every trained row of the paper's Table 1 (Random is evaluated beside them by default)
+MODEL_PRESETS: dict[str, tuple[str, ...]] = {"all": ("mjolnir-o", "mjolnir-r", "savn", "scene-priors", "baseline")}
+
+
+def expand_models(models) -> tuple[str, ...]:
+    """Model entries with the presets of :data:`MODEL_PRESETS` expanded (order kept, duplicates dropped)."""
+    out: list[str] = []
+    for m in models:
+        for x in MODEL_PRESETS.get(m, (m,)):
+            if x not in out:
+                out.append(x)
+    return tuple(out)
 NO_PARTIAL_REWARD = ":no-pr"  # "<model>:no-pr": that model trained without partial rewards (run <model>-no-pr)
 
 
@@ -152,7 +164,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
 
     say = log or (lambda _m: None)
     budget = budget_from(cfg.budget)
-    models = cfg.models if cfg.models is not None else (budget.models or DEFAULT_MODELS)
+    models = expand_models(cfg.models if cfg.models is not None else (budget.models or DEFAULT_MODELS))
     if not models and not cfg.random:
         raise KgtoolError("nothing to evaluate: no models and no Random")
     visual: list[str] = []  # the chosen models that read image features
@@ -233,7 +245,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     run_refs: list[str] = []
     for entry in models:
         model, partial, run_name = split_variant(entry)
-        optional = {"lr": budget.lr, "checkpoint_minutes": budget.checkpoint_minutes}
+        own_lr = model_spec(model).default_lr  # a model's own default learning rate before the budget's
+        optional = {"lr": budget.lr if own_lr is None else own_lr, "checkpoint_minutes": budget.checkpoint_minutes}
         tcfg = TrainConfig(
             model=model, name=None if run_name == model else run_name, partial_reward=partial,
             episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,

@@ -44,10 +44,11 @@ def test_train_help_lists_every_registered_model_and_room():
 
     text = " ".join(_help("train").split())
     names = model_names()
-    assert {"mjolnir-o", "mjolnir-r", "baseline", "scene-priors", "random"} <= set(names)
+    assert {"mjolnir-o", "mjolnir-r", "baseline", "scene-priors", "savn", "random"} <= set(names)
     assert f"Registered model: {', '.join(names)} (default mjolnir-o)." in text
     assert "kitchen, living_room, bedroom, bathroom" in text
-    assert "Learning rate (default 0.002; the paper's 1e-4 is --preset paper)." in text
+    assert ("Learning rate (default: the model's own, chosen on validation floorplans, else 0.002; the paper's "
+            "1e-4 is --preset paper).") in text
     pipeline = " ".join(_help("pipeline").split())
     from kgtool.pipeline import BUDGETS
 

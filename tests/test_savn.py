@@ -12,7 +12,6 @@ from torch.func import functional_call
 import _train_world as tw  # noqa: E402
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.savn import D0, DELTAS, LearnedLoss, SavnModel
-from kgtool.train.meta import inner_update  # noqa: F401  (the module the model calls)
 
 torch.set_num_threads(1)
 

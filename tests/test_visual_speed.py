@@ -133,3 +133,39 @@ def test_deferred_linear_leaves_grad_alone_under_autograd_grad():
     assert gx.tolist() == [[2.0, 3.0]] and w.grad is None
     (gx * torch.tensor([[1.0, 2.0]])).sum().backward()  # second order: d/dW of sum_j c_j sum_i W_ij = c
     assert w.grad.tolist() == [[1.0, 2.0], [1.0, 2.0]]
+
+
+@pytest.mark.parametrize("name", ["baseline", "mjolnir-r", "scene-priors"])
+def test_visual_forward_sequence_equals_stepwise(name):
+    """The trainer's learning pass (every step of a rollout at once) gives the logits and values of the
+    acting steps, with the same dropout masks; row 1 ends after the second step."""
+    from kgtool.agents.base import ObsBatch
+    from kgtool.agents.registry import make_model
+    from kgtool.train.a3c import _cat_obs
+
+    torch.manual_seed(0)
+    v = 6
+    adj = (torch.rand(v, v) > 0.5).long().numpy()
+    model = make_model(name, adjacency=adj, word_vectors=np.random.default_rng(0).standard_normal((v, 4)),
+                       class_head={"weight": np.ones((3, 512), np.float32) / 512, "bias": np.zeros(3, np.float32),
+                                   "activation": "sigmoid"}, hidden_size=8).train()
+    g = torch.Generator().manual_seed(3)
+    rows_per_step = [torch.tensor([0, 1]), torch.tensor([0, 1]), torch.tensor([0])]
+    state = model.initial_state(2)
+    state0 = (state[0].clone(), state[1].clone())
+    steps, logits_ref, values_ref = [], [], []
+    for rows in rows_per_step:
+        k = len(rows)
+        obs = ObsBatch(torch.rand(k, v, 5, generator=g), torch.tensor([1, 2])[rows], torch.tensor([6, 3])[rows],
+                       features=torch.rand(k, 512, 7, 7, generator=g),
+                       dropout_mask=(torch.rand(k, model.lstm_input_size, generator=g) > 0.25).float() / 0.75)
+        sub = tuple(s[rows] for s in state)
+        logits, value, new = model(obs, sub)
+        state = tuple(s.index_copy(0, rows, n) for s, n in zip(state, new))
+        steps.append(obs)
+        logits_ref.append(logits)
+        values_ref.append(value.squeeze(1))
+    valid = torch.tensor([[True, True], [True, True], [True, False]])
+    logits, values = model.forward_sequence(_cat_obs(steps), valid, state0)
+    assert torch.allclose(logits, torch.cat(logits_ref), atol=1e-5)
+    assert torch.allclose(values, torch.cat(values_ref), atol=1e-5)

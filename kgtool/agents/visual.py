@@ -31,6 +31,7 @@ from torch import nn
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.fastops import lowp_linear, lstm_cell, parse_precision
+from kgtool.agents.lstm_sequence import lstm_sequence
 from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
 from kgtool.agents.registry import register_model
 from kgtool.errors import KgtoolError
@@ -71,8 +72,10 @@ class VisualEmbedding(nn.Module):
         tgt = F.relu(self.target(self.word_vectors[obs.target]))
         act = self.action(obs.prev_action)
         tiled = torch.cat([tgt, act], dim=1)[:, :, None, None].expand(b, TARGET_DIM + ACTION_DIM, 7, 7)
-        x = F.relu(self.pointwise(torch.cat([img, tiled], dim=1)))
-        return self.dropout(x).reshape(b, EMBED_DIM)
+        x = F.relu(self.pointwise(torch.cat([img, tiled], dim=1))).reshape(b, EMBED_DIM)
+        if self.training and obs.dropout_mask is not None:  # the trainer's mask, reused by its learning pass
+            return x * obs.dropout_mask
+        return self.dropout(x)
 
 
 class _RecurrentActorCritic(nn.Module):
@@ -98,6 +101,36 @@ class _RecurrentActorCritic(nn.Module):
         h, c = lstm_cell(x, state, self.lstm)  # = self.lstm(x, state), cheaper backward
         return self.actor(h), self.critic(h), (h, c)
 
+    # ----- the trainer's learning pass (kgtool.train.a3c._run_batch_sequence) -----
+    @property
+    def dropout_p(self) -> float:
+        return float(self.embed.dropout.p)
+
+    @property
+    def lstm_input_size(self) -> int:
+        """Width of the trainer's dropout mask: the visual embedding (the part of the input with dropout)."""
+        return EMBED_DIM
+
+    def sequence_extra(self, state) -> None:
+        return None
+
+    def lstm_inputs(self, obs: ObsBatch) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra=None):
+        """Logits (N, 6) and values (N,) of a rollout's N valid steps (time-major) in one pass: the embedding
+        and the LSTM input projection of every step at once, then the recurrence; equal to :meth:`forward`
+        step by step with the same dropout masks (tested)."""
+        x = self.lstm_inputs(obs)
+        lstm = self.lstm
+        xw = torch.addmm(lstm.bias_ih + lstm.bias_hh, x, lstm.weight_ih.t())
+        T, B = valid.shape
+        padded = xw.new_zeros(T, B, xw.shape[1])
+        padded[valid] = xw
+        hs, _ = lstm_sequence(padded, state0[0], state0[1], lstm.weight_hh)
+        h = hs[valid]
+        return self.actor(h), self.critic(h).squeeze(1)
+
 
 class BaselineModel(_RecurrentActorCritic):
     """Zhu et al. (2017), as SAVN's non-adaptive A3C: ResNet features + target word vector, no graph."""
@@ -108,8 +141,11 @@ class BaselineModel(_RecurrentActorCritic):
         super().__init__(EMBED_DIM, hidden_size)
         self.embed = VisualEmbedding(word_vectors, dropout)
 
+    def lstm_inputs(self, obs: ObsBatch) -> torch.Tensor:
+        return self.embed(obs)
+
     def forward(self, obs: ObsBatch, state: Any = None):
-        return self.head(self.embed(obs), state)
+        return self.head(self.lstm_inputs(obs), state)
 
 
 class GraphStream(nn.Module):
@@ -149,9 +185,11 @@ class MjolnirR(_RecurrentActorCritic):
         self.embed = VisualEmbedding(word_vectors, dropout)
         self.graph_stream = graph_stream
 
+    def lstm_inputs(self, obs: ObsBatch) -> torch.Tensor:
+        return torch.cat([self.embed(obs), self.graph_stream(obs)], dim=1)
+
     def forward(self, obs: ObsBatch, state: Any = None):
-        x = torch.cat([self.embed(obs), self.graph_stream(obs)], dim=1)
-        return self.head(x, state)
+        return self.head(self.lstm_inputs(obs), state)
 
     @contextlib.contextmanager
     def rollout_cache(self) -> Iterator[None]:
@@ -231,9 +269,11 @@ class ScenePriorsModel(_RecurrentActorCritic):
         self.gcn = SceneGCN(word_vectors, adjacency, class_weight, class_bias, class_activation,
                             precision=precision)
 
+    def lstm_inputs(self, obs: ObsBatch) -> torch.Tensor:
+        return torch.cat([self.embed(obs), self.gcn(_check_features(obs))], dim=1)
+
     def forward(self, obs: ObsBatch, state: Any = None):
-        x = torch.cat([self.embed(obs), self.gcn(_check_features(obs))], dim=1)
-        return self.head(x, state)
+        return self.head(self.lstm_inputs(obs), state)
 
 
 #: Names the registry maps to these classes.
@@ -251,14 +291,14 @@ def _need(name: str, **inputs: Any) -> None:
         raise KgtoolError(f"model {name} needs {', '.join(missing)}")
 
 
-@register_model("baseline", needs_features=True,
+@register_model("baseline", needs_features=True, default_lr=2e-3,
                 description="Zhu et al. 2017: ResNet-18 features + target word vector, A3C LSTM, no graph")
 def _make_baseline(*, word_vectors=None, dropout=0.25, hidden_size=HIDDEN, **_: Any) -> nn.Module:
     _need("baseline", word_vectors=word_vectors)
     return BaselineModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), dropout, hidden_size)
 
 
-@register_model("mjolnir-r", needs_features=True,
+@register_model("mjolnir-r", needs_features=True, default_lr=5e-4,
                 description="MJOLNIR-r: ResNet-18 features + target + action, with MJOLNIR-o's graph stream")
 def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False, dropout=0.25,
                     hidden_size=HIDDEN, **_: Any) -> nn.Module:

@@ -20,8 +20,9 @@ def pipeline_cmd(
     models: Annotated[Optional[str], typer.Option(
         "--models", help="Comma-separated models to train and evaluate, of {models}. Default: mjolnir-o and its "
                          "ablations mjolnir-o-no-g, mjolnir-o-w (repro: also mjolnir-o:no-pr, MJOLNIR-o without partial "
-                         "rewards). Visual models (mjolnir-r, baseline, "
-                         "scene-priors) add the encoder and features stages.")] = None,
+                         "rewards). all: every trained row of Table 1 (mjolnir-o, mjolnir-r, savn, "
+                         "scene-priors, baseline). Visual models (mjolnir-r, savn, baseline, "
+                         "scene-priors) add the encoder and features stages, built once for all of them.")] = None,
     random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
     workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of scenes, training and the episode draw.")] = 0,
@@ -35,7 +36,7 @@ def pipeline_cmd(
 ) -> None:
     """Every stage in order on the embedded defaults (graph -> embeddings -> scenes -> M -> train -> eval)."""
     from kgtool.artifacts import ArtifactStore
-    from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, run_pipeline
+    from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, expand_models, run_pipeline
 
     chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
     cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
@@ -44,7 +45,7 @@ def pipeline_cmd(
     per_model = (f"{b.train_minutes:g} training minutes" if b.train_minutes else f"{b.train_episodes:,} training "
                  "episodes")
     echo(f"pipeline, budget {b.name}: {per_model} per model "
-         f"({', '.join(chosen or b.models or DEFAULT_MODELS)}), {b.eval_per_room} evaluation episodes per room; "
+         f"({', '.join(expand_models(chosen or b.models or DEFAULT_MODELS))}), {b.eval_per_room} evaluation episodes per room; "
          f"artifacts under {out}")
     res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
     for line in table_lines(res.table):

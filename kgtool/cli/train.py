@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
-from kgtool.train.config import PAPER_EPISODES, TrainConfig, preset_config
+from kgtool.train.config import DEFAULT_LR, PAPER_EPISODES, TrainConfig, preset_config
 
 
 @handle_errors
@@ -34,8 +34,9 @@ def train_cmd(
                                                   "folder, else its latest version) or NAME/vN; only budgets, "
                                                   "workers, --lr, checkpoint and validation options may be "
                                                   "given with it.")] = None,
-    lr: Annotated[Optional[float], typer.Option("--lr", help=f"Learning rate (default {TrainConfig.lr:g}; the "
-                                                 "paper's 1e-4 is --preset paper).")] = None,
+    lr: Annotated[Optional[float], typer.Option("--lr", help="Learning rate (default: the model's own, chosen on "
+                                                 f"validation floorplans, else {DEFAULT_LR:g}; the paper's 1e-4 "
+                                                 "is --preset paper).")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
                                                            f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
     checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "

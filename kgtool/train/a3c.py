@@ -273,6 +273,7 @@ def _cat_obs(steps: list[ObsBatch]) -> ObsBatch:
     masks = [o.dropout_mask for o in steps]
     return ObsBatch(torch.cat([o.context for o in steps]), torch.cat([o.target for o in steps]),
                     torch.cat([o.prev_action for o in steps]),
+                    features=None if steps[0].features is None else torch.cat([o.features for o in steps]),
                     dropout_mask=None if masks[0] is None else torch.cat(masks))
 
 

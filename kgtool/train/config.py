@@ -12,6 +12,18 @@ PAPER_EPISODES = 3_000_000
 
 
 default_workers = available_cores  # the machine's cores (those this process may use)
+DEFAULT_LR = 2e-3  # the learning rate of models without their own default_lr (8 episodes per update, hours)
+
+
+def default_lr(model: str) -> float:
+    """The registry's ``default_lr`` of ``model`` (kgtool.agents.registry), else :data:`DEFAULT_LR`."""
+    try:
+        from kgtool.agents.registry import model_spec  # imports torch: only when a config leaves lr unset
+
+        lr = model_spec(model).default_lr
+    except KgtoolError:  # an unknown model is reported by the trainer, with the known names
+        lr = None
+    return DEFAULT_LR if lr is None else float(lr)
 
 
 @dataclass(frozen=True)
@@ -37,8 +49,9 @@ class TrainConfig:
     """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
     envs_per_worker: int = 8
     """Episodes each worker steps together (one batched forward per step)."""
-    lr: float = 2e-3
-    """Shared Adam learning rate (paper: 1e-4; with 8 episodes per update and an hour's budget, 2e-3)."""
+    lr: float | None = None
+    """Shared Adam learning rate; None: the model's registry ``default_lr``, else 2e-3 (paper: 1e-4; with 8
+    episodes per update and an hour's budget, 2e-3)."""
     amsgrad: bool = True
     """AMSGrad variant of the shared Adam (released code)."""
     gamma: float = 0.99
@@ -110,6 +123,8 @@ class TrainConfig:
                 raise KgtoolError(f"{name.replace('_', '-')} must be > 0 (got {getattr(self, name)})")
         if self.val_episodes_per_room < 0 or self.val_max_steps <= 0:
             raise KgtoolError("validation episodes must be >= 0 and the validation step limit > 0")
+        if self.lr is None:  # the model's own default (chosen on validation floorplans, BENCHMARKS.md)
+            object.__setattr__(self, "lr", default_lr(self.model))
         if not self.lr > 0:
             raise KgtoolError(f"--lr must be > 0 (got {self.lr})")
         if self.start_method not in ("fork", "spawn"):

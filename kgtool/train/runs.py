@@ -225,6 +225,7 @@ class _Run:
         best_path = run_dir / "best.json"
         self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
         self.last_validation: dict[str, Any] | None = None
+        self.warnings: list[str] = []  # validation SR falls (collapse_warning), repeated in the result
         self._last_saved: tuple[int, bool] | None = None
         self.progress = progress
         self.torch = torch
@@ -472,6 +473,23 @@ class _Run:
         lo, hi = wilson_interval(v["sr"], v["episodes"])
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
                  f"SPL {v['spl']:.1%}  ({path.name})")
+        fell = collapse_warning(self.best, v, self.episodes)
+        if fell:
+            prog.log(fell)
+            self.warnings.append(fell)
+
+
+def collapse_warning(best: dict[str, Any] | None, val: dict[str, Any], episodes: int) -> str | None:
+    """A warning when a validation's SR interval lies wholly below the best one's (a fall, not noise)."""
+    if best is None or best.get("episodes") == episodes or not val.get("episodes"):
+        return None
+    _, hi = wilson_interval(val["sr"], val["episodes"])
+    best_lo, _ = wilson_interval(best["sr"], best.get("val_episodes") or val["episodes"])
+    if hi >= best_lo:
+        return None
+    return (f"warning: validation SR fell to {val['sr']:.1%} at {episodes:,} episodes from {best['sr']:.1%} at "
+            f"{best['episodes']:,} (95 % intervals apart): the policy may be collapsing; the best checkpoint "
+            f"{best['checkpoint']} is kept for evaluation; a lower --lr may help")
 
 
 class _LocalWorkers:
@@ -704,6 +722,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
         return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
                            run.last_validation, messages)
     art = _finalize(store, cfg, run, status, params, inputs)
+    messages.extend(run.warnings)
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
     return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
                        run.last_validation, messages)

@@ -114,15 +114,16 @@ def _write_cache(source: Path, states: list[str], cache: Path, digest: str) -> N
         first = np.asarray(h5[states[0]])
         dtype = first.dtype if first.dtype in (np.float16, np.float32) else np.dtype(np.float32)
         arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=(len(states),) + FEATURE_SHAPE)
+        done = False
         try:
             for i, key in enumerate(states):
                 arr[i] = _fit(source, key, np.asarray(h5[key]), FEATURE_SHAPE)
             arr.flush()
-        except BaseException:
-            del arr
-            tmp.unlink(missing_ok=True)
-            raise
-        del arr
+            done = True
+        finally:
+            del arr  # unmap before the rename (or the removal of a half-written file)
+            if not done:
+                tmp.unlink(missing_ok=True)
     os.replace(tmp, cache)
     meta = {"source": str(source), "source_size": os.path.getsize(source), "states": len(states),
             "states_sha256": digest, "dtype": str(dtype)}
