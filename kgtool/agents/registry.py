@@ -42,7 +42,7 @@ class ModelSpec:
     trainable: bool = True
     description: str = ""
     defaults: dict[str, Any] = field(default_factory=dict)
-    rollout: str = ""  # "module:function" replacing kgtool.train.a3c.run_batch (models adapting within an episode)
+    rollout: str = ""  # "module:function" replacing kgtool.train.rollout.run_batch (models adapting within an episode)
     default_lr: float | None = None  # learning rate `kgtool train` uses when --lr is not given
 
     def __call__(self, **inputs: Any) -> nn.Module:

@@ -101,7 +101,7 @@ class _RecurrentActorCritic(nn.Module):
         h, c = lstm_cell(x, state, self.lstm)  # = self.lstm(x, state), cheaper backward
         return self.actor(h), self.critic(h), (h, c)
 
-    # ----- the trainer's learning pass (kgtool.train.a3c._run_batch_sequence) -----
+    # ----- the trainer's learning pass (kgtool.train.rollout._run_batch_sequence) -----
     @property
     def dropout_p(self) -> float:
         return float(self.embed.dropout.p)

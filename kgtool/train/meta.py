@@ -6,7 +6,7 @@
   initial weights and to the loss network: the exact second-order meta-gradient of SAVN's code, no
   first-order approximation. At evaluation (no grad) the same step is taken and its result detached.
 * :func:`run_batch` — the trainer's batch loop for such a model (the model spec's ``rollout``, dispatched
-  from :func:`kgtool.train.a3c.run_batch`): B episodes run to their end in one rollout, so the A3C loss covers
+  from :func:`kgtool.train.rollout.run_batch`): B episodes run to their end in one rollout, so the A3C loss covers
   the whole episode and reaches back through every inner step (SAVN updates once per episode, as its
   ``savn_train``); the recurrent state, which carries the adapted weights, is re-indexed only when episodes
   end instead of at every step.
@@ -81,9 +81,9 @@ def _select(state: tuple, keep: torch.Tensor) -> tuple:
 def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, loss_cfg=None, rollout_steps: int = 50,
               update: Callable[[torch.Tensor], None] | None = None,
               before_rollout: Callable[[], None] | None = None) -> tuple[list[dict[str, Any]], int]:
-    """:func:`kgtool.train.a3c.run_batch` for an in-episode-adapting model: the whole episode is one rollout
+    """:func:`kgtool.train.rollout.run_batch` for an in-episode-adapting model: the whole episode is one rollout
     (``rollout_steps`` is ignored), the state is re-indexed only when episodes end."""
-    from kgtool.train.a3c import LossConfig, a3c_loss
+    from kgtool.train.loss import LossConfig, a3c_loss
 
     env.reset(episodes)
     n = len(episodes)

@@ -2,13 +2,13 @@
 
 The data flow is A3C's, carried by plain Ray actors (RLlib dropped A3C in Ray 2.9):
 
-* :class:`ParameterServer` holds the model and the shared Adam (``kgtool.train.a3c.SharedAdam``, the same
+* :class:`ParameterServer` holds the model and the shared Adam (``kgtool.train.optim.SharedAdam``, the same
   optimiser as the local backend). ``get_weights(known)`` hands out the weights with their version (the number
   of updates applied so far); ``apply_gradients(grads, version)`` applies one clipped gradient and returns the
   new version, or drops it when it was computed on weights more than ``max_staleness`` versions old.
 * :class:`RolloutWorker` ``k`` builds its model, batched environment and task sampler with
   ``kgtool.train.a3c.worker_parts`` (the local workers' code, seeded the same way) and runs a batch of episodes
-  with ``kgtool.train.a3c.run_batch``: before each rollout it pulls the weights, after it pushes the gradient.
+  with ``kgtool.train.rollout.run_batch``: before each rollout it pulls the weights, after it pushes the gradient.
 * :class:`RayWorkers` (the driver side) is the worker pool of ``kgtool.train.runs._Run.train``: the same loop
   as the local backend writes the same ``episodes.csv``, TensorBoard logs, checkpoints (in the same format,
   on the same schedule, pulled from the parameter server first), validation and run artifact, so a run started

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from kgtool.train.a3c import run_batch
+from kgtool.train.rollout import run_batch
 from kgtool.train.envs import BatchedEnv, EnvWorld, EpisodeSpec, sample_episode
 
 
