@@ -181,7 +181,7 @@ def test_damaged_checkpoints_are_one_line(tmp_path):
 
 def test_glove_zip_hash_thread_never_prints_a_traceback(tmp_path):
     """Found: the sha256 thread of a .zip GloVe file died with a traceback on stderr when the file went away."""
-    from kgtool.embeddings.reader import _Hasher
+    from kgtool.embeddings.streams import Hasher as _Hasher
 
     seen = []
     old = threading.excepthook
