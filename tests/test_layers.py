@@ -1,0 +1,128 @@
+"""The package layering the README draws holds in the code: every import (function-level ones included) goes to
+the same package or to a package below, and no two modules import each other."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent / "kgtool"
+
+# bottom to top, as README.md's Architecture draws it; a package imports only from its own row or below (and
+# never from a package that imports it back)
+LAYERS = [
+    {"errors", "jsonio", "vocab", "actions", "console", "cores", "figures", "builds", "artifacts", "verify", "kgtool"},
+    {"sim"},
+    {"scenes"},
+    {"graph", "embeddings", "rewards", "agents"},
+    {"vision", "thor"},
+    {"train"},
+    {"evaluate"},
+    {"pipeline"},
+    {"cli", "__main__"},
+]
+# known exceptions, each owned by an open issue (remove the line when it is fixed)
+ALLOWED_MODULE_CYCLES = [{"kgtool.vision.features", "kgtool.vision.observe"},  # issue 14
+                         {"kgtool.agents.savn", "kgtool.train.meta"}]  # issue 14 (SAVN's rollout)
+ALLOWED_UPWARD = {("kgtool.agents.savn", "kgtool.train.meta")}  # issue 14
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in ROOT.rglob("*.py"):
+        parts = p.relative_to(ROOT.parent).with_suffix("").parts
+        name = ".".join(parts)
+        out[name.removesuffix(".__init__")] = p
+    return out
+
+
+def _imports(path: Path, known: set[str]) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names: list[str] = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        found |= {n for n in names if n in known}
+    return found
+
+
+def _package(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "kgtool"
+
+
+def _layer(package: str) -> int:
+    for i, row in enumerate(LAYERS):
+        if package in row:
+            return i
+    raise AssertionError(f"package {package!r} is not in the README's layers (add it to LAYERS and README.md)")
+
+
+def test_every_import_goes_down_or_sideways():
+    mods = _modules()
+    known = set(mods)
+    bad = []
+    for name, path in sorted(mods.items()):
+        mine = _layer(_package(name))
+        for target in sorted(_imports(path, known)):
+            theirs = _layer(_package(target))
+            if theirs > mine and (name, target) not in ALLOWED_UPWARD:
+                bad.append(f"{name} -> {target}")
+    assert bad == []
+
+
+def test_no_package_imports_a_package_that_imports_it_back():
+    mods = _modules()
+    known = set(mods)
+    edges: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        for target in _imports(path, known):
+            if _package(target) != _package(name):
+                edges.setdefault(_package(name), set()).add(_package(target))
+    allowed = {tuple(sorted((_package(a), _package(b)))) for a, b in ALLOWED_UPWARD}
+    pairs = sorted((a, b) for a in edges for b in edges[a] if a < b and a in edges.get(b, ()))
+    pairs = [p for p in pairs if p not in allowed]
+    assert pairs == []
+
+
+def test_no_module_cycles():
+    mods = _modules()
+    known = set(mods)
+    graph = {name: _imports(path, known) - {name} for name, path in mods.items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    cycles = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(comp)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    # a package's __init__ importing its own modules is not a cycle of jobs
+    cycles = [c for c in cycles if c not in ALLOWED_MODULE_CYCLES]
+    assert cycles == []
