@@ -324,7 +324,7 @@ def _reconstructed() -> bool:
 
 # ----------------------------------------------------------------------------------------------- driver
 class RayWorkers:
-    """The worker pool of ``_Run.train`` for ``--backend ray`` (see ``kgtool.train.runs._LocalWorkers``)."""
+    """The worker pool of ``_Run.train`` for ``--backend ray`` (see ``kgtool.train.local_pool.LocalWorkers``)."""
 
     backend = "ray"
 

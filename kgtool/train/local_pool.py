@@ -1,0 +1,79 @@
+"""The local backend's worker pool: ``cfg.workers`` processes (torch.multiprocessing) training one shared model."""
+
+from __future__ import annotations
+
+import queue as queue_mod
+from typing import Any
+
+
+class LocalWorkers:
+    """The local backend: ``cfg.workers`` processes (torch.multiprocessing) updating the shared model (Hogwild).
+
+    The training loop of ``kgtool.train.runs._Run.train`` talks to a worker pool through ``start``, ``running``, ``poll``
+    (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``sync`` (bring the
+    run's model and optimiser up to date before a checkpoint), ``close`` and ``summary`` (extra fields of the
+    session record); ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
+    """
+
+    def __init__(self, run: Any, spec: Any, budget: int | None):
+        """``run``: the training run (``kgtool.train.runs._Run``: its config, model, optimiser, episodes)."""
+        import torch.multiprocessing as mp  # lazy: torch
+
+        from kgtool.train.a3c import worker_main
+
+        ctx = mp.get_context(run.cfg.start_method)
+        self.q = ctx.Queue()
+        self.stop_event = ctx.Event()
+        self.claimed = ctx.Value("q", run.episodes)
+        self.procs = [ctx.Process(target=worker_main, args=(k, spec, run.model, run.optimizer, self.claimed, budget,
+                                                            self.q, self.stop_event),
+                                  daemon=True, name=f"kgtool-a3c-{k}") for k in range(run.cfg.workers)]
+        self.exited: set[int] = set()
+
+    def start(self) -> None:
+        for p in self.procs:
+            p.start()
+
+    @property
+    def running(self) -> bool:
+        return len(self.exited) < len(self.procs)
+
+    @property
+    def stopping(self) -> bool:
+        return self.stop_event.is_set()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def poll(self, timeout: float):
+        try:
+            msg = self.q.get(timeout=timeout)
+        except queue_mod.Empty:
+            msg = None
+            for k, p in enumerate(self.procs):
+                if k not in self.exited and p.exitcode is not None and not p.is_alive():
+                    # an exit message may still be in the queue; give it a moment
+                    try:
+                        msg = self.q.get(timeout=1.0)
+                    except queue_mod.Empty:
+                        self.exited.add(k)
+                        if p.exitcode != 0:
+                            self.stop_event.set()
+                            return ("fatal", k, f"worker {k} died (exit code {p.exitcode})", 0, 0.0)
+                    break
+        if msg is not None and msg[0] == "exit":
+            self.exited.add(msg[1])
+        return msg
+
+    def sync(self) -> None:
+        """Nothing to do: the workers update the run's model in shared memory."""
+
+    def close(self) -> None:
+        self.stop_event.set()
+        for p in self.procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.terminate()
+
+    def summary(self) -> dict[str, Any]:
+        return {}

@@ -1,0 +1,355 @@
+"""The training loop of one invocation: the worker pool, the logs, checkpoints and validation, the cost.
+
+``kgtool.train.runs.train`` opens (or resumes) the run folder and hands it to :class:`_Run`, whose
+:meth:`_Run.train` runs the worker pool (local processes or the Ray backend) until the budget is spent or an
+interrupt, writing ``episodes.csv``, ``validation.csv``, ``best.json``, checkpoints and TensorBoard scalars.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kgtool.artifacts import ArtifactStore
+from kgtool.console import ProgressDisplay
+from kgtool.errors import KgtoolError
+from kgtool.train.accounting import _children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
+from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
+from kgtool.train.config import TrainConfig
+from kgtool.train.inputs import TrainingInputs
+from kgtool.train.local_pool import LocalWorkers
+from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, _read_json, _session_seeds, _truncate_csv, _write_json
+
+
+class _Progress:
+    def __init__(self, enabled: bool, total: int | None, minutes: float | None, start: int):
+        self.enabled = enabled
+        self.by_time = total is None
+        self.total = float(minutes * 60) if self.by_time else float(total)
+        self._p = ProgressDisplay(enabled).__enter__()  # a bar on a terminal, one summary line a minute in a log
+        self._p.interval_s = 60.0
+        self._task = self._p.task("train", self.total, completed=0 if self.by_time else start,
+                                  unit="s" if self.by_time else "episodes", detail="starting")
+
+    def update(self, text: str, episodes: int, elapsed: float) -> None:
+        self._p.update(self._task, detail=text, completed=min(self.total, elapsed if self.by_time else episodes))
+
+    def log(self, text: str) -> None:
+        self._p.log(text)
+
+    def stop(self) -> None:
+        self._p.__exit__(None, None, None)
+
+
+class _Run:
+    """State of one training invocation (the main process)."""
+
+    backend: str = "local"  # "local" (worker processes) or "ray" (kgtool.train.ray_backend)
+    ray_options: Any = None  # kgtool.train.ray_backend.RayOptions for the ray backend
+
+    def __init__(self, store: ArtifactStore, cfg: TrainConfig, inputs: TrainingInputs, run_dir: Path,
+                 state: dict[str, Any], checkpoint: dict[str, Any] | None, progress: bool, params: dict[str, Any]):
+        import torch
+
+        from kgtool.agents.observation import cosine_matrix
+        from kgtool.agents.registry import make_model, model_spec
+        from kgtool.rewards.shaping import RewardConfig
+        from kgtool.train.a3c import LossConfig, SharedAdam, has_parameters
+        from kgtool.train.envs import BatchedEnv
+        from kgtool.train.validation import draw_validation_episodes
+
+        self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
+        self.params = params
+        self.spec = model_spec(cfg.model)
+        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout, cfg.prev_action)
+        torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
+        self.model = make_model(cfg.model, **self.model_inputs)
+        self.trainable = has_parameters(self.model)
+        self.optimizer = SharedAdam(self.model.parameters(), lr=cfg.lr, amsgrad=cfg.amsgrad) if self.trainable else None
+        self.episodes = 0
+        self.frames = 0
+        if checkpoint is not None:
+            try:
+                self.model.load_state_dict(checkpoint["model_state"])
+                if self.optimizer is not None and checkpoint.get("optimizer_state"):
+                    self.optimizer.load_state_dict(checkpoint["optimizer_state"])
+            except (RuntimeError, KeyError, ValueError) as exc:
+                raise KgtoolError(f"{checkpoint.get('_path')}: checkpoint does not fit the run's model ({exc})") from None
+            self.episodes = int(checkpoint["episodes"])
+            self.frames = int(checkpoint.get("frames", 0))
+        self.model.share_memory()
+        if self.optimizer is not None:
+            self.optimizer.share_memory()
+        self.cosine = cosine_matrix(inputs.word_vectors)
+        self.reward = RewardConfig(cfg.target_reward, cfg.step_penalty, cfg.partial_scale, partial=cfg.partial_reward)
+        self.loss = LossConfig(cfg.gamma, cfg.tau, cfg.entropy_coef, cfg.value_loss_coef)
+        self.val_env = BatchedEnv(inputs.val_worlds, self.cosine, self.reward, inputs.prob_tables)
+        self.val_episodes = draw_validation_episodes(inputs.val_worlds, [r.name for r in inputs.rooms],
+                                                     cfg.val_episodes_per_room, cfg.val_seed, cfg.val_max_steps)
+        self.eval_model = make_model(cfg.model, **self.model_inputs)
+        best_path = run_dir / "best.json"
+        self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
+        self.last_validation: dict[str, Any] | None = None
+        self.warnings: list[str] = []  # validation SR falls (collapse_warning), repeated in the result
+        self._last_saved: tuple[int, bool] | None = None
+        self.progress = progress
+        self.torch = torch
+        self.worker_pids: list[int] = []  # the local backend's worker processes (CPU accounting)
+        self._worker_cpu: dict[int, float] = {}
+        self._cpu0 = time.process_time()
+        self._children0 = _children_cpu()
+        self._prior_wall = float(state.get("wall_s", 0.0))
+        self._prior_cpu = float(state.get("cpu_s", 0.0))
+        self._session_t0: float | None = None
+
+    # ----- cost so far -----
+    def cost(self) -> tuple[float, float | None]:
+        """(wall seconds, CPU seconds of this process and its local workers) of the run so far, all sessions.
+
+        CPU: None with the Ray backend (its workers' time is not known here)."""
+        now = time.monotonic()
+        wall = self._prior_wall + (now - self._session_t0 if self._session_t0 is not None else 0.0)
+        if self.backend != "local":
+            return wall, None
+        for pid in self.worker_pids:
+            c = process_cpu_seconds(pid)
+            if c is not None:
+                self._worker_cpu[pid] = c
+        reaped = _children_cpu() - self._children0  # workers that were joined
+        workers = max(sum(self._worker_cpu.values()), reaped)
+        return wall, self._prior_cpu + time.process_time() - self._cpu0 + workers
+
+    # ----- checkpoints and validation -----
+    def payload(self, validation: dict[str, Any] | None) -> dict[str, Any]:
+        return {
+            "model_name": self.cfg.model,
+            "model_state": {k: v.detach().clone() for k, v in self.model.state_dict().items()},
+            "optimizer_state": self.optimizer.state_dict() if self.optimizer is not None else None,
+            "episodes": self.episodes, "frames": self.frames, "config": self.cfg.to_dict(),
+            "model_inputs": self.model_inputs,
+            "observation": {"types": list(self.inputs.types), "word_vectors": self.inputs.word_vectors},
+            "validation": validation,
+        }
+
+    def validate(self) -> dict[str, Any] | None:
+        from kgtool.train.validation import evaluate_policy
+
+        if not self.val_episodes:
+            return None
+        self.eval_model.load_state_dict(self.model.state_dict())
+        res = evaluate_policy(self.eval_model, self.val_env, self.val_episodes, seed=self.cfg.val_seed)
+        res.pop("records", None)
+        return res
+
+    def checkpoint(self, validate: bool = True) -> Path:
+        val = self.validate() if validate else None
+        path = save_checkpoint(self.run_dir / CHECKPOINT_DIR, self.payload(val))
+        is_best = False
+        if val is not None:
+            key = (val["sr"], val["spl"])
+            if self.best is None or key > (self.best["sr"], self.best["spl"]):
+                self.best = {"checkpoint": path.name, "episodes": self.episodes, "sr": val["sr"], "spl": val["spl"],
+                             "split": "val", "val_episodes": val["episodes"],
+                             "sr_ci95": list(wilson_interval(val["sr"], val["episodes"]))}
+                _write_json(self.run_dir / "best.json", self.best)
+                is_best = True
+            self.last_validation = {"episodes_trained": self.episodes, **val}
+            val_csv = self.run_dir / "validation.csv"
+            if val_csv.is_file() and val_csv.read_text(encoding="utf-8").split("\n", 1)[0] != ",".join(VAL_FIELDS):
+                _truncate_csv(val_csv, VAL_FIELDS, 10**15)  # a run from before the cost columns
+            wall, cpu = self.cost()
+            with open(val_csv, "a", newline="", encoding="utf-8") as fh:
+                w = csv.DictWriter(fh, fieldnames=VAL_FIELDS)
+                if fh.tell() == 0:
+                    w.writeheader()
+                w.writerow({"episode": self.episodes, "sr": f"{val['sr']:.4f}", "spl": f"{val['spl']:.4f}",
+                            "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
+                            "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best),
+                            "frames": self.frames, "wall_s": f"{wall:.1f}",
+                            "cpu_s": "" if cpu is None else f"{cpu:.1f}"})
+        self._last_saved = (self.episodes, validate)
+        protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
+        prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
+        return path
+
+    # ----- the training loop -----
+    def train(self) -> tuple[str, int, float]:
+        from kgtool.train.a3c import WorkerSpec
+
+        cfg = self.cfg
+        budget = cfg.episode_budget
+        session = len(self.state.setdefault("sessions", []))
+        seeds = _session_seeds(cfg.seed, session, cfg.workers)
+        self.state["sessions"].append({"session": session, "start_episode": self.episodes, "seeds": seeds,
+                                       "workers": cfg.workers, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                       "pid": os.getpid(), "backend": self.backend})
+        self.state["status"], self.state["pid"] = "running", os.getpid()
+        _write_json(self.run_dir / "state.json", self.state)
+        if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
+            self.checkpoint(validate=False)  # a usable checkpoint from the first second
+        if budget is not None and self.episodes >= budget:
+            return "finished", 0, 0.0
+        spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
+                          self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
+                          cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds,
+                          cfg.sequence_learning)
+        if self.backend == "ray":
+            from kgtool.train.ray_backend import RayWorkers
+
+            pool: Any = RayWorkers(self, spec, budget, self.ray_options)
+        else:
+            pool = LocalWorkers(self, spec, budget)
+        prog = _Progress(self.progress, budget, cfg.minutes, self.episodes)
+        csv_path = self.run_dir / "episodes.csv"
+        new_file = not csv_path.is_file()
+        fh = open(csv_path, "a", newline="", encoding="utf-8")
+        writer = csv.DictWriter(fh, fieldnames=EPISODE_FIELDS)
+        if new_file:
+            writer.writeheader()
+        tb = self._tensorboard()
+        prior_wall = float(self.state.get("wall_s", 0.0))
+        t0 = time.monotonic()
+        start_ep, start_frames = self.episodes, self.frames
+        last_ckpt_t, last_ckpt_ep = t0, self.episodes
+        recent_s: deque = deque(maxlen=200)
+        recent_r: deque = deque(maxlen=200)
+        rate_t, rate_ep, rate_fr = t0, self.episodes, self.frames
+        eps_rate = fps_rate = 0.0
+        errors: list[str] = []
+        interrupted = False
+        old_term = None
+        try:
+            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+        except ValueError:  # not the main thread
+            pass
+        self._session_t0 = t0
+        try:
+            pool.start()
+            self.worker_pids = [p.pid for p in getattr(pool, "procs", []) if p.pid is not None]
+            while pool.running:
+                try:
+                    msg = pool.poll(0.25)
+                    now = time.monotonic()
+                    if msg is not None:
+                        kind, rank, body, steps, _dt = msg
+                        if kind == "error":
+                            errors.append(f"worker {rank}: {body}")
+                            pool.stop()
+                        elif kind == "fatal":  # the pool's own words, e.g. a worker process that died
+                            errors.append(body)
+                            pool.stop()
+                        elif kind == "log":
+                            prog.log(body)
+                        elif kind == "scalars":
+                            if tb is not None:
+                                for tag, value in body.items():
+                                    tb.add_scalar(tag, value, self.episodes)
+                        elif kind == "episodes":
+                            for rec in body:
+                                self.episodes += 1
+                                self.frames += rec["length"]
+                                recent_s.append(rec["success"])
+                                recent_r.append(rec["reward"])
+                                writer.writerow({
+                                    "episode": self.episodes, "worker": rank, "room": rec["room"],
+                                    "floorplan": rec["floorplan"], "target": self.inputs.types[rec["target"]],
+                                    "start": rec["start"], "success": int(rec["success"]), "length": rec["length"],
+                                    "optimal_length": rec["optimal_length"], "spl": f"{rec['spl']:.4f}",
+                                    "reward": f"{rec['reward']:.4f}", "frames": self.frames,
+                                    "wall_s": f"{prior_wall + now - t0:.2f}",
+                                })
+                            fh.flush()
+                            if tb is not None and body:
+                                tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])), self.episodes)
+                                tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])), self.episodes)
+                                tb.add_scalar("train/length", float(np.mean([r["length"] for r in body])), self.episodes)
+                                tb.add_scalar("train/success_moving", float(np.mean(recent_s)), self.episodes)
+                    if now - rate_t >= 5.0:
+                        eps_rate = (self.episodes - rate_ep) / (now - rate_t)
+                        fps_rate = (self.frames - rate_fr) / (now - rate_t)
+                        if tb is not None:
+                            tb.add_scalar("throughput/episodes_per_s", eps_rate, self.episodes)
+                            tb.add_scalar("throughput/frames_per_s", fps_rate, self.episodes)
+                        rate_t, rate_ep, rate_fr = now, self.episodes, self.frames
+                    elif now - t0 > 0.5 and eps_rate == 0.0:
+                        eps_rate = (self.episodes - start_ep) / (now - t0)
+                        fps_rate = (self.frames - start_frames) / (now - t0)
+                    if cfg.minutes is not None and now - t0 >= cfg.minutes * 60:
+                        pool.stop()
+                    if not pool.stopping and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
+                                              or now - last_ckpt_t >= cfg.checkpoint_minutes * 60):
+                        pool.sync()  # the ray backend: the parameter server's weights and Adam state
+                        path = self.checkpoint()
+                        self._log_validation(tb, prog, path)
+                        last_ckpt_t, last_ckpt_ep = time.monotonic(), self.episodes
+                        self.state["wall_s"] = prior_wall + time.monotonic() - t0
+                        cpu_now = self.cost()[1]
+                        if cpu_now is not None:
+                            self.state["cpu_s"] = cpu_now
+                        _write_json(self.run_dir / "state.json", self.state)
+                    sr = float(np.mean(recent_s)) if recent_s else 0.0
+                    rw = float(np.mean(recent_r)) if recent_r else 0.0
+                    prog.update(f"{self.episodes:,} ep  {self.frames:,} frames  {eps_rate:.1f} ep/s  "
+                                f"{fps_rate:.0f} fps  SR(200) {sr:.1%}  reward {rw:+.2f}", self.episodes, now - t0)
+                except KeyboardInterrupt:
+                    if not interrupted:
+                        interrupted = True
+                        prog.log("interrupted: stopping the workers and writing a checkpoint ...")
+                    pool.stop()
+        finally:
+            pool.close()  # stops the workers (the ray backend: syncs the model first)
+            fh.close()
+            prog.stop()
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+        wall = time.monotonic() - t0
+        total_wall, total_cpu = self.cost()
+        self.state["wall_s"] = prior_wall + wall
+        if total_cpu is not None:
+            self.state["cpu_s"] = total_cpu
+        if errors:
+            self.checkpoint(validate=False)
+            self.state["status"] = "crashed"
+            _write_json(self.run_dir / "state.json", self.state)
+            raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
+        if self._last_saved != (self.episodes, True):
+            path = self.checkpoint()
+            self._log_validation(tb, prog, path)
+        if tb is not None:
+            tb.close()
+        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **pool.summary())
+        _write_json(self.run_dir / "state.json", self.state)
+        return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
+
+    def _tensorboard(self):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:  # pragma: no cover - tensorboard is a dependency
+            return None
+        return SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes or None)
+
+    def _log_validation(self, tb, prog, path: Path) -> None:
+        v = self.last_validation
+        if v is None or v.get("episodes_trained") != self.episodes:
+            return
+        if tb is not None:
+            tb.add_scalar("val/sr", v["sr"], self.episodes)
+            tb.add_scalar("val/spl", v["spl"], self.episodes)
+        lo, hi = wilson_interval(v["sr"], v["episodes"])
+        prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
+                 f"SPL {v['spl']:.1%}  ({path.name})")
+        fell = collapse_warning(self.best, v, self.episodes)
+        if fell:
+            prog.log(fell)
+            self.warnings.append(fell)
+
+
+def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C
+    raise KeyboardInterrupt

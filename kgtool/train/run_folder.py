@@ -1,0 +1,89 @@
+"""The files of a run folder while it trains (``runs/<name>/.inprogress``): names, JSON state, CSV logs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kgtool.artifacts import ArtifactStore
+from kgtool.errors import KgtoolError
+
+STAGE = "runs"
+INPROGRESS = ".inprogress"
+EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "success", "length",
+                  "optimal_length", "spl", "reward", "frames", "wall_s"]
+VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best", "frames", "wall_s",
+              "cpu_s"]
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0 or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise KgtoolError(f"{path}: unreadable run state ({exc})") from None
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _truncate_csv(path: Path, fields: list[str], max_episode: int) -> None:
+    """Keep the header and the rows whose episode is <= max_episode."""
+    if not path.is_file():
+        return
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("episode", "").isdigit() and int(r["episode"]) <= max_episode]
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _upstream_refs(upstream: list[dict[str, Any]]) -> dict[str, Any]:
+    refs: dict[str, Any] = {"m": {}}
+    for u in upstream:
+        ref = f"{u['name']}/v{u['version']}"
+        if u["stage"] == "m":
+            refs["m"][u["name"]] = ref
+        else:
+            refs[u["stage"]] = ref
+    return refs
+
+
+def _session_seeds(seed: int, session: int, workers: int) -> list[int]:
+    ss = np.random.SeedSequence([int(seed), int(session)])
+    return [int(s) for s in ss.generate_state(workers, dtype=np.uint32)]
+
+
+def _inprogress_dir(store: ArtifactStore, name: str) -> Path:
+    return store.root / STAGE / name / INPROGRESS
+
+
+def _check_not_running(run_dir: Path) -> dict[str, Any]:
+    state_path = run_dir / "state.json"
+    state = _read_json(state_path) if state_path.is_file() else {}
+    pid = int(state.get("pid") or 0)
+    if state.get("status") == "running" and _pid_alive(pid):
+        raise KgtoolError(f"{run_dir}: this run is being trained right now (pid {pid})")
+    return state
