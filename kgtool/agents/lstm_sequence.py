@@ -69,3 +69,18 @@ def lstm_sequence(xw: torch.Tensor, h0: torch.Tensor, c0: torch.Tensor, w_hh: to
     (B, H) the initial state, ``w_hh`` (4H, H). Returns (hidden states (T, B, H), last cell state (B, H)).
     """
     return _LSTMSequence.apply(xw, h0, c0, w_hh)
+
+
+def lstm_over_steps(lstm: torch.nn.LSTMCell, x: torch.Tensor, valid: torch.Tensor, state0) -> torch.Tensor:
+    """Hidden states (N, H) of an ``nn.LSTMCell`` run over a rollout's N valid steps at once.
+
+    ``x`` (N, I) holds the LSTM inputs of the valid steps in time-major order, ``valid`` (T, B) marks them,
+    ``state0`` = (h0, c0, ...) is the state at the rollout's start. The input projection is one product; the
+    padded steps (episodes that had ended) get zero input and their outputs are dropped.
+    """
+    xw = torch.addmm(lstm.bias_ih + lstm.bias_hh, x, lstm.weight_ih.t())  # (N, 4H)
+    T, B = valid.shape
+    padded = xw.new_zeros(T, B, xw.shape[1])
+    padded[valid] = xw
+    hs, _ = lstm_sequence(padded, state0[0], state0[1], lstm.weight_hh)
+    return hs[valid]

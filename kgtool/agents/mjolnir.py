@@ -31,7 +31,7 @@ from torch.nn import functional as F
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.lstm_sequence import lstm_sequence
+from kgtool.agents.lstm_sequence import lstm_over_steps
 from kgtool.errors import KgtoolError
 
 ACTION_EMBED = 10
@@ -225,13 +225,7 @@ class MjolnirO(nn.Module):
         """
         graph = self.graph_embedding(obs.context)  # every step at once: one batch of N
         x = self._lstm_input(obs, graph, extra)
-        lstm = self.lstm
-        xw = torch.addmm(lstm.bias_ih + lstm.bias_hh, x, lstm.weight_ih.t())  # (N, 4H)
-        T, B = valid.shape
-        padded = xw.new_zeros(T, B, xw.shape[1])
-        padded[valid] = xw
-        hs, _ = lstm_sequence(padded, state0[0], state0[1], lstm.weight_hh)
-        h = hs[valid]
+        h = lstm_over_steps(self.lstm, x, valid, state0)
         return self.actor(h), self.critic(h).squeeze(1)
 
     def forward_reference(self, obs: ObsBatch, state=None):

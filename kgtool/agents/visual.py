@@ -31,7 +31,7 @@ from torch import nn
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.fastops import lowp_linear, lstm_cell, parse_precision
-from kgtool.agents.lstm_sequence import lstm_sequence
+from kgtool.agents.lstm_sequence import lstm_over_steps
 from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
 from kgtool.agents.registry import register_model
 from kgtool.errors import KgtoolError
@@ -122,13 +122,7 @@ class _RecurrentActorCritic(nn.Module):
         and the LSTM input projection of every step at once, then the recurrence; equal to :meth:`forward`
         step by step with the same dropout masks (tested)."""
         x = self.lstm_inputs(obs)
-        lstm = self.lstm
-        xw = torch.addmm(lstm.bias_ih + lstm.bias_hh, x, lstm.weight_ih.t())
-        T, B = valid.shape
-        padded = xw.new_zeros(T, B, xw.shape[1])
-        padded[valid] = xw
-        hs, _ = lstm_sequence(padded, state0[0], state0[1], lstm.weight_hh)
-        h = hs[valid]
+        h = lstm_over_steps(self.lstm, x, valid, state0)
         return self.actor(h), self.critic(h).squeeze(1)
 
 
