@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 
@@ -46,3 +47,38 @@ def a3c_loss(values: torch.Tensor, log_probs: torch.Tensor, entropies: torch.Ten
         next_v = torch.where(m, v_t, next_v)
     total = (policy_loss + cfg.value_loss_coef * value_loss).mean()
     return total, {"policy_loss": float(policy_loss.detach().mean()), "value_loss": float(value_loss.detach().mean())}
+
+
+@dataclass
+class RolloutRecord:
+    """The per-step tensors of a rollout of ``n`` episodes that :func:`a3c_loss` needs, one (n,) row a step.
+
+    Rows of episodes not active at a step stay 0 and are marked invalid, so the loss sees each episode's
+    valid steps as a prefix of the rollout.
+    """
+
+    n: int
+    values: list[torch.Tensor] = field(default_factory=list)
+    log_probs: list[torch.Tensor] = field(default_factory=list)
+    entropies: list[torch.Tensor] = field(default_factory=list)
+    rewards: list[torch.Tensor] = field(default_factory=list)
+    valid: list[torch.Tensor] = field(default_factory=list)
+
+    def add(self, idx: torch.Tensor, value: torch.Tensor, logp_all: torch.Tensor, prob: torch.Tensor,
+            action: torch.Tensor, reward: np.ndarray) -> None:
+        """One step of the active rows ``idx``: value (k, 1), log-probabilities and probabilities (k, A)."""
+        zeros = torch.zeros(self.n)
+        self.values.append(zeros.index_copy(0, idx, value.squeeze(1)))
+        self.log_probs.append(zeros.index_copy(0, idx, logp_all.gather(1, action[:, None]).squeeze(1)))
+        self.entropies.append(zeros.index_copy(0, idx, -(logp_all * prob).sum(1)))
+        self.rewards.append(zeros.index_copy(0, idx, torch.from_numpy(reward.astype(np.float32))))
+        valid = torch.zeros(self.n, dtype=torch.bool)
+        valid[idx] = True
+        self.valid.append(valid)
+
+    def __bool__(self) -> bool:
+        return bool(self.values)
+
+    def loss(self, bootstrap: torch.Tensor, cfg: LossConfig) -> tuple[torch.Tensor, dict[str, float]]:
+        return a3c_loss(torch.stack(self.values), torch.stack(self.log_probs), torch.stack(self.entropies),
+                        torch.stack(self.rewards), torch.stack(self.valid), bootstrap, cfg)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from typing import Any, Callable, Sequence
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -83,7 +82,7 @@ def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, los
               before_rollout: Callable[[], None] | None = None) -> tuple[list[dict[str, Any]], int]:
     """:func:`kgtool.train.rollout.run_batch` for an in-episode-adapting model: the whole episode is one rollout
     (``rollout_steps`` is ignored), the state is re-indexed only when episodes end."""
-    from kgtool.train.loss import LossConfig, a3c_loss
+    from kgtool.train.loss import LossConfig, RolloutRecord
 
     env.reset(episodes)
     n = len(episodes)
@@ -93,7 +92,7 @@ def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, los
     state = model.initial_state(n)
     rows = env.active_rows()
     steps_taken = 0
-    vals, logps, ents, rews, valids = [], [], [], [], []
+    record = RolloutRecord(n)
     with torch.enable_grad() if training else torch.no_grad():
         while len(rows):
             idx = torch.from_numpy(rows)
@@ -104,20 +103,12 @@ def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, los
             reward, _ = env.step(rows, action.numpy())
             steps_taken += len(rows)
             if training:
-                zeros = torch.zeros(n)
-                vals.append(zeros.index_copy(0, idx, value.squeeze(1)))
-                logps.append(zeros.index_copy(0, idx, logp_all.gather(1, action[:, None]).squeeze(1)))
-                ents.append(zeros.index_copy(0, idx, -(logp_all * prob).sum(1)))
-                rews.append(zeros.index_copy(0, idx, torch.from_numpy(reward.astype(np.float32))))
-                valid = torch.zeros(n, dtype=torch.bool)
-                valid[idx] = True
-                valids.append(valid)
+                record.add(idx, value, logp_all, prob, action, reward)
             still = env.active[rows]
             if not still.all():
                 state = _select(state, torch.from_numpy(still))
             rows = rows[still]
-        if training and vals:
-            loss, _ = a3c_loss(torch.stack(vals), torch.stack(logps), torch.stack(ents), torch.stack(rews),
-                               torch.stack(valids), torch.zeros(n), loss_cfg or LossConfig())
+        if training and record:
+            loss, _ = record.loss(torch.zeros(n), loss_cfg or LossConfig())
             update(loss)
     return env.results(), steps_taken

@@ -15,7 +15,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from kgtool.agents.base import ObsBatch
-from kgtool.train.loss import LossConfig, a3c_loss
+from kgtool.train.loss import LossConfig, RolloutRecord, a3c_loss
 
 
 # ----------------------------------------------------------------------------------------------- state helpers
@@ -93,7 +93,7 @@ def run_batch(
             if before_rollout is not None:
                 before_rollout()
             with _rollout_cache(model):
-                vals, logps, ents, rews, valids = [], [], [], [], []
+                record = RolloutRecord(n)
                 for _ in range(rollout_steps):
                     rows = env.active_rows()
                     if len(rows) == 0:
@@ -108,15 +108,8 @@ def run_batch(
                     reward, _ = env.step(rows, action.numpy())
                     steps_taken += len(rows)
                     if training:
-                        zeros = torch.zeros(n)
-                        vals.append(zeros.index_copy(0, idx, value.squeeze(1)))
-                        logps.append(zeros.index_copy(0, idx, logp_all.gather(1, action[:, None]).squeeze(1)))
-                        ents.append(zeros.index_copy(0, idx, -(logp_all * prob).sum(1)))
-                        rews.append(zeros.index_copy(0, idx, torch.from_numpy(reward.astype(np.float32))))
-                        valid = torch.zeros(n, dtype=torch.bool)
-                        valid[idx] = True
-                        valids.append(valid)
-                if training and vals:
+                        record.add(idx, value, logp_all, prob, action, reward)
+                if training and record:
                     bootstrap = torch.zeros(n)
                     rows = env.active_rows()
                     if len(rows):
@@ -124,8 +117,7 @@ def run_batch(
                         with torch.no_grad():
                             _, v, _ = model(env.observe(rows), _select(state, idx))
                         bootstrap[idx] = v.squeeze(1)
-                    loss, _ = a3c_loss(torch.stack(vals), torch.stack(logps), torch.stack(ents), torch.stack(rews),
-                                       torch.stack(valids), bootstrap, loss_cfg or LossConfig())
+                    loss, _ = record.loss(bootstrap, loss_cfg or LossConfig())
                     update(loss)
             state = _detach(state)
     return env.results(), steps_taken
