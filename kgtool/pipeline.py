@@ -96,9 +96,11 @@ BUDGETS: dict[str, Budget] = {
                     checkpoint_every=5000, eval_per_room=100, eval_seeds=1, lr=2e-3),
     # Table 3's reproduction: each MJOLNIR-o variant one hour on every core with the trainer's chosen
     # settings (docs/train.md), 250 test episodes per room; see README for its measured wall time.
-    "repro": Budget("repro", train_episodes=0, envs_per_worker=8, val_episodes_per_room=100,
-                    checkpoint_every=10**9, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
-                    checkpoint_minutes=6.0, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
+    # Validation as in the hour-long run (250 per room every 5 minutes): the rule whose chosen checkpoint's
+    # validation interval held its test SR (BENCHMARKS.md, checkpoint choice).
+    "repro": Budget("repro", train_episodes=0, envs_per_worker=8, val_episodes_per_room=250,
+                    checkpoint_every=50_000, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
+                    checkpoint_minutes=5.0, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
                                                     "mjolnir-o" + NO_PARTIAL_REWARD)),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
