@@ -22,9 +22,8 @@ LAYERS = [
     {"cli", "__main__"},
 ]
 # known exceptions, each owned by an open issue (remove the line when it is fixed)
-ALLOWED_MODULE_CYCLES = [{"kgtool.vision.features", "kgtool.vision.observe"},  # issue 14
-                         {"kgtool.agents.savn", "kgtool.train.meta"}]  # issue 14 (SAVN's rollout)
-ALLOWED_UPWARD = {("kgtool.agents.savn", "kgtool.train.meta")}  # issue 14
+ALLOWED_MODULE_CYCLES = [{"kgtool.vision.features", "kgtool.vision.observe"}]  # issue 14
+ALLOWED_UPWARD: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:
