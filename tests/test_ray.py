@@ -211,3 +211,31 @@ def test_cli_subprocess_unreachable_address_leaves_nothing(tmp_path):
         "error: --address 127.0.0.1:1: no Ray cluster answers there (Connection refused); start one with "
         "`ray start --head` (see docs/ray.md)"]
     assert not (out / "runs").exists()
+
+
+def test_savn_adapts_inside_the_rollout_workers_and_its_meta_gradient_reaches_the_server(local_ray, tmp_path):
+    """`--model savn` on Ray: each rollout actor runs SAVN's episodes with their inner SGD steps (kgtool.train.meta)
+    and pushes the second-order meta-gradient; the parameter server's loss network moves, which only a gradient
+    through an inner step can do (the learned loss enters nothing else), and both workers' updates are applied."""
+    from test_savn import _features
+
+    from kgtool.agents.savn import K_STEPS
+    from kgtool.train.runs import train
+
+    store = tw.tiny_store(tmp_path / "out")
+    _features(store, tmp_path)
+    r = train(store, TrainConfig(model="savn", scenes="tiny", rooms=("kitchen",), episodes=8, workers=2,
+                                 envs_per_worker=4, hidden_size=16, checkpoint_every=8, val_episodes_per_room=0,
+                                 lr=1e-3), progress=False, backend="ray")
+    assert r.status == "finished" and r.episodes == 8
+    st = r.artifact.manifest["sessions"][0]["ray"]
+    assert st["updates_applied"] == 2 and st["stale_dropped"] == 0 and st["worker_failures"] == 0  # 2 x 4 episodes
+    rows = _rows(r.artifact.path / "episodes.csv")
+    assert {x[1] for x in rows} == {"0", "1"}
+    assert max(int(x[7]) for x in rows) > K_STEPS  # some episode acted with adapted weights (fixed seeds)
+    found = dict(list_checkpoints(r.artifact.path / "checkpoints"))
+    first, last = load_checkpoint(found[min(found)]), load_checkpoint(found[8])
+    assert min(found) == 0
+    for key in ("loss_net.ll_conv1.weight", "loss_net.ll_conv2.weight", "lstm.weight_ih", "actor.weight"):
+        assert not torch.equal(first["model_state"][key], last["model_state"][key]), key
+    assert int(last["optimizer_state"]["state"][0]["step"].item()) == 2
