@@ -23,12 +23,13 @@ from kgtool.train.config import RESUME_CHANGEABLE, TrainConfig, option_flag, ref
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parent.parent
-CHANGEABLE_FLAGS = ("--episodes, --minutes, --workers, --envs-per-worker, --lr, --val-episodes, --checkpoint-every, "
+CHANGEABLE_FLAGS = ("--episodes, --minutes, --workers, --envs-per-worker, --lr, --lr-schedule, --val-episodes, "
+                    "--checkpoint-every, "
                     "--checkpoint-minutes, --start-method")
 
 
 def test_changeable_fields_and_their_flags():
-    assert RESUME_CHANGEABLE == {"episodes", "minutes", "workers", "envs_per_worker", "lr", "checkpoint_every",
+    assert RESUME_CHANGEABLE == {"episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every",
                                  "checkpoint_minutes", "val_episodes_per_room", "start_method"}
     assert option_flag("val_episodes_per_room") == "--val-episodes"
     assert option_flag("partial_reward") == "--no-partial-reward"

@@ -37,6 +37,9 @@ def train_cmd(
     lr: Annotated[Optional[float], typer.Option("--lr", help="Learning rate (default: the model's own, chosen on "
                                                  f"validation floorplans, else {DEFAULT_LR:g}; the paper's 1e-4 "
                                                  "is --preset paper).")] = None,
+    lr_schedule: Annotated[Optional[str], typer.Option("--lr-schedule", help="constant or linear (from --lr to "
+                                                       "zero at the end of the budget: --minutes, else "
+                                                       f"--episodes; default {TrainConfig.lr_schedule}).")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
                                                            f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
     checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
@@ -83,7 +86,8 @@ def train_cmd(
     ray_options = backend_options(backend, address, max_staleness)
     given = {
         "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
-        "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "envs_per_worker": envs_per_worker,
+        "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "lr_schedule": lr_schedule,
+        "envs_per_worker": envs_per_worker,
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
         "val_episodes_per_room": val_episodes, "start_method": start_method, "dropout": dropout,
         "prev_action": prev_action,

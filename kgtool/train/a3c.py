@@ -77,8 +77,12 @@ def worker_parts(rank: int, spec: WorkerSpec, seed: int | None = None):
 
 
 def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer: SharedAdam | None, claimed,
-                budget: int | None, queue, stop) -> None:
-    """One A3C worker: claim a batch of episodes, run them with updates, report their records; repeat."""
+                budget: int | None, queue, stop, lr=None) -> None:
+    """One A3C worker: claim a batch of episodes, run them with updates, report their records; repeat.
+
+    ``lr``: a shared value holding the learning rate of the moment (the main process moves it along the
+    run's schedule); each update reads it. None: the optimiser's own, constant.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C and tells us to stop
     torch.set_num_threads(1)
     try:
@@ -99,6 +103,9 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
             nn.utils.clip_grad_norm_(local_params, spec.grad_clip)
             for lp, sp in zip(local_params, shared_params):
                 sp.grad = None if lp.grad is None else lp.grad
+            if lr is not None:
+                for group in optimizer.param_groups:
+                    group["lr"] = lr.value
             optimizer.step()
 
         parent = os.getppid()

@@ -52,6 +52,9 @@ class TrainConfig:
     lr: float | None = None
     """Shared Adam learning rate; None: the model's registry ``default_lr``, else 2e-3 (paper: 1e-4; with 8
     episodes per update and an hour's budget, 2e-3)."""
+    lr_schedule: str = "constant"
+    """How the learning rate moves over the run's budget: constant (the paper's), or linear (from lr down to
+    zero at the end of the budget: the wall-clock one with --minutes, else the episode one)."""
     amsgrad: bool = True
     """AMSGrad variant of the shared Adam (released code)."""
     gamma: float = 0.99
@@ -133,6 +136,8 @@ class TrainConfig:
             raise KgtoolError("no room types to train on")
         if self.prev_action not in ("index", "probs"):
             raise KgtoolError(f"--prev-action must be index or probs, not {self.prev_action!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise KgtoolError(f"--lr-schedule must be {' or '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
 
@@ -148,8 +153,13 @@ class TrainConfig:
         return self.episodes
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as plain data; fields added since runs were first recorded are left out at their
+        default (:data:`ADDED_FIELDS`), so an earlier run's parameters, and so its fingerprint, stay the same."""
         d = asdict(self)
         d["rooms"] = list(self.rooms)
+        for name, default in ADDED_FIELDS.items():
+            if d.get(name) == default:
+                del d[name]
         return d
 
     @classmethod
@@ -166,6 +176,18 @@ class TrainConfig:
 
     def with_(self, **changes: Any) -> "TrainConfig":
         return replace(self, **changes)
+
+
+LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
+ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant"}
+"""Fields added after runs were first recorded, with the default that behaves as before they existed."""
+
+
+def lr_scale(schedule: str, progress: float) -> float:
+    """The factor on the base learning rate at ``progress`` (0 at the start of the budget, 1 at its end)."""
+    if schedule == "linear":
+        return max(0.0, 1.0 - min(1.0, max(0.0, progress)))
+    return 1.0
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -188,7 +210,7 @@ def preset_config(preset: str = "kgtool", **fields_given: Any) -> TrainConfig:
 
 
 RESUME_CHANGEABLE: frozenset[str] = frozenset({
-    "episodes", "minutes", "workers", "envs_per_worker", "lr", "checkpoint_every", "checkpoint_minutes",
+    "episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every", "checkpoint_minutes",
     "val_episodes_per_room", "start_method",
 })
 """The TrainConfig fields a resumed run may change (budgets, parallelism, learning rate, checkpointing, the

@@ -10,7 +10,7 @@ class LocalWorkers:
     """The local backend: ``cfg.workers`` processes (torch.multiprocessing) updating the shared model (Hogwild).
 
     The training loop of ``kgtool.train.runs._Run.train`` talks to a worker pool through ``start``, ``running``, ``poll``
-    (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``sync`` (bring the
+    (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``set_lr``, ``sync`` (bring the
     run's model and optimiser up to date before a checkpoint), ``close`` and ``summary`` (extra fields of the
     session record); ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
     """
@@ -25,8 +25,9 @@ class LocalWorkers:
         self.q = ctx.Queue()
         self.stop_event = ctx.Event()
         self.claimed = ctx.Value("q", run.episodes)
+        self.lr = ctx.Value("d", float(run.cfg.lr))
         self.procs = [ctx.Process(target=worker_main, args=(k, spec, run.model, run.optimizer, self.claimed, budget,
-                                                            self.q, self.stop_event),
+                                                            self.q, self.stop_event, self.lr),
                                   daemon=True, name=f"kgtool-a3c-{k}") for k in range(run.cfg.workers)]
         self.exited: set[int] = set()
 
@@ -64,6 +65,10 @@ class LocalWorkers:
         if msg is not None and msg[0] == "exit":
             self.exited.add(msg[1])
         return msg
+
+    def set_lr(self, lr: float) -> None:
+        """The learning rate of the workers' next updates."""
+        self.lr.value = float(lr)
 
     def sync(self) -> None:
         """Nothing to do: the workers update the run's model in shared memory."""

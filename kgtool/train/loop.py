@@ -22,7 +22,7 @@ from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.train.accounting import _children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
-from kgtool.train.config import TrainConfig
+from kgtool.train.config import TrainConfig, lr_scale
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, _read_json, _session_seeds, _truncate_csv, _write_json
@@ -108,6 +108,7 @@ class _Run:
         self._prior_wall = float(state.get("wall_s", 0.0))
         self._prior_cpu = float(state.get("cpu_s", 0.0))
         self._session_t0: float | None = None
+        self._budget_wall_s: float | None = None  # the run's wall-clock budget (prior sessions + --minutes)
 
     # ----- cost so far -----
     def cost(self) -> tuple[float, float | None]:
@@ -222,6 +223,8 @@ class _Run:
         recent_r: deque = deque(maxlen=200)
         rate_t, rate_ep, rate_fr = t0, self.episodes, self.frames
         eps_rate = fps_rate = 0.0
+        lr_t = t0 - 1.0  # the schedule moves the learning rate once a second
+        self._budget_wall_s = prior_wall + cfg.minutes * 60 if cfg.minutes is not None else None
         errors: list[str] = []
         interrupted = False
         old_term = None
@@ -231,6 +234,8 @@ class _Run:
             pass
         self._session_t0 = t0
         try:
+            if cfg.lr_schedule != "constant":  # resumed mid-budget: the first updates already take their rate
+                pool.set_lr(cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(prior_wall)))
             pool.start()
             self.worker_pids = [p.pid for p in getattr(pool, "procs", []) if p.pid is not None]
             while pool.running:
@@ -283,6 +288,12 @@ class _Run:
                         fps_rate = (self.frames - start_frames) / (now - t0)
                     if cfg.minutes is not None and now - t0 >= cfg.minutes * 60:
                         pool.stop()
+                    if cfg.lr_schedule != "constant" and now - lr_t >= 1.0:
+                        lr_now = cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(prior_wall + now - t0))
+                        pool.set_lr(lr_now)
+                        lr_t = now
+                        if tb is not None:
+                            tb.add_scalar("train/lr", lr_now, self.episodes)
                     if not pool.stopping and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
                                               or now - last_ckpt_t >= cfg.checkpoint_minutes * 60):
                         pool.sync()  # the ray backend: the parameter server's weights and Adam state
@@ -327,6 +338,13 @@ class _Run:
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **pool.summary())
         _write_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
+
+    def _budget_progress(self, wall_s: float) -> float:
+        """How much of the run's budget is spent (0-1): its wall clock with --minutes, else its episodes."""
+        if self._budget_wall_s is not None:
+            return wall_s / self._budget_wall_s if self._budget_wall_s > 0 else 1.0
+        budget = self.cfg.episode_budget
+        return self.episodes / budget if budget else 0.0
 
     def _tensorboard(self):
         try:

@@ -198,6 +198,12 @@ class ParameterServer:
     def ping(self) -> int:
         return self.incarnation
 
+    def set_lr(self, lr: float) -> None:
+        """The learning rate of the next updates (the run's schedule, moved by the driver)."""
+        if self.optimizer is not None:
+            for group in self.optimizer.param_groups:
+                group["lr"] = float(lr)
+
     def get_weights(self, known: int | None = None) -> tuple[dict[str, np.ndarray] | None, int]:
         """(weights as numpy arrays by state-dict key, version); weights None when ``known`` is the version."""
         if known == self.version:
@@ -346,6 +352,7 @@ class RayWorkers:
         self.claimed = int(run.episodes)
         self.incarnation = 0
         self.spec_ref = ray.put(spec)  # the worlds travel once through the object store, to every node
+        self.lr = float(run.cfg.lr)  # the schedule's learning rate of the moment (set_lr)
         self.ps = self._new_ps(*self._run_state())
         self.generation = [0] * self.n
         self.workers = [self._new_worker(k) for k in range(self.n)]
@@ -374,7 +381,8 @@ class RayWorkers:
         cfg = self.run.cfg
         actor = self.ray.remote(ParameterServer).options(
             name=f"kgtool-ps-{self.tag}-{self.incarnation}", namespace=NAMESPACE, num_cpus=0, max_restarts=0)
-        return actor.remote(cfg.model, self.run.model_inputs, model_state, optimizer_state, cfg.lr, cfg.amsgrad,
+        return actor.remote(cfg.model, self.run.model_inputs, model_state, optimizer_state,
+                            self.lr, cfg.amsgrad,
                             self.max_staleness, self.incarnation)
 
     def _new_worker(self, k: int):
@@ -403,6 +411,14 @@ class RayWorkers:
 
     def stop(self) -> None:
         self._stop = True
+
+    def set_lr(self, lr: float) -> None:
+        """The parameter server's learning rate from now on (a lost server's successor starts from ``lr``)."""
+        self.lr = float(lr)
+        try:
+            self.ps.set_lr.remote(self.lr)
+        except self.ray.exceptions.RayError:  # a lost server is recreated by poll(), with self.lr
+            pass
 
     def _left(self) -> int:
         return 1 << 62 if self.budget is None else max(0, self.budget - self.claimed)
