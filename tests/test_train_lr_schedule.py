@@ -86,3 +86,23 @@ def test_cli_option(tmp_path):
     assert res.exit_code == 2
     assert res.output.strip().splitlines()[-1] == "error: --lr-schedule must be constant or linear, not 'step'"
     assert not (tmp_path / "runs").exists()
+
+
+def test_ray_parameter_server_takes_the_scheduled_rate():
+    """The Ray backend's parameter server (a plain class; Ray is not needed to call it) applies set_lr."""
+    import numpy as np
+
+    from kgtool.agents.registry import make_model
+    from kgtool.train.ray_backend import ParameterServer
+
+    inputs = tw.tiny_inputs().model_inputs(False, 16, None, "probs")
+    ps = ParameterServer("mjolnir-o", inputs, make_model("mjolnir-o", **inputs).state_dict(), None, 1e-3, True, 2)
+    before = {k: v.clone() for k, v in ps.model.state_dict().items()}
+    grads = [np.ones(tuple(p.shape), dtype=np.float32) for p in ps.params]
+    ps.set_lr(0.0)
+    ps.apply_gradients(grads, ps.version)
+    assert all(torch.equal(before[k], v) for k, v in ps.model.state_dict().items())
+    ps.set_lr(1e-3)
+    ps.apply_gradients(grads, ps.version)
+    assert ps.optimizer.param_groups[0]["lr"] == 1e-3
+    assert not all(torch.equal(before[k], v) for k, v in ps.model.state_dict().items())
