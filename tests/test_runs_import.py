@@ -1,6 +1,7 @@
-"""`kgtool runs import`: released MJOLNIR-o / MJOLNIR-r / SAVN checkpoints (state dicts built here with the
-released names and shapes) mapped onto kgtool's released-forward models, checked step by step against a
-transcription of the released forward pass, evaluated by `kgtool eval`, and every bad input."""
+"""`kgtool runs import`: released MJOLNIR-o / MJOLNIR-r / SAVN non-adaptive A3C checkpoints (state dicts built
+here with the released names and shapes) mapped onto kgtool's released-forward models, checked step by step
+against a transcription of the released forward pass, evaluated by `kgtool eval`, and every bad input. SAVN
+itself (learned loss, test-time adaptation): tests/test_runs_import_savn.py."""
 
 from __future__ import annotations
 
@@ -16,50 +17,20 @@ import torch
 import torch.nn.functional as F
 from typer.testing import CliRunner
 
+from _released import D, H, V, glove_text, lstm_step, release_visual, released_state_dict, save
 from conftest import shared_path
 from kgtool.agents.base import ObsBatch
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.errors import KgtoolError
 from kgtool.train.checkpoints import load_trained_agent
-from kgtool.train.release_import import ImportConfig, expected_shapes, import_release
+from kgtool.train.release_import import ImportConfig, import_release
 from kgtool.vocab import DEFAULT_VOCABULARY
 
 runner = CliRunner()
-V, D, H = len(DEFAULT_VOCABULARY), 300, 512
-
-
-def released_state_dict(fmt: str, seed: int = 0) -> dict[str, torch.Tensor]:
-    """Random tensors under the release's names and shapes (plus the unused ones the release saves)."""
-    g = torch.Generator().manual_seed(seed)
-    sd = {k: torch.randn(shape, generator=g) * 0.05 for k, shape in expected_shapes(fmt, V, D, H).items()}
-    if "A" in sd:
-        a = (torch.rand(V, V, generator=g) < 0.06).float()
-        d = a.sum(1).clamp_min(1).rsqrt()
-        sd["A"] = (d[:, None] * a * d[None, :]).T.contiguous()
-        sd["all_glove"] = torch.randn(V, D, generator=g)
-    lstm_in = sd["lstm.weight_ih"].shape[1]
-    sd["action_predict_linear.weight"] = torch.zeros(6, 2 * lstm_in)
-    sd["action_predict_linear.bias"] = torch.zeros(6)
-    if fmt == "savn":
-        sd["ll_key.weight"] = torch.zeros(518, 518)
-        sd["ll_tc.network.0.conv1.weight"] = torch.zeros(10, 40, 2)
-    return sd
-
-
-def save(sd, path: Path) -> Path:
-    torch.save(sd, path)
-    return path
 
 
 # ----------------------------------------------------------------- the released forward pass, transcribed
-def lstm_step(sd, x, h, c):
-    gates = x @ sd["lstm.weight_ih"].T + sd["lstm.bias_ih"] + h @ sd["lstm.weight_hh"].T + sd["lstm.bias_hh"]
-    i, f, gg, o = gates.chunk(4, dim=1)
-    c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(gg)
-    return torch.sigmoid(o) * torch.tanh(c), c
-
-
 def release_gcn(sd, objstate):
     """MJOLNIR's new_gcn_embed for one frame: objstate (V, 5) whose first column is the class one-hot."""
     a = sd["A"]
@@ -94,25 +65,19 @@ def release_step(fmt, sd, objstate, feature, target_vec, probs, h, c):
     return logits, value, h, c
 
 
-def glove_text(path: Path, vectors: np.ndarray) -> Path:
-    path.write_text("".join(f"{t} " + " ".join(f"{v:.6f}" for v in row) + "\n"
-                            for t, row in zip(DEFAULT_VOCABULARY, vectors)))
-    return path
-
-
 # ----------------------------------------------------------------- the mapping computes the release
-@pytest.mark.parametrize("fmt", ["mjolnir-o", "mjolnir-r", "savn"])
+@pytest.mark.parametrize("fmt", ["mjolnir-o", "mjolnir-r", "nonadaptive-a3c"])
 def test_imported_model_computes_the_released_forward(tmp_path, fmt):
     sd = released_state_dict(fmt)
     ckpt = save(sd, tmp_path / f"{fmt}.dat")
     glove = None
-    if fmt == "savn":
+    if fmt == "nonadaptive-a3c":
         glove = glove_text(tmp_path / "glove.txt", np.random.default_rng(1).normal(size=(V, D)).astype(np.float32))
     store = ArtifactStore(tmp_path / "outputs")
     res = import_release(store, ImportConfig(format=fmt), ckpt, glove=glove)
     agent = load_trained_agent(store, res.artifact.name)
     assert agent.model_name == {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release",
-                                "savn": "baseline-release"}[fmt]
+                                "nonadaptive-a3c": "baseline-release"}[fmt]
     wv = agent.observation_builder.word_vectors if agent.observation_builder is not None else None
     wv = torch.as_tensor(wv if wv is not None else np.zeros((V, D), np.float32))
     g = torch.Generator().manual_seed(3)
@@ -133,8 +98,7 @@ def test_imported_model_computes_the_released_forward(tmp_path, fmt):
         assert logits.abs().max() > 1e-3  # not trivially zero
     if fmt == "mjolnir-o":
         assert agent.model.prev_action == "probs" and agent.model.train_adjacency  # MjolnirO's release variant
-    if fmt == "savn":
-        assert any("ll_key, ll_tc" in n and "test-time" in n for n in res.notes)
+    assert any("not used (saved, but outside the released forward pass): action_predict_linear" in n for n in res.notes)
 
 
 # ----------------------------------------------------------------- the CLI, then kgtool eval
@@ -235,7 +199,9 @@ def test_glove_must_match_the_checkpoints_table(tmp_path):
 
 def test_savn_needs_glove_and_unknown_format(tmp_path):
     assert "--format savn needs --glove" in _fails(tmp_path, released_state_dict("savn"), "savn")
-    assert "unknown checkpoint format 'gcn'; use one of: mjolnir-o, mjolnir-r, savn" in _fails(
+    assert "--format nonadaptive-a3c needs --glove" in _fails(tmp_path, released_state_dict("nonadaptive-a3c"),
+                                                              "nonadaptive-a3c")
+    assert "unknown checkpoint format 'gcn'; use one of: mjolnir-o, mjolnir-r, savn, nonadaptive-a3c" in _fails(
         tmp_path, released_state_dict("savn"), "gcn")
 
 

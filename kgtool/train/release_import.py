@@ -2,11 +2,12 @@
 
 The released files (cassieqiuyd/MJOLNIR ``pretrained_models/mjolnir_{o,r}_pretrain.dat``, allenai/savn
 ``pretrained_models/{savn,nonadaptivea3c}_pretrained.dat``) are ``torch.save(model.state_dict())`` of the
-released models. They are read with ``torch.load(weights_only=True)``: plain tensors only, no code runs.
-Their parameter names and shapes are mapped onto kgtool's models with the release's forward pass (MJOLNIR-o:
-``mjolnir-o`` with ``prev_action="probs"`` and no dropout; MJOLNIR-r and SAVN: :mod:`kgtool.agents.released`),
-and the result is written as ``runs/<name>/vN`` with one kgtool checkpoint,
-which ``kgtool eval --run <name>`` evaluates like a trained run.
+released models. They are read with ``torch.load(weights_only=True)`` (:mod:`kgtool.train.release_files`):
+plain tensors only, no code runs. Their parameter names and shapes are mapped onto kgtool's models with the
+release's forward pass (MJOLNIR-o: ``mjolnir-o`` with ``prev_action="probs"`` and no dropout; MJOLNIR-r and
+SAVN's non-adaptive A3C: :mod:`kgtool.agents.released`; SAVN: kgtool's adaptive ``savn``, which is the
+release's network, learned loss and test-time SGD steps), and the result is written as ``runs/<name>/vN``
+with one kgtool checkpoint, which ``kgtool eval --run <name>`` evaluates like a trained run.
 
 Name map (release -> kgtool), with V graph nodes, D-dimensional word vectors, H the LSTM size:
 
@@ -14,15 +15,21 @@ Name map (release -> kgtool), with V graph nodes, D-dimensional word vectors, H 
 ``A`` (V, V), trained in the release      ``a_hat`` (the normalised adjacency, a parameter)
 ``all_glove`` (V, D)                      ``word_vectors`` (and the observation's cosine column)
 ``W0``..``W3``, ``final_mapping``         same names (MJOLNIR-r: under ``graph_stream.net.``)
-``embed_action`` Linear(6, 10)            ``embed_action`` (MJOLNIR-o) / ``embed.action`` (visual)
-``conv1``, ``embed_glove``, ``pointwise``   ``embed.image``, ``embed.target``, ``embed.pointwise``
+``embed_action`` Linear(6, 10)            ``embed_action`` (MJOLNIR-o, savn) / ``embed.action`` (visual)
+``conv1``, ``embed_glove``, ``pointwise``   ``embed.image``, ``embed.target``, ``embed.pointwise``; savn: same names
 ``lstm.*``                                ``lstm.*``; MJOLNIR-o's ``weight_ih`` columns reordered from the
                                           release's [context (5V), action (10), graph (512)] to kgtool's
                                           [action, context, graph]
 ``actor_linear``, ``critic_linear``       ``actor``, ``critic``
-``action_predict_linear.*``, ``resnet18.*``, SAVN's ``ll_*``   not used (not in the released forward pass; SAVN's
-                                          learned loss drives its test-time gradient steps, which kgtool does not run)
+SAVN ``ll_tc.ll_temporal_block0.ll_conv1`` ``loss_net.ll_conv1`` (k -> 10, kernel 2)
+SAVN ``ll_tc.ll_temporal_block1.ll_conv1`` ``loss_net.ll_conv2`` (10 -> 1, kernel 2, dilation 2)
+``action_predict_linear.*``, ``resnet18.*``, SAVN's ``ll_key``, ``ll_linear`` and the blocks' ``ll_conv2``
+                                          not used: saved, but never called by the released forward pass
 ========================================  ==========================================================
+
+SAVN's adaptation is not in its checkpoint: k is read from ``ll_conv1``'s input channels (the release's
+``num_steps``, 6), the inner lr (1e-4) and the limit of inner steps per episode (4) are the release's
+evaluation settings unless ``--inner-lr`` / ``--gradient-limit`` say otherwise.
 """
 
 from __future__ import annotations
@@ -36,77 +43,55 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.train.release_files import read_adjacency, read_state_dict, read_types, read_vectors
 
-FORMATS = ("mjolnir-o", "mjolnir-r", "savn")
-MODEL_OF = {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release", "savn": "baseline-release"}
-GRAPH_KEYS = ("A", "all_glove", "W0.weight", "W1.weight", "W2.weight", "W3.weight", "final_mapping.weight",
-              "final_mapping.bias")
-VISUAL_KEYS = ("conv1.weight", "conv1.bias", "embed_glove.weight", "embed_glove.bias", "pointwise.weight",
-               "pointwise.bias")
-HEAD_KEYS = ("embed_action.weight", "embed_action.bias", "lstm.weight_ih", "lstm.weight_hh", "lstm.bias_ih",
-             "lstm.bias_hh", "actor_linear.weight", "actor_linear.bias", "critic_linear.weight", "critic_linear.bias")
-UNUSED_PREFIXES = ("action_predict_linear.", "resnet18.", "ll_key.", "ll_linear.", "ll_tc.")
+FORMATS = ("mjolnir-o", "mjolnir-r", "savn", "nonadaptive-a3c")
+MODEL_OF = {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release", "savn": "savn",
+            "nonadaptive-a3c": "baseline-release"}
+VISUAL_FORMATS = ("mjolnir-r", "savn", "nonadaptive-a3c")
+# SAVN's learned loss as its forward pass runs it: TemporalBlock.net applies only ll_conv1 of each block
+LL_USED = {"ll_tc.ll_temporal_block0.ll_conv1": "loss_net.ll_conv1", "ll_tc.ll_temporal_block1.ll_conv1": "loss_net.ll_conv2"}
+# saved by the releases but outside their forward passes (SAVN: ll_key, ll_linear and the blocks' ll_conv2 are
+# built and never called)
+UNUSED_PREFIXES = ("action_predict_linear.", "resnet18.", "ll_key.", "ll_linear.", "ll_tc.ll_temporal_block0.ll_conv2.",
+                   "ll_tc.ll_temporal_block1.ll_conv2.")
+#: SAVN's test-time adaptation as its evaluation runs it (utils/flag_parser.py, main_eval.py)
+RELEASE_INNER_LR, RELEASE_GRADIENT_LIMIT, RELEASE_K, RELEASE_DROPOUT = 1e-4, 4, 6, 0.25
 
 
 @dataclass(frozen=True)
 class ImportConfig:
     """Parameters of ``kgtool runs import``."""
 
-    format: str  # mjolnir-o | mjolnir-r | savn
+    format: str  # mjolnir-o | mjolnir-r | savn | nonadaptive-a3c
     name: str | None = None  # run name (default: the format)
     episodes: int = 0  # training episodes behind the checkpoint, when known (reports show it)
+    inner_lr: float | None = None  # savn: the inner SGD step size (None: the release's 1e-4)
+    gradient_limit: int | None = None  # savn: inner steps per episode (None: the release's 4; 0: never adapt)
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
             raise KgtoolError(f"unknown checkpoint format {self.format!r}; use one of: {', '.join(FORMATS)}")
         if self.episodes < 0:
             raise KgtoolError(f"--episodes must be >= 0, got {self.episodes}")
+        if self.format != "savn" and (self.inner_lr is not None or self.gradient_limit is not None):
+            raise KgtoolError(f"--inner-lr and --gradient-limit are SAVN's test-time adaptation; --format "
+                              f"{self.format} does not adapt")
+        if self.inner_lr is not None and not (self.inner_lr >= 0 and self.inner_lr < float("inf")):
+            raise KgtoolError(f"--inner-lr must be a finite number >= 0, got {self.inner_lr}")
+        if self.gradient_limit is not None and self.gradient_limit < 0:
+            raise KgtoolError(f"--gradient-limit must be >= 0, got {self.gradient_limit}")
+
+    def adaptation(self) -> tuple[float, int]:
+        """SAVN's (inner lr, gradient limit), the release's where not given."""
+        return (RELEASE_INNER_LR if self.inner_lr is None else float(self.inner_lr),
+                RELEASE_GRADIENT_LIMIT if self.gradient_limit is None else int(self.gradient_limit))
 
 
-# ----------------------------------------------------------------------------------------------- reading
-def read_state_dict(path: Path) -> dict[str, Any]:
-    """The tensors of a released checkpoint (``weights_only``: nothing in the file runs)."""
-    import pickle
-    import warnings
-    import zipfile
-
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise KgtoolError(f"{path}: checkpoint not found")
-    from kgtool.train.checkpoints import _safe_globals  # kgtool's own checkpoints (numpy inside) are recognised
-
-    try:
-        with torch.serialization.safe_globals(_safe_globals()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        import re
-
-        m = re.search(r"GLOBAL ([\w.]+)", str(exc))
-        what = f"calls or builds {m.group(1)}" if m else "holds objects other than tensors"
-        raise KgtoolError(f"{path}: refused: the file {what}, which a released checkpoint (plain tensors) never "
-                          f"does; nothing of it was run") from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError, TypeError, KeyError, IndexError,
-            AttributeError, UnicodeDecodeError) as exc:
-        first = (str(exc).splitlines() or [""])[0][:120]
-        raise KgtoolError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {first})") from None
-    if isinstance(data, dict) and str(data.get("format", "")).startswith("kgtool-"):
-        raise KgtoolError(f"{path}: this is a kgtool training checkpoint, not a released one; evaluate its run "
-                          f"with kgtool eval --run (or --checkpoint FILE)")
-    if isinstance(data, dict):
-        for key in ("state_dict", "model", "model_state"):
-            if isinstance(data.get(key), dict):
-                data = data[key]
-                break
-    if not isinstance(data, dict) or not data or not all(isinstance(v, torch.Tensor) for v in data.values()):
-        raise KgtoolError(f"{path}: not a state dict of tensors (a released MJOLNIR/SAVN checkpoint is one)")
-    return {str(k).removeprefix("module."): v for k, v in data.items()}
-
-
+# ----------------------------------------------------------------------------------------------- names, shapes
 def detect_format(sd: dict[str, Any]) -> str | None:
-    """Which released model a state dict is from: mjolnir-o, mjolnir-r, savn (SAVN or its base A3C), or None."""
+    """Which released model a state dict is from: mjolnir-o, mjolnir-r, savn, nonadaptive-a3c (SAVN's base
+    A3C: SAVN without the learned loss ``ll_*``), or None."""
     graph = "W0.weight" in sd or "A" in sd
     visual = "conv1.weight" in sd
     if graph and visual:
@@ -114,27 +99,42 @@ def detect_format(sd: dict[str, Any]) -> str | None:
     if graph:
         return "mjolnir-o"
     if visual:
-        return "savn"
+        return "savn" if any(k.startswith("ll_") for k in sd) else "nonadaptive-a3c"
     return None
 
 
-def expected_shapes(fmt: str, v: int, d: int, h: int) -> dict[str, tuple[int, ...]]:
-    """The released tensors of a format, with their shapes, for V nodes, D-d word vectors, hidden size H."""
+def loss_steps(sd: dict[str, Any]) -> int:
+    """SAVN's k (``num_steps``, the learned loss's input channels), read from its first convolution."""
+    w = sd.get("ll_tc.ll_temporal_block0.ll_conv1.weight")
+    return int(w.shape[1]) if w is not None and w.ndim == 3 and w.shape[1] > 0 else RELEASE_K
+
+
+def expected_shapes(fmt: str, v: int, d: int, h: int, k: int = RELEASE_K) -> dict[str, tuple[int, ...]]:
+    """The released tensors of a format, with their shapes, for V nodes, D-d word vectors, hidden size H
+    (SAVN: and its learned loss over k steps)."""
     shapes: dict[str, tuple[int, ...]] = {}
     f = v + d
     if fmt in ("mjolnir-o", "mjolnir-r"):
         shapes.update({"A": (v, v), "all_glove": (v, d), "W0.weight": (f, f), "W1.weight": (f, f),
                        "W2.weight": (5, f), "W3.weight": (1, 10), "final_mapping.weight": (512, v),
                        "final_mapping.bias": (512,)})
-    if fmt in ("mjolnir-r", "savn"):
+    if fmt in VISUAL_FORMATS:
         shapes.update({"conv1.weight": (64, 512, 1, 1), "conv1.bias": (64,), "embed_glove.weight": (64, d),
                        "embed_glove.bias": (64,), "pointwise.weight": (64, 138, 1, 1), "pointwise.bias": (64,)})
-    lstm_in = {"mjolnir-o": 10 + 5 * v + 512, "mjolnir-r": 64 * 49 + 512, "savn": 64 * 49}[fmt]
+    lstm_in = 10 + 5 * v + 512 if fmt == "mjolnir-o" else 64 * 49 + (512 if fmt == "mjolnir-r" else 0)
     shapes.update({"embed_action.weight": (10, 6), "embed_action.bias": (10,), "lstm.weight_ih": (4 * h, lstm_in),
                    "lstm.weight_hh": (4 * h, h), "lstm.bias_ih": (4 * h,), "lstm.bias_hh": (4 * h,),
                    "actor_linear.weight": (6, h), "actor_linear.bias": (6,), "critic_linear.weight": (1, h),
                    "critic_linear.bias": (1,)})
+    if fmt == "savn":  # models/tcn.py: TemporalConvNet(k, [10, 1], kernel_size=2)
+        shapes.update({"ll_tc.ll_temporal_block0.ll_conv1.weight": (10, k, 2), "ll_tc.ll_temporal_block0.ll_conv1.bias": (10,),
+                       "ll_tc.ll_temporal_block1.ll_conv1.weight": (1, 10, 2), "ll_tc.ll_temporal_block1.ll_conv1.bias": (1,)})
     return shapes
+
+
+_WHY = {"mjolnir-r": "graph (W0, A) and visual (conv1) tensors", "mjolnir-o": "graph tensors (W0, A) and no conv1",
+        "savn": "visual tensors (conv1) and the learned loss ll_*",
+        "nonadaptive-a3c": "visual tensors (conv1), no graph and no learned loss ll_*"}
 
 
 def check_state_dict(path: Path, sd: dict[str, Any], fmt: str, v: int, d: int) -> int:
@@ -144,12 +144,10 @@ def check_state_dict(path: Path, sd: dict[str, Any], fmt: str, v: int, d: int) -
         raise KgtoolError(f"{path}: not a released MJOLNIR or SAVN checkpoint (no W0.*, A or conv1.* tensors; "
                           f"it has {', '.join(sorted(sd)[:4])}{', ...' if len(sd) > 4 else ''})")
     if found != fmt:
-        why = {"mjolnir-r": "graph (W0, A) and visual (conv1) tensors", "mjolnir-o": "graph tensors (W0, A) and no conv1",
-               "savn": "visual tensors (conv1) and no graph"}[found]
-        raise KgtoolError(f"{path}: a {found} checkpoint ({why}), not {fmt}; pass --format {found}")
+        raise KgtoolError(f"{path}: a {found} checkpoint ({_WHY[found]}), not {fmt}; pass --format {found}")
     hh = sd.get("lstm.weight_hh")
     h = int(hh.shape[1]) if hh is not None and hh.ndim == 2 else 512
-    shapes = expected_shapes(fmt, v, d, h)
+    shapes = expected_shapes(fmt, v, d, h, loss_steps(sd))
     missing = [k for k in shapes if k not in sd]
     wrong = [f"{k} {tuple(sd[k].shape)} (expected {shapes[k]})" for k in shapes if k in sd and tuple(sd[k].shape) != shapes[k]]
     unknown = [k for k in sd if k not in shapes and not k.startswith(UNUSED_PREFIXES)]
@@ -165,63 +163,13 @@ def check_state_dict(path: Path, sd: dict[str, Any], fmt: str, v: int, d: int) -
     return h
 
 
-def read_vectors(path: Path, types: tuple[str, ...]) -> tuple[np.ndarray, list[str]]:
-    """Word vectors for ``types`` from a per-type table: SAVN/MJOLNIR's HDF5 (one dataset per type name) or
-    text lines ``Type v1 ... vD``. Returns (V, D) float32 (zero rows for types absent) and the absent types."""
-    path = Path(path)
-    if not path.is_file():
-        raise KgtoolError(f"{path}: word-vector file not found")
-    table: dict[str, np.ndarray] = {}
-    if path.suffix in (".hdf5", ".h5"):
-        import h5py
-
-        try:
-            with h5py.File(path, "r") as f:
-                for t in types:
-                    if t in f:
-                        table[t] = np.asarray(f[t][()], dtype=np.float32).reshape(-1)
-        except OSError as exc:
-            raise KgtoolError(f"{path}: cannot read HDF5 ({exc})") from None
-    else:
-        from kgtool.jsonio import read_text
-
-        wanted = set(types)
-        for i, line in enumerate(read_text(path).splitlines(), 1):
-            parts = line.split()
-            if len(parts) > 1 and parts[0] in wanted:
-                try:
-                    table[parts[0]] = np.array(parts[1:], dtype=np.float32)
-                except ValueError:
-                    raise KgtoolError(f"{path}: line {i}: not numbers after {parts[0]!r}") from None
-    if not table:
-        raise KgtoolError(f"{path}: none of the {len(types)} types has a vector here (expected type names as keys)")
-    dims = {len(x) for x in table.values()}
-    if len(dims) != 1:
-        raise KgtoolError(f"{path}: vectors of different lengths {sorted(dims)}")
-    d = dims.pop()
-    out = np.zeros((len(types), d), dtype=np.float32)
-    absent = []
-    for i, t in enumerate(types):
-        if t in table:
-            out[i] = table[t]
-        else:
-            absent.append(t)
-    return out, absent
-
-
-def read_types(path: Path | None) -> tuple[str, ...]:
-    """The node order: ``objects.txt`` (one type per line, the release's ``data/gcn/objects.txt``), or kgtool's
-    vocabulary (MJOLNIR's 101 types in MJOLNIR's order)."""
-    if path is None:
-        from kgtool.vocab import DEFAULT_VOCABULARY
-
-        return tuple(DEFAULT_VOCABULARY)
-    from kgtool.jsonio import read_text
-
-    types = tuple(t.strip() for t in read_text(Path(path)).splitlines() if t.strip())
-    if not types or len(set(types)) != len(types):
-        raise KgtoolError(f"{path}: expected one distinct type name per line")
-    return types
+def unused_modules(sd: dict[str, Any]) -> list[str]:
+    """The released modules a checkpoint saves that its forward pass never calls (``ll_tc``'s by block)."""
+    names = set()
+    for k in sd:
+        if k.startswith(UNUSED_PREFIXES):
+            names.add(k.rsplit(".", 1)[0] if k.startswith("ll_tc.") else k.split(".")[0])
+    return sorted(names)
 
 
 # ----------------------------------------------------------------------------------------------- mapping
@@ -248,6 +196,12 @@ def kgtool_state_dict(fmt: str, sd: dict[str, Any], word_vectors: np.ndarray) ->
         v = t["A"].shape[0]
         w = t["lstm.weight_ih"]  # release columns: [context 5V | action 10 | graph 512] -> [action | context | graph]
         out["lstm.weight_ih"] = torch.cat([w[:, 5 * v:5 * v + 10], w[:, :5 * v], w[:, 5 * v + 10:]], dim=1)
+    elif fmt == "savn":  # kgtool's savn keeps the release's module names for the base network
+        out["word_vectors"] = torch.as_tensor(np.asarray(word_vectors, dtype=np.float32))
+        for k in ("conv1", "embed_glove", "embed_action", "pointwise"):
+            out[f"{k}.weight"], out[f"{k}.bias"] = t[f"{k}.weight"], t[f"{k}.bias"]
+        for src, dst in LL_USED.items():
+            out[f"{dst}.weight"], out[f"{dst}.bias"] = t[f"{src}.weight"], t[f"{src}.bias"]
     else:
         out["embed.word_vectors"] = torch.as_tensor(np.asarray(word_vectors, dtype=np.float32))
         out.update({"embed.image.weight": t["conv1.weight"], "embed.image.bias": t["conv1.bias"],
@@ -280,10 +234,10 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
     sd = read_state_dict(checkpoint)
     types = read_types(Path(objects) if objects else None)
     notes: list[str] = []
-    if cfg.format == "savn":
+    if cfg.format in ("savn", "nonadaptive-a3c"):
         if glove is None:
-            raise KgtoolError("--format savn needs --glove (SAVN's thor_glove/glove_map300d.hdf5 or a text table): "
-                              "its checkpoint holds no word vectors")
+            raise KgtoolError(f"--format {cfg.format} needs --glove (SAVN's thor_glove/glove_map300d.hdf5 or a text "
+                              f"table): its checkpoint holds no word vectors")
         wv, absent = read_vectors(Path(glove), types)
         if absent:
             notes.append(f"{len(absent)} of {len(types)} types have no vector in {glove} (they cannot be targets): "
@@ -311,19 +265,26 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
                                   f"the node order (--objects) or the GloVe file is not the release's")
         adjacency = (sd["A"].to(torch.float32).numpy() != 0).astype(np.float32)
         if graph is not None:
-            adjacency = _read_adjacency(Path(graph), v)
+            adjacency = read_adjacency(Path(graph), v)
             from kgtool.agents.mjolnir import normalize_adjacency
 
             diff = float(np.abs(normalize_adjacency(adjacency) - sd["A"].to(torch.float32).numpy()).max())
             notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to {diff:.3g} "
                          f"(the release trains A); the checkpoint's A is used")
-    unused = sorted({k.split(".")[0] for k in sd if k.startswith(UNUSED_PREFIXES)})
+    unused = unused_modules(sd)
     if unused:
-        notes.append(f"not used (outside the released policy's forward pass): {', '.join(unused)}"
-                     + (" (SAVN's learned loss: kgtool runs no test-time gradient steps)" if "ll_tc" in unused else ""))
+        notes.append(f"not used (saved, but outside the released forward pass): {', '.join(unused)}")
     model_name = MODEL_OF[cfg.format]
     inputs = {"types": list(types), "adjacency": adjacency, "adjacency_weighted": adjacency, "word_vectors": wv,
               "train_adjacency": True, "hidden_size": h, "dropout": 0.0, "prev_action": "probs"}
+    adapt: dict[str, Any] = {}
+    if cfg.format == "savn":
+        inner_lr, limit = cfg.adaptation()
+        # dropout: the rate the release trained with (evaluation runs without it, as the release's model.eval())
+        adapt = {"k": loss_steps(sd), "inner_lr": inner_lr, "gradient_limit": limit}
+        inputs.update(adapt, dropout=RELEASE_DROPOUT)
+        notes.append(f"test-time adaptation as the release's evaluation: an SGD step of {inner_lr:g} on the learned "
+                     f"loss after every {adapt['k']} actions, at most {limit} per episode")
     model = make_model(model_name, **inputs)
     mapped = kgtool_state_dict(cfg.format, sd, wv)
     expected = model.state_dict()
@@ -332,14 +293,14 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
         raise KgtoolError(f"internal: the mapping gives no value for {', '.join(missing)} of {model_name}")
     model.load_state_dict({k: mapped[k] for k in expected}, strict=True)
     name = cfg.name or cfg.format
-    params = {"import": asdict(cfg) | {"name": name}, "model": model_name}
+    params = {"import": asdict(cfg) | {"name": name} | adapt, "model": model_name}
     build = store.begin("runs", name, params=params,
                         inputs={"checkpoint": checkpoint, "glove": glove, "objects": objects, "graph": graph})
     if build.existing is not None and not force:
         return ImportResult(build.existing, True, model_name, notes)
     config = {"model": model_name, "name": name, "imported": {"format": cfg.format, "checkpoint": str(checkpoint),
                                                               "glove": str(glove) if glove else None},
-              "hidden_size": h, "dropout": 0.0, "episodes": cfg.episodes}
+              "hidden_size": h, "dropout": inputs["dropout"], "episodes": cfg.episodes} | adapt
     with build as workdir:
         path = save_checkpoint(workdir / CHECKPOINT_DIR, {
             "model_name": model_name, "model_state": model.state_dict(), "optimizer_state": None,
@@ -353,7 +314,7 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
     return ImportResult(build.artifact, False, model_name, notes)
 
 
-def _read_adjacency(path: Path, v: int) -> np.ndarray:
+def read_adjacency(path: Path, v: int) -> np.ndarray:
     """A 0/1 (or count) adjacency in node order: ``.npy``, or the release's ``adjmat.dat`` (a torch file)."""
     if not path.is_file():
         raise KgtoolError(f"{path}: graph file not found")
