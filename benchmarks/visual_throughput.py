@@ -83,7 +83,7 @@ def main() -> None:
     from kgtool.agents.registry import model_spec
     from kgtool.artifacts import ArtifactStore
     from kgtool.train.inputs import resolve_inputs
-    from kgtool.vision.features import attach_visual_inputs
+    from kgtool.vision.visual_inputs import attach_visual_inputs
 
     store = ArtifactStore(args.out)
     names = [m.strip() for m in args.models.split(",") if m.strip()]
@@ -94,7 +94,7 @@ def main() -> None:
                             rooms=("kitchen", "living_room", "bedroom", "bathroom"), partial_reward=True,
                             max_episode_steps=30)
     if args.hdf5:
-        import kgtool.vision.features as vf
+        import kgtool.vision.visual_inputs as vf
 
         orig = vf.load_features
 

@@ -22,7 +22,7 @@ LAYERS = [
     {"cli", "__main__"},
 ]
 # known exceptions, each owned by an open issue (remove the line when it is fixed)
-ALLOWED_MODULE_CYCLES = [{"kgtool.vision.features", "kgtool.vision.observe"}]  # issue 14
+ALLOWED_MODULE_CYCLES: list[set[str]] = []
 ALLOWED_UPWARD: set[tuple[str, str]] = set()
 
 

@@ -93,7 +93,8 @@ def test_labels_are_the_simulators_visible_types(toy_store):
 
 def test_build_features_savn_layout_and_values(toy_store):
     from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.features import FeaturesConfig, build_features, encode_frames, load_features
+    from kgtool.vision.feature_set import load_features
+    from kgtool.vision.features import FeaturesConfig, build_features, encode_frames
     from kgtool.vision.pretrain import load_encoder
     from kgtool.vision.render import Renderer
 
@@ -131,7 +132,8 @@ def test_features_with_a_torchvision_checkpoint_and_horizon_subset(toy_store, tm
     from tests.test_vision import fake_torchvision_state
     from kgtool.scenes.store import load_scene_set
     from kgtool.sim.world import SimConfig
-    from kgtool.vision.features import FeaturesConfig, build_features, load_features
+    from kgtool.vision.feature_set import load_features
+    from kgtool.vision.features import FeaturesConfig, build_features
 
     ckpt = tmp_path / "resnet18-imagenet.pth"
     torch.save({"state_dict": {f"module.{k}": v for k, v in fake_torchvision_state().items()}}, ckpt)
@@ -154,7 +156,7 @@ def test_features_with_a_torchvision_checkpoint_and_horizon_subset(toy_store, tm
 
 def test_render_frames_artifact_and_view(toy_store, tmp_path):
     from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.features import RenderConfig, render_scenes, render_view
+    from kgtool.vision.frames import RenderConfig, render_scenes, render_view
 
     res = render_scenes(toy_store, RenderConfig(resolution=24, floorplans=(1,)), show_progress=False)
     world = load_scene_set(toy_store).world(1)
@@ -269,7 +271,8 @@ def test_features_read_back_through_the_savn_offline_reader(toy_store):
     from kgtool.scenes.savn import export_savn
     from kgtool.scenes.store import load_scene_set
     from kgtool.sim.world import World
-    from kgtool.vision.features import FeaturesConfig, build_features, load_features, open_savn_features
+    from kgtool.vision.feature_set import load_features, open_savn_features
+    from kgtool.vision.features import FeaturesConfig, build_features
 
     res = build_features(toy_store, FeaturesConfig(resolution=32, input_size=32, floorplans=(1,)),
                          show_progress=False, pretrain_cfg=_pretrain_cfg())

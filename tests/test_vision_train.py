@@ -110,7 +110,7 @@ def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
     world = load_scene_set(store).world(2)
     obs = agent.observation_builder.build(world, [3], ["Mug"], [6])
     expect = visual_store and load_scene_set(visual_store, "tiny")
-    from kgtool.vision.features import load_features
+    from kgtool.vision.feature_set import load_features
 
     ref = load_features(visual_store, feats).for_world(2, expect.world(2)).numpy([3])
     assert np.array_equal(obs.features.numpy(), ref)

@@ -85,7 +85,7 @@ def test_memmap_cache_equals_hdf5_and_is_reused(tmp_path):
 
     from kgtool.artifacts import ArtifactStore
     from kgtool.vision.feature_cache import MemmapFeatureFile, cache_path
-    from kgtool.vision.features import FeatureSet
+    from kgtool.vision.feature_set import FeatureSet
     from kgtool.vision.savn_io import SavnFeatureFile, SavnWriter
 
     store = ArtifactStore(tmp_path / "out")

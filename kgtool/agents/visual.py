@@ -307,7 +307,7 @@ def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False,
 def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dropout=0.25,
                        hidden_size=HIDDEN, precision="float32", **_: Any) -> nn.Module:
     """``class_head``: the encoder's classification head, ``{"weight": (C, 512), "bias": (C,),
-    "activation": "softmax" | "sigmoid"}`` (:meth:`kgtool.vision.features.FeatureSet.model_inputs`)."""
+    "activation": "softmax" | "sigmoid"}`` (:meth:`kgtool.vision.feature_set.FeatureSet.model_inputs`)."""
     _need("scene-priors", adjacency=adjacency, word_vectors=word_vectors)
     if class_head is None:
         raise KgtoolError("model scene-priors needs the encoder's class head (class_head; the trainer passes "

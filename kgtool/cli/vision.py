@@ -60,7 +60,7 @@ def _store(out: Path):
 
 def _render(out: Path, scenes: str | None, floorplan: list[str] | None, resolution: int, horizons: str,
             view: str | None, png: Path | None, name: str | None, force: bool, quiet: bool) -> None:
-    from kgtool.vision.features import RenderConfig, render_scenes, render_view
+    from kgtool.vision.frames import RenderConfig, render_scenes, render_view
 
     fps = _floorplans(floorplan)
     hz = _horizons(horizons)
@@ -202,14 +202,15 @@ def features_check(
 ) -> None:
     """Check that a SAVN-layout feature file has exactly the scene's states, each a 512x7x7 map."""
     from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.features import _sim_config, open_savn_features
+    from kgtool.vision.feature_set import open_savn_features
+    from kgtool.vision.features import sim_config
     from kgtool.vocab import floorplan_number
 
     fp = floorplan_number(floorplan)
     scene_set = load_scene_set(_store(out), scenes)
     if fp not in scene_set.floorplans():
         raise KgtoolError(f"scene set {scene_set.artifact.ref} has no floorplan {fp}")
-    world = scene_set.world(fp, _sim_config(_horizons(horizons)))
+    world = scene_set.world(fp, sim_config(_horizons(horizons)))
     wf = open_savn_features(path, world)
     sample = wf.numpy([0, len(wf) - 1])
     echo(f"ok: {len(wf)} states of FloorPlan{fp}, maps {tuple(sample.shape[1:])}, "

@@ -461,7 +461,7 @@ def attach_visual_features(store: ArtifactStore, models: Sequence[EvalModel], sc
             needs = False
         if not needs:
             continue
-        from kgtool.vision.features import load_features
+        from kgtool.vision.feature_set import load_features
         from kgtool.vision.observe import VisualObservationBuilder
 
         if not isinstance(m.builder, VisualObservationBuilder):

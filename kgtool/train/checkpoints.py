@@ -249,7 +249,7 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
     from kgtool.agents.registry import model_spec
 
     if builder is not None and model_spec(data["model_name"]).needs_features:  # visual models: + ResNet maps
-        from kgtool.vision.features import visual_builder
+        from kgtool.vision.visual_inputs import visual_builder
 
         builder = visual_builder(store, builder, upstream)
     config_path = run.path / "config.json"

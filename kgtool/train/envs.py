@@ -35,7 +35,7 @@ class EnvWorld:
     starts: np.ndarray  # int64 candidate start states (horizon 0)
     goal: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> bool (S,)
     distance: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> int32 (S,) nodes, -1 unreachable
-    visual: Any = None  # visual models: the world's ResNet feature maps (kgtool.vision.features.attach_visual_inputs)
+    visual: Any = None  # visual models: the world's ResNet feature maps (kgtool.vision.visual_inputs.attach_visual_inputs)
 
     @property
     def targets(self) -> list[int]:
@@ -164,7 +164,7 @@ class BatchedEnv:
         tgt = self.target_t[rows]
         obs = ObsBatch(build_context(feats, tgt, self.cosine), tgt, torch.from_numpy(self.prev[rows]))
         if worlds and worlds[0].visual is not None:  # visual models read the feature map of each state
-            from kgtool.vision.features import gather_features
+            from kgtool.vision.feature_set import gather_features
 
             obs.features = gather_features(worlds, self.world[rows], self.state[rows])
         return obs

@@ -130,7 +130,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
     if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
-        from kgtool.vision.features import attach_visual_inputs
+        from kgtool.vision.visual_inputs import attach_visual_inputs
 
         attach_visual_inputs(store, inputs, refs.get("features", features))
     params = cfg.to_dict()

@@ -13,7 +13,7 @@ from kgtool.agents.observation import ObservationBuilder
 
 class VisualObservationBuilder(ObservationBuilder):
     """An :class:`ObservationBuilder` whose observations also carry ``features`` (B, 512, 7, 7), read from a
-    :class:`kgtool.vision.features.FeatureSet` for the world's floorplan (keys checked once per world)."""
+    :class:`kgtool.vision.feature_set.FeatureSet` for the world's floorplan (keys checked once per world)."""
 
     feature_set: Any = None
 
@@ -33,7 +33,7 @@ class VisualObservationBuilder(ObservationBuilder):
         wf = cache.get(fp)
         if wf is None or wf.states != list(world.states):
             from kgtool.errors import KgtoolError
-            from kgtool.vision.features import open_savn_features
+            from kgtool.vision.feature_set import open_savn_features
 
             path = world.scene.extras.get("savn_features")
             if not path:
