@@ -36,7 +36,7 @@ def _untrained_mjolnir(store, seed: int):
     from kgtool.agents.observation import ObservationBuilder
     from kgtool.agents.registry import make_model
     from kgtool.embeddings.export import ExportConfig, export_embeddings
-    from kgtool.evaluate.runner import EvalModel
+    from kgtool.evaluate.models import EvalModel
     from kgtool.graph.build import GraphConfig, build_graph
     from kgtool.train.inputs import read_embeddings, read_graph
 
@@ -88,7 +88,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     from kgtool.artifacts import ArtifactStore
     from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes
-    from kgtool.evaluate.runner import EvalConfig, available_cores, load_models, run_all
+    from kgtool.cores import available_cores
+    from kgtool.evaluate.config import EvalConfig
+    from kgtool.evaluate.models import load_models
+    from kgtool.evaluate.runner import run_all
     from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set
 
     store = ArtifactStore(args.out)

@@ -18,8 +18,6 @@ def pyplot():
     return plt
 
 
-_pyplot = pyplot  # the old private name, kept for callers not yet moved to pyplot()
-
 
 def moving_mean(x: Sequence[float] | np.ndarray, values: Sequence[float] | np.ndarray,
                 window: int | None = None) -> tuple[np.ndarray, np.ndarray]:

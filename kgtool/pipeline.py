@@ -161,7 +161,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
                  log: Callable[[str], None] | None = None, progress: bool = True) -> PipelineResult:
     """Run every stage in order; ``log`` receives one line per finished stage."""
     from kgtool.agents.registry import model_spec
-    from kgtool.evaluate.runner import REPORT_FORMATS, STOP_RULES
+    from kgtool.evaluate.config import check_report_format, check_stop_rules
     from kgtool.train.config import default_workers
 
     say = log or (lambda _m: None)
@@ -178,11 +178,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         if not spec.trainable:
             raise KgtoolError(f"model {m!r} has nothing to train; the Random baseline is evaluated by default "
                               "(--no-random leaves it out)")
-    if cfg.report not in REPORT_FORMATS:
-        raise KgtoolError(f"unknown report format {cfg.report!r}; use {' or '.join(REPORT_FORMATS)}")
-    for s in cfg.stop:
-        if s not in STOP_RULES:
-            raise KgtoolError(f"unknown stopping rule {s!r}; use {' or '.join(STOP_RULES)}")
+    check_report_format(cfg.report)
+    check_stop_rules(cfg.stop)
     weights = None
     if cfg.resnet_weights is not None:
         weights = Path(cfg.resnet_weights)
@@ -288,7 +285,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     record("episodes", ep.artifact, ep.reused, f"({len(ep.episodes)} episodes)")
 
     # 7. evaluation and report
-    from kgtool.evaluate.runner import EvalConfig, evaluate
+    from kgtool.evaluate.config import EvalConfig
+    from kgtool.evaluate.stage import evaluate
 
     ecfg = EvalConfig(runs=tuple(run_refs), random=cfg.random, episodes=str(ep.artifact.path), scenes=scenes_ref,
                       stop=tuple(cfg.stop), seeds=budget.eval_seeds, seed=cfg.seed, report=cfg.report,

@@ -74,7 +74,7 @@ class ScriptedModel(torch.nn.Module):
 
 def scripted(plan, label="scripted", types=TYPES):
     from kgtool.agents.observation import ObservationBuilder
-    from kgtool.evaluate.runner import EvalModel
+    from kgtool.evaluate.models import EvalModel
 
     rng = np.random.default_rng(0)
     builder = ObservationBuilder(types, rng.normal(size=(len(types), 8)).astype(np.float32))

@@ -102,7 +102,7 @@ def test_summary_per_room_and_target(traces):
 def test_report_section_csv_and_json(traces, tmp_path):
     s = F.failure_summary(list(traces.values()), ["kitchen"])
     blocks = F.failure_blocks(s, "sampled", lambda r: r.capitalize(), "figures/action_mix.png")
-    from kgtool.evaluate.report import render_markdown
+    from kgtool.evaluate.blocks import render_markdown
 
     md = render_markdown(blocks)
     assert md.startswith("## Where episodes fail (stop: sampled)")

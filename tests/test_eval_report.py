@@ -13,9 +13,13 @@ import pytest
 from eval_helpers import DONE, MA, RL, TYPES, FakeSceneSet, corridor_scene, scripted
 
 from kgtool.evaluate.episodes import Episode
-from kgtool.evaluate.report import fmt, learning_curve, render_html, render_markdown, write_report
+from kgtool.evaluate.blocks import fmt, render_html, render_markdown
+from kgtool.evaluate.plots import learning_curve
+from kgtool.evaluate.report import write_report
 from kgtool.evaluate.metrics import rate
-from kgtool.evaluate.runner import EvalConfig, EvalModel, run_all
+from kgtool.evaluate.config import EvalConfig
+from kgtool.evaluate.models import EvalModel
+from kgtool.evaluate.runner import run_all
 from kgtool.vocab import DEFAULT_ROOMS
 
 START = "0.00|0.00|0|0"

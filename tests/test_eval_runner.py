@@ -8,7 +8,8 @@ from eval_helpers import DONE, MA, RL, RR, TYPES, FakeSceneSet, corridor_scene, 
 
 from kgtool.evaluate.episodes import Episode
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, END_ENV, END_LIMIT
-from kgtool.evaluate.runner import EvalConfig, run_all, run_episodes
+from kgtool.evaluate.config import EvalConfig
+from kgtool.evaluate.runner import run_all, run_episodes
 
 START = "0.00|0.00|0|0"
 
@@ -93,7 +94,7 @@ def test_batch_rows_are_independent(world):
 def test_sampling_seeded_and_workers_agree():
     from kgtool.agents.base import RandomAgent
     from kgtool.agents.observation import ObservationBuilder
-    from kgtool.evaluate.runner import EvalModel
+    from kgtool.evaluate.models import EvalModel
 
     sset = FakeSceneSet([corridor_scene(21), corridor_scene(22)])
     builder = ObservationBuilder(TYPES, np.zeros((len(TYPES), 1), np.float32))
@@ -116,7 +117,7 @@ def test_visual_model_without_features_is_one_error(tmp_path):
 
     from kgtool.artifacts import ArtifactStore
     from kgtool.errors import KgtoolError
-    from kgtool.evaluate.runner import attach_visual_features
+    from kgtool.evaluate.models import attach_visual_features
 
     m = scripted([DONE], label="baseline")
     m.model_name = "baseline"  # a registered model that reads ResNet feature maps

@@ -82,7 +82,7 @@ def _room_names() -> str:
 
 
 def _stop_rules() -> str:
-    from kgtool.evaluate.runner import STOP_RULES
+    from kgtool.evaluate.config import STOP_RULES
 
     return ", ".join(STOP_RULES)
 
@@ -94,7 +94,7 @@ def _budget_names() -> str:
 
 
 def _report_formats() -> str:
-    from kgtool.evaluate.runner import REPORT_FORMATS
+    from kgtool.evaluate.config import REPORT_FORMATS
 
     return ", ".join(REPORT_FORMATS)
 

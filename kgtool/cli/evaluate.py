@@ -92,7 +92,8 @@ def eval_cmd(
 ) -> None:
     """Evaluate runs (and Random) on one episode list; write report.md, results.json, episodes.csv."""
     from kgtool.artifacts import ArtifactStore
-    from kgtool.evaluate.runner import EvalConfig, evaluate
+    from kgtool.evaluate.config import EvalConfig
+    from kgtool.evaluate.stage import evaluate
 
     cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
                      scenes=scenes, stop=tuple(stop or ("sampled",)), seeds=seeds, seed=seed,

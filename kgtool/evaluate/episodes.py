@@ -21,6 +21,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
 from kgtool.jsonio import read_json
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
@@ -253,8 +254,8 @@ def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig
     if build.existing is not None and not force:
         episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
         return EpisodesResult(build.existing, episodes, True, _counts(episodes))
-    episodes = _with_progress(lambda tick: draw_episodes(scene_set, cfg, rooms, tick),
-                              cfg.per_room * len(cfg.rooms), "drawing episodes")
+    with progress_bar(True, "drawing episodes", cfg.per_room * len(cfg.rooms), unit="episodes") as advance:
+        episodes = draw_episodes(scene_set, cfg, rooms, advance)
     with build as workdir:
         write_episodes(workdir, episodes)
         build.extra["stats"] = _stats(episodes)
@@ -281,15 +282,6 @@ def _stats(episodes: Sequence[Episode]) -> dict[str, Any]:
         "optimal_length": {"min": int(lengths.min()), "mean": float(lengths.mean()), "max": int(lengths.max()),
                            "at_least_5": int((lengths >= 5).sum())},
     }
-
-
-def _with_progress(fn, total: int, label: str):
-    from rich.console import Console
-    from rich.progress import Progress
-
-    with Progress(console=Console(stderr=True), transient=True) as progress:
-        task = progress.add_task(label, total=total)
-        return fn(lambda: progress.advance(task))
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -165,7 +165,7 @@ def _cells(b: dict[str, Any]) -> list[Any]:
 
 
 def failure_blocks(summary: dict[str, Any], stop: str, room_title, mix_figure: str | None) -> list[tuple]:
-    """The report section (blocks as in :mod:`kgtool.evaluate.report`)."""
+    """The report section (blocks as in :mod:`kgtool.evaluate.blocks`)."""
     blocks: list[tuple] = [("h2", f"Where episodes fail (stop: {stop})"), ("p", (
         "Percent of the episodes of each row. A failure is Done where the target is not visible, or the step "
         "limit; *target seen, never stopped on*: failures in which the target was visible at some state; "

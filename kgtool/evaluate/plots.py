@@ -1,0 +1,170 @@
+"""The report's figures: learning curves, SR/SPL bars per room and model, top-down trajectory maps (matplotlib
+through :func:`kgtool.figures.pyplot`, imported on first use)."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from kgtool.evaluate.blocks import room_title
+from kgtool.evaluate.metrics import Metric, Summary
+from kgtool.figures import moving_mean, pyplot
+
+
+def _read_csv_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray] | None:
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.DictReader(fh) if r.get(x) not in (None, "") and r.get(y) not in (None, "")]
+        xs = np.array([float(r[x]) for r in rows])
+        ys = np.array([float(r[y]) for r in rows])
+    except (OSError, ValueError, KeyError):
+        return None
+    return (xs, ys) if xs.size else None
+
+
+def learning_curve(run_path: Path) -> dict[str, tuple[list[float], list[float]]] | None:
+    """A run's learning curve from its logs: ``{"val": (episodes, SR %), "train": (episodes, SR %)}``.
+
+    ``validation.csv`` (columns ``episode`` = training episodes so far, ``sr``) gives the validation curve;
+    ``episodes.csv`` (``episode``, ``success``) a moving mean of the training success. None when the run has
+    neither (the runs stage writes both).
+    """
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    val = _read_csv_columns(run_path / "validation.csv", "episode", "sr")
+    if val is not None:
+        order = np.argsort(val[0], kind="stable")
+        out["val"] = (val[0][order].tolist(), (100 * val[1][order]).tolist())
+    train = _read_csv_columns(run_path / "episodes.csv", "episode", "success")
+    if train is not None:
+        order = np.argsort(train[0], kind="stable")
+        x, s = train[0][order], train[1][order]
+        xm, sm = moving_mean(x, s)
+        out["train"] = (xm.tolist(), (100 * sm).tolist())
+    return out or None
+
+
+def plot_learning_curves(curves: dict[str, dict[str, tuple[list[float], list[float]]]], path: Path) -> Path:
+    """Validation SR (solid, markers) and training SR (dashed moving mean) against training episodes."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, parts) in enumerate(curves.items()):
+        c = colors[k % len(colors)]
+        if "val" in parts:
+            ax.plot(*parts["val"], "o-", markersize=3, color=c, label=f"{label} (validation)")
+        if "train" in parts:
+            ax.plot(*parts["train"], "--", color=c, alpha=0.6, linewidth=1, label=f"{label} (training, moving mean)")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("SR (%)")
+    ax.set_title("Learning curves (cf. the paper's Figure 3)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_room_bars(agg: dict[str, Any], rooms: Sequence[str], path: Path) -> Path:
+    """SR and SPL (L>=1) per room type and model, with the 95 % intervals as error bars."""
+    plt = pyplot()
+    models = list(agg)
+    groups = list(rooms) + ["overall"]
+    width = min(14.0, max(7.0, 2.0 + 0.6 * len(groups) * max(1, len(models))))
+    fig, axes = plt.subplots(1, 2, figsize=(width, 3.8), dpi=110)
+    width = 0.8 / max(1, len(models))
+    x = np.arange(len(groups))
+    for ax, metric in zip(axes, ("sr", "spl")):
+        for k, model in enumerate(models):
+            vals, lo, hi = [], [], []
+            for g in groups:
+                s: Summary = agg[model]["overall"][1] if g == "overall" else agg[model]["rooms"][g][1]
+                m: Metric = getattr(s, metric)
+                v = 0.0 if math.isnan(m.value) else 100 * m.value
+                vals.append(v)
+                lo.append(0.0 if math.isnan(m.ci_low) else v - 100 * m.ci_low)
+                hi.append(0.0 if math.isnan(m.ci_high) else 100 * m.ci_high - v)
+            ax.bar(x + (k - (len(models) - 1) / 2) * width, vals, width, yerr=[lo, hi], capsize=2, label=model)
+        ax.set_xticks(x)
+        ax.set_xticklabels([room_title(g) for g in groups], fontsize=8)
+        ax.set_ylabel(f"{metric.upper()} (%)")
+        ax.set_title(f"{metric.upper()}, L>=1, 95 % bootstrap intervals", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectories(picked: Sequence[tuple[Any, Any]], scene_set, parents: dict[str, Sequence[str]],
+                      path: Path, title: str) -> Path:
+    """Top-down maps: reachable grid, the agent's path (start o, end x), target instances (*), the room's
+    parents (squares; filled = seen during the episode)."""
+    plt = pyplot()
+    n = len(picked)
+    cols = min(3, n)
+    rows_n = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(4.2 * cols, 4.2 * rows_n), dpi=100, squeeze=False)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    for ax, (trace, world) in zip(axes.ravel(), picked):
+        r = trace.result
+        scene = scene_set.scenes[r.floorplan]
+        ax.scatter(scene.reachable[:, 0], scene.reachable[:, 1], s=6, marker="s", color="#dddddd", zorder=1)
+        room_parents = set(parents.get(r.room, ()))
+        seen = set(r.parents_seen)
+        labelled: set[str] = set()
+        for o in scene.objects:
+            x, _, z = o.center
+            if o.type == r.target:
+                ax.scatter([x], [z], s=160, marker="*", color="crimson", edgecolor="black", zorder=4)
+            elif o.type in room_parents:
+                filled = o.type in seen
+                ax.scatter([x], [z], s=50, marker="s", zorder=3, edgecolor="tab:blue",
+                           facecolor="tab:blue" if filled else "none")
+                if o.type not in labelled:  # one label per type (burners, drawers come in rows)
+                    labelled.add(o.type)
+                    ax.annotate(o.type, (x, z), fontsize=6, color="tab:blue", xytext=(3, 3),
+                                textcoords="offset points")
+        pts = np.array([[world.pose(s)[0], world.pose(s)[2]] for s in trace.states])
+        ax.plot(pts[:, 0], pts[:, 1], "-", color="tab:orange", linewidth=1.5, zorder=2)
+        ax.scatter(pts[:1, 0], pts[:1, 1], s=50, marker="o", color="green", zorder=5)
+        ax.scatter(pts[-1:, 0], pts[-1:, 1], s=60, marker="x", color="black", zorder=5)
+        _, _, _, rot, _ = world.pose(trace.states[-1])
+        ax.arrow(pts[-1, 0], pts[-1, 1], 0.2 * math.sin(math.radians(rot)), 0.2 * math.cos(math.radians(rot)),
+                 head_width=0.08, color="black", zorder=5)
+        verdict = "success" if r.success else f"failure ({r.ended_by})"
+        ax.set_title(f"FloorPlan{r.floorplan}, {r.target}: {verdict}\nlength {r.length}, optimal {r.optimal_length}",
+                     fontsize=8)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("z (m)", fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def pick_trajectories(traces: Sequence[Any], label: str, k: int) -> list[Any]:
+    """Up to ``k`` successes and ``k`` failures of one model, spread over rooms, deterministic."""
+    own = [t for t in traces if t.result.model == label]
+    chosen: list[Any] = []
+    for want in (True, False):
+        pool = sorted((t for t in own if t.result.success == want), key=lambda t: t.result.episode_id)
+        by_room: dict[str, list[Any]] = {}
+        for t in pool:
+            by_room.setdefault(t.result.room, []).append(t)
+        picked: list[Any] = []
+        while len(picked) < k and any(by_room.values()):
+            for room in list(by_room):
+                if by_room[room] and len(picked) < k:
+                    picked.append(by_room[room].pop(0))
+        chosen += picked
+    return chosen
