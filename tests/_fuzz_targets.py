@@ -418,13 +418,13 @@ def targets() -> dict[str, Target]:
         Target("m-reference-csv", {"ref.csv": b",Sink,CounterTop\nMug,0.5,0.5\nToaster,-,1\n"}, _m_csv),
         Target("graph-reference-csv", {"ref.csv": b",A,B,C\nA,0,1,0\nB,1,0,0\nC,0,0,1\n"}, _graph_ref),
         Target("graph-reference-npy", {"ref.npy": _npy(np.eye(3, dtype=np.int64))}, _graph_ref),
-        Target("alfred", _alfred_folder(), _call("kgtool.scenes.importers", "import_alfred"), folder=True),
+        Target("alfred", _alfred_folder(), _call("kgtool.scenes.import_alfred", "import_alfred"), folder=True),
         Target("thor-metadata", {"FloorPlan402-objects.json": _j([
             {"objectType": "Toilet", "objectId": "Toilet|+00.50|+00.00|+00.50", "position": {"x": 0.5, "y": 0.0, "z": 0.5}},
             {"objectType": "Floor", "objectId": "Floor|+00.00|+00.00|+00.00", "position": {"x": 0, "y": 0, "z": 0},
              "axisAlignedBoundingBox": {"center": {"x": 0, "y": -0.05, "z": 0}, "size": {"x": 3, "y": 0.1, "z": 3}}}])},
-               _call("kgtool.scenes.importers", "import_thor_metadata")),
-        Target("savn-scenes", _savn_folder(), _call("kgtool.scenes.importers", "import_savn"), folder=True),
+               _call("kgtool.scenes.import_thor", "import_thor_metadata")),
+        Target("savn-scenes", _savn_folder(), _call("kgtool.scenes.import_savn", "import_savn"), folder=True),
         Target("savn-episodes", {"kitchen_test.json": _j([
             {"scene": "FloorPlan22_physics", "goal_object_type": "Box", "task_data": ["Box|-02.27|+00.00|-03.55"],
              "state": {"x": -2.25, "y": 0.9, "z": -0.75, "rotation": 225, "horizon": 0}}])},

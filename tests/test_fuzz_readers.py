@@ -81,7 +81,7 @@ def _alfred(tmp_path: Path, edit) -> Path:
 ])
 def test_alfred_malformed_trajectory(tmp_path, edit, message):
     """Found: float() of a list, .get of a list or None in the ALFRED importer."""
-    from kgtool.scenes.importers import import_alfred
+    from kgtool.scenes.import_alfred import import_alfred
 
     root = _alfred(tmp_path, edit)
     _one_line(lambda: import_alfred(root), message)
@@ -95,7 +95,7 @@ def test_alfred_malformed_trajectory(tmp_path, edit, message):
 ])
 def test_thor_metadata_malformed_object(tmp_path, obj, message):
     """Found: .get of a list / int / bool in the AI2-THOR metadata importer."""
-    from kgtool.scenes.importers import import_thor_metadata
+    from kgtool.scenes.import_thor import import_thor_metadata
 
     p = tmp_path / "FloorPlan1-objects.json"
     p.write_text(json.dumps([obj]))
@@ -115,7 +115,7 @@ def test_thor_metadata_malformed_object(tmp_path, obj, message):
 ])
 def test_savn_malformed_files(tmp_path, file, edit, message):
     """Found: KeyError, unhashable list / dict, float() of a list, a zero grid step in the SAVN importer."""
-    from kgtool.scenes.importers import import_savn
+    from kgtool.scenes.import_savn import import_savn
 
     root = tmp_path / "savn"
     for rel, data in ft._savn_folder().items():

@@ -18,9 +18,9 @@ pytestmark = pytest.mark.shared
 
 def _importer():
     try:
-        from kgtool.scenes.importers import import_alfred  # noqa: F401
+        from kgtool.scenes.import_alfred import import_alfred  # noqa: F401
     except ImportError as exc:
-        pytest.skip(f"the ALFRED importer (kgtool.scenes.importers.import_alfred) is not available: {exc}")
+        pytest.skip(f"the ALFRED importer (kgtool.scenes.import_alfred.import_alfred) is not available: {exc}")
 
 
 def test_alfred_kitchens_against_mjolnir_v1(store_root: Path):

@@ -16,7 +16,9 @@ from conftest import shared_path
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.errors import KgtoolError
-from kgtool.scenes.importers import import_alfred, import_savn, import_thor_metadata
+from kgtool.scenes.import_alfred import import_alfred
+from kgtool.scenes.import_savn import import_savn
+from kgtool.scenes.import_thor import import_thor_metadata
 from kgtool.scenes.savn import export_savn
 from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set
 from kgtool.scenes.typemap import TypeMapper, load_type_map

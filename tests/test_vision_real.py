@@ -31,7 +31,7 @@ def test_savn_layout_reader_on_mjolnirs_real_hdf5():
 def test_renderer_on_a_real_alfred_floorplan():
     """A real iTHOR floorplan (ALFRED's FloorPlan1 layout and object poses): objects the simulator reports
     visible are drawn inside the boxes it reports, and at least one is drawn in most frames where any is."""
-    from kgtool.scenes.importers import import_alfred
+    from kgtool.scenes.import_alfred import import_alfred
     from kgtool.sim.world import SimConfig, World
     from kgtool.vision.render import Renderer
 

@@ -267,7 +267,7 @@ def test_features_read_back_through_the_savn_offline_reader(toy_store):
     world's states, identical to the artifact's maps."""
     import shutil
 
-    from kgtool.scenes.importers import import_savn
+    from kgtool.scenes.import_savn import import_savn
     from kgtool.scenes.savn import export_savn
     from kgtool.scenes.store import load_scene_set
     from kgtool.sim.world import World

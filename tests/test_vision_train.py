@@ -86,7 +86,7 @@ def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
     artifact) trains a visual model on those maps, and the trained agent reads them back."""
     import shutil
 
-    from kgtool.scenes.importers import import_savn
+    from kgtool.scenes.import_savn import import_savn
     from kgtool.scenes.savn import export_savn
     from kgtool.scenes.store import load_scene_set, write_scene_set
     from kgtool.train.checkpoints import load_trained_agent

@@ -9,11 +9,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
-from kgtool.scenes import importers
+from kgtool.scenes.import_alfred import import_alfred
+from kgtool.scenes.import_savn import import_savn
+from kgtool.scenes.import_thor import import_thor_metadata
 from kgtool.scenes.model import Scene
 from kgtool.scenes.typemap import TypeMapper
 
-FORMATS = importers.FORMATS  # the real formats kgtool reads
+FORMATS = ("alfred", "thor-metadata", "savn")  # the real formats kgtool reads
 
 
 def check_format(fmt: str) -> None:
@@ -46,8 +48,8 @@ def read_scenes(fmt: str, path: Path, mapper: TypeMapper | None = None,
     """
     check_format(fmt)
     if fmt == "alfred":
-        return importers.import_alfred(path, mapper, sizes, floorplans, warnings=warnings)
+        return import_alfred(path, mapper, sizes, floorplans, warnings=warnings)
     if fmt == "thor-metadata":
-        scenes = importers.import_thor_metadata(path, mapper, sizes, floorplan, layouts, warnings=warnings)
+        scenes = import_thor_metadata(path, mapper, sizes, floorplan, layouts, warnings=warnings)
         return [s for s in scenes if s.floorplan in floorplans] if floorplans else scenes
-    return importers.import_savn(path, mapper, sizes, floorplans, warnings=warnings)
+    return import_savn(path, mapper, sizes, floorplans, warnings=warnings)

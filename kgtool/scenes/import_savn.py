@@ -1,0 +1,204 @@
+"""The SAVN / MJOLNIR offline-data importer: one folder per scene with ``graph.json``, ``grid.json`` and
+``visible_object_map.json`` (and, when present, its ``resnet18_featuremap.hdf5``)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_json
+from kgtool.scenes.import_common import AGENT_Y, checked_scene, finite, json_object, room_name, size_of
+from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
+from kgtool.scenes.sizes import DEFAULT_SIZES
+from kgtool.scenes.typemap import TypeMapper
+from kgtool.vocab import DEFAULT_ROOMS, floorplan_number
+
+
+SAVN_REQUIRED = ("graph.json", "grid.json", "visible_object_map.json")
+
+
+def savn_scene_folders(path: Path) -> list[Path]:
+    """The per-scene folders of a SAVN offline data folder (or the folder itself when it is one scene)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise KgtoolError(f"{path}: folder not found")
+    if (path / "graph.json").exists() or (path / "grid.json").exists():
+        return [path]
+    subs = sorted((p for p in path.iterdir() if p.is_dir() and re.match(r"^FloorPlan\d+(_physics)?$", p.name)),
+                  key=lambda p: floorplan_number(p.name))
+    if not subs:
+        raise KgtoolError(f"{path}: missing required files: no FloorPlan<N>/ folders with {', '.join(SAVN_REQUIRED)}")
+    return subs
+
+
+def import_savn(path: Path | str, mapper: TypeMapper | None = None,
+                sizes: dict[str, tuple[float, float, float]] | None = None,
+                floorplans: tuple[int, ...] = (), progress: Callable[[int], None] | None = None,
+                warnings: list[str] | None = None) -> list[Scene]:
+    """SAVN/MJOLNIR offline data: per scene ``graph.json`` (networkx node-link, node ids are state keys),
+    ``grid.json`` (reachable positions ``{x, y, z}``), ``visible_object_map.json`` (objectId -> state keys),
+    optionally MJOLNIR's ``objects_bb.json`` (state key -> {objectId: [x1, y1, x2, y2]}), kgtool's
+    ``metadata.json`` (exact object boxes) and ``resnet18_featuremap.hdf5`` (passed through: its path is
+    recorded, the file is not read).
+
+    The scene keeps the offline graph and visibility (``extras["offline"]``), so its World reproduces them
+    exactly instead of recomputing visibility from boxes.
+    """
+    from kgtool.sim.world import parse_state_key
+
+    mapper = mapper or TypeMapper()
+    sizes = sizes or DEFAULT_SIZES
+    warnings = warnings if warnings is not None else []
+    scenes = []
+    for folder in savn_scene_folders(Path(path)):
+        missing = [f for f in SAVN_REQUIRED if not (folder / f).is_file()]
+        if missing:
+            raise KgtoolError(f"{folder}: missing required file{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
+        meta = json_object(read_json(folder / "metadata.json"), f"{folder / 'metadata.json'}") \
+            if (folder / "metadata.json").is_file() else {}
+        fp_text = meta.get("floorplan", folder.name)
+        try:
+            fp = floorplan_number(fp_text if isinstance(fp_text, int) else str(fp_text))
+        except KgtoolError:
+            raise KgtoolError(f"{folder}: cannot tell the floorplan from the folder name (expected FloorPlan<N>)") from None
+        if floorplans and fp not in floorplans:
+            continue
+        room = meta.get("room_type")
+        if not isinstance(room, str) or room not in DEFAULT_ROOMS:
+            room = room_name(fp)
+        # graph
+        gpath = folder / "graph.json"
+        graph = read_json(gpath)
+        if not isinstance(graph, dict) or "nodes" not in graph:
+            raise KgtoolError(f"{gpath}: not a networkx node-link graph (no \"nodes\")")
+        links = graph.get("links", graph.get("edges", []))
+        nodes = []
+        for i, n in enumerate(graph["nodes"]):
+            key = n.get("id") if isinstance(n, dict) else n
+            try:
+                parse_state_key(str(key))
+            except KgtoolError:
+                raise KgtoolError(f"{gpath}: node {i} id {key!r} is not a state key (x|z|rotation|horizon)") from None
+            nodes.append(str(key))
+        edges = []
+        for i, e in enumerate(links):
+            try:
+                edges.append([str(e["source"]), str(e["target"]), e.get("action")])
+            except (TypeError, KeyError):
+                raise KgtoolError(f"{gpath}: link {i} has no source/target") from None
+        # grid
+        grid_path = folder / "grid.json"
+        grid = read_json(grid_path)
+        if not isinstance(grid, list):
+            raise KgtoolError(f"{grid_path}: expected a list of positions {{x, y, z}}")
+        pts, ys = [], []
+        for i, p in enumerate(grid):
+            if not isinstance(p, dict):
+                raise KgtoolError(f"{grid_path}: position {i} is not an object {{x, y, z}}")
+            x, z = finite((p.get("x"), p.get("z")), f"{grid_path}: position {i}")
+            pts.append((x, z))
+            if p.get("y") is not None:
+                ys.append(finite((p["y"],), f"{grid_path}: position {i}")[0])
+        reach = np.array(pts, dtype=np.float64).reshape(-1, 2)
+        # objects and visibility
+        vpath = folder / "visible_object_map.json"
+        vis = read_json(vpath)
+        if not isinstance(vis, dict):
+            raise KgtoolError(f"{vpath}: expected an object {{objectId: [state keys]}}")
+        boxes = None
+        bpath = folder / "objects_bb.json"
+        if bpath.is_file():
+            boxes = read_json(bpath)
+            if not isinstance(boxes, dict):
+                raise KgtoolError(f"{bpath}: expected an object {{state key: {{objectId: [x1, y1, x2, y2]}}}}")
+        objects: list[SceneObject] = []
+        id_map: dict[str, str] = {}  # source objectId -> scene objectId
+        known = {}
+        for i, o in enumerate(meta.get("objects") if isinstance(meta.get("objects"), list) else []):
+            if not isinstance(o, dict) or not isinstance(o.get("objectId"), str):
+                raise KgtoolError(f"{folder / 'metadata.json'}: objects[{i}] is not an object with an objectId")
+            known[o["objectId"]] = o
+        # metadata order first (a kgtool export: the original object order), then any other ids
+        all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per]
+        for oid in dict.fromkeys(all_ids):
+            src = vpath if oid in vis else (bpath if boxes and any(oid in per for per in boxes.values()) else folder / "metadata.json")
+            try:
+                src_type, center = parse_object_id(oid)
+            except KgtoolError as exc:
+                raise KgtoolError(f"{src}: {exc}") from None
+            if oid in known:
+                rec = known[oid]
+                otype = rec.get("objectType", src_type)
+                if not isinstance(otype, str):
+                    raise KgtoolError(f"{folder / 'metadata.json'}: {oid}: objectType is not a string")
+                t = mapper(otype, room)
+                if t is None:
+                    continue
+                center = finite(rec.get("center"), f"{folder / 'metadata.json'}: {oid} center", 3)
+                size = finite(rec.get("size"), f"{folder / 'metadata.json'}: {oid} size", 3)
+            else:
+                t = mapper(src_type, room)
+                if t is None:
+                    continue
+                size = size_of(t, sizes)
+            objects.append(SceneObject(oid if t == src_type else make_object_id(t, center), t, center, size))  # type: ignore[arg-type]
+            id_map[oid] = objects[-1].object_id
+        node_set = set(nodes)
+        visible = {}
+        for oid, keys in vis.items():
+            if oid not in id_map:
+                continue
+            if not isinstance(keys, list):
+                raise KgtoolError(f"{vpath}: {oid}: expected a list of state keys")
+            for k in keys:
+                if str(k) not in node_set:
+                    try:
+                        parse_state_key(str(k))
+                    except KgtoolError:
+                        raise KgtoolError(f"{vpath}: {oid}: {k!r} is not a state key") from None
+            visible[id_map[oid]] = [str(k) for k in keys]
+        box_map = None
+        if boxes is not None:
+            box_map = {}
+            for k, per in boxes.items():
+                if not isinstance(per, dict):
+                    raise KgtoolError(f"{bpath}: state {k!r}: expected {{objectId: [x1, y1, x2, y2]}}")
+                row = {}
+                for oid, b in per.items():
+                    if oid in id_map:
+                        row[id_map[oid]] = list(finite(b, f"{bpath}: state {k}, {oid}", 4))
+                box_map[str(k)] = row
+        extras: dict[str, Any] = {
+            "offline": {"visible": visible, "boxes": box_map, "edges": edges, "nodes": nodes},
+            "floor_y": finite((meta.get("floor_y", round(float(np.median(ys)) - AGENT_Y, 4) if ys else 0.0),),
+                               f"{folder / 'metadata.json'}: floor_y")[0],
+        }
+        for k in ("room_bounds", "occluders", "wall_height"):
+            if k in meta:
+                extras[k] = meta[k]
+        feats = folder / "resnet18_featuremap.hdf5"
+        if feats.is_file():
+            extras["savn_features"] = str(feats.resolve())
+        g = finite((meta.get("grid_size", 0.25),), f"{folder / 'metadata.json'}: grid_size")[0]  # a scrape's
+        if not 0.01 <= g <= 10:  # own --grid-size records its lattice
+            raise KgtoolError(f"{folder / 'metadata.json'}: grid_size {g} is not a lattice step in metres")
+        cells = {(round(x / g), round(z / g)) for x, z in reach.tolist()}
+        extra_cells = set()
+        for key in nodes:
+            x, z, _, _ = parse_state_key(key)
+            c = (round(x / g), round(z / g))
+            if c not in cells:
+                extra_cells.add(c)
+        if extra_cells:
+            warnings.append(f"FloorPlan{fp}: {len(extra_cells)} graph positions not in grid.json were added")
+            reach = np.concatenate([reach, np.array(sorted(extra_cells), dtype=float) * g])
+        scenes.append(checked_scene(fp, room, reach, objects, "savn", grid_path, extras, g))
+        if progress is not None:
+            progress(1)
+    if not scenes:
+        raise KgtoolError(f"{path}: none of the requested floorplans is in this folder")
+    return scenes
