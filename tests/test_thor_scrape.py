@@ -267,8 +267,9 @@ def test_help_documents_the_real_use():
     r = runner.invoke(app, ["scenes", "scrape", "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0
     for word in ("AI2-THOR", "kgtool[thor]", "--platform", "cloud", "Resumable", "--fov", "--visibility-distance",
-                 "--images", "--double"):
-        assert word in r.output, word
+                 "--images", "--double", "kgtool scenes scrape --floorplans 21-30,221-230,321-330,421-430",
+                 "--x-display :99", "offline_data_dir = outputs/savn/thor/v1", "kgtool episodes --scenes thor"):
+        assert word in " ".join(r.output.replace("│", " ").split()), word
 
 
 def test_cli_images_through_the_double_are_rendered(built, tmp_path):

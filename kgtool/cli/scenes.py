@@ -128,6 +128,12 @@ def scrape_cmd(
         "--state-metadata/--no-state-metadata",
         help="Write SAVN's raw per-state event.metadata (state_metadata.json, tens of kB per state).")] = True,
     images: Annotated[bool, typer.Option("--images/--no-images", help="Write images.hdf5, one frame per state.")] = False,
+    resnet_weights: Annotated[Optional[Path], typer.Option(
+        help="A torchvision-format ResNet-18 checkpoint (ImageNet: resnet18-f37072fd.pth): encode every frame into "
+             "resnet18_featuremap.hdf5, the maps the released SAVN / MJOLNIR-r checkpoints read.",
+        exists=True, dir_okay=False)] = None,
+    input_size: Annotated[int, typer.Option(
+        help="With --resnet-weights: encoder input side (frames are resized; 224 gives a native 7x7 map).")] = 224,
     platform: Annotated[str, typer.Option(
         help="x11 (an X server: $DISPLAY or --x-display) or cloud (AI2-THOR's headless CloudRendering).")] = "x11",
     x_display: Annotated[Optional[str], typer.Option(help="X display for --platform x11, e.g. ':0'.")] = None,
@@ -146,7 +152,17 @@ def scrape_cmd(
 
     Every reachable position x rotation x horizon is visited with TeleportFull (MJOLNIR's defaults below).
     Resumable: after a crash, rerun the same command; it continues at the first unfinished floorplan.
-    Headless machines: --platform cloud, or an X server such as Xvfb (docs/scenes.md)."""
+    Headless machines: --platform cloud, or an X server such as Xvfb (docs/scenes.md).
+
+    Examples: on a desktop, MJOLNIR's test floorplans: kgtool scenes scrape --floorplans 21-30,221-230,321-330,421-430.
+    Headless with a GPU (Vulkan): kgtool scenes scrape --floorplans 1-30,201-230,301-330,401-430 --platform cloud
+    --images. Without a GPU: Xvfb :99 & then kgtool scenes scrape --floorplans 21-30 --x-display :99.
+    For the released visual checkpoints add --resnet-weights resnet18-f37072fd.pth (ImageNet ResNet-18 maps).
+    A dry run without AI2-THOR: kgtool scenes generate --floorplans 401,402, then
+    kgtool scenes scrape --floorplans 401,402 --double builtin-subset.
+
+    Then: kgtool episodes --scenes thor, kgtool train --scenes thor, kgtool eval; or SAVN's / MJOLNIR's own
+    code with offline_data_dir = outputs/savn/thor/v1."""
     from kgtool.errors import KgtoolError
     from kgtool.scenes.store import parse_floorplan_list
     from kgtool.thor.controller import AI2ThorSource, DoubleSource
@@ -158,16 +174,19 @@ def scrape_cmd(
         raise KgtoolError(f"--horizons {horizons!r}: expected integers like 0,30") from None
     cfg = ScrapeConfig(floorplans=parse_floorplan_list(floorplans), name=name, grid_size=grid_size, fov=fov,
                        visibility_distance=visibility_distance, rotation_step=rotation_step, horizons=hs,
-                       image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute)
+                       image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute,
+                       features=resnet_weights is not None, input_size=input_size)
     store = _store(out)
     if double is not None:
         from kgtool.scenes.store import load_scene_set
 
-        source = DoubleSource(load_scene_set(store, double), frame_fn=_rendered_frames() if images else None)
+        source = DoubleSource(load_scene_set(store, double),
+                              frame_fn=_rendered_frames() if images or resnet_weights else None)
     else:
         source = AI2ThorSource(platform, x_display)
     with _progress(len(cfg.floorplans), "scraping floorplans") as advance:
-        result = scrape_scenes(store, cfg, source, type_map=type_map, force=force, log=echo, progress=advance)
+        result = scrape_scenes(store, cfg, source, type_map=type_map, force=force, log=echo, progress=advance,
+                               resnet_weights=resnet_weights)
     if result.reused:
         echo_reused(result.savn.ref)
     else:

@@ -5,7 +5,8 @@ For each chosen floorplan it records every reachable position x rotation x horiz
 
 * ``savn/<name>/vN/FloorPlanN/``: SAVN/MJOLNIR's offline layout (``grid.json``, ``graph.json``,
   ``visible_object_map.json``, ``objects_bb.json``, ``metadata.json``, ``state_metadata.json``, optionally
-  ``images.hdf5``): point SAVN's or MJOLNIR's ``offline_data_dir`` at the version folder;
+  ``images.hdf5``, and with ``--resnet-weights`` ``resnet18_featuremap.hdf5``, :mod:`kgtool.thor.features`):
+  point SAVN's or MJOLNIR's ``offline_data_dir`` at the version folder;
 * ``scenes/<name>/vN/``: the same floorplans as a kgtool scene set (the SAVN importer over the first
   artifact), which every later stage reads.
 
@@ -50,6 +51,8 @@ class ScrapeConfig:
     state_metadata: bool = True  # write SAVN's raw {state: event.metadata} (large: tens of kB per state)
     images: bool = False  # write images.hdf5 (one frame per state)
     precompute: bool = True  # store the simulator arrays in the scenes artifact
+    features: bool = False  # encode each state's frame into resnet18_featuremap.hdf5 (needs a ResNet-18 checkpoint)
+    input_size: int = 224  # encoder input side for features (frames are resized; 224 gives a native 7 x 7 map)
 
     def __post_init__(self) -> None:
         if not self.floorplans:
@@ -62,6 +65,9 @@ class ScrapeConfig:
         SimConfig(visibility_distance=self.visibility_distance, fov=self.fov, image_size=self.image_size,
                   horizons=self.horizons, rotation_step=self.rotation_step)
         object.__setattr__(self, "horizons", tuple(int(h) for h in self.horizons))
+        if self.features and self.input_size < 32:
+            raise KgtoolError(f"input size {self.input_size} is below what the encoder accepts (32 px, ResNet-18's "
+                              f"total stride)")
 
     # what AI2-THOR's Controller reads
     @property
@@ -75,8 +81,8 @@ class ScrapeConfig:
     def data_params(self) -> dict[str, Any]:
         """The parameters that change the recorded data (the artifact fingerprint's)."""
         d = asdict(self)
-        for k in ("name", "precompute", "floorplans"):
-            d.pop(k)
+        for k in ("name", "precompute", "floorplans") + (() if self.features else ("features", "input_size")):
+            d.pop(k)  # without features their fields stay out, so earlier scrapes keep their fingerprints
         d["floorplans"] = sorted(self.floorplans)
         return d
 
@@ -95,15 +101,27 @@ class ScrapeResult:
 
 def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Path | str | None = None,
                   force: bool = False, log: Callable[[str], None] | None = None,
-                  progress: Callable[[int], None] | None = None) -> ScrapeResult:
+                  progress: Callable[[int], None] | None = None,
+                  resnet_weights: Path | str | None = None) -> ScrapeResult:
     """Record ``cfg.floorplans`` from ``source``'s controller (:mod:`kgtool.thor.controller`) and write the
-    ``savn/<name>`` and ``scenes/<name>`` artifacts. ``progress(1)`` is called per finished floorplan."""
+    ``savn/<name>`` and ``scenes/<name>`` artifacts. ``progress(1)`` is called per finished floorplan. With
+    ``cfg.features``, ``resnet_weights`` (a torchvision-format ResNet-18) encodes every state's frame
+    (:mod:`kgtool.thor.features`)."""
     from kgtool.scenes.store import ImportConfig, import_scenes
     from kgtool.scenes.typemap import load_type_map
 
     log = log or (lambda _line: None)
     load_type_map(type_map)  # a bad type map fails now, not after hours of recording
     params = {"scrape": cfg.data_params(), "controller": source.identity()}
+    encoder = None
+    if cfg.features:  # a bad checkpoint fails now too
+        if resnet_weights is None:
+            raise KgtoolError("features need a ResNet-18 checkpoint (--resnet-weights, e.g. torchvision's ImageNet "
+                              "resnet18-f37072fd.pth, the network the released checkpoints read)")
+        from kgtool.vision.features import resolve_encoder
+
+        encoder = resolve_encoder(store, resnet_weights=Path(resnet_weights))
+        params["encoder"] = {k: encoder.info[k] for k in ("architecture", "sha256", "num_classes")}
     build = store.begin(STAGE, cfg.name, params=params)
     if build.existing is not None and not force:
         scenes = import_scenes(store, ImportConfig(format="savn", name=cfg.name, precompute=cfg.precompute),
@@ -114,7 +132,7 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
     todo = [fp for fp in cfg.floorplans if fp not in finished]
     if finished:
         log(f"resuming: {len(finished)} floorplans already recorded in {work}")
-    scraped = _record_all(cfg, source, work, todo, log, progress)
+    scraped = _record_all(cfg, source, work, todo, log, progress, encoder)
     counts = {}
     with build as workdir:
         for fp in cfg.floorplans:
@@ -129,7 +147,7 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
     return ScrapeResult(build.artifact, scenes, False, scraped, finished, counts)
 
 
-def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, progress) -> list[int]:
+def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, progress, encoder=None) -> list[int]:
     if not todo:
         return []
     controller = source.start(cfg, f"FloorPlan{todo[0]}")
@@ -155,8 +173,13 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
                     "scrape": {k: v for k, v in cfg.data_params().items() if k != "floorplans"}}
             try:
                 counts = record_floorplan(controller, fp, partial, grid=cfg.grid_size, rotation_step=cfg.rotation_step,
-                                          horizons=cfg.horizons, state_metadata=cfg.state_metadata, images=cfg.images,
-                                          scene_info=info)
+                                          horizons=cfg.horizons, state_metadata=cfg.state_metadata,
+                                          images=cfg.images or encoder is not None, scene_info=info)
+                if encoder is not None:
+                    from kgtool.thor.features import encode_floorplan
+
+                    counts["features"] = encode_floorplan(partial, encoder.model, cfg.input_size, counts["states"],
+                                                          keep_images=cfg.images)
             except ControllerFailure as f:
                 shutil.rmtree(partial, ignore_errors=True)
                 raise _failure(fp, work, len(done), f) from None
@@ -170,6 +193,7 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
             log(f"FloorPlan{fp}: {counts['states']} states ({counts['cells']} positions), {counts['links']} links, "
                 f"{counts['visible_objects']} of {counts['objects']} objects seen"
                 + (f", {counts['failed_teleports']} teleports failed" if counts["failed_teleports"] else "")
+                + (f", {counts['features']} ResNet-18 maps" if "features" in counts else "")
                 + f", {counts['seconds']:.1f} s  [{i + 1}/{len(todo)}]")
             if progress is not None:
                 progress(1)
