@@ -169,3 +169,81 @@ def test_visual_forward_sequence_equals_stepwise(name):
     logits, values = model.forward_sequence(_cat_obs(steps), valid, state0)
     assert torch.allclose(logits, torch.cat(logits_ref), atol=1e-5)
     assert torch.allclose(values, torch.cat(values_ref), atol=1e-5)
+
+
+def _structured_adjacency() -> torch.Tensor:
+    """9 nodes: 3 and 4 hang off the same nodes as 2 (equal rows), 8 is isolated (a zero row and column), and
+    row 7 = row 5 + row 6, so the normalised matrix has 6 distinct rows and rank 5."""
+    from kgtool.agents.mjolnir import normalize_adjacency
+
+    a = np.zeros((9, 9))
+    for s, o in [(0, 1), (1, 0), (0, 5), (5, 0), (2, 0), (2, 1), (3, 0), (3, 1), (4, 0), (4, 1), (5, 6), (6, 5),
+                 (0, 6), (1, 7)]:
+        a[o, s] = 1.0  # normalize_adjacency transposes: node o aggregates from subject s
+    return torch.from_numpy(normalize_adjacency(a))
+
+
+def test_adjacency_plan_is_exact_on_a_hand_built_graph():
+    from kgtool.agents.graph_plan import plan_adjacency
+
+    a = _structured_adjacency()
+    plan = plan_adjacency(a)
+    assert plan.distinct == len({tuple(r) for r in a.tolist()}) and plan.rank == torch.linalg.matrix_rank(a).item()
+    assert plan.rank < plan.distinct < a.shape[0]
+    group = [next(i for i, r in enumerate(plan.rows.tolist()) if r == row) for row in a.tolist()]
+    p = torch.zeros(a.shape[0], plan.distinct)
+    p[range(a.shape[0]), group] = 1.0
+    assert torch.allclose(plan.left @ plan.right, plan.rows @ p, atol=1e-6)
+    assert torch.allclose(plan.spread, a @ p) and torch.equal(plan.row_sums, plan.rows.sum(1))
+
+
+@pytest.mark.parametrize("adjacency", ["structured", "dense"])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_scene_gcn_equals_the_plain_computation_with_gradients(adjacency, dtype):
+    """The restructured GCN (distinct rows, rank-r aggregation, node-major products, the per-rollout word
+    term, repeated frames once) gives the plain computation's output and every parameter's gradient: to
+    1e-10 in float64 (the same function) and to 1e-5 of each tensor's scale in float32 (rounding), on a
+    graph with equal rows, an isolated node and rank 5 of 9, and on a dense full-rank one, with a batch
+    that repeats two frames; reloading other adjacency values replans."""
+    from kgtool.agents.visual import SceneGCN
+
+    torch.manual_seed(0)
+    a = _structured_adjacency() if adjacency == "structured" else torch.rand(9, 9)
+    gcn = SceneGCN(torch.randn(9, 8), a, torch.randn(4, 512), torch.randn(4), class_activation="sigmoid",
+                   node_dim=16, hidden=32).to(dtype)
+    with torch.no_grad():
+        for p in gcn.parameters():  # biases large enough that the ReLUs cut both ways
+            p.add_(0.3 * torch.randn_like(p))
+    f = torch.randn(5, 512, 7, 7, dtype=dtype)
+    f = torch.cat([f, f[[3, 0]]])  # a revisited state: equal frames in one batch
+    w = torch.randn(7, 512, dtype=dtype)
+    tol = 1e-10 if dtype == torch.float64 else 1e-5
+
+    def close(x, y):
+        return (x - y).abs().max().item() <= tol * max(1.0, y.abs().max().item())
+
+    def run(fn):
+        gcn.zero_grad()
+        out = fn(f)
+        (out * w).sum().backward()
+        return out.detach(), {k: p.grad.clone() for k, p in gcn.named_parameters()}
+
+    ref, g_ref = run(gcn.forward_reference)
+    assert 0 < (ref > 0).double().mean() < 1 and all(g.abs().sum() > 0 for g in g_ref.values())
+    out, g = run(gcn.forward)
+    assert close(out, ref), (out - ref).abs().max()
+    assert [k for k in g_ref if not close(g[k], g_ref[k])] == []
+    with gcn.rollout_cache():
+        out, g = run(gcn.forward)
+    assert close(out, ref) and [k for k in g_ref if not close(g[k], g_ref[k])] == []
+    # acting inside a rollout (no gradient): each distinct frame is computed once, later batches reuse it
+    rows = []
+    inner = gcn._from_scores
+    gcn._from_scores = lambda s: rows.append(len(s)) or inner(s)
+    with torch.no_grad(), gcn.rollout_cache():
+        parts = [gcn(f[:3]), gcn(f[2:6]), gcn(f[5:])]
+    del gcn._from_scores
+    assert rows == [3, 2] and close(torch.cat(parts), ref[[0, 1, 2, 2, 3, 4, 5, 5, 6]])
+    gcn.load_state_dict({**gcn.state_dict(), "adjacency": torch.rand(9, 9, dtype=dtype)})
+    assert gcn.plan().rank == 9
+    assert close(gcn(f), gcn.forward_reference(f))

@@ -30,10 +30,11 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.fastops import lowp_linear, lstm_cell, parse_precision
+from kgtool.agents.fastops import lstm_cell
 from kgtool.agents.lstm_sequence import lstm_over_steps
 from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
 from kgtool.agents.registry import register_model
+from kgtool.agents.scene_gcn import SceneGCN
 from kgtool.errors import KgtoolError
 
 FEATURE_SHAPE = (512, 7, 7)
@@ -196,60 +197,6 @@ class MjolnirR(_RecurrentActorCritic):
             yield
 
 
-class SceneGCN(nn.Module):
-    """Yang et al.'s (2018) scene-prior graph convolutions: (B, 512, 7, 7) -> (B, 512).
-
-    ``class_weight`` / ``class_bias`` are the encoder's frozen classification head (C x 512, C), applied to
-    the globally pooled map; ``class_activation`` is ``softmax`` (ImageNet head, as in the original) or
-    ``sigmoid`` (kgtool's multi-label stand-in head). ``adjacency`` is the normalised (V, V) graph.
-    """
-
-    def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
-                 class_bias: torch.Tensor, class_activation: str = "softmax", node_dim: int = 512,
-                 hidden: int = 1024, precision: str = "float32"):
-        super().__init__()
-        self._dtype = parse_precision(precision)
-        if class_activation not in ("softmax", "sigmoid"):
-            raise ValueError(f"class_activation must be softmax or sigmoid, not {class_activation!r}")
-        wv = torch.as_tensor(word_vectors, dtype=torch.float32)
-        adj = torch.as_tensor(adjacency, dtype=torch.float32)
-        if adj.shape != (wv.shape[0], wv.shape[0]):
-            raise ValueError(f"adjacency {tuple(adj.shape)} does not match {wv.shape[0]} word vectors")
-        self.register_buffer("word_vectors", wv.clone())
-        self.register_buffer("adjacency", adj.clone())
-        self.register_buffer("class_weight", torch.as_tensor(class_weight, dtype=torch.float32).clone())
-        self.register_buffer("class_bias", torch.as_tensor(class_bias, dtype=torch.float32).clone())
-        self.class_activation = class_activation
-        n_classes = self.class_weight.shape[0]
-        self.node_dim = node_dim
-        self.embed_scores = nn.Linear(n_classes, node_dim)
-        self.embed_words = nn.Linear(wv.shape[1], node_dim)
-        self.gc1 = nn.Linear(2 * node_dim, hidden)
-        self.gc2 = nn.Linear(hidden, hidden)
-        self.gc3 = nn.Linear(hidden, 1)
-        self.mapping = nn.Linear(wv.shape[0], HIDDEN)
-
-    def class_scores(self, features: torch.Tensor) -> torch.Tensor:
-        logits = F.linear(features.mean(dim=(2, 3)), self.class_weight, self.class_bias)
-        return logits.softmax(dim=1) if self.class_activation == "softmax" else logits.sigmoid()
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        a = self.adjacency
-        cls = F.relu(self.embed_scores(self.class_scores(features)))  # (B, 512), the same for every node
-        words = F.relu(self.embed_words(self.word_vectors))  # (V, 512)
-        # Layer 1, A [1 cls, words] W = (A 1)(cls W_c) + A words W_w: the word part is shared by the batch.
-        w_cls, w_words = self.gc1.weight[:, : self.node_dim], self.gc1.weight[:, self.node_dim:]
-        deg = a.sum(dim=1)  # (V,)
-        h = deg[None, :, None] * (cls @ w_cls.T)[:, None, :] + (a @ (words @ w_words.T))[None] + self.gc1.bias
-        h = F.relu(h)  # (B, V, 1024)
-        if self._dtype == torch.float32:
-            h = F.relu(torch.matmul(a, self.gc2(h)))
-        else:  # the 1024 x 1024 layer is the model's cost: its product in low precision (float32 out)
-            h = F.relu(torch.matmul(a, lowp_linear(h, self.gc2.weight, self.gc2.bias, self._dtype)))
-        h = torch.matmul(a, self.gc3(h)).squeeze(-1)  # (B, V)
-        return F.relu(self.mapping(h))
-
-
 class ScenePriorsModel(_RecurrentActorCritic):
     """Scene Priors (Yang et al. 2018): visual embedding (3136) ⊕ scene-prior GCN embedding (512) -> LSTM."""
 
@@ -268,6 +215,10 @@ class ScenePriorsModel(_RecurrentActorCritic):
 
     def forward(self, obs: ObsBatch, state: Any = None):
         return self.head(self.lstm_inputs(obs), state)
+
+    def rollout_cache(self):
+        """The GCN's per-rollout cache (weights must not change inside the block)."""
+        return self.gcn.rollout_cache()
 
 
 #: Names the registry maps to these classes.
