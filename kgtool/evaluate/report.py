@@ -33,6 +33,7 @@ import numpy as np
 from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
 from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, paired_difference
+from kgtool.evaluate.order import order_blocks
 from kgtool.evaluate.plots import learning_curve, pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
 
@@ -75,6 +76,11 @@ def write_report(
     blocks += table3_blocks
     paired_blocks, paired_rows = _paired_differences(agg, traces[main_stop], main_stop, cfg)
     blocks += paired_blocks
+    order_rows: list[dict[str, Any]] = []
+    for stop in cfg.stop:  # Table 3's claims, under each stopping rule
+        stop_blocks, rows = order_blocks(models, [t.result for t in traces[stop]], stop, cfg.bootstrap, cfg.seed)
+        blocks += stop_blocks
+        order_rows += [{"stop": stop, **r} for r in rows]
     blocks += _per_target(agg, traces[main_stop], room_order, main_stop, cfg.seeds)
     blocks += _endings(cfg.stop, aggs)
 
@@ -103,6 +109,7 @@ def write_report(
         "table1": table1,
         "table3": table3_rows,
         "paired": paired_rows,
+        "table3_order": order_rows,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
         "failures": fails,
         "figures": figures,
