@@ -30,7 +30,7 @@ import _stress as ss  # noqa: E402
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=50)
-    ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval",
+    ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval,features,pipeline",
                     help=f"comma-separated, of {', '.join(ss.STAGES)}")
     ap.add_argument("--race-stage", default="build-graph", help="the stage two processes run at once ('' for none)")
     ap.add_argument("--every", type=int, default=1, help="the stage race and the complete builds every N rounds")

@@ -22,7 +22,7 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.verify import verify_store
 
 REPO = Path(__file__).resolve().parent.parent
-TIMEOUT_S = 600
+TIMEOUT_S = float(os.environ.get("KGTOOL_STRESS_TIMEOUT_S", 600))  # a busy machine (nice 19) needs longer
 
 
 def _env() -> dict[str, str]:
@@ -73,6 +73,15 @@ STAGES = {
                            "--workers", "1"), "eval", "default",
                   (("scenes", "generate", "--floorplans", "21"),  # a kitchen test floorplan
                    ("episodes", "--per-room", "3", "--rooms", "kitchen", "--scenes", "builtin-subset"))),
+    # 32-pixel frames of one floorplan with a stand-in encoder of three steps: a features build of seconds
+    "features": Stage("features", ("features", "build", "--floorplan", "1", "--resolution", "32", "--input-size", "32",
+                                   "--dtype", "float16", "--quiet"), "features", "builtin-subset",
+                      (("scenes", "generate", "--floorplans", "1,17"),  # a training and a validation floorplan
+                       ("features", "pretrain", "--steps", "3", "--batch-size", "4", "--input-size", "32",
+                        "--frames", "16", "--val-frames", "8", "--quiet"))),
+    # every stage in one process (the killed moment may fall in any of them, training's workers included)
+    "pipeline": Stage("pipeline", ("pipeline", "--budget", "tiny", "--models", "mjolnir-o", "--no-random",
+                                   "--workers", "1"), "eval", "pipeline"),
 }
 
 

@@ -32,7 +32,7 @@ def test_two_build_graph_processes_at_once(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("stage, kills", [("build-graph", 2), ("scenes", 1), ("export-glove", 1), ("build-m", 1),
-                                          ("eval", 1)])
+                                          ("eval", 1), ("features", 1), ("pipeline", 1)])
 def test_sigkill_at_a_random_moment_leaves_a_store_that_verifies(tmp_path, stage, kills):
     st = ss.STAGES[stage]
     out = tmp_path / "out"
