@@ -121,7 +121,7 @@ def overhead(inputs, updates: int) -> dict:
 
     from kgtool.agents.registry import make_model
     from kgtool.train.a3c import SharedAdam
-    from kgtool.train.ray_backend import ParameterServer
+    from kgtool.train.ray_actors import ParameterServer
 
     mi = inputs.model_inputs(False, 512, 0.25)
     torch.manual_seed(0)

@@ -21,7 +21,7 @@ import _train_world as tw  # noqa: E402
 from kgtool.artifacts import ArtifactStore  # noqa: E402
 from kgtool.train.checkpoints import list_checkpoints, load_checkpoint, load_trained_agent  # noqa: E402
 from kgtool.train.config import TrainConfig  # noqa: E402
-from kgtool.train.ray_backend import NAMESPACE, RayOptions  # noqa: E402
+from kgtool.train.ray_connect import NAMESPACE, RayOptions  # noqa: E402
 
 pytestmark = pytest.mark.ray
 torch.set_num_threads(1)

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 
 import _train_world as tw
 from kgtool.errors import KgtoolError
-from kgtool.train.ray_backend import VERSION_STRIDE, ParameterServer, RayOptions, backend_options, require_ray
+from kgtool.train.ray_actors import VERSION_STRIDE, ParameterServer
+from kgtool.train.ray_connect import RayOptions, backend_options, require_ray
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parent.parent

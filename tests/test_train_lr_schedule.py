@@ -93,7 +93,7 @@ def test_ray_parameter_server_takes_the_scheduled_rate():
     import numpy as np
 
     from kgtool.agents.registry import make_model
-    from kgtool.train.ray_backend import ParameterServer
+    from kgtool.train.ray_actors import ParameterServer
 
     inputs = tw.tiny_inputs().model_inputs(False, 16, None, "probs")
     ps = ParameterServer("mjolnir-o", inputs, make_model("mjolnir-o", **inputs).state_dict(), None, 1e-3, True, 2)

@@ -80,7 +80,7 @@ def train_cmd(
     """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
     from kgtool.artifacts import ArtifactStore
     from kgtool.errors import KgtoolError
-    from kgtool.train.ray_backend import backend_options
+    from kgtool.train.ray_connect import backend_options
     from kgtool.train.runs import train
 
     ray_options = backend_options(backend, address, max_staleness)

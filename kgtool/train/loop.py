@@ -52,7 +52,7 @@ class _Run:
     """State of one training invocation (the main process)."""
 
     backend: str = "local"  # "local" (worker processes) or "ray" (kgtool.train.ray_backend)
-    ray_options: Any = None  # kgtool.train.ray_backend.RayOptions for the ray backend
+    ray_options: Any = None  # kgtool.train.ray_connect.RayOptions for the ray backend
 
     def __init__(self, store: ArtifactStore, cfg: TrainConfig, inputs: TrainingInputs, run_dir: Path,
                  state: dict[str, Any], checkpoint: dict[str, Any] | None, progress: bool, params: dict[str, Any]):

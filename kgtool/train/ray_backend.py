@@ -2,6 +2,8 @@
 
 The data flow is A3C's, carried by plain Ray actors (RLlib dropped A3C in Ray 2.9):
 
+The actors are :mod:`kgtool.train.ray_actors`, joining Ray is :mod:`kgtool.train.ray_connect`.
+
 * :class:`ParameterServer` holds the model and the shared Adam (``kgtool.train.optim.SharedAdam``, the same
   optimiser as the local backend). ``get_weights(known)`` hands out the weights with their version (the number
   of updates applied so far); ``apply_gradients(grads, version)`` applies one clipped gradient and returns the
@@ -26,309 +28,18 @@ a new range, so gradients computed on a lost server's weights count as stale and
 from __future__ import annotations
 
 import os
-import re
 import sys
 import time
-import warnings
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from kgtool.errors import KgtoolError
+from kgtool.train.ray_actors import ParameterServer, RolloutWorker
+from kgtool.train.ray_connect import NAMESPACE, RayOptions, connect, first_line, release, require_ray
 
-INSTALL_HINT = "pip install 'kgtool[ray]'  (or: pip install 'ray>=2.9')"
-NAMESPACE = "kgtool"
-VERSION_STRIDE = 10**12
 STATS_EVERY_S = 5.0
-_ADDRESS = re.compile(r"^(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)$")
 
 
-@dataclass(frozen=True)
-class RayOptions:
-    """How ``--backend ray`` runs (everything else is the run's ``TrainConfig``)."""
-
-    address: str | None = None
-    """Cluster to join: ``auto`` (the one ``ray start`` started on this machine), ``HOST:PORT`` (its head's GCS
-    address) or ``ray://HOST:PORT`` (Ray Client); None: a private Ray instance on this machine (loopback)."""
-    max_staleness: int | None = None
-    """Drop gradients computed on weights more than this many versions old (None: 2 x workers)."""
-    max_restarts: int = 3
-    """Restarts Ray gives each worker actor; also how many times a lost parameter server is recreated."""
-    num_cpus: int | None = None
-    """CPUs of a private local instance (None: the larger of the workers and this machine's cores)."""
-    worker_cpus: float = 1.0
-    """CPUs reserved per rollout-worker actor (the parameter server reserves none)."""
-    push_delay_s: tuple[float, ...] = field(default=())
-    """Seconds rollout worker k waits before pushing each gradient (a slow node; for tests and benchmarks)."""
-
-    def __post_init__(self) -> None:
-        if self.address is not None and not _ADDRESS.match(self.address):
-            raise KgtoolError(f"--address must be auto, HOST:PORT or ray://HOST:PORT (got {self.address!r})")
-        if self.max_staleness is not None and self.max_staleness < 0:
-            raise KgtoolError(f"--max-staleness must be >= 0 (got {self.max_staleness})")
-        if self.max_restarts < 0:
-            raise KgtoolError(f"max_restarts must be >= 0 (got {self.max_restarts})")
-        if self.num_cpus is not None and self.num_cpus <= 0:
-            raise KgtoolError(f"num_cpus must be > 0 (got {self.num_cpus})")
-        if not self.worker_cpus > 0:
-            raise KgtoolError(f"worker_cpus must be > 0 (got {self.worker_cpus})")
-
-    def staleness_limit(self, workers: int) -> int:
-        return 2 * int(workers) if self.max_staleness is None else int(self.max_staleness)
-
-
-def require_ray():
-    """The ``ray`` module, or one clear error saying how to install it."""
-    try:
-        import ray
-    except ImportError:
-        raise KgtoolError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}") from None
-    parts = re.findall(r"\d+", getattr(ray, "__version__", "0"))[:2]
-    if tuple(int(p) for p in parts) < (2, 9):
-        raise KgtoolError(f"--backend ray needs ray>=2.9 (found {ray.__version__}): {INSTALL_HINT}")
-    return ray
-
-
-def backend_options(backend: str, address: str | None = None, max_staleness: int | None = None
-                    ) -> RayOptions | None:
-    """The CLI's ``--backend/--address/--max-staleness`` checked: RayOptions for ray, None for local."""
-    if backend not in ("local", "ray"):
-        raise KgtoolError(f"--backend must be local or ray (got {backend!r})")
-    if backend == "local":
-        if address is not None or max_staleness is not None:
-            raise KgtoolError("--address and --max-staleness apply to --backend ray only")
-        return None
-    require_ray()
-    return RayOptions(address=address, max_staleness=max_staleness)
-
-
-_OWNED = False  # whether kgtool called ray.init (and so disconnects / stops the private instance at the end)
-
-
-def connect(options: RayOptions, workers: int) -> bool:
-    """Join the cluster of ``options`` (or start a private local instance); True when this call started Ray.
-
-    Already connected (``ray.init`` called by the caller, e.g. a notebook or the tests): that connection is used
-    and left open at the end.
-    """
-    global _OWNED
-    ray = require_ray()
-    if ray.is_initialized():
-        return False
-    import logging
-
-    common = dict(namespace=NAMESPACE, log_to_driver=False, logging_level=logging.WARNING)
-    if options.address is None:
-        cpus = options.num_cpus or max(int(np.ceil(workers * options.worker_cpus)), os.cpu_count() or 1)
-        try:
-            ray.init(num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", **common)
-        except Exception as exc:  # noqa: BLE001 - Ray raises many kinds here; all mean "no local instance"
-            raise KgtoolError(f"cannot start a local Ray instance ({_first_line(exc)})") from None
-        _OWNED = True
-        return True
-    if options.address != "auto":  # fail in seconds, not after Ray's long retries, when nothing listens there
-        import socket
-
-        host, _, port = options.address.removeprefix("ray://").rpartition(":")
-        try:
-            socket.create_connection((host, int(port)), timeout=5).close()
-        except OSError as exc:
-            raise KgtoolError(f"--address {options.address}: no Ray cluster answers there ({exc.strerror or exc}); "
-                              "start one with `ray start --head` (see docs/ray.md)") from None
-    try:
-        ray.init(address=options.address, **common)
-    except Exception as exc:  # noqa: BLE001
-        raise KgtoolError(f"--address {options.address}: cannot connect to a Ray cluster ({_first_line(exc)}); "
-                          "start one with `ray start --head` (see docs/ray.md)") from None
-    _OWNED = True
-    return True
-
-
-def release() -> None:
-    """Disconnect from Ray (stopping a private local instance) when kgtool connected; else leave it."""
-    global _OWNED
-    if _OWNED:
-        _OWNED = False
-        import ray
-
-        ray.shutdown()
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
-
-
-def _quiet_numpy_warnings() -> None:
-    # arrays from Ray's object store are read-only; torch copies out of them and warns once about it
-    warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
-
-
-# ----------------------------------------------------------------------------------------------- actors
-class ParameterServer:
-    """The model and the shared Adam of a run (a Ray actor: its calls run one at a time)."""
-
-    def __init__(self, model_name: str, model_inputs: dict[str, Any], model_state: dict[str, Any],
-                 optimizer_state: dict[str, Any] | None, lr: float, amsgrad: bool, max_staleness: int,
-                 incarnation: int = 0):
-        import torch
-
-        from kgtool.agents.registry import make_model
-        from kgtool.train.a3c import SharedAdam, has_parameters
-
-        torch.set_num_threads(1)
-        _quiet_numpy_warnings()
-        self.model = make_model(model_name, **model_inputs)
-        self.model.load_state_dict(model_state)
-        self.params = list(self.model.parameters())
-        self.optimizer = SharedAdam(self.params, lr=lr, amsgrad=amsgrad) if has_parameters(self.model) else None
-        if self.optimizer is not None and optimizer_state:
-            self.optimizer.load_state_dict(optimizer_state)
-        self.incarnation = int(incarnation)
-        self.version = self.incarnation * VERSION_STRIDE
-        self.max_staleness = int(max_staleness)
-        self.applied = self.dropped = 0
-        self.staleness_sum = self.staleness_max = 0
-        self.apply_s = 0.0
-        self.apply_cpu_s = 0.0
-        self._cache: tuple[int, dict[str, np.ndarray]] | None = None
-
-    def ping(self) -> int:
-        return self.incarnation
-
-    def set_lr(self, lr: float) -> None:
-        """The learning rate of the next updates (the run's schedule, moved by the driver)."""
-        if self.optimizer is not None:
-            for group in self.optimizer.param_groups:
-                group["lr"] = float(lr)
-
-    def get_weights(self, known: int | None = None) -> tuple[dict[str, np.ndarray] | None, int]:
-        """(weights as numpy arrays by state-dict key, version); weights None when ``known`` is the version."""
-        if known == self.version:
-            return None, self.version
-        if self._cache is None or self._cache[0] != self.version:
-            self._cache = (self.version, {k: v.detach().numpy().copy() for k, v in self.model.state_dict().items()})
-        return self._cache[1], self.version
-
-    def apply_gradients(self, grads: list[np.ndarray | None], version: int) -> int:
-        """Apply one gradient (one array per parameter, None where there is none); the new version.
-
-        A gradient computed on weights more than ``max_staleness`` versions old (or on another incarnation's
-        weights) is dropped and counted.
-        """
-        import torch
-
-        stale = self.version - int(version)
-        if stale < 0 or stale > self.max_staleness or self.optimizer is None:
-            self.dropped += 1
-            return self.version
-        t0, c0 = time.perf_counter(), time.process_time()
-        for p, g in zip(self.params, grads):
-            p.grad = None if g is None else torch.from_numpy(g)
-        self.optimizer.step()
-        for p in self.params:
-            p.grad = None
-        self.version += 1
-        self.applied += 1
-        self.staleness_sum += stale
-        self.staleness_max = max(self.staleness_max, stale)
-        self.apply_s += time.perf_counter() - t0
-        self.apply_cpu_s += time.process_time() - c0
-        return self.version
-
-    def stats(self) -> dict[str, Any]:
-        n = max(1, self.applied)
-        return {"version": self.version, "incarnation": self.incarnation, "applied": self.applied,
-                "dropped": self.dropped, "staleness_mean": self.staleness_sum / n, "staleness_max": self.staleness_max,
-                "apply_ms": 1000.0 * self.apply_s / n, "apply_cpu_ms": 1000.0 * self.apply_cpu_s / n}
-
-    def get_state(self) -> tuple[dict[str, Any], dict[str, Any] | None, int]:
-        """(model state dict, optimiser state dict, version): what a checkpoint stores."""
-        state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
-        opt = self.optimizer.state_dict() if self.optimizer is not None else None
-        return state, opt, self.version
-
-
-class RolloutWorker:
-    """Rollout worker ``rank``: the local backend's worker pieces, with weights and gradients over Ray."""
-
-    def __init__(self, rank: int, spec: Any, push_delay_s: float = 0.0):
-        import torch
-
-        from kgtool.train.a3c import has_parameters, worker_parts
-
-        torch.set_num_threads(1)
-        _quiet_numpy_warnings()
-        seed = int(spec.seeds[rank])
-        self.restarted = _reconstructed()
-        if self.restarted:  # a fresh stream of episodes after a crash, not a replay of the first ones
-            seed = int(np.random.SeedSequence([seed, time.time_ns() & 0xFFFFFFFF]).generate_state(1)[0])
-        self.rank, self.spec, self.seed = rank, spec, seed
-        self.local, self.env, self.sampler, self.gen = worker_parts(rank, spec, seed)
-        self.trainable = has_parameters(self.local)
-        self.params = list(self.local.parameters())
-        self.version: int | None = None
-        self.push_delay_s = float(push_delay_s)
-
-    def ping(self) -> int:
-        return os.getpid()
-
-    def run(self, ps: Any, n: int) -> tuple[list[dict[str, Any]], int, float, dict[str, float]]:
-        """Run ``n`` episodes with A3C updates through ``ps``; (records, steps, wall s, transfer stats)."""
-        import ray
-        import torch
-        from torch import nn
-
-        from kgtool.train.a3c import run_batch
-
-        st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
-
-        def sync() -> None:
-            t = time.perf_counter()
-            weights, version = ray.get(ps.get_weights.remote(self.version))
-            if weights is not None:
-                self.local.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
-                st["pulls"] += 1
-                st["pull_bytes"] += sum(v.nbytes for v in weights.values())
-            self.version = version
-            st["pull_s"] += time.perf_counter() - t
-
-        def update(loss: torch.Tensor) -> None:
-            self.local.zero_grad(set_to_none=True)
-            loss.backward()
-            nn.utils.clip_grad_norm_(self.params, self.spec.grad_clip)
-            grads = [None if p.grad is None else p.grad.numpy() for p in self.params]
-            if self.push_delay_s:
-                time.sleep(self.push_delay_s)
-            t = time.perf_counter()
-            ray.get(ps.apply_gradients.remote(grads, self.version))
-            st["push_s"] += time.perf_counter() - t
-            st["push_bytes"] += sum(g.nbytes for g in grads if g is not None)
-            st["updates"] += 1
-
-        t0 = time.perf_counter()
-        records, steps = run_batch(
-            self.local, self.env, self.sampler.sample_many(n), generator=self.gen, loss_cfg=self.spec.loss,
-            rollout_steps=self.spec.rollout_steps, update=update if self.trainable else None,
-            before_rollout=sync if self.trainable else None, sequence=self.spec.sequence_learning,
-        )
-        return records, steps, time.perf_counter() - t0, st
-
-
-def _reconstructed() -> bool:
-    try:
-        import ray
-
-        with warnings.catch_warnings():  # deprecated in recent Ray, still the way to ask
-            warnings.simplefilter("ignore")
-            return bool(ray.get_runtime_context().was_current_actor_reconstructed)
-    except Exception:  # noqa: BLE001 - not in an actor, or an older API
-        return False
-
-
-# ----------------------------------------------------------------------------------------------- driver
 class RayWorkers:
     """The worker pool of ``_Run.train`` for ``--backend ray`` (see ``kgtool.train.local_pool.LocalWorkers``)."""
 
@@ -399,7 +110,7 @@ class RayWorkers:
         except self.ray.exceptions.GetTimeoutError:
             raise KgtoolError("the Ray cluster did not start the rollout workers within 5 minutes") from None
         except self.ray.exceptions.RayError as exc:
-            raise KgtoolError(f"the Ray actors failed to start ({_first_line(exc)})") from None
+            raise KgtoolError(f"the Ray actors failed to start ({first_line(exc)})") from None
 
     @property
     def running(self) -> bool:
@@ -465,7 +176,7 @@ class RayWorkers:
                 return
             self.idle.add(k)
             self._stop = True
-            text = _first_line(cause) if isinstance(cause, BaseException) else _first_line(exc)
+            text = first_line(cause) if isinstance(cause, BaseException) else first_line(exc)
             self.out.append(("error", k, text, 0, 0.0))
             return
         except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)

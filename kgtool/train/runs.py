@@ -87,7 +87,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
     resume (``kgtool.train.config.RESUME_CHANGEABLE``; any other is refused). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
     ``backend``: ``local`` (worker processes on this machine) or ``ray`` (a parameter server and rollout
-    workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_backend.RayOptions``); same run either way.
+    workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_connect.RayOptions``); same run either way.
     ``features``: visual models only, the features artifact to read (default: the latest of the scene set;
     a resumed run keeps its own).
     """
@@ -99,7 +99,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if backend not in ("local", "ray"):
         raise KgtoolError(f"--backend must be local or ray, not {backend!r}")
     if backend == "ray":
-        from kgtool.train.ray_backend import require_ray
+        from kgtool.train.ray_connect import require_ray
 
         require_ray()
     say = log or (lambda m: None)
@@ -146,7 +146,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
             return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,
                                0.0, m.get("best"), m.get("validation"), [msg])
     if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
-        from kgtool.train.ray_backend import RayOptions, connect
+        from kgtool.train.ray_connect import RayOptions, connect
 
         connect(ray_options or RayOptions(), cfg.workers)
     run_dir.mkdir(parents=True, exist_ok=True)
