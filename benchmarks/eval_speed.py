@@ -35,7 +35,8 @@ def _untrained_mjolnir(store, seed: int):
 
     from kgtool.agents.observation import ObservationBuilder
     from kgtool.agents.registry import make_model
-    from kgtool.embeddings.export import ExportConfig, export_embeddings
+    from kgtool.embeddings.config import ExportConfig
+    from kgtool.embeddings.export import export_embeddings
     from kgtool.evaluate.models import EvalModel
     from kgtool.graph.build import GraphConfig, build_graph
     from kgtool.train.inputs import read_embeddings, read_graph

@@ -120,7 +120,7 @@ def check_vectors(out: Path, dim: int, seed: int) -> int:
     from glove_generate import POOL, pool_values
 
     from kgtool.artifacts import ArtifactStore
-    from kgtool.embeddings import load_embeddings
+    from kgtool.embeddings.export import load_embeddings
 
     a = ArtifactStore(out).latest("embeddings", "glove")
     types, table = load_embeddings(a)

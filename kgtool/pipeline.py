@@ -209,16 +209,18 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     record("graph", g.artifact, g.reused, f"({g.inputs.source} corpus)")
 
     # 2. word vectors from the embedded offline source
-    from kgtool.embeddings.export import ExportConfig, export_embeddings
+    from kgtool.embeddings.config import ExportConfig
+    from kgtool.embeddings.export import export_embeddings
 
     e = export_embeddings(ExportConfig(), store, force=force, progress=progress)
     record("embeddings", e.artifact, e.reused, f"({e.dim}-d)")
 
     # 3. the built-in scenes
+    from kgtool.scenes.config import GenerateConfig
     from kgtool.scenes.store import generate_builtin
 
     sc = _with_bar(progress, "generating the built-in scenes", 120,
-                   lambda tick: generate_builtin(store, seed=cfg.seed, force=force, progress=tick))
+                   lambda tick: generate_builtin(store, GenerateConfig(seed=cfg.seed), force=force, progress=tick))
     record("scenes", sc.artifact, sc.reused, f"({sc.n_scenes} floorplans)")
     scenes_ref = str(sc.artifact.path)
 

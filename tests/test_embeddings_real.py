@@ -9,7 +9,8 @@ import pytest
 
 from conftest import shared_path
 from kgtool.artifacts import ArtifactStore
-from kgtool.embeddings import ExportConfig, export_embeddings, load_embeddings
+from kgtool.embeddings.config import ExportConfig
+from kgtool.embeddings.export import export_embeddings, load_embeddings
 from kgtool.vocab import DEFAULT_VOCABULARY
 
 pytestmark = pytest.mark.shared

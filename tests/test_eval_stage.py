@@ -22,11 +22,12 @@ REPO = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def store_dir(tmp_path_factory) -> Path:
+    from kgtool.scenes.config import GenerateConfig
     from kgtool.scenes.store import generate_builtin
 
     root = tmp_path_factory.mktemp("evalstage") / "outputs"
     store = ArtifactStore(root)
-    generate_builtin(store, floorplans=(21, 221), name="small")
+    generate_builtin(store, GenerateConfig(floorplans=(21, 221), name="small"))
     make_run(store, "tiny", MJOLNIR_OBJECT_TYPES)
     make_run(store, "othervocab", ("Foo", "Bar", "Baz"))
     res = runner.invoke(app, ["episodes", "--out", str(root), "--per-room", "4", "--rooms", "kitchen,living_room"])

@@ -190,7 +190,7 @@ def test_subprocess_build_m_and_reuse(subset_store: Path):
 def test_cli_choices_and_defaults_come_from_the_stage():
     from kgtool.cli.rewards import CountUnit, Distance, SceneFormat
     from kgtool.rewards.config import COUNT_UNITS, DISTANCES
-    from kgtool.scenes.formats import FORMATS
+    from kgtool.scenes.config import FORMATS
     from kgtool.scenes.sources import SCENE_FORMATS
 
     assert tuple(f.value for f in SceneFormat) == SCENE_FORMATS == ("auto", "artifact", *FORMATS)

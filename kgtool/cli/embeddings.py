@@ -8,29 +8,31 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.embeddings.config import ExportConfig
 
-# paths are checked by the stage, not by click: a bad path is one clear line naming the file
+# paths are checked by the stage, not by click: a bad path is one clear line naming the file; the defaults are
+# ExportConfig's (the one place they are set)
 
 
 @handle_errors
 def export_glove_cmd(
     glove: Annotated[Optional[Path], typer.Option(
         "--glove", help="GloVe text file: .txt, .txt.gz, or the .zip as distributed (e.g. glove.840B.300d.zip)."
-        " Default: the embedded offline source (packaged glove.6B 50-d vectors).")] = None,
+        " Default: the embedded offline source (packaged glove.6B 50-d vectors).")] = ExportConfig.glove,
     vocab: Annotated[Optional[Path], typer.Option(
-        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = None,
+        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = ExportConfig.vocab,
     words: Annotated[Optional[str], typer.Option(
         "--words", help="Extra types appended to the vocabulary, comma-separated (e.g. 'TVStand,Bottle').")] = None,
     aliases: Annotated[Optional[Path], typer.Option(
-        "--aliases", help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = None,
+        "--aliases", help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = ExportConfig.aliases,
     dim: Annotated[Optional[int], typer.Option(
-        "--dim", help="Expected number of values per line; default: detected from the file.")] = None,
+        "--dim", help="Expected number of values per line; default: detected from the file.")] = ExportConfig.dim,
     member: Annotated[Optional[str], typer.Option(
-        "--member", help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = None,
+        "--member", help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = ExportConfig.member,
     allow_missing: Annotated[bool, typer.Option(
-        "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, instead of an error.")] = False,
+        "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, instead of an error.")] = ExportConfig.allow_missing,
     name: Annotated[Optional[str], typer.Option(
-        "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, else 'offline'.")] = None,
+        "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, else 'offline'.")] = ExportConfig.name,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
@@ -39,7 +41,7 @@ def export_glove_cmd(
     import sys
 
     from kgtool.artifacts import ArtifactStore
-    from kgtool.embeddings.export import ExportConfig, export_embeddings
+    from kgtool.embeddings.export import export_embeddings
 
     extra = tuple(w.strip() for w in words.split(",") if w.strip()) if words else ()
     cfg = ExportConfig(glove=glove, vocab=vocab, words=extra, aliases=aliases, dim=dim, member=member,

@@ -8,6 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.scenes.config import FORMATS, GenerateConfig, ImportConfig
 
 scenes_app = typer.Typer(help="Scenes: the built-in floorplans, importers, SAVN export, statistics, maps.",
                          no_args_is_help=True)
@@ -49,9 +50,11 @@ def _report(result, what: str) -> None:
 @scenes_app.command("generate")
 @handle_errors
 def generate_cmd(
-    seed: Annotated[int, typer.Option(help="Seed of the generator (each floorplan draws from (seed, floorplan)).")] = 0,
-    precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
-                                             help="Store the simulator arrays (states, visibility) in the artifact.")] = True,
+    seed: Annotated[int, typer.Option(
+        help="Seed of the generator (each floorplan draws from (seed, floorplan)).")] = GenerateConfig.seed,
+    precompute: Annotated[bool, typer.Option(
+        "--precompute/--no-precompute",
+        help="Store the simulator arrays (states, visibility) in the artifact.")] = GenerateConfig.precompute,
     floorplans: Annotated[Optional[str], typer.Option(
         help="Only these floorplans, e.g. '1-5,201' (default: all 120); the set is then named builtin-subset.")] = None,
     out: OutOption = DEFAULT_OUT,
@@ -60,10 +63,10 @@ def generate_cmd(
     """Generate the built-in 120 iTHOR-style floorplans (scenes/builtin)."""
     from kgtool.scenes.store import generate_builtin, parse_floorplan_list
 
-    plans = parse_floorplan_list(floorplans) if floorplans else ()
-    with _progress(len(plans) or 120, "generating floorplans") as advance:
-        result = generate_builtin(_store(out), seed=seed, force=force, precompute=precompute, progress=advance,
-                                  name="builtin-subset" if plans else "builtin", floorplans=plans)
+    cfg = GenerateConfig(seed=seed, floorplans=parse_floorplan_list(floorplans) if floorplans else (),
+                         precompute=precompute)
+    with _progress(len(cfg.floorplans) or 120, "generating floorplans") as advance:
+        result = generate_builtin(_store(out), cfg, force=force, progress=advance)
     _report(result, f"built-in, seed {seed}")
 
 
@@ -71,23 +74,24 @@ def generate_cmd(
 @handle_errors
 def import_cmd(
     path: Annotated[Path, typer.Argument(help="The source: ALFRED folder, metadata JSON file or SAVN offline folder.")],
-    from_: Annotated[str, typer.Option("--from", help="Source format: alfred, thor-metadata or savn.")],
-    name: Annotated[Optional[str], typer.Option(help="Artifact name (default: the format).")] = None,
+    from_: Annotated[str, typer.Option("--from", help=f"Source format: {', '.join(FORMATS)}.")],
+    name: Annotated[Optional[str], typer.Option(help="Artifact name (default: the format).")] = ImportConfig.name,
     floorplans: Annotated[Optional[str], typer.Option(help="Only these floorplans, e.g. '1-5,201'.")] = None,
-    floorplan: Annotated[Optional[int], typer.Option(help="thor-metadata: the floorplan of a single-scene dump.")] = None,
+    floorplan: Annotated[Optional[int], typer.Option(
+        help="thor-metadata: the floorplan of a single-scene dump.")] = ImportConfig.floorplan,
     layouts: Annotated[Optional[Path], typer.Option(
         help="thor-metadata: an ALFRED layouts folder giving the reachable grids.", exists=True, file_okay=False)] = None,
     type_map: Annotated[Optional[Path], typer.Option(
         help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True, dir_okay=False)] = None,
     sizes: Annotated[Optional[Path], typer.Option(
-        help="JSON {Type: [x, y, z]} overriding the default object sizes.", exists=True, dir_okay=False)] = None,
+        help="JSON {Type: \\[x, y, z]} overriding the default object sizes.", exists=True, dir_okay=False)] = None,
     precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
-                                             help="Store the simulator arrays in the artifact.")] = True,
+                                             help="Store the simulator arrays in the artifact.")] = ImportConfig.precompute,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
     """Import real scenes (ALFRED, AI2-THOR metadata dumps, SAVN/MJOLNIR offline data) as scenes/<name>."""
-    from kgtool.scenes.store import ImportConfig, import_scenes, parse_floorplan_list
+    from kgtool.scenes.store import import_scenes, parse_floorplan_list
 
     plans = parse_floorplan_list(floorplans) if floorplans else ()
     cfg = ImportConfig(format=from_, name=name, floorplans=plans, floorplan=floorplan, precompute=precompute)

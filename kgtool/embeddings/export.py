@@ -18,6 +18,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import byte_progress
+from kgtool.embeddings.config import ExportConfig
 from kgtool.embeddings.lookup import (
     MISSING, RULE_ORDER, Candidate, candidates_for, describe_tried, load_aliases, resolve, tokens_needed,
 )
@@ -27,32 +28,6 @@ from kgtool.vocab import Vocabulary, load_vocabulary
 STAGE = "embeddings"
 LOOKUP_VERSION = 1
 INLINE_HASH_MIN_BYTES = 64 << 20  # smaller files are simply hashed by the store before reading
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """Parameters of one export (written whole into the manifest)."""
-
-    glove: Path | None = None
-    """GloVe text file (.txt, .txt.gz, or .zip with one text member); None = the embedded offline source."""
-    vocab: Path | None = None
-    """Vocabulary file (.txt one type a line, or .json list); None = MJOLNIR's 101 types (targets included)."""
-    words: tuple[str, ...] = ()
-    """Extra types appended after the vocabulary (duplicates of vocabulary types are ignored)."""
-    aliases: Path | None = None
-    """Aliases file, one ``Type -> word [word ...]`` per line; an alias is tried before every other rule."""
-    dim: int | None = None
-    """Expected vector dimension; None = detected from the file (an error when the file disagrees)."""
-    member: str | None = None
-    """Which member of a .zip to read (needed only when it holds several text files)."""
-    allow_missing: bool = False
-    """Give types with no vector a zero vector (rule ``missing``) instead of failing."""
-    name: str | None = None
-    """Artifact name; None = ``glove`` for a GloVe file, ``offline`` for the embedded source."""
-
-    @property
-    def artifact_name(self) -> str:
-        return self.name or ("glove" if self.glove is not None else "offline")
 
 
 @dataclass
@@ -112,8 +87,6 @@ def export_embeddings(
     log = log or (lambda _m: None)
     vocab = _vocabulary(cfg)
     aliases = load_aliases(cfg.aliases) if cfg.aliases is not None else {}
-    if cfg.dim is not None and cfg.dim < 1:
-        raise KgtoolError(f"--dim must be a positive number of values, got {cfg.dim}")
     cands: dict[str, list[Candidate]] = {t: candidates_for(t, aliases.get(t)) for t in vocab.types}
     wanted: set[str] = set().union(*(tokens_needed(c) for c in cands.values()))
     unused_aliases = sorted(set(aliases) - set(vocab.types))

@@ -9,20 +9,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
+from kgtool.scenes.config import check_format
 from kgtool.scenes.import_alfred import import_alfred
 from kgtool.scenes.import_savn import import_savn
 from kgtool.scenes.import_thor import import_thor_metadata
 from kgtool.scenes.model import Scene
 from kgtool.scenes.typemap import TypeMapper
-
-FORMATS = ("alfred", "thor-metadata", "savn")  # the real formats kgtool reads
-
-
-def check_format(fmt: str) -> None:
-    """One line for a format no importer reads."""
-    if fmt not in FORMATS:
-        raise KgtoolError(f"unknown scene format {fmt!r}; use one of: {', '.join(FORMATS)}")
-
 
 def detect_format(path: Path) -> str:
     """The format of a real scene source on disk (``--scenes-format auto``)."""

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
-from kgtool.scenes.formats import FORMATS, detect_format, read_scenes
+from kgtool.scenes.config import FORMATS
+from kgtool.scenes.formats import detect_format, read_scenes
 from kgtool.scenes.model import Scene
 from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set
 

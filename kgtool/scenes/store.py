@@ -27,6 +27,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.scenes.config import GenerateConfig, ImportConfig
 from kgtool.scenes.model import Scene
 from kgtool.sim.world import SimConfig, World
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, format_ranges, room_by_name
@@ -190,23 +191,22 @@ def ensure_builtin_scenes(store: ArtifactStore, seed: int = 0, force: bool = Fal
 
     ``floorplans`` (e.g. ``(1, 2, 201)``, handy in tests) generates only those, as ``scenes/builtin-subset``.
     """
-    plans = tuple(int(f) for f in floorplans)
-    return generate_builtin(store, seed=seed, force=force, precompute=precompute, progress=progress,
-                            name="builtin-subset" if plans else "builtin", floorplans=plans).artifact
+    cfg = GenerateConfig(seed=seed, floorplans=tuple(floorplans), precompute=precompute)
+    return generate_builtin(store, cfg, force=force, progress=progress).artifact
 
 
-def generate_builtin(store: ArtifactStore, seed: int = 0, force: bool = False, precompute: bool = True,
-                     progress: Callable[[int], None] | None = None, name: str = "builtin",
-                     floorplans: tuple[int, ...] = ()) -> ScenesResult:
+def generate_builtin(store: ArtifactStore, config: GenerateConfig = GenerateConfig(), force: bool = False,
+                     progress: Callable[[int], None] | None = None) -> ScenesResult:
     """The ``kgtool scenes generate`` stage."""
     from kgtool.scenes.generator import GENERATOR_VERSION, GeneratorConfig, generate_scenes
     from kgtool.scenes.stats import scene_set_stats
 
-    cfg = GeneratorConfig(seed=seed, floorplans=tuple(floorplans))
+    cfg = GeneratorConfig(seed=config.seed, floorplans=config.floorplans)
+    precompute = config.precompute
     sim = SimConfig()
     params = {"generator": asdict(cfg), "generator_version": GENERATOR_VERSION, "precompute": precompute,
               "sim_config": json.loads(sim.key())}
-    build = store.begin(STAGE, name, params=params)
+    build = store.begin(STAGE, config.artifact_name, params=params)
     if build.existing is not None and not force:
         ss = load_scene_set(store, build.existing.path)
         return ScenesResult(build.existing, True, len(ss.scenes), build.existing.manifest.get("stats", {}))
@@ -230,27 +230,15 @@ def _summary(stats: dict[str, Any]) -> dict[str, Any]:
             for room, s in stats.get("rooms", {}).items()}
 
 
-@dataclass(frozen=True)
-class ImportConfig:
-    """Parameters of ``kgtool scenes import``."""
-
-    format: str  # alfred | thor-metadata | savn
-    name: str | None = None  # artifact name (default: the format)
-    floorplans: tuple[int, ...] = ()  # only these (default: all in the source)
-    floorplan: int | None = None  # thor-metadata: which floorplan a single-scene dump is
-    precompute: bool = True  # store the simulator arrays for the default SimConfig
-
-
 def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, type_map: Path | str | None = None,
                   sizes: Path | str | None = None, layouts: Path | str | None = None, force: bool = False,
                   progress: Callable[[int], None] | None = None) -> ScenesResult:
     """The ``kgtool scenes import`` stage: read a real source, write ``scenes/<name>/vN``."""
-    from kgtool.scenes.formats import check_format, read_scenes
+    from kgtool.scenes.formats import read_scenes
     from kgtool.scenes.sizes import load_size_table
     from kgtool.scenes.stats import scene_set_stats
     from kgtool.scenes.typemap import TypeMapper, load_type_map
 
-    check_format(cfg.format)
     path = Path(path)
     if not path.exists():
         raise KgtoolError(f"{path}: input not found")
@@ -262,7 +250,7 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
                          warnings=warnings)
     if not scenes:
         raise KgtoolError(f"{path}: no scenes to import")
-    name = cfg.name or cfg.format
+    name = cfg.artifact_name
     sim = _offline_config(scenes)
     params = {"import": asdict(cfg), "sim_config": json.loads(sim.key()), "type_map": mapper.table,
               "sizes": None if sizes is None else str(sizes)}

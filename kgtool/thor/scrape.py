@@ -107,7 +107,8 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
     ``savn/<name>`` and ``scenes/<name>`` artifacts. ``progress(1)`` is called per finished floorplan. With
     ``cfg.features``, ``resnet_weights`` (a torchvision-format ResNet-18) encodes every state's frame
     (:mod:`kgtool.thor.features`)."""
-    from kgtool.scenes.store import ImportConfig, import_scenes
+    from kgtool.scenes.config import ImportConfig
+    from kgtool.scenes.store import import_scenes
     from kgtool.scenes.typemap import load_type_map
 
     log = log or (lambda _line: None)
