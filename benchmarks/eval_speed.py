@@ -88,7 +88,8 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from kgtool.artifacts import ArtifactStore
-    from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes
+    from kgtool.evaluate.config import EpisodesConfig
+    from kgtool.evaluate.episodes import generate_episodes
     from kgtool.cores import available_cores
     from kgtool.evaluate.config import EvalConfig
     from kgtool.evaluate.models import load_models

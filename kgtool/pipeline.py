@@ -279,7 +279,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         record("train", tr.artifact, tr.reused, f"({tr.episodes:,} episodes)")
 
     # 6. the episode list
-    from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes
+    from kgtool.evaluate.config import EpisodesConfig
+    from kgtool.evaluate.episodes import generate_episodes
 
     ep = generate_episodes(store, EpisodesConfig(per_room=budget.eval_per_room, seed=cfg.seed, rooms=ROOMS,
                                                  name=f"pipeline-{budget.eval_per_room}", scenes=scenes_ref),

@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.evaluate.config import EpisodesConfig, EvalConfig
 
 
 def table_lines(table: dict[str, dict[str, float]]) -> list[str]:
@@ -25,10 +26,10 @@ def table_lines(table: dict[str, dict[str, float]]) -> list[str]:
 
 @handle_errors
 def episodes_cmd(
-    per_room: Annotated[int, typer.Option("--per-room", help="Episodes per room type (paper: 250).")] = 250,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the draw.")] = 0,
+    per_room: Annotated[int, typer.Option("--per-room", help="Episodes per room type (paper: 250).")] = EpisodesConfig.per_room,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the draw.")] = EpisodesConfig.seed,
     rooms: Annotated[str, typer.Option(
-        "--rooms", help="Comma-separated room types ({rooms}), in this order.")] = "kitchen,living_room,bedroom,bathroom",
+        "--rooms", help="Comma-separated room types ({rooms}), in this order.")] = ",".join(EpisodesConfig.rooms),
     floorplans: Annotated[Optional[str], typer.Option(
         "--floorplans", help="Floorplans to draw from, e.g. 21-30,221-230. Default: each room's test split.")] = None,
     scenes: Annotated[Optional[str], typer.Option(
@@ -44,7 +45,7 @@ def episodes_cmd(
     """Draw (or import from SAVN) the evaluation episode list every model is evaluated on."""
     from kgtool.artifacts import ArtifactStore
     from kgtool.cli.rewards import parse_floorplans
-    from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes, import_savn_episodes
+    from kgtool.evaluate.episodes import generate_episodes, import_savn_episodes
     from kgtool.vocab import room_by_name
 
     store = ArtifactStore(out)
@@ -67,36 +68,35 @@ def episodes_cmd(
 def eval_cmd(
     run: Annotated[Optional[list[str]], typer.Option(
         "--run", help="A training run to evaluate (name, name/vN or a version folder); repeatable.")] = None,
-    random: Annotated[bool, typer.Option("--random", help="Also evaluate the Random baseline.")] = False,
+    random: Annotated[bool, typer.Option("--random", help="Also evaluate the Random baseline.")] = EvalConfig.random,
     checkpoint: Annotated[str, typer.Option(
-        "--checkpoint", help="best (chosen on validation), last, or a checkpoint file.")] = "best",
+        "--checkpoint", help="best (chosen on validation), last, or a checkpoint file.")] = EvalConfig.checkpoint,
     episodes: Annotated[Optional[str], typer.Option(
-        "--episodes", help="Episode list artifact (default: episodes/default, drawn when missing).")] = None,
+        "--episodes", help="Episode list artifact (default: episodes/default, drawn when missing).")] = EvalConfig.episodes,
     scenes: Annotated[Optional[str], typer.Option(
-        "--scenes", help="Scenes artifact (default: the one the episode list was drawn from).")] = None,
+        "--scenes", help="Scenes artifact (default: the one the episode list was drawn from).")] = EvalConfig.scenes,
     stop: Annotated[Optional[list[str]], typer.Option(
         "--stop", help="Stopping rule, one of {stops}: sampled (only Done ends a success), sampled+env (the "
                        "environment also ends the episode when it sees the target); repeatable, the first fills "
                        "Tables 1 and 2 (default sampled).")] = None,
-    seeds: Annotated[int, typer.Option("--seeds", help="Evaluation seeds (the policy samples).")] = 1,
-    seed: Annotated[int, typer.Option("--seed", help="First evaluation seed.")] = 0,
-    workers: Annotated[int, typer.Option("--workers", help="Processes; 0 = every core.")] = 0,
-    report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = "md",
-    max_steps: Annotated[int, typer.Option("--max-steps", help="Step limit of an episode.")] = 100,
+    seeds: Annotated[int, typer.Option("--seeds", help="Evaluation seeds (the policy samples).")] = EvalConfig.seeds,
+    seed: Annotated[int, typer.Option("--seed", help="First evaluation seed.")] = EvalConfig.seed,
+    workers: Annotated[int, typer.Option("--workers", help="Processes; 0 = every core.")] = EvalConfig.workers,
+    report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = EvalConfig.report,
+    max_steps: Annotated[int, typer.Option("--max-steps", help="Step limit of an episode.")] = EvalConfig.max_steps,
     max_steps_living_room: Annotated[int, typer.Option(
-        "--max-steps-living-room", help="Step limit in living rooms.")] = 200,
-    bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = 2000,
-    name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = "default",
+        "--max-steps-living-room", help="Step limit in living rooms.")] = EvalConfig.max_steps_living_room,
+    bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = EvalConfig.bootstrap,
+    name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = EvalConfig.name,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
     """Evaluate runs (and Random) on one episode list; write report.md, results.json, episodes.csv."""
     from kgtool.artifacts import ArtifactStore
-    from kgtool.evaluate.config import EvalConfig
     from kgtool.evaluate.stage import evaluate
 
     cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
-                     scenes=scenes, stop=tuple(stop or ("sampled",)), seeds=seeds, seed=seed,
+                     scenes=scenes, stop=tuple(stop or EvalConfig.stop), seeds=seeds, seed=seed,
                      max_steps=max_steps, max_steps_living_room=max_steps_living_room, report=report,
                      bootstrap=bootstrap, name=name, workers=workers)
     res = evaluate(ArtifactStore(out), cfg, force=force)

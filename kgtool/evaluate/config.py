@@ -1,4 +1,5 @@
-"""The ``eval`` stage's configuration: the one place its options are named, defaulted and validated."""
+"""The configuration of the ``eval`` and ``episodes`` stages: the one place their options are named, defaulted
+and validated (the CLI takes its defaults from here)."""
 
 from __future__ import annotations
 
@@ -55,3 +56,15 @@ class EvalConfig:
             raise KgtoolError("step limits must be at least 1")
         if self.workers < 0:
             raise KgtoolError(f"--workers must be 0 (all cores) or more, got {self.workers}")
+
+
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """Parameters of the ``episodes`` stage (written whole into the manifest)."""
+
+    per_room: int = 250  # episodes drawn per room type (the paper: 250, 1000 in all)
+    seed: int = 0  # seed of the draw (floorplan, target, start state)
+    rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")  # room types, in this order
+    floorplans: tuple[int, ...] | None = None  # floorplans to draw from; None = each room's test split (21-30)
+    name: str = "default"  # artifact name
+    scenes: str | None = None  # scenes artifact reference; None = the latest scenes artifact

@@ -23,6 +23,7 @@ import numpy as np
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
+from kgtool.evaluate.config import EpisodesConfig
 from kgtool.jsonio import read_json
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
 
@@ -48,18 +49,6 @@ class Episode:
         d = asdict(self)
         d["target_ids"] = list(self.target_ids)
         return d
-
-
-@dataclass(frozen=True)
-class EpisodesConfig:
-    """Parameters of the ``episodes`` stage (written whole into the manifest)."""
-
-    per_room: int = 250  # episodes drawn per room type (the paper: 250, 1000 in all)
-    seed: int = 0  # seed of the draw (floorplan, target, start state)
-    rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")  # room types, in this order
-    floorplans: tuple[int, ...] | None = None  # floorplans to draw from; None = each room's test split (21-30)
-    name: str = "default"  # artifact name
-    scenes: str | None = None  # scenes artifact reference; None = the latest scenes artifact
 
 
 @dataclass

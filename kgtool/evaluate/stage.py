@@ -9,8 +9,8 @@ from pathlib import Path
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
-from kgtool.evaluate.config import EvalConfig
-from kgtool.evaluate.episodes import EpisodesConfig, generate_episodes, load_episodes
+from kgtool.evaluate.config import EpisodesConfig, EvalConfig
+from kgtool.evaluate.episodes import generate_episodes, load_episodes
 from kgtool.evaluate.models import attach_visual_features, check_inputs, load_models, reward_tables, scenes_ref_of
 from kgtool.evaluate.report import write_report
 from kgtool.evaluate.runner import run_all
