@@ -41,6 +41,12 @@ def build_graph_cmd(
         "--head-nouns", help="Also match multi-word names by their trailing words ('coffee mug' -> Mug).")] = False,
     reference: Annotated[Optional[Path], typer.Option(
         "--reference", help="Compare with a reference adjacency (.npy / .csv, same node order).")] = None,
+    adjacency: Annotated[Optional[Path], typer.Option(
+        "--adjacency", help="Use a released adjacency (.npy / .csv, the vocabulary's node order; e.g. MJOLNIR's "
+        "adjmat.npy) as the graph instead of counting VG relationships.")] = None,
+    adjacency_weighted: Annotated[Optional[Path], typer.Option(
+        "--adjacency-weighted", help="With --adjacency: its relationship counts (e.g. MJOLNIR's adjmat_w.npy), "
+        "for mjolnir-o-w (default: the binary adjacency).")] = None,
     data_dir: Annotated[Path, typer.Option(
         "--data-dir", help="Where default inputs are looked for.")] = GraphConfig.data_dir,
     name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = GraphConfig.name,
@@ -64,6 +70,7 @@ def build_graph_cmd(
         predicate_aliases=predicate_aliases, vocab=vocab, mapping_overrides=mapping_overrides,
         predicates=preds, threshold=threshold, symmetric=symmetric, self_loops=not no_self_loops,
         fuzzy=fuzzy, head_nouns=head_nouns, reference=reference, name=name, data_dir=data_dir,
+        adjacency=adjacency, adjacency_weighted=adjacency_weighted,
     )
     result = build_graph(
         cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
@@ -75,13 +82,18 @@ def build_graph_cmd(
         echo_reused(a.ref)
     else:
         echo(f"built {a.ref}")
-    rel = s["relationships"]
-    source = "DEMO corpus" if result.inputs.is_demo else str(result.inputs.relationships)
-    echo(f"  source        {source}")
-    echo(f"  relationships {rel['read']} read, {rel['matched']} matched, "
-         + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rel["skipped"].items() if v))
-    echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (count >= {s['threshold']}), "
-         f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
+    if cfg.adjacency is not None:
+        echo(f"  source        {cfg.adjacency} (imported as it is)")
+        echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges, {s['self_loops']} self-loops, "
+             f"{s['isolated_nodes']} isolated")
+    else:
+        rel = s["relationships"]
+        source = "DEMO corpus" if result.inputs.is_demo else str(result.inputs.relationships)
+        echo(f"  source        {source}")
+        echo(f"  relationships {rel['read']} read, {rel['matched']} matched, "
+             + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rel["skipped"].items() if v))
+        echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (count >= {s['threshold']}), "
+             f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
     unmatched = s.get("unmatched_types") or []
     if unmatched:
         shown = ", ".join(unmatched[:12]) + (" ..." if len(unmatched) > 12 else "")

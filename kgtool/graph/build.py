@@ -14,36 +14,27 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
-from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.artifacts import ArtifactStore
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.graph.aliases import load_aliases
 from kgtool.graph.compare import compare_adjacency, load_reference
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.counting import PredicateCanon, count_objects, count_relationships
-from kgtool.graph.inputs import ResolvedInputs, check_file, resolve_inputs
+from kgtool.graph.imported import import_adjacency
+from kgtool.graph.inputs import check_file, resolve_inputs
 from kgtool.graph.names import NameMapper, load_overrides
 from kgtool.graph.outputs import assemble, write_outputs
+from kgtool.graph.result import GraphResult
 from kgtool.graph.words import normalise
 from kgtool.vocab import load_vocabulary
 
 __all__ = ["GraphConfig", "GraphResult", "build_graph"]
 
 STAGE = "graph"
-
-
-@dataclass
-class GraphResult:
-    """What a build returns: the artifact version, whether it was reused, and its statistics."""
-
-    artifact: Artifact
-    reused: bool
-    stats: dict
-    inputs: ResolvedInputs
-    reference: dict | None = None
 
 
 def build_graph(
@@ -58,6 +49,8 @@ def build_graph(
     the CLI prints them after the build so that a bad input stays one line.
     """
     store = store if store is not None else ArtifactStore()
+    if cfg.adjacency is not None:  # a released adjacency as it is: no VG counting
+        return import_adjacency(cfg, store, force=force)
     inputs = resolve_inputs(cfg)
     check_file(inputs.relationships, "relationships file")
     check_file(inputs.objects, "objects file")

@@ -39,6 +39,12 @@ class GraphConfig:
     """Also match multi-word names by their trailing words ("coffee mug" -> Mug; off by default)."""
     reference: Path | None = None
     """Reference adjacency (.npy / .csv, same node order) to compare the binary graph with."""
+    adjacency: Path | None = None
+    """A released adjacency (.npy / .csv in the vocabulary's node order, e.g. MJOLNIR's adjmat.npy) that
+    becomes the graph instead of counting VG relationships; any non-zero entry is an edge."""
+    adjacency_weighted: Path | None = None
+    """With ``adjacency``: the relationship counts behind it (e.g. MJOLNIR's adjmat_w.npy), what
+    mjolnir-o-w reads; default: the binary adjacency."""
     name: str = "default"
     """Artifact name: the version lands in <out>/graph/<name>/vN/."""
     data_dir: Path = Path("data/vg")
@@ -47,3 +53,17 @@ class GraphConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.threshold, int) or self.threshold < 1:
             raise KgtoolError(f"--threshold must be an integer >= 1 (got {self.threshold})")
+        if self.adjacency_weighted is not None and self.adjacency is None:
+            raise KgtoolError("--adjacency-weighted needs --adjacency (the binary graph it belongs to)")
+        if self.adjacency is not None:
+            counting = [flag for flag, given in (
+                ("--relationships", self.relationships is not None), ("--objects", self.objects is not None),
+                ("--object-aliases", self.object_aliases is not None),
+                ("--predicate-aliases", self.predicate_aliases is not None),
+                ("--mapping-overrides", self.mapping_overrides is not None), ("--predicates", bool(self.predicates)),
+                ("--threshold", self.threshold != 5), ("--symmetric", self.symmetric),
+                ("--no-self-loops", not self.self_loops), ("--fuzzy", self.fuzzy), ("--head-nouns", self.head_nouns),
+            ) if given]
+            if counting:
+                raise KgtoolError(f"--adjacency is the graph as it is; {', '.join(counting)} (options of counting "
+                                  "VG relationships) cannot be given with it")
