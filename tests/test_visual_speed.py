@@ -244,6 +244,7 @@ def test_scene_gcn_equals_the_plain_computation_with_gradients(adjacency, dtype)
         parts = [gcn(f[:3]), gcn(f[2:6]), gcn(f[5:])]
     del gcn._from_scores
     assert rows == [3, 2] and close(torch.cat(parts), ref[[0, 1, 2, 2, 3, 4, 5, 5, 6]])
+    assert gcn(f[:0]).shape == (0, 512)  # an empty batch, as the plain computation allows
     gcn.load_state_dict({**gcn.state_dict(), "adjacency": torch.rand(9, 9, dtype=dtype)})
     assert gcn.plan().rank == 9
     assert close(gcn(f), gcn.forward_reference(f))

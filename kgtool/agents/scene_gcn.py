@@ -137,13 +137,14 @@ class SceneGCN(nn.Module):
         b = cls.shape[0]
         c = cls @ self.gc1.weight[:, : self.node_dim].T  # (B, hidden)
         h = F.relu(plan.row_sums[:, None, None] * c[None] + q[:, None, :])  # (d, B, hidden): layer 1
-        x = (plan.right @ h.reshape(h.shape[0], -1)).reshape(plan.rank * b, -1)  # (r * B, hidden)
+        width = h.shape[2]
+        x = (plan.right @ h.reshape(plan.distinct, b * width)).reshape(plan.rank * b, width)  # (r * B, hidden)
         if self._dtype == torch.float32:
             m = x @ self.gc2.weight.T
         else:  # the 1024 x 1024 layer is the model's cost: its product in low precision (float32 out)
             m = lowp_linear(x, self.gc2.weight, None, self._dtype)
-        z = plan.left @ m.reshape(plan.rank, -1)  # (d, B * hidden)
-        h = F.relu(z.reshape(plan.distinct, b, -1) + plan.row_sums[:, None, None] * self.gc2.bias)  # layer 2
+        z = plan.left @ m.reshape(plan.rank, b * width)  # (d, B * hidden)
+        h = F.relu(z.reshape(plan.distinct, b, width) + plan.row_sums[:, None, None] * self.gc2.bias)  # layer 2
         t = h @ self.gc3.weight[0]  # (d, B)
         s = (plan.spread @ t).T + plan.node_sums * self.gc3.bias  # (B, V): layer 3
         return F.relu(self.mapping(s))
