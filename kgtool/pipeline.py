@@ -272,7 +272,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
                        features=features_ref if model in visual else None)
         if tr.artifact is None:  # Ctrl-C: the run stays unfinished, resumable, never the latest version
             raise KgtoolError(f"training {model} was {tr.status}; it stays unfinished in {tr.run_dir} (kgtool train "
-                              f"--resume {tcfg.run_name} continues it; the next kgtool pipeline trains it again)", 130)
+                              f"--resume {tcfg.run_name} continues it; the next kgtool pipeline "
+                              + (f"continues it for the rest of its {budget.train_minutes:g} minutes)"
+                                 if budget.train_minutes else "trains it again)"), 130)
         if tr.status not in ("finished", "reused"):
             raise KgtoolError(f"training {model} was {tr.status}; no evaluation of a partial run")
         run_refs.append(str(tr.artifact.path))
