@@ -21,6 +21,7 @@ from kgtool.figures import heatmap
 from kgtool.graph.compare import compare_adjacency, load_matrix, load_reference
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.inputs import ResolvedInputs
+from kgtool.graph.outputs import write_matrices
 from kgtool.graph.result import GraphResult
 from kgtool.vocab import Vocabulary, load_vocabulary
 
@@ -93,14 +94,7 @@ def _write(workdir: Path, binary: np.ndarray, weighted: np.ndarray, vocab: Vocab
     import networkx as nx  # lazy: only the graph stage's outputs need it
 
     types = vocab.types
-    np.save(workdir / "adjacency.npy", binary)
-    np.save(workdir / "adjacency_weighted.npy", weighted)
-    (workdir / "objects.txt").write_text("\n".join(types) + "\n", encoding="utf-8")
-    with open(workdir / "adjacency.csv", "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["subject\\object", *types])
-        for i, t in enumerate(types):
-            w.writerow([t, *binary[i].tolist()])
+    write_matrices(workdir, binary, weighted, types)
     edges = sorted(((int(i), int(j)) for i, j in zip(*np.nonzero(binary))), key=lambda e: (-weighted[e], e))
     with open(workdir / "edges.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)

@@ -121,10 +121,8 @@ def _summary(deg: np.ndarray) -> dict:
             "max": int(deg.max())}
 
 
-def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConfig, comparison: dict | None) -> None:
-    """Every file of the version folder."""
-    types = vocab.types
-    adjacency, weighted, counts = result["adjacency"], result["weighted"], result["counts"]
+def write_matrices(workdir: Path, adjacency: np.ndarray, weighted: np.ndarray, types) -> None:
+    """The files training reads (adjacency.npy, adjacency_weighted.npy, objects.txt) and adjacency.csv."""
     np.save(workdir / "adjacency.npy", adjacency)
     np.save(workdir / "adjacency_weighted.npy", weighted)
     (workdir / "objects.txt").write_text("\n".join(types) + "\n", encoding="utf-8")
@@ -133,6 +131,13 @@ def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConf
         w.writerow(["subject\\object", *types])
         for i, t in enumerate(types):
             w.writerow([t, *adjacency[i].tolist()])
+
+
+def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConfig, comparison: dict | None) -> None:
+    """Every file of the version folder."""
+    types = vocab.types
+    adjacency, weighted, counts = result["adjacency"], result["weighted"], result["counts"]
+    write_matrices(workdir, adjacency, weighted, types)
     triples = sorted(counts.triples.items(), key=lambda kv: (-kv[1], kv[0][0], counts.predicates[kv[0][1]], kv[0][2]))
     with open(workdir / "edges.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)

@@ -313,32 +313,3 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
     assert build.artifact is not None
     return ImportResult(build.artifact, False, model_name, notes)
 
-
-def read_adjacency(path: Path, v: int) -> np.ndarray:
-    """A 0/1 (or count) adjacency in node order: ``.npy``, or the release's ``adjmat.dat`` (a torch file)."""
-    if not path.is_file():
-        raise KgtoolError(f"{path}: graph file not found")
-    if path.suffix == ".npy":
-        try:
-            a = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise KgtoolError(f"{path}: cannot read ({exc})") from None
-    else:
-        a = np.asarray(read_state_dict_like(path))
-    if a.shape != (v, v):
-        raise KgtoolError(f"{path}: adjacency of shape {a.shape}, expected ({v}, {v})")
-    return a.astype(np.float32)
-
-
-def read_state_dict_like(path: Path):
-    """A tensor or array saved with torch.save (the release's adjmat.dat), read with weights_only."""
-    import torch
-
-    from kgtool.train.checkpoints import _safe_globals  # the release saved a numpy array: numpy's rebuilders only
-
-    try:
-        with torch.serialization.safe_globals(_safe_globals()):
-            obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any failure of a foreign file is one line
-        raise KgtoolError(f"{path}: cannot read as a tensor file ({type(exc).__name__}); convert it to .npy") from None
-    return obj.numpy() if hasattr(obj, "numpy") else obj
