@@ -14,12 +14,12 @@ from eval_helpers import DONE, MA, RL, TYPES, FakeSceneSet, corridor_scene, scri
 
 from kgtool.evaluate.episodes import Episode
 from kgtool.evaluate.blocks import fmt, render_html, render_markdown
-from kgtool.evaluate.plots import learning_curve
 from kgtool.evaluate.report import write_report
 from kgtool.evaluate.metrics import rate
 from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.models import EvalModel
 from kgtool.evaluate.runner import run_all
+from kgtool.train.curve import read_run_curves
 from kgtool.vocab import DEFAULT_ROOMS
 
 START = "0.00|0.00|0|0"
@@ -111,13 +111,18 @@ def test_machine_readable_files(report_dir):
     assert traj["states"]["mjolnir-o"]["kitchen-0"] == [START, "0.00|0.25|0|0", "0.00|0.50|0|0"]
 
 
-def test_learning_curve_readers(tmp_path):
-    assert learning_curve(tmp_path) is None
+def test_run_curves_read_from_the_logs(tmp_path):
+    assert read_run_curves(tmp_path) is None
     (tmp_path / "validation.csv").write_text("episode,sr,episodes\n20,0.5,8\n10,0.25,8\n")
-    assert learning_curve(tmp_path) == {"val": ([10.0, 20.0], [25.0, 50.0])}
+    assert read_run_curves(tmp_path) == {"val": ([10.0, 20.0], [25.0, 50.0])}
     (tmp_path / "episodes.csv").write_text("episode,success\n" + "".join(f"{i},{i % 2}\n" for i in range(1, 41)))
-    train = learning_curve(tmp_path)["train"]
-    assert train[0][0] == 2.0 and train[1][0] == 50.0  # window 2: episodes 1 (fail) and 2 (success)
+    curves = read_run_curves(tmp_path)
+    assert curves["train"][0][0] == 2.0 and curves["train"][1][0] == 50.0  # window 2: episodes 1 (fail), 2 (success)
+    assert "reward" not in curves  # no reward column
+    (tmp_path / "episodes.csv").write_text("episode,success,reward\n4,1,5.0\n1,0,-1.0\n3,1,4.0\n2,0,-2.0\n")
+    curves = read_run_curves(tmp_path)  # 4 rows: window 1, sorted by episode
+    assert curves["train"] == ([1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 100.0, 100.0])
+    assert curves["reward"] == ([1.0, 2.0, 3.0, 4.0], [-1.0, -2.0, 4.0, 5.0])
 
 
 def test_render_and_format():

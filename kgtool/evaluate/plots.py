@@ -3,7 +3,6 @@ through :func:`kgtool.figures.pyplot`, imported on first use)."""
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import Any, Sequence
@@ -12,39 +11,7 @@ import numpy as np
 
 from kgtool.evaluate.blocks import room_title
 from kgtool.evaluate.metrics import Metric, Summary
-from kgtool.figures import moving_mean, pyplot
-
-
-def _read_csv_columns(path: Path, x: str, y: str) -> tuple[np.ndarray, np.ndarray] | None:
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.DictReader(fh) if r.get(x) not in (None, "") and r.get(y) not in (None, "")]
-        xs = np.array([float(r[x]) for r in rows])
-        ys = np.array([float(r[y]) for r in rows])
-    except (OSError, ValueError, KeyError):
-        return None
-    return (xs, ys) if xs.size else None
-
-
-def learning_curve(run_path: Path) -> dict[str, tuple[list[float], list[float]]] | None:
-    """A run's learning curve from its logs: ``{"val": (episodes, SR %), "train": (episodes, SR %)}``.
-
-    ``validation.csv`` (columns ``episode`` = training episodes so far, ``sr``) gives the validation curve;
-    ``episodes.csv`` (``episode``, ``success``) a moving mean of the training success. None when the run has
-    neither (the runs stage writes both).
-    """
-    out: dict[str, tuple[list[float], list[float]]] = {}
-    val = _read_csv_columns(run_path / "validation.csv", "episode", "sr")
-    if val is not None:
-        order = np.argsort(val[0], kind="stable")
-        out["val"] = (val[0][order].tolist(), (100 * val[1][order]).tolist())
-    train = _read_csv_columns(run_path / "episodes.csv", "episode", "success")
-    if train is not None:
-        order = np.argsort(train[0], kind="stable")
-        x, s = train[0][order], train[1][order]
-        xm, sm = moving_mean(x, s)
-        out["train"] = (xm.tolist(), (100 * sm).tolist())
-    return out or None
+from kgtool.figures import pyplot
 
 
 def plot_learning_curves(curves: dict[str, dict[str, tuple[list[float], list[float]]]], path: Path) -> Path:

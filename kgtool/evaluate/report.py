@@ -34,8 +34,9 @@ from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
 from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, paired_difference
 from kgtool.evaluate.order import order_blocks
-from kgtool.evaluate.plots import learning_curve, pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
+from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
+from kgtool.train.curve import read_run_curves
 
 
 def write_report(
@@ -162,7 +163,7 @@ def _plot_figures(figs: Path, cfg, models: Sequence[Any], agg: dict[str, Any], r
     curves = {}
     for m in models:
         if m.run is not None:
-            c = learning_curve(m.run.path)
+            c = read_run_curves(m.run.path)
             if c is not None:
                 curves[m.label] = c
     if curves:

@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 
 from kgtool.errors import KgtoolError
-from kgtool.scenes.model import Scene, SceneObject
+from kgtool.scenes.model import AGENT_Y, Scene, SceneObject
 from kgtool.vocab import room_of_floorplan
 
-AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor
 FALLBACK_SIZE = (0.3, 0.3, 0.3)
 
 

@@ -3,7 +3,7 @@
 ``from kgtool.scenes.model import Scene``."""
 
 from kgtool.sim.scene import (
-    GRID_SIZE, Scene, SceneObject, make_object_id, parse_object_id,
+    AGENT_Y, GRID_SIZE, Scene, SceneObject, make_object_id, parse_object_id,
 )
 
-__all__ = ["GRID_SIZE", "Scene", "SceneObject", "make_object_id", "parse_object_id"]
+__all__ = ["AGENT_Y", "GRID_SIZE", "Scene", "SceneObject", "make_object_id", "parse_object_id"]

@@ -27,6 +27,7 @@ from typing import Any, Callable
 from kgtool.actions import ACTIONS
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.sim.scene import AGENT_Y
 from kgtool.sim.world import SimConfig, World
 
 EXPORT_STAGE = "savn"
@@ -46,7 +47,7 @@ def write_savn_scene(world: World, folder: Path) -> dict[str, Any]:
     graph = {"directed": True, "multigraph": False, "graph": {"scene": scene.scene_id},
              "nodes": [{"id": k} for k in states], "links": links}
     (folder / "graph.json").write_text(json.dumps(graph, separators=(",", ":")), encoding="utf-8")
-    agent_y = round(float(scene.extras.get("floor_y", 0.0)) + 0.9009995, 4)
+    agent_y = round(float(scene.extras.get("floor_y", 0.0)) + AGENT_Y, 4)
     grid = [{"x": round(float(x), 2), "y": agent_y, "z": round(float(z), 2)} for x, z in world.cell_xz.tolist()]
     (folder / "grid.json").write_text(json.dumps(grid), encoding="utf-8")
     vis: dict[str, list[str]] = {o.object_id: [] for o in world.objects}

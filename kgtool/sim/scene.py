@@ -18,6 +18,7 @@ import numpy as np
 from kgtool.errors import KgtoolError
 
 GRID_SIZE = 0.25
+AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor (metres)
 _OBJECT_ID = re.compile(r"^(?P<type>[A-Za-z][A-Za-z0-9_]*)\|(?P<x>[+-]?\d+(?:\.\d+)?)\|(?P<y>[+-]?\d+(?:\.\d+)?)\|"
                         r"(?P<z>[+-]?\d+(?:\.\d+)?)(?:\|.*)?$")
 

@@ -35,10 +35,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from kgtool.sim.scene import Scene
+from kgtool.sim.scene import AGENT_Y, Scene
 from kgtool.sim.world import SimConfig, World, format_state_key
-
-AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor
 
 
 @dataclass

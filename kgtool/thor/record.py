@@ -23,10 +23,10 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.sim.scene import AGENT_Y
 from kgtool.sim.world import format_state_key
 
 MOVES = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown")
-AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor
 
 
 class ControllerFailure(Exception):
