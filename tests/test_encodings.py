@@ -97,7 +97,7 @@ def test_episode_lists_and_results(tmp_path):
 def test_importers(tmp_path):
     from kgtool.scenes.import_alfred import import_alfred
     from kgtool.scenes.import_thor import import_thor_metadata
-    from test_scenes_import import make_alfred
+    from _scene_fakes import make_alfred
 
     meta = json.dumps([{"objectType": "Toilet", "objectId": "Toilet|+00.50|+00.00|+00.50",
                         "position": {"x": 0.5, "y": 0.0, "z": 0.5}}], indent=1)

@@ -11,7 +11,7 @@ does, they keep the previous step's probabilities in their recurrent state, ``(h
 evaluator runs them unchanged (it treats the recurrent state as an opaque tuple of (B, ...) tensors).
 Everything else is kgtool's code: the graph stream (:class:`~kgtool.agents.visual.GraphStream`) and the
 visual embedding (:class:`~kgtool.agents.visual.VisualEmbedding`'s layers) compute what the release computes
-(checked against a transcription of the released forward pass in ``tests/test_runs_import.py``). The
+(checked against a transcription of the released forward pass in ``tests/train/test_runs_import.py``). The
 released adjacency ``A`` is a trained parameter in the release, so the graph stream loads it as its
 normalised adjacency (``train_adjacency=True``).
 

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from kgtool.cli import app
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 COMMANDS = ["", "build-graph", "export-glove", "build-m", "train", "episodes", "eval", "pipeline", "render",
             "artifacts", "artifacts list", "artifacts show", "artifacts verify", "artifacts gc", "scenes",
             "scenes generate", "scenes import", "scenes scrape", "scenes export", "scenes stats", "scenes show", "scenes render", "features", "features build",

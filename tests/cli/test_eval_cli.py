@@ -15,7 +15,7 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 
 runner = CliRunner()
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _err_line(result) -> str:

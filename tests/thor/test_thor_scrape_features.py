@@ -22,7 +22,7 @@ from kgtool.scenes.store import ensure_builtin_scenes
 from kgtool.thor.features import encode_floorplan
 from kgtool.vision.features import encode_frames
 from kgtool.vision.resnet import load_resnet18_state_dict
-from tests.test_vision import fake_torchvision_state
+from _vision_fakes import fake_torchvision_state
 
 runner = CliRunner()
 

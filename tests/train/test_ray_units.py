@@ -17,7 +17,7 @@ from kgtool.train.ray_actors import VERSION_STRIDE, ParameterServer
 from kgtool.train.ray_connect import RayOptions, backend_options, require_ray
 
 torch.set_num_threads(1)
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _model_inputs():

@@ -19,7 +19,7 @@ from kgtool.errors import KgtoolError
 from kgtool.train.checkpoints import FORMAT, load_checkpoint, save_checkpoint
 from kgtool.train.config import TrainConfig
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 class _Payload:

@@ -21,7 +21,7 @@ from kgtool.graph.build import build_graph
 from kgtool.graph.config import GraphConfig
 from kgtool.train.inputs import read_graph
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 BINARY = np.array([[0, 1, 0], [0, 0, 2], [0, 0, 1]])  # A->B, B->C, C->C (any non-zero is an edge)
 COUNTS = np.array([[0, 7, 0], [0, 0, 3], [0, 0, 9]])
 

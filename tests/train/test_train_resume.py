@@ -22,7 +22,7 @@ from kgtool.train.checkpoints import list_checkpoints, load_checkpoint
 from kgtool.train.config import RESUME_CHANGEABLE, TrainConfig, option_flag, refuse_fixed_on_resume
 
 torch.set_num_threads(1)
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CHANGEABLE_FLAGS = ("--episodes, --minutes, --workers, --envs-per-worker, --lr, --lr-schedule, --val-episodes, "
                     "--checkpoint-every, "
                     "--checkpoint-minutes, --start-method")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _scene_fakes import hand_scenes, obj, scene
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.rewards.config import MConfig
@@ -20,36 +21,6 @@ from kgtool.scenes.model import Scene, SceneObject, make_object_id
 
 TARGETS = ("Mug", "Apple", "Bread")
 PARENTS = ("Sink", "CounterTop", "Fridge")
-
-
-def obj(t: str, x: float, y: float, z: float, tag: str = "") -> SceneObject:
-    return SceneObject(make_object_id(t, (x, y, z)) + tag, t, (x, y, z), (0.1, 0.1, 0.1))
-
-
-def scene(fp: int, objects, room: str = "kitchen") -> Scene:
-    return Scene(fp, room, np.array([[0.0, 0.0]]), tuple(objects), source="test")
-
-
-def hand_scenes() -> dict[int, Scene]:
-    fp1 = scene(1, [
-        obj("Mug", 0, 1, 0),            # Sink 0.5, CounterTop 0.9 and 0.8 (two instances of one type)
-        obj("Sink", 0.5, 1, 0),
-        obj("CounterTop", 0, 1, 0.9),
-        obj("CounterTop", 0, 1, -0.8),
-        obj("Fridge", 3, 1, 0),
-        obj("Apple", 1.5, 1, 0),        # Sink exactly 1.0 away: near (<=)
-        obj("Mug", 3, 0.2, 0.5),        # Fridge 0.943 in 3-D, 0.5 on the floor
-        obj("Bread", 20, 0, 20),        # near nothing: an all-zero row
-    ])
-    fp2 = scene(2, [
-        obj("Apple", 0, 0, 0),
-        obj("Fridge", 0, 1.2, 0.3),     # 1.237 in 3-D (far), 0.3 on the floor (near)
-        obj("Sink", 0.6, 0, 0),         # near in both
-        obj("Mug", 10, 0, 10),          # a target near no parent
-        obj("Tomato", 0, 0, 0.1),       # neither target nor parent
-    ])
-    fp201 = scene(201, [obj("Sofa", 0, 0, 0)], room="living_room")
-    return {1: fp1, 2: fp2, 201: fp201}
 
 
 def source() -> SceneSource:

@@ -25,7 +25,7 @@ from kgtool.train.ray_connect import NAMESPACE, RayOptions  # noqa: E402
 
 pytestmark = pytest.mark.ray
 torch.set_num_threads(1)
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +217,7 @@ def test_savn_adapts_inside_the_rollout_workers_and_its_meta_gradient_reaches_th
     """`--model savn` on Ray: each rollout actor runs SAVN's episodes with their inner SGD steps (kgtool.train.meta)
     and pushes the second-order meta-gradient; the parameter server's loss network moves, which only a gradient
     through an inner step can do (the learned loss enters nothing else), and both workers' updates are applied."""
-    from test_savn import _features
+    from _vision_fakes import build_tiny_features as _features
 
     from kgtool.agents.savn import K_STEPS
     from kgtool.train.runs import train

@@ -129,7 +129,7 @@ def test_build_features_savn_layout_and_values(toy_store):
 
 
 def test_features_with_a_torchvision_checkpoint_and_horizon_subset(toy_store, tmp_path):
-    from tests.test_vision import fake_torchvision_state
+    from _vision_fakes import fake_torchvision_state
     from kgtool.scenes.store import load_scene_set
     from kgtool.sim.world import SimConfig
     from kgtool.vision.feature_set import load_features

@@ -18,7 +18,7 @@ torch.set_num_threads(1)
 def visual_store(tmp_path_factory):
     """Scenes artifact = the training tests' tiny kitchens (1, 2, 17); features from a torchvision-layout
     checkpoint (fast: no pretraining) at 32 x 32."""
-    from tests.test_vision import fake_torchvision_state
+    from _vision_fakes import fake_torchvision_state
     from kgtool.scenes.store import write_scene_set
     from kgtool.vision.features import FeaturesConfig, build_features
 
@@ -118,7 +118,7 @@ def test_imported_savn_features_feed_the_visual_models(visual_store, tmp_path):
 
 def _two_features_versions(store: ArtifactStore, tmp_path) -> None:
     """features/tiny/v1 (float32) and v2 (float16) of the store's tiny scene set, from a fake checkpoint."""
-    from tests.test_vision import fake_torchvision_state
+    from _vision_fakes import fake_torchvision_state
     from kgtool.vision.features import FeaturesConfig, build_features
 
     ckpt = tmp_path / "r18.pth"

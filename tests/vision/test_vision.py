@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from _vision_fakes import fake_torchvision_state, torchvision_resnet18_layout
 
 from kgtool.agents.base import ObsBatch
 from kgtool.errors import KgtoolError
@@ -14,43 +15,6 @@ torch.set_num_threads(1)
 
 
 # ----------------------------------------------------------------------------------------------- ResNet-18
-def torchvision_resnet18_layout(num_classes: int = 1000) -> dict[str, tuple[int, ...]]:
-    """torchvision's resnet18 state-dict keys and shapes, typed from the architecture (not from kgtool)."""
-    keys = {"conv1.weight": (64, 3, 7, 7)}
-    bn = lambda p, c: {f"{p}.{n}": ((c,) if n != "num_batches_tracked" else ())  # noqa: E731
-                       for n in ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")}
-    keys.update(bn("bn1", 64))
-    spec = {"layer1": (64, 64), "layer2": (64, 128), "layer3": (128, 256), "layer4": (256, 512)}
-    for layer, (cin, cout) in spec.items():
-        keys[f"{layer}.0.conv1.weight"] = (cout, cin, 3, 3)
-        keys.update(bn(f"{layer}.0.bn1", cout))
-        keys[f"{layer}.0.conv2.weight"] = (cout, cout, 3, 3)
-        keys.update(bn(f"{layer}.0.bn2", cout))
-        if layer != "layer1":
-            keys[f"{layer}.0.downsample.0.weight"] = (cout, cin, 1, 1)
-            keys.update(bn(f"{layer}.0.downsample.1", cout))
-        keys[f"{layer}.1.conv1.weight"] = (cout, cout, 3, 3)
-        keys.update(bn(f"{layer}.1.bn1", cout))
-        keys[f"{layer}.1.conv2.weight"] = (cout, cout, 3, 3)
-        keys.update(bn(f"{layer}.1.bn2", cout))
-    keys["fc.weight"] = (num_classes, 512)
-    keys["fc.bias"] = (num_classes,)
-    return keys
-
-
-def fake_torchvision_state(num_classes: int = 1000, seed: int = 0) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    out = {}
-    for k, shape in torchvision_resnet18_layout(num_classes).items():
-        if k.endswith("num_batches_tracked"):
-            out[k] = torch.tensor(7, dtype=torch.int64)
-        elif k.endswith("running_var"):
-            out[k] = torch.rand(shape, generator=g) + 0.5
-        else:
-            out[k] = torch.randn(shape, generator=g) * 0.05
-    return out
-
-
 def test_resnet18_matches_torchvision_layout_and_parameter_count():
     from kgtool.vision.resnet import ResNet18
 

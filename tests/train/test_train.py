@@ -27,8 +27,8 @@ from kgtool.train.checkpoints import (
 from kgtool.train.config import TrainConfig
 
 torch.set_num_threads(1)
-REPO = Path(__file__).resolve().parent.parent
-TESTS = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[2]
+TESTS = Path(__file__).resolve().parents[1]
 
 
 # ----------------------------------------------------------------------------------------------- the loss

@@ -10,6 +10,7 @@ import torch
 from torch.func import functional_call
 
 import _train_world as tw  # noqa: E402
+from _vision_fakes import build_tiny_features
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.savn import D0, DELTAS, LearnedLoss, SavnModel
 
@@ -145,17 +146,6 @@ def test_rows_must_start_together():
         model(_obs(torch.randn(2, 512, 7, 7)), tuple(state))
 
 
-def _features(store, tmp_path, scenes="tiny"):
-    from tests.test_vision import fake_torchvision_state
-    from kgtool.vision.features import FeaturesConfig, build_features
-
-    ckpt = tmp_path / "r18.pth"
-    if not ckpt.is_file():
-        torch.save(fake_torchvision_state(), ckpt)
-    return build_features(store, FeaturesConfig(resolution=32, input_size=32), scenes_ref=scenes,
-                          resnet_weights=ckpt, show_progress=False).artifact
-
-
 def test_cli_train_savn_and_eval_with_both_stopping_rules(tmp_path):
     """`kgtool train --model savn` on the tiny kitchens (features at 32 px), then `kgtool eval` with both
     stopping rules; the bad inputs: no features for the scene set, features of another scene set, a SAVN
@@ -178,14 +168,14 @@ def test_cli_train_savn_and_eval_with_both_stopping_rules(tmp_path):
     # features of another scene set (same floorplans and states, other scenes artifact)
     with store.begin("scenes", "other", params={"other": 1}) as work:
         write_scene_set(work, [tw.tiny_scene(1), tw.tiny_scene(2, 0.25), tw.tiny_scene(17, 0.5)])
-    other = _features(store, tmp_path, scenes="other")
+    other = build_tiny_features(store, tmp_path, scenes="other")
     res = runner.invoke(app, train + ["--scenes", "tiny", "--features", other.ref])
     assert res.exit_code == 2, res.output
     assert res.output.strip().splitlines() == [
         f"error: {other.path}: features of scene set scenes/other/v1, not of scenes/tiny/v1 (build features "
         "for it: kgtool features build --scenes tiny)"]
     assert not (out / "runs" / "savn").exists() or not list((out / "runs" / "savn").glob("v*"))
-    _features(store, tmp_path)
+    build_tiny_features(store, tmp_path)
     res = runner.invoke(app, train + ["--scenes", "tiny"])
     assert res.exit_code == 0, res.output
     run = store.resolve("savn", "runs")

@@ -15,9 +15,9 @@ from typer.testing import CliRunner
 import kgtool.scenes.sources as sources_mod
 from kgtool.cli import app
 from kgtool.scenes.sources import SceneSource
-from test_rewards_matrix import hand_scenes, obj, scene
+from _scene_fakes import hand_scenes, obj, scene
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from _scene_fakes import make_alfred
 from conftest import shared_path
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
@@ -28,23 +29,6 @@ runner = CliRunner()
 
 
 # ----------------------------------------------------------------- tiny hand-made sources
-def make_alfred(root: Path, fp: int = 1, layout=None, openable=None, poses=None) -> Path:
-    (root / "layouts").mkdir(parents=True, exist_ok=True)
-    (root / "trajectories").mkdir(exist_ok=True)
-    grid = np.array([[x * 0.25, z * 0.25] for x in range(-2, 3) for z in range(-2, 3)]) if layout is None else layout
-    np.save(root / "layouts" / f"FloorPlan{fp}-layout.npy", grid)
-    (root / "layouts" / f"FloorPlan{fp}-objects.json").write_text(json.dumps(["Cabinet", "Mug", "Toaster", "SideTable"]))
-    op = {"Cabinet|+01.00|+00.50|+00.00": [0.5, 0.0, 90, 30], "SideTable|-01.00|+00.30|+00.00": [-0.5, 0, 270, 0],
-          "Sink|+00.00|+00.90|+01.00|SinkBasin": [0, 0.5, 0, 30]} if openable is None else openable
-    (root / "layouts" / f"FloorPlan{fp}-openable.json").write_text(json.dumps(op))
-    ps = [{"objectName": "Mug_1a2b", "position": {"x": 0.0, "y": 0.9, "z": 0.9}, "rotation": {"x": 0, "y": 0, "z": 0}}] \
-        if poses is None else poses
-    traj = {"scene": {"floor_plan": f"FloorPlan{fp}", "scene_num": fp, "object_poses": ps,
-                      "init_action": {"x": 0, "y": 0.9009995, "z": 0}}}
-    (root / "trajectories" / f"FloorPlan{fp}-traj_data.json").write_text(json.dumps(traj))
-    return root
-
-
 def test_alfred_hand_made(tmp_path):
     mapper = TypeMapper()
     warnings: list[str] = []

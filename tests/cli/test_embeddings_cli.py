@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from kgtool.cli import app
 
 runner = CliRunner()
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 TEXT = "coffee 1 2 3\nmachine 3 2 1\napple 0.5 0.25 -1\ncd 1 1 1\n"
 

@@ -1,7 +1,7 @@
 """`kgtool runs import`: released MJOLNIR-o / MJOLNIR-r / SAVN non-adaptive A3C checkpoints (state dicts built
 here with the released names and shapes) mapped onto kgtool's released-forward models, checked step by step
 against a transcription of the released forward pass, evaluated by `kgtool eval`, and every bad input. SAVN
-itself (learned loss, test-time adaptation): tests/test_runs_import_savn.py."""
+itself (learned loss, test-time adaptation): tests/train/test_runs_import_savn.py."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from kgtool.evaluate.episodes import Episode, write_episodes
 from kgtool.vocab import MJOLNIR_OBJECT_TYPES
 
 runner = CliRunner()
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
