@@ -89,9 +89,17 @@ class ProgressDisplay:
 
     def __enter__(self) -> "ProgressDisplay":
         if self.enabled and self.stream.isatty():
-            from rich.console import Console
-            from rich.progress import (BarColumn, DownloadColumn, MofNCompleteColumn, Progress, ProgressColumn,
-                                       TextColumn, TimeElapsedColumn, TransferSpeedColumn)
+            from rich.console import Console  # lazy: rich
+            from rich.progress import (
+                BarColumn,
+                DownloadColumn,
+                MofNCompleteColumn,
+                Progress,
+                ProgressColumn,
+                TextColumn,  # lazy: rich
+                TimeElapsedColumn,
+                TransferSpeedColumn,
+            )
 
             class _Counts(ProgressColumn):  # bytes as sizes, anything else as "done/total"
                 def __init__(self):

@@ -10,10 +10,10 @@ import numpy as np
 
 def pyplot():
     """matplotlib.pyplot on the headless Agg backend (imported on first use: matplotlib is slow to import)."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib
 
     return plt
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any, Iterator
 
-from kgtool.errors import KgtoolError
+import numpy as np
 
+from kgtool.errors import KgtoolError
 
 _UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
 
@@ -66,12 +68,9 @@ def read_json(path: Path | str, what: str = "file") -> Any:
 
 def read_npy(path: Path | str, what: str = "array"):
     """A ``.npy`` array (never a pickle); a missing, truncated or malformed file is one KgtoolError line."""
-    import numpy as np
-
     path = Path(path)
     if not path.is_file():
         raise KgtoolError(f"{path}: {what} not found")
-    import warnings
 
     try:
         with warnings.catch_warnings():

@@ -160,9 +160,9 @@ class PipelineResult:
 def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), force: bool = False,
                  log: Callable[[str], None] | None = None, progress: bool = True) -> PipelineResult:
     """Run every stage in order; ``log`` receives one line per finished stage."""
-    from kgtool.agents.registry import model_spec
-    from kgtool.evaluate.config import check_report_format, check_stop_rules
-    from kgtool.train.config import default_workers
+    from kgtool.agents.registry import model_spec  # lazy: torch
+    from kgtool.evaluate.config import check_report_format, check_stop_rules  # lazy: CLI start-up
+    from kgtool.train.config import default_workers  # lazy: CLI start-up
 
     say = log or (lambda _m: None)
     budget = budget_from(cfg.budget)
@@ -186,7 +186,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         if not visual:
             raise KgtoolError("--resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); "
                               "none is chosen")
-        from kgtool.vision.resnet import load_resnet18_state_dict
+        from kgtool.vision.resnet import load_resnet18_state_dict  # lazy: torch
 
         load_resnet18_state_dict(weights)  # a bad checkpoint fails here, before any stage runs
     workers = cfg.workers or default_workers()
@@ -203,21 +203,21 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             f"{('  ' + note) if note else ''}")
 
     # 1. knowledge graph from the demo VG corpus (or ./data/vg when the user put real data there)
-    from kgtool.graph.build import GraphConfig, build_graph
+    from kgtool.graph.build import GraphConfig, build_graph  # lazy: CLI start-up
 
     g = build_graph(GraphConfig(), store, force=force, progress=progress)
     record("graph", g.artifact, g.reused, f"({g.inputs.source} corpus)")
 
     # 2. word vectors from the embedded offline source
-    from kgtool.embeddings.config import ExportConfig
-    from kgtool.embeddings.export import export_embeddings
+    from kgtool.embeddings.config import ExportConfig  # lazy: CLI start-up
+    from kgtool.embeddings.export import export_embeddings  # lazy: CLI start-up
 
     e = export_embeddings(ExportConfig(), store, force=force, progress=progress)
     record("embeddings", e.artifact, e.reused, f"({e.dim}-d)")
 
     # 3. the built-in scenes
-    from kgtool.scenes.config import GenerateConfig
-    from kgtool.scenes.store import generate_builtin
+    from kgtool.scenes.config import GenerateConfig  # lazy: CLI start-up
+    from kgtool.scenes.store import generate_builtin  # lazy: CLI start-up
 
     sc = _with_bar(progress, "generating the built-in scenes", 120,
                    lambda tick: generate_builtin(store, GenerateConfig(seed=cfg.seed), force=force, progress=tick))
@@ -225,9 +225,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     scenes_ref = str(sc.artifact.path)
 
     # 4. the partial reward matrices of the four rooms
-    from kgtool.rewards.config import MConfig
-    from kgtool.rewards.stage import build_partial_reward_matrices
-    from kgtool.scenes.sources import load_scene_source
+    from kgtool.rewards.config import MConfig  # lazy: CLI start-up
+    from kgtool.rewards.stage import build_partial_reward_matrices  # lazy: CLI start-up
+    from kgtool.scenes.sources import load_scene_source  # lazy: CLI start-up
 
     source = load_scene_source(store, scenes_ref, "artifact")
     ms = build_partial_reward_matrices(store, ROOMS, MConfig(), source, force=force)
@@ -240,8 +240,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         features_ref = str(_visual_stages(store, budget, scenes_ref, weights, workers, force, progress, record).path)
 
     # 5. training
-    from kgtool.train.config import TrainConfig
-    from kgtool.train.runs import train
+    from kgtool.train.config import TrainConfig  # lazy: CLI start-up
+    from kgtool.train.runs import train  # lazy: CLI start-up
 
     run_refs: list[str] = []
     for entry in models:
@@ -281,8 +281,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         record("train", tr.artifact, tr.reused, f"({tr.episodes:,} episodes)")
 
     # 6. the episode list
-    from kgtool.evaluate.config import EpisodesConfig
-    from kgtool.evaluate.episodes import generate_episodes
+    from kgtool.evaluate.config import EpisodesConfig  # lazy: CLI start-up
+    from kgtool.evaluate.episodes import generate_episodes  # lazy: CLI start-up
 
     ep = generate_episodes(store, EpisodesConfig(per_room=budget.eval_per_room, seed=cfg.seed, rooms=ROOMS,
                                                  name=f"pipeline-{budget.eval_per_room}", scenes=scenes_ref),
@@ -290,8 +290,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     record("episodes", ep.artifact, ep.reused, f"({len(ep.episodes)} episodes)")
 
     # 7. evaluation and report
-    from kgtool.evaluate.config import EvalConfig
-    from kgtool.evaluate.stage import evaluate
+    from kgtool.evaluate.config import EvalConfig  # lazy: CLI start-up
+    from kgtool.evaluate.stage import evaluate  # lazy: CLI start-up
 
     ecfg = EvalConfig(runs=tuple(run_refs), random=cfg.random, episodes=str(ep.artifact.path), scenes=scenes_ref,
                       stop=tuple(cfg.stop), seeds=budget.eval_seeds, seed=cfg.seed, report=cfg.report,
@@ -307,8 +307,8 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
 def _visual_stages(store: ArtifactStore, budget: Budget, scenes_ref: str, weights, workers: int, force: bool,
                    progress: bool, record) -> Artifact:
     """The stand-in encoder (unless a checkpoint is given) and the features artifact the visual runs read."""
-    from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features
-    from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder
+    from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features  # lazy: torch
+    from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder  # lazy: torch
 
     encoder_ref = None
     if weights is None:
@@ -332,7 +332,7 @@ def _with_bar(enabled: bool, label: str, total: int, fn):
     """Run ``fn(tick)`` under a rich progress bar on stderr (``tick(k)`` advances it)."""
     if not enabled:
         return fn(None)
-    from kgtool.console import progress_bar
+    from kgtool.console import progress_bar  # lazy: CLI start-up
 
     with progress_bar(True, label, total) as tick:
         return fn(tick)

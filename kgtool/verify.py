@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from kgtool.artifacts import MANIFEST, Artifact, ArtifactStore, sha256_file
-from kgtool.builds import BuildFolder, build_folders, folder_size, remove_stale
+from kgtool.builds import BuildFolder, build_folders, folder_size, owner_alive, remove_stale
 from kgtool.errors import KgtoolError
 
 _TMP_CACHE = re.compile(r"^\.hash-cache\.json\.(\d+)\.tmp$")
@@ -156,8 +156,6 @@ class GcResult:
 
 def collect_garbage(store: ArtifactStore, dry_run: bool = False) -> GcResult:
     """Remove the stale build folders (and hash-cache temporaries) that dead processes left; never a version."""
-    from kgtool.builds import owner_alive
-
     found = build_folders(store.root)
     sizes = {b.path: folder_size(b.path) for b in found if b.state == "stale"}
     if dry_run:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_text, rule_lines
 
 MJOLNIR_OBJECT_TYPES: tuple[str, ...] = (
     "AlarmClock", "Apple", "ArmChair", "BaseballBat", "BasketBall", "Bathtub", "Bed", "Blinds", "Book",
@@ -83,7 +84,6 @@ def load_vocabulary(path: Path | str | None) -> Vocabulary:
     """
     if path is None:
         return DEFAULT_VOCABULARY
-    from kgtool.jsonio import read_text, rule_lines
 
     path = Path(path)
     suffix = path.suffix.lower()
@@ -264,7 +264,6 @@ def load_rooms(path: Path | str | None) -> dict[str, RoomType]:
     path = Path(path)
     if not path.is_file():
         raise KgtoolError(f"{path}: rooms file not found")
-    from kgtool.jsonio import read_text
 
     try:
         if path.suffix.lower() == ".json":

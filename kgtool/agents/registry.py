@@ -23,12 +23,14 @@ is False for models without parameters (Random).
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from torch import nn
 
 from kgtool.agents.base import RandomAgent
+from kgtool.agents.mjolnir import MjolnirO
 from kgtool.errors import KgtoolError
 
 
@@ -88,8 +90,6 @@ def make_model(name: str, **inputs: Any) -> nn.Module:
 
 def rollout_function(model: nn.Module) -> Callable[..., Any] | None:
     """The spec's own batch loop of ``model`` (by its ``model_name``), or None for the standard A3C loop."""
-    import importlib
-
     spec = MODELS.get(getattr(model, "model_name", ""))
     if spec is None or not spec.rollout:
         return None
@@ -99,8 +99,6 @@ def rollout_function(model: nn.Module) -> Callable[..., Any] | None:
 
 def _load_optional_models() -> None:
     """Import modules of other packages that register models (the visual models) when they exist."""
-    import importlib
-
     for module in ("kgtool.agents.visual", "kgtool.agents.released", "kgtool.agents.savn"):
         try:
             importlib.import_module(module)
@@ -117,8 +115,6 @@ def _make_random(**_: Any) -> nn.Module:
 
 def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
              dropout=0.0, prev_action="index", **_: Any) -> nn.Module:
-    from kgtool.agents.mjolnir import MjolnirO
-
     if adjacency is None or word_vectors is None:
         raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
     return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,

@@ -42,6 +42,7 @@ from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.fastops import deferred_linear
 from kgtool.agents.mjolnir import init_policy_head
 from kgtool.agents.registry import register_model
+from kgtool.errors import KgtoolError
 
 #: Hyper-parameters of SAVN's released code (main.py, utils/flag_parser.py).
 K_STEPS = 6  # main.py: args.num_steps = 6 for the SAVN model (an inner step every 6 actions)
@@ -241,8 +242,6 @@ class SavnModel(nn.Module):
                             "every 6 steps with a meta-learned interaction loss")
 def _make_savn(*, word_vectors=None, dropout=0.25, hidden_size=512, k=K_STEPS, gradient_limit=GRADIENT_LIMIT,
                inner_lr=INNER_LR, **_: Any) -> nn.Module:
-    from kgtool.errors import KgtoolError
-
     if word_vectors is None:
         raise KgtoolError("model savn needs word_vectors")
     return SavnModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), dropout, hidden_size, k,

@@ -44,10 +44,10 @@ def show_artifact(
     parts = [p for p in ref.strip("/").split("/") if p]
     if not parts:
         raise KgtoolError("empty artifact reference")
-    from pathlib import Path
+    from pathlib import Path  # lazy: CLI start-up
 
     if (Path(ref) / "manifest.json").is_file():
-        from kgtool.artifacts import read_manifest
+        from kgtool.artifacts import read_manifest  # lazy: CLI start-up
 
         stage = read_manifest(Path(ref))["stage"]
         artifact = store.resolve(ref, stage)
@@ -91,7 +91,7 @@ def verify_artifacts(
 ) -> None:
     """Re-hash every output against its manifest; report missing, changed and unexpected files, the build
     folders crashed builds left and unfinished runs. Exit 1 on any mismatch."""
-    from kgtool.verify import verify_store
+    from kgtool.verify import verify_store  # lazy: CLI start-up
 
     store = ArtifactStore(out)
     report = verify_store(store, ref)
@@ -125,7 +125,7 @@ def gc_artifacts(
 ) -> None:
     """Remove the hidden build folders of builds whose process is gone (never a version, never a folder that
     a live process is writing)."""
-    from kgtool.verify import collect_garbage
+    from kgtool.verify import collect_garbage  # lazy: CLI start-up
 
     res = collect_garbage(ArtifactStore(out), dry_run=dry_run)
     verb = "would remove" if dry_run else "removed"

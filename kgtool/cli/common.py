@@ -76,25 +76,25 @@ def _model_names() -> str:
 
 
 def _room_names() -> str:
-    from kgtool.vocab import DEFAULT_ROOMS
+    from kgtool.vocab import DEFAULT_ROOMS  # lazy: CLI start-up
 
     return ", ".join(DEFAULT_ROOMS)
 
 
 def _stop_rules() -> str:
-    from kgtool.evaluate.config import STOP_RULES
+    from kgtool.evaluate.config import STOP_RULES  # lazy: CLI start-up
 
     return ", ".join(STOP_RULES)
 
 
 def _budget_names() -> str:
-    from kgtool.pipeline import BUDGETS
+    from kgtool.pipeline import BUDGETS  # lazy: CLI start-up
 
     return ", ".join(BUDGETS)
 
 
 def _report_formats() -> str:
-    from kgtool.evaluate.config import REPORT_FORMATS
+    from kgtool.evaluate.config import REPORT_FORMATS  # lazy: CLI start-up
 
     return ", ".join(REPORT_FORMATS)
 

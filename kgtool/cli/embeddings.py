@@ -38,10 +38,10 @@ def export_glove_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Word-vector table of the vocabulary: embeddings.npy, vocab.txt, CSV, SAVN/MJOLNIR HDF5, cosine heatmap."""
-    import sys
+    import sys  # lazy: CLI start-up
 
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.embeddings.export import export_embeddings
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.embeddings.export import export_embeddings  # lazy: CLI start-up
 
     extra = tuple(w.strip() for w in words.split(",") if w.strip()) if words else ()
     cfg = ExportConfig(glove=glove, vocab=vocab, words=extra, aliases=aliases, dim=dim, member=member,

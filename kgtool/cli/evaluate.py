@@ -43,10 +43,10 @@ def episodes_cmd(
     force: ForceOption = False,
 ) -> None:
     """Draw (or import from SAVN) the evaluation episode list every model is evaluated on."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.cli.rewards import parse_floorplans
-    from kgtool.evaluate.episodes import generate_episodes, import_savn_episodes
-    from kgtool.vocab import room_by_name
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.cli.rewards import parse_floorplans  # lazy: CLI start-up
+    from kgtool.evaluate.episodes import generate_episodes, import_savn_episodes  # lazy: CLI start-up
+    from kgtool.vocab import room_by_name  # lazy: CLI start-up
 
     store = ArtifactStore(out)
     if savn:
@@ -92,8 +92,8 @@ def eval_cmd(
     force: ForceOption = False,
 ) -> None:
     """Evaluate runs (and Random) on one episode list; write report.md, results.json, episodes.csv."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.evaluate.stage import evaluate
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.evaluate.stage import evaluate  # lazy: CLI start-up
 
     cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
                      scenes=scenes, stop=tuple(stop or EvalConfig.stop), seeds=seeds, seed=seed,

@@ -55,14 +55,14 @@ def build_graph_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Visual Genome relationships -> knowledge graph over the vocabulary types (adjacency, edges, mapping)."""
-    import sys
+    import sys  # lazy: CLI start-up
 
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.graph.build import build_graph
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.graph.build import build_graph  # lazy: CLI start-up
 
     preds = tuple(p.strip() for p in predicates.split(",") if p.strip()) if predicates is not None else ()
     if predicates is not None and not preds:
-        from kgtool.errors import KgtoolError
+        from kgtool.errors import KgtoolError  # lazy: CLI start-up
 
         raise KgtoolError("--predicates: give at least one predicate, e.g. --predicates on,near")
     cfg = GraphConfig(

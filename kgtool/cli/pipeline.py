@@ -35,8 +35,10 @@ def pipeline_cmd(
     force: ForceOption = False,
 ) -> None:
     """Every stage in order on the embedded defaults (graph -> embeddings -> scenes -> M -> train -> eval)."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.pipeline import DEFAULT_MODELS, PipelineConfig, budget_from, expand_models, run_pipeline
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.pipeline import (  # lazy: CLI start-up
+        DEFAULT_MODELS, PipelineConfig, budget_from, expand_models, run_pipeline,
+    )
 
     chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
     cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,

@@ -19,7 +19,7 @@ SceneFormat = Enum("SceneFormat", {v: v for v in ("auto", "artifact", "alfred", 
 
 def parse_floorplans(text: str) -> tuple[int, ...]:
     """``"1-20"``, ``"1,3,5-7"``, ``"FloorPlan3"`` -> floorplan numbers (any number: user rooms too)."""
-    from kgtool.vocab import parse_floorplan_list
+    from kgtool.vocab import parse_floorplan_list  # lazy: CLI start-up
 
     return parse_floorplan_list(text, "--floorplans", known_only=False)
 
@@ -79,11 +79,11 @@ def build_m(
     force: ForceOption = False,
 ) -> None:
     """Partial reward matrices M = Pr(target | parent) from object positions (paper, Appendix B)."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.rewards.compare import comparison_text
-    from kgtool.rewards.stage import build_partial_reward_matrices, plan_rooms
-    from kgtool.scenes.sources import load_scene_source
-    from kgtool.vocab import load_rooms, load_vocabulary
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.rewards.compare import comparison_text  # lazy: CLI start-up
+    from kgtool.rewards.stage import build_partial_reward_matrices, plan_rooms  # lazy: CLI start-up
+    from kgtool.scenes.sources import load_scene_source  # lazy: CLI start-up
+    from kgtool.vocab import load_rooms, load_vocabulary  # lazy: CLI start-up
 
     vocabulary = load_vocabulary(vocab)
     room_defs = load_rooms(rooms_file)

@@ -40,8 +40,8 @@ def import_cmd(
     """Import a released MJOLNIR-o / MJOLNIR-r / SAVN checkpoint as runs/<name>, evaluated with
     `kgtool eval --run <name>` through the release's forward pass (read with weights_only: no code runs).
     An imported SAVN runs its learned loss and test-time SGD steps as the release's evaluation does."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.train.release_import import ImportConfig, import_release
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.train.release_import import ImportConfig, import_release  # lazy: CLI start-up
 
     cfg = ImportConfig(format=format_, name=name, episodes=episodes, inner_lr=inner_lr, gradient_limit=gradient_limit)
     res = import_release(ArtifactStore(out), cfg, checkpoint, glove=glove, objects=objects, graph=graph, force=force)

@@ -16,15 +16,15 @@ scenes_app = typer.Typer(help="Scenes: the built-in floorplans, importers, SAVN 
 
 def _progress(total: int, label: str):
     """The progress bar of the scene commands (on a terminal only); yields an ``advance(n)`` callable."""
-    import sys
+    import sys  # lazy: CLI start-up
 
-    from kgtool.console import progress_bar
+    from kgtool.console import progress_bar  # lazy: CLI start-up
 
     return progress_bar(sys.stderr.isatty(), label, total)
 
 
 def _store(out: Path):
-    from kgtool.artifacts import ArtifactStore
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
 
     return ArtifactStore(out)
 
@@ -61,7 +61,7 @@ def generate_cmd(
     force: ForceOption = False,
 ) -> None:
     """Generate the built-in 120 iTHOR-style floorplans (scenes/builtin)."""
-    from kgtool.scenes.store import generate_builtin, parse_floorplan_list
+    from kgtool.scenes.store import generate_builtin, parse_floorplan_list  # lazy: CLI start-up
 
     cfg = GenerateConfig(seed=seed, floorplans=parse_floorplan_list(floorplans) if floorplans else (),
                          precompute=precompute)
@@ -91,7 +91,7 @@ def import_cmd(
     force: ForceOption = False,
 ) -> None:
     """Import real scenes (ALFRED, AI2-THOR metadata dumps, SAVN/MJOLNIR offline data) as scenes/<name>."""
-    from kgtool.scenes.store import import_scenes, parse_floorplan_list
+    from kgtool.scenes.store import import_scenes, parse_floorplan_list  # lazy: CLI start-up
 
     plans = parse_floorplan_list(floorplans) if floorplans else ()
     cfg = ImportConfig(format=from_, name=name, floorplans=plans, floorplan=floorplan, precompute=precompute)
@@ -106,7 +106,7 @@ def _rendered_frames():
     renderers: dict[int, object] = {}
 
     def frame(world, state: int):
-        from kgtool.vision.render import Renderer
+        from kgtool.vision.render import Renderer  # lazy: CLI start-up
 
         r = renderers.get(id(world))
         if r is None:
@@ -167,10 +167,10 @@ def scrape_cmd(
 
     Then: kgtool episodes --scenes thor, kgtool train --scenes thor, kgtool eval; or SAVN's / MJOLNIR's own
     code with offline_data_dir = outputs/savn/thor/v1."""
-    from kgtool.errors import KgtoolError
-    from kgtool.scenes.store import parse_floorplan_list
-    from kgtool.thor.controller import AI2ThorSource, DoubleSource
-    from kgtool.thor.scrape import ScrapeConfig, scrape_scenes
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+    from kgtool.scenes.store import parse_floorplan_list  # lazy: CLI start-up
+    from kgtool.thor.controller import AI2ThorSource, DoubleSource  # lazy: CLI start-up
+    from kgtool.thor.scrape import ScrapeConfig, scrape_scenes  # lazy: CLI start-up
 
     try:
         hs = tuple(int(h) for h in horizons.split(",") if h.strip())
@@ -182,7 +182,7 @@ def scrape_cmd(
                        features=resnet_weights is not None, input_size=input_size)
     store = _store(out)
     if double is not None:
-        from kgtool.scenes.store import load_scene_set
+        from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
 
         source = DoubleSource(load_scene_set(store, double),
                               frame_fn=_rendered_frames() if images or resnet_weights else None)
@@ -210,9 +210,9 @@ def export_cmd(
     force: ForceOption = False,
 ) -> None:
     """Export a scene set with its precomputed states in SAVN/MJOLNIR's offline format (artifact savn/<name>)."""
-    from kgtool.errors import KgtoolError
-    from kgtool.scenes.savn import export_savn
-    from kgtool.scenes.store import load_scene_set, parse_floorplan_list
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+    from kgtool.scenes.savn import export_savn  # lazy: CLI start-up
+    from kgtool.scenes.store import load_scene_set, parse_floorplan_list  # lazy: CLI start-up
 
     if format_ != "savn":
         raise KgtoolError(f"unknown export format {format_!r}; use savn")
@@ -245,13 +245,13 @@ def stats_cmd(
 ) -> None:
     """Per room type, side by side: reachable cells, object types, presence of targets and parents, the share
     of states from which each target is visible, and the distance between each target and its parents."""
-    import json
+    import json  # lazy: CLI start-up
 
-    from kgtool.errors import KgtoolError
-    from kgtool.scenes.stats import format_stats_table, scene_set_stats
-    from kgtool.scenes.store import load_scene_set
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+    from kgtool.scenes.stats import format_stats_table, scene_set_stats  # lazy: CLI start-up
+    from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
 
-    from kgtool.vocab import DEFAULT_ROOMS, room_by_name
+    from kgtool.vocab import DEFAULT_ROOMS, room_by_name  # lazy: CLI start-up
 
     rooms = {room_by_name(room).name: room_by_name(room)} if room else DEFAULT_ROOMS
     store = _store(out)
@@ -279,10 +279,10 @@ def show_cmd(
     out: OutOption = DEFAULT_OUT,
 ) -> None:
     """Draw a top-down map: reachable grid, walls, objects by type; optionally an agent pose and what it sees."""
-    from kgtool.errors import KgtoolError
-    from kgtool.scenes.mapview import draw_map
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.sim.world import format_state_key, parse_state_key
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+    from kgtool.scenes.mapview import draw_map  # lazy: CLI start-up
+    from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
+    from kgtool.sim.world import format_state_key, parse_state_key  # lazy: CLI start-up
 
     ss = load_scene_set(_store(out), scenes)
     scene = ss.scene(floorplan)

@@ -78,10 +78,10 @@ def train_cmd(
     force: ForceOption = False,
 ) -> None:
     """Train an A3C agent (MJOLNIR-o by default) on the scene set; writes outputs/runs/<name>/vN."""
-    from kgtool.artifacts import ArtifactStore
-    from kgtool.errors import KgtoolError
-    from kgtool.train.ray_connect import backend_options
-    from kgtool.train.runs import train
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+    from kgtool.train.ray_connect import backend_options  # lazy: CLI start-up
+    from kgtool.train.runs import train  # lazy: CLI start-up
 
     ray_options = backend_options(backend, address, max_staleness)
     given = {

@@ -26,7 +26,7 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress di
 
 
 def _floorplans(values: list[str] | None) -> tuple[int, ...]:
-    from kgtool.vocab import floorplan_number
+    from kgtool.vocab import floorplan_number  # lazy: CLI start-up
 
     out: list[int] = []
     for v in values or []:
@@ -53,14 +53,14 @@ def _horizons(text: str) -> tuple[int, ...]:
 
 
 def _store(out: Path):
-    from kgtool.artifacts import ArtifactStore
+    from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
 
     return ArtifactStore(out)
 
 
 def _render(out: Path, scenes: str | None, floorplan: list[str] | None, resolution: int, horizons: str,
             view: str | None, png: Path | None, name: str | None, force: bool, quiet: bool) -> None:
-    from kgtool.vision.frames import RenderConfig, render_scenes, render_view
+    from kgtool.vision.frames import RenderConfig, render_scenes, render_view  # lazy: torch
 
     fps = _floorplans(floorplan)
     hz = _horizons(horizons)
@@ -129,14 +129,14 @@ def features_build(
     quiet: QuietOption = False,
 ) -> None:
     """Render and encode every state: features/<name>/vN/FloorPlanN/resnet18_featuremap.hdf5."""
-    from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features
-    from kgtool.vision.pretrain import PretrainConfig
+    from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features  # lazy: torch
+    from kgtool.vision.pretrain import PretrainConfig  # lazy: torch
 
     cfg = FeaturesConfig(resolution=resolution, input_size=input_size, horizons=_horizons(horizons),
                          floorplans=_floorplans(floorplan), dtype=dtype)
     rt = RuntimeConfig(batch_size=batch_size, threads=threads, workers=workers, device=device)
     if device.startswith("cuda"):
-        import torch
+        import torch  # lazy: torch
 
         if not torch.cuda.is_available():
             raise KgtoolError(f"--device {device}: this torch has no CUDA device")
@@ -175,7 +175,7 @@ def features_pretrain(
     quiet: QuietOption = False,
 ) -> None:
     """Pretrain the stand-in encoder: ResNet-18 predicting the visible object types of rendered frames."""
-    from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder
+    from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder  # lazy: torch
 
     cfg = PretrainConfig(steps=steps, batch_size=batch_size, lr=lr, input_size=input_size, frames=frames,
                          val_frames=val_frames, horizons=_horizons(horizons), seed=seed)
@@ -201,10 +201,10 @@ def features_check(
     out: OutOption = DEFAULT_OUT,
 ) -> None:
     """Check that a SAVN-layout feature file has exactly the scene's states, each a 512x7x7 map."""
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.feature_set import open_savn_features
-    from kgtool.vision.features import sim_config
-    from kgtool.vocab import floorplan_number
+    from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
+    from kgtool.vision.feature_set import open_savn_features  # lazy: CLI start-up
+    from kgtool.vision.features import sim_config  # lazy: torch
+    from kgtool.vocab import floorplan_number  # lazy: CLI start-up
 
     fp = floorplan_number(floorplan)
     scene_set = load_scene_set(_store(out), scenes)

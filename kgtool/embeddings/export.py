@@ -9,6 +9,7 @@ size and sha256, D, lines read, malformed lines, duplicates, the rule and tokens
 from __future__ import annotations
 
 import csv
+import warnings
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,13 +17,24 @@ from typing import Any, Callable
 
 import numpy as np
 
+from kgtool import __version__
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import byte_progress
 from kgtool.embeddings.config import ExportConfig
 from kgtool.embeddings.lookup import (
-    MISSING, RULE_ORDER, Candidate, candidates_for, describe_tried, load_aliases, resolve, tokens_needed,
+    MISSING,
+    RULE_ORDER,
+    Candidate,
+    candidates_for,
+    describe_tried,
+    load_aliases,
+    resolve,
+    tokens_needed,
 )
+from kgtool.embeddings.offline import locate_offline, lookup_offline
+from kgtool.embeddings.reader import scan_glove
 from kgtool.errors import KgtoolError
+from kgtool.figures import heatmap
 from kgtool.vocab import Vocabulary, load_vocabulary
 
 STAGE = "embeddings"
@@ -105,8 +117,6 @@ def export_embeddings(
     inputs: dict[str, Path | None] = {"vocab": cfg.vocab, "aliases": cfg.aliases}
 
     if cfg.glove is None:
-        from kgtool.embeddings.offline import locate_offline, lookup_offline
-
         src = locate_offline()
         inputs.update({"offline_vectors": src.vectors, "offline_index": src.index})
         build = store.begin(STAGE, name, params=params, inputs=inputs)
@@ -121,8 +131,6 @@ def export_embeddings(
                                  "duplicates": 0}
         source_label = f"offline:{source['package']}"
     else:
-        from kgtool.embeddings.reader import scan_glove
-
         path = Path(cfg.glove)
         if not path.is_file():
             raise KgtoolError(f"{path}: GloVe file not found" if not path.exists() else f"{path}: not a file")
@@ -201,9 +209,6 @@ def export_embeddings(
         np.save(workdir / "cosine.npy", cosine)
         _write_csv(workdir / "embeddings.csv", vocab.types, rules, table, source_label)
         _write_hdf5(workdir / "embeddings.hdf5", vocab.types, table64, source_label, dim)
-        import warnings
-
-        from kgtool.figures import heatmap
 
         with warnings.catch_warnings():  # a type name in a script the font lacks is drawn as boxes
             warnings.filterwarnings("ignore", message="Glyph .* missing from font")
@@ -251,9 +256,7 @@ def _write_csv(path: Path, types, rules, table: np.ndarray, source_label: str) -
 
 
 def _write_hdf5(path: Path, types, table64: np.ndarray, source_label: str, dim: int) -> None:
-    import h5py
-
-    from kgtool import __version__
+    import h5py  # lazy: h5py
 
     with h5py.File(path, "w") as f:
         for i, t in enumerate(types):

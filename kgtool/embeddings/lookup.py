@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_text, rule_lines
 
 RULE_ORDER: tuple[str, ...] = ("alias", "exact", "lower", "compound", "compound-split")
 MISSING = "missing"
@@ -117,8 +118,6 @@ def load_aliases(path: Path | str) -> dict[str, tuple[str, ...]]:
 
     The right-hand words are split on ASCII spaces and tabs only (a non-breaking space stays inside a token).
     """
-    from kgtool.jsonio import read_text, rule_lines
-
     path = Path(path)
     aliases: dict[str, tuple[str, ...]] = {}
     for lineno, line in rule_lines(read_text(path, "aliases file"), strip=" \t\r"):

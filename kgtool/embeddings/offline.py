@@ -66,10 +66,10 @@ def lookup_offline(src: OfflineSource, tokens: set[str]) -> tuple[dict[str, tupl
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            import fastparquet
+            import fastparquet  # lazy: fastparquet
     except ImportError:
         raise KgtoolError("the offline embedding source needs fastparquet: pip install fastparquet") from None
-    import pandas as pd
+    import pandas as pd  # lazy: pandas
 
     try:
         table = np.load(src.vectors, mmap_mode="r")

@@ -3,6 +3,7 @@ the file's sha256 computed on the bytes as they are read (in a helper thread).""
 
 from __future__ import annotations
 
+import bz2
 import gzip
 import hashlib
 import io
@@ -142,8 +143,6 @@ def open_stream(path: Path, member: str | None, hasher: Hasher | None):
             gz = gzip.GzipFile(fileobj=teed, mode="rb")
             kind = "gzip"
         elif name.endswith(".bz2"):
-            import bz2
-
             gz, kind = bz2.BZ2File(teed, mode="rb"), "bzip2"
         else:
             gz, kind = lzma.LZMAFile(teed, mode="rb"), "xz"

@@ -25,6 +25,8 @@ from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.config import EpisodesConfig
 from kgtool.jsonio import read_json
+from kgtool.scenes.store import load_scene_set
+from kgtool.sim.world import format_state_key, parse_state_key
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
 
 EPISODES_FILE = "episodes.json"
@@ -130,8 +132,6 @@ def write_episodes(folder: Path, episodes: Sequence[Episode]) -> None:
 def state_lookup_key(key: str) -> tuple[int, int, int, int]:
     """A state key reduced to integers, (x, z) in grid steps of 0.25 m, rotation and horizon mod 360, so that
     keys written with other number formatting (``-1.5`` vs ``-1.50``) find the same state."""
-    from kgtool.sim.world import parse_state_key
-
     x, z, rot, hor = parse_state_key(key)
     return int(round(x * 4)), int(round(z * 4)), int(rot) % 360, int(hor) % 360
 
@@ -230,8 +230,6 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
 def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig(), force: bool = False,
                       rooms: dict[str, RoomType] | None = None) -> EpisodesResult:
     """The ``episodes`` stage: draw (or reuse) an episode list from a scene set."""
-    from kgtool.scenes.store import load_scene_set
-
     scene_set = load_scene_set(store, cfg.scenes)
     params = asdict(cfg)
     params.pop("scenes")
@@ -282,8 +280,6 @@ def read_savn_episodes(path: Path | str, rooms: dict[str, RoomType] | None = Non
     Each SAVN record holds ``scene`` ("FloorPlan28_physics"), ``goal_object_type``, ``task_data`` (the goal
     objectIds) and the start ``state`` {x, y, z, rotation, horizon}.
     """
-    from kgtool.sim.world import format_state_key
-
     path = Path(path)
     data = read_json(path, "SAVN episode list")
     if not isinstance(data, list) or not data:
@@ -323,7 +319,6 @@ def import_savn_episodes(
     if not paths:
         raise KgtoolError("no SAVN episode files given")
     raw = [(Path(p), read_savn_episodes(p, rooms)) for p in paths]
-    from kgtool.scenes.store import load_scene_set
 
     scene_set = load_scene_set(store, scenes)
     present = set(scene_set.scenes)

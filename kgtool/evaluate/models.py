@@ -13,6 +13,9 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.episodes import Episode, StateLookup
+from kgtool.rewards.matrix import load_partial_reward_matrix
+from kgtool.train.checkpoints import load_trained_agent
+from kgtool.vision.feature_set import load_features
 from kgtool.vocab import DEFAULT_VOCABULARY
 
 RANDOM_LABEL = "Random"
@@ -38,14 +41,12 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
     """Load each run's chosen checkpoint, and Random when asked; labels are unique."""
     models: list[EvalModel] = []
     for ref in cfg.runs:
-        from kgtool.train.checkpoints import load_trained_agent
-
         agent = load_trained_agent(store, ref, checkpoint=cfg.checkpoint)
         agent.model.eval()
         run = agent.run
         builder = agent.observation_builder
         if builder is None:  # a run without word vectors: cosines are 0 (the model never saw any either)
-            from kgtool.agents.observation import ObservationBuilder
+            from kgtool.agents.observation import ObservationBuilder  # lazy: torch
 
             builder = ObservationBuilder(agent.types, np.zeros((len(agent.types), 1), dtype=np.float32))
         models.append(EvalModel(
@@ -61,8 +62,8 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
     if len({m.label for m in models}) < len(models):
         raise KgtoolError(f"the same run is given twice: {', '.join(cfg.runs)}")
     if cfg.random:
-        from kgtool.agents.base import RandomAgent
-        from kgtool.agents.observation import ObservationBuilder
+        from kgtool.agents.base import RandomAgent  # lazy: torch
+        from kgtool.agents.observation import ObservationBuilder  # lazy: torch
 
         types = models[0].types if models else DEFAULT_VOCABULARY.types
         builder = ObservationBuilder(types, np.zeros((len(types), 1), dtype=np.float32))
@@ -117,7 +118,7 @@ def attach_visual_features(store: ArtifactStore, models: Sequence[EvalModel], sc
     """Models that read ResNet feature maps (``ModelSpec.needs_features``) get a visual observation builder
     over the scene set's features artifact (or, without one, the scenes' own SAVN feature files); every
     floorplan's maps are opened here, so a missing one is one clear error before any work starts."""
-    from kgtool.agents.registry import model_spec
+    from kgtool.agents.registry import model_spec  # lazy: torch
 
     used: dict[str, Artifact] = {}
     for m in models:
@@ -129,8 +130,7 @@ def attach_visual_features(store: ArtifactStore, models: Sequence[EvalModel], sc
             needs = False
         if not needs:
             continue
-        from kgtool.vision.feature_set import load_features
-        from kgtool.vision.observe import VisualObservationBuilder
+        from kgtool.vision.observe import VisualObservationBuilder  # lazy: torch
 
         if not isinstance(m.builder, VisualObservationBuilder):
             try:
@@ -149,8 +149,6 @@ def reward_tables(store: ArtifactStore, models: Sequence[EvalModel], rooms: Sequ
                    ) -> tuple[dict[tuple[int, str], np.ndarray], dict[str, Artifact]]:
     """Per (model, room) the Pr(target | type) table of the room's M, from the run's upstream when it names
     one, else the latest m/<room>; rooms without an M artifact score rewards without parent rewards."""
-    from kgtool.rewards.matrix import load_partial_reward_matrix
-
     tables: dict[tuple[int, str], np.ndarray] = {}
     used: dict[str, Artifact] = {}
     for room in rooms:

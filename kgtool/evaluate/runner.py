@@ -19,6 +19,7 @@ worker processes or their scheduling, and every model meets the same random stre
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import time
@@ -35,6 +36,7 @@ from kgtool.evaluate.config import EvalConfig, check_stop_rules
 from kgtool.evaluate.episodes import Episode, StateLookup
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, END_ENV, END_LIMIT, EpisodeResult
 from kgtool.evaluate.models import EvalModel
+from kgtool.rewards.shaping import RewardConfig, batch_step_reward
 
 
 @dataclass
@@ -51,7 +53,7 @@ class EpisodeTrace:
 
 def _select_state(state: Any, keep):
     """Rows ``keep`` of a recurrent state (None, a tensor, or nested tuples/lists/dicts of tensors)."""
-    import torch
+    import torch  # lazy: torch
 
     if state is None:
         return None
@@ -88,9 +90,7 @@ def run_episodes(
     ``reward_probs``: (V, V) Pr(target | type) table of the room (``PartialRewardMatrix.prob_table``), or
     None to score rewards without parent rewards.
     """
-    import torch
-
-    from kgtool.rewards.shaping import RewardConfig, batch_step_reward
+    import torch  # lazy: torch
 
     check_stop_rules((stop,))
     reward_cfg = reward_cfg or RewardConfig()
@@ -121,7 +121,6 @@ def run_episodes(
     h = model.model.initial_state(n)
     trans = world.transitions
     cache = getattr(model.model, "rollout_cache", None)
-    import contextlib
 
     with torch.no_grad(), (cache() if cache is not None else contextlib.nullcontext()):
         for _ in range(max_steps):
@@ -196,7 +195,7 @@ def _set_context(ctx: dict[str, Any]) -> None:
 
 
 def _init_worker() -> None:
-    import torch
+    import torch  # lazy: torch
 
     torch.set_num_threads(1)
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -233,7 +232,7 @@ def run_all(
     on_chunk: Callable[[int], None] | None = None,
 ) -> dict[str, list[EpisodeTrace]]:
     """Every (stop rule, model, seed, episode), in parallel; ``{stop: traces}``, traces in a fixed order."""
-    import torch
+    import torch  # lazy: torch
 
     by_fp: dict[int, list[int]] = {}
     for i, e in enumerate(episodes):

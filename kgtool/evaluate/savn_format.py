@@ -23,6 +23,7 @@ import numpy as np
 
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, EpisodeResult
+from kgtool.jsonio import read_text
 
 SAVN_KEYS = ("GreaterThan/1/spl", "GreaterThan/1/success", "GreaterThan/5/spl", "GreaterThan/5/success",
              "done_count", "ep_length", "spl", "success", "total_reward", "total_time")
@@ -53,8 +54,6 @@ def savn_summary(results: Sequence[EpisodeResult], seconds: float | None = None)
 
 def read_savn_results(path: Path | str) -> list[tuple[str, str, dict[str, Any]]]:
     """(checkpoint, split, metrics) triples of a released ``final_result_*.txt`` (concatenated JSON values)."""
-    from kgtool.jsonio import read_text
-
     path = Path(path)
     text = read_text(path, "results file")
     decoder = json.JSONDecoder()

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_npy
 
 
 def load_reference(path: Path | str, types: tuple[str, ...]) -> np.ndarray:
@@ -28,8 +29,6 @@ def load_matrix(path: Path | str, types: tuple[str, ...], what: str = "reference
     v = len(types)
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        from kgtool.jsonio import read_npy
-
         mat = read_npy(path, what)
     elif suffix == ".csv":
         try:

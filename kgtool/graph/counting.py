@@ -52,7 +52,7 @@ class _FastPathFailed(Exception):
 def _struct_decoder():
     """A msgspec decoder for one image record that reads only the fields build-graph needs (None if absent)."""
     try:
-        import msgspec
+        import msgspec  # lazy: msgspec
     except ImportError:  # pragma: no cover - msgspec is a dependency; the exact reader still works without it
         return None
 

@@ -167,7 +167,7 @@ def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConf
 
 
 def _write_graphml(path: Path, adjacency, weighted, counts: Counts, types, symmetric: bool) -> None:
-    import networkx as nx
+    import networkx as nx  # lazy: networkx
 
     g = nx.Graph() if symmetric else nx.DiGraph()
     for i, t in enumerate(types):

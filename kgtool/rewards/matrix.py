@@ -22,6 +22,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_text
 from kgtool.vocab import room_by_name
 
 STAGE = "m"
@@ -186,8 +187,6 @@ def read_c2p_json(path: Path, room: str) -> dict[str, dict[str, float]]:
 
     Room keys match without regard to case, ``_`` and ``-`` (``Living_Room`` is ``living_room``).
     """
-    from kgtool.jsonio import read_text
-
     path = Path(path)
     text = read_text(path)
     try:

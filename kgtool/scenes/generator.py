@@ -40,6 +40,7 @@ from kgtool.scenes.calibration import ITHOR_REACHABLE_CELLS
 from kgtool.scenes.layout import WALL_HEIGHT, G, Layout, largest_component, snap
 from kgtool.scenes.model import Scene
 from kgtool.scenes.recipes import RECIPES
+from kgtool.sim.world import World
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, room_of_floorplan
 
 __all__ = ["GENERATOR_VERSION", "GeneratorConfig", "generate_scene", "generate_scenes", "largest_component"]
@@ -175,8 +176,6 @@ def _scene(L: Layout, floorplan: int, room: str, reach: np.ndarray, seed: int) -
 def _ensure_visible(L: Layout, scene: Scene, floorplan: int, room: str, reach: np.ndarray, seed: int):
     """Move targets that no reachable state sees onto receptacles near the reachable floor; drop them after
     three tries. Returns the final scene and its World (reused by the caller)."""
-    from kgtool.sim.world import World
-
     targets = {t for r in DEFAULT_ROOMS.values() for t in r.targets}
     near = []
     for s in L.surfaces:

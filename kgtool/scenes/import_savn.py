@@ -15,8 +15,8 @@ from kgtool.scenes.import_common import AGENT_Y, checked_scene, finite, json_obj
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
+from kgtool.sim.world import parse_state_key
 from kgtool.vocab import DEFAULT_ROOMS, floorplan_number
-
 
 SAVN_REQUIRED = ("graph.json", "grid.json", "visible_object_map.json")
 
@@ -48,8 +48,6 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
     The scene keeps the offline graph and visibility (``extras["offline"]``), so its World reproduces them
     exactly instead of recomputing visibility from boxes.
     """
-    from kgtool.sim.world import parse_state_key
-
     mapper = mapper or TypeMapper()
     sizes = sizes or DEFAULT_SIZES
     warnings = warnings if warnings is not None else []

@@ -13,6 +13,7 @@ import numpy as np
 from kgtool.errors import KgtoolError
 from kgtool.jsonio import read_json, read_npy
 from kgtool.scenes.import_common import checked_scene, dedupe, finite, json_object, room_name, size_of
+from kgtool.scenes.layout import largest_component
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
@@ -138,8 +139,6 @@ def _floorplan_from(scene_name, path: Path) -> int:
 
 
 def _derive_reachable(floor_box, objects: list[SceneObject], blocks) -> np.ndarray:
-    from kgtool.scenes.layout import largest_component
-
     g = 0.25
     if not objects and floor_box is None:
         return np.zeros((0, 2))

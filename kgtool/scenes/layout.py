@@ -264,7 +264,7 @@ class Layout:
 
 def largest_component(ok: np.ndarray, gx: np.ndarray, gz: np.ndarray) -> np.ndarray:
     """(x, z) of the cells in the largest 4-connected region of the boolean grid ``ok``."""
-    from scipy.ndimage import label
+    from scipy.ndimage import label  # lazy: scipy
 
     labels, n = label(ok)
     if n == 0:

@@ -5,17 +5,15 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-
+from kgtool.figures import pyplot
 from kgtool.scenes.model import Scene
 
 
 def draw_map(scene: Scene, path: Path, world=None, state: int | None = None, label_small: bool = True) -> Path:
     """Write a PNG map of ``scene``. With ``world`` and ``state``: the agent, its view cone (visibility
     distance, field of view) and the objects visible from that state highlighted."""
-    from kgtool.figures import pyplot
-
     plt = pyplot()
-    from matplotlib.patches import Polygon, Rectangle, Wedge
+    from matplotlib.patches import Polygon, Rectangle, Wedge  # lazy: matplotlib
 
     r = scene.reachable
     objs = list(scene.objects)

@@ -28,10 +28,21 @@ import numpy as np
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.scenes.config import GenerateConfig, ImportConfig
+from kgtool.scenes.formats import read_scenes
+from kgtool.scenes.generator import GENERATOR_VERSION, GeneratorConfig, generate_scenes
 from kgtool.scenes.model import Scene
-from kgtool.sim.world import SimConfig, World
-from kgtool.vocab import DEFAULT_ROOMS, RoomType, format_ranges, room_by_name
-from kgtool.vocab import parse_floorplan_list  # noqa: F401  (part of this module's interface)
+from kgtool.scenes.sizes import load_size_table
+from kgtool.scenes.stats import scene_set_stats
+from kgtool.scenes.typemap import TypeMapper, load_type_map
+from kgtool.sim.world import SimConfig, World, parse_state_key
+from kgtool.vocab import (
+    DEFAULT_ROOMS,
+    RoomType,
+    floorplan_number,
+    format_ranges,
+    parse_floorplan_list,  # noqa: F401  (part of this module's interface)
+    room_by_name,
+)
 
 STAGE = "scenes"
 INDEX = "index.json"
@@ -65,8 +76,6 @@ class SceneSet:
         return plans
 
     def scene(self, floorplan: int | str) -> Scene:
-        from kgtool.vocab import floorplan_number
-
         n = floorplan_number(floorplan)
         if n not in self.scenes:
             where = self.artifact.ref if self.artifact else "this scene set"
@@ -198,9 +207,6 @@ def ensure_builtin_scenes(store: ArtifactStore, seed: int = 0, force: bool = Fal
 def generate_builtin(store: ArtifactStore, config: GenerateConfig = GenerateConfig(), force: bool = False,
                      progress: Callable[[int], None] | None = None) -> ScenesResult:
     """The ``kgtool scenes generate`` stage."""
-    from kgtool.scenes.generator import GENERATOR_VERSION, GeneratorConfig, generate_scenes
-    from kgtool.scenes.stats import scene_set_stats
-
     cfg = GeneratorConfig(seed=config.seed, floorplans=config.floorplans)
     precompute = config.precompute
     sim = SimConfig()
@@ -234,11 +240,6 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
                   sizes: Path | str | None = None, layouts: Path | str | None = None, force: bool = False,
                   progress: Callable[[int], None] | None = None) -> ScenesResult:
     """The ``kgtool scenes import`` stage: read a real source, write ``scenes/<name>/vN``."""
-    from kgtool.scenes.formats import read_scenes
-    from kgtool.scenes.sizes import load_size_table
-    from kgtool.scenes.stats import scene_set_stats
-    from kgtool.scenes.typemap import TypeMapper, load_type_map
-
     path = Path(path)
     if not path.exists():
         raise KgtoolError(f"{path}: input not found")
@@ -278,8 +279,6 @@ def import_scenes(store: ArtifactStore, cfg: ImportConfig, path: Path | str, typ
 def _offline_config(scenes: list[Scene]) -> SimConfig:
     """SimConfig() unless the scenes carry offline data (SAVN) on another lattice: then its horizons and
     rotation step, so that the stored worlds reproduce the data."""
-    from kgtool.sim.world import parse_state_key
-
     hs: set[int] = set()
     rots: set[int] = set()
     for s in scenes:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from kgtool.errors import KgtoolError
+from kgtool.sim.thor_double import ThorDouble
 
 INSTALL_HINT = "install it with: pip install 'kgtool[thor]' (ai2thor 5.x)"
 PLATFORMS = ("x11", "cloud")
@@ -28,7 +29,7 @@ class AI2ThorSource:
 
     def identity(self) -> dict[str, Any]:
         try:
-            import ai2thor
+            import ai2thor  # lazy: ai2thor
         except ModuleNotFoundError as exc:
             if exc.name and exc.name.split(".")[0] == "ai2thor":
                 raise KgtoolError(f"AI2-THOR is not installed; {INSTALL_HINT}") from None
@@ -36,7 +37,7 @@ class AI2ThorSource:
         return {"controller": "ai2thor", "ai2thor": getattr(ai2thor, "__version__", "unknown")}
 
     def start(self, config, first_scene: str):
-        from ai2thor.controller import Controller
+        from ai2thor.controller import Controller  # lazy: ai2thor
 
         kwargs: dict[str, Any] = dict(
             scene=first_scene, gridSize=config.grid_size, fieldOfView=config.fov,
@@ -44,7 +45,7 @@ class AI2ThorSource:
             rotateStepDegrees=config.rotation_step, snapToGrid=True, renderInstanceSegmentation=True,
         )
         if self.platform == "cloud":
-            from ai2thor.platform import CloudRendering
+            from ai2thor.platform import CloudRendering  # lazy: ai2thor
 
             kwargs["platform"] = CloudRendering
         elif self.x_display:
@@ -73,8 +74,6 @@ class DoubleSource:
                 "scenes_fingerprint": a.manifest.get("fingerprint") if a is not None else None}
 
     def start(self, config, first_scene: str):
-        from kgtool.sim.thor_double import ThorDouble
-
         ctrl = ThorDouble(self.scene_set.scenes, gridSize=config.grid_size, fieldOfView=config.fov,
                           visibilityDistance=config.visibility_distance, width=config.width, height=config.height,
                           rotateStepDegrees=config.rotation_step, horizons=config.horizons, **self.double_kwargs)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, IMAGES_FILE, SavnWriter
 
 BATCH = 32  # frames per encoder batch
 
@@ -26,11 +27,10 @@ def encode_floorplan(folder: Path, encoder: Any, input_size: int, states: int, k
     ``states`` is the number of states recorded: every one needs its frame (a controller that returned none
     for some is named, with the first such count). Without ``keep_images`` the frames are removed afterwards.
     """
-    import h5py
+    import h5py  # lazy: h5py
 
     # the vision stage's encoder and SAVN writer, imported here to keep torch out of the scrape's import
-    from kgtool.vision.features import encode_frames
-    from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, IMAGES_FILE, SavnWriter
+    from kgtool.vision.features import encode_frames  # lazy: torch
 
     images = Path(folder) / IMAGES_FILE
     with h5py.File(images, "r") as f:

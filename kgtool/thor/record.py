@@ -107,7 +107,7 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
     meta_out = None
     try:
         if images:
-            import h5py
+            import h5py  # lazy: h5py
 
             h5 = h5py.File(folder / "images.hdf5", "w")
         if state_metadata:  # streamed: one line per state, so memory stays flat on large floorplans

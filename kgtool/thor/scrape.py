@@ -27,7 +27,11 @@ from typing import Any, Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.scenes.config import ImportConfig
+from kgtool.scenes.store import import_scenes
+from kgtool.scenes.typemap import load_type_map
 from kgtool.sim.world import SimConfig
+from kgtool.thor.features import encode_floorplan
 from kgtool.thor.record import ControllerFailure, record_floorplan
 from kgtool.vocab import room_of_floorplan
 
@@ -107,10 +111,6 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
     ``savn/<name>`` and ``scenes/<name>`` artifacts. ``progress(1)`` is called per finished floorplan. With
     ``cfg.features``, ``resnet_weights`` (a torchvision-format ResNet-18) encodes every state's frame
     (:mod:`kgtool.thor.features`)."""
-    from kgtool.scenes.config import ImportConfig
-    from kgtool.scenes.store import import_scenes
-    from kgtool.scenes.typemap import load_type_map
-
     log = log or (lambda _line: None)
     load_type_map(type_map)  # a bad type map fails now, not after hours of recording
     params = {"scrape": cfg.data_params(), "controller": source.identity()}
@@ -119,7 +119,7 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
         if resnet_weights is None:
             raise KgtoolError("features need a ResNet-18 checkpoint (--resnet-weights, e.g. torchvision's ImageNet "
                               "resnet18-f37072fd.pth, the network the released checkpoints read)")
-        from kgtool.vision.features import resolve_encoder
+        from kgtool.vision.features import resolve_encoder  # lazy: torch
 
         encoder = resolve_encoder(store, resnet_weights=Path(resnet_weights))
         params["encoder"] = {k: encoder.info[k] for k in ("architecture", "sha256", "num_classes")}
@@ -177,8 +177,6 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
                                           horizons=cfg.horizons, state_metadata=cfg.state_metadata,
                                           images=cfg.images or encoder is not None, scene_info=info)
                 if encoder is not None:
-                    from kgtool.thor.features import encode_floorplan
-
                     counts["features"] = encode_floorplan(partial, encoder.model, cfg.input_size, counts["states"],
                                                           keep_images=cfg.images)
             except ControllerFailure as f:

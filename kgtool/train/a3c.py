@@ -19,6 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from kgtool.agents.registry import make_model
+from kgtool.train.envs import BatchedEnv, TaskSampler
 from kgtool.train.loss import LossConfig, a3c_loss
 from kgtool.train.optim import SharedAdam
 from kgtool.train.rollout import _cat_obs, has_parameters, run_batch
@@ -62,9 +64,6 @@ def worker_parts(rank: int, spec: WorkerSpec, seed: int | None = None):
     Seeded from ``spec.seeds[rank]`` (or ``seed``); shared by the local worker processes and the Ray backend's
     rollout actors, so both run the same episodes with the same model, environment and reward code.
     """
-    from kgtool.agents.registry import make_model
-    from kgtool.train.envs import BatchedEnv, TaskSampler
-
     seed = spec.seeds[rank] if seed is None else int(seed)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)

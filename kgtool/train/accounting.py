@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import resource
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +32,6 @@ def collapse_warning(best: dict[str, Any] | None, val: dict[str, Any], episodes:
 
 
 def _children_cpu() -> float:
-    import resource
-
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
 

@@ -14,13 +14,17 @@ call, a class of another package) is refused with one line before any of it is e
 
 from __future__ import annotations
 
+import json
 import os
+import pickle
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy._core import multiarray
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
@@ -49,7 +53,7 @@ def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
 
 def save_checkpoint(folder: Path, payload: dict[str, Any]) -> Path:
     """Write ``payload`` as ``checkpoint-ep<episodes>.pt`` atomically; returns its path."""
-    import torch
+    import torch  # lazy: torch
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -72,9 +76,6 @@ def _safe_globals() -> list:
     Each only rebuilds an array or a scalar from bytes; the object dtype is not among them, so no pickled Python
     object can hide inside an array. ``numpy.core`` is the module name numpy 1.x wrote.
     """
-    import numpy as np
-    from numpy._core import multiarray
-
     found: list = [np.ndarray, np.dtype, multiarray._reconstruct, multiarray.scalar,
                    (multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
                    (multiarray.scalar, "numpy.core.multiarray.scalar")]
@@ -90,10 +91,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     Unsafe: the pickle names any global outside torch's weights-only set and :func:`_safe_globals` (for
     instance a function to call); nothing of it runs.
     """
-    import pickle
-    import warnings
-
-    import torch
+    import torch  # lazy: torch
 
     path = Path(path)
     if not path.is_file():
@@ -158,7 +156,7 @@ class TrainedAgent:
 
 def build_model_from_checkpoint(data: dict[str, Any]):
     """Instantiate the registered model of a checkpoint and load its weights (eval mode)."""
-    from kgtool.agents.registry import make_model
+    from kgtool.agents.registry import make_model  # lazy: torch
 
     inputs = dict(data["model_inputs"])
     model = make_model(data["model_name"], **inputs)
@@ -194,8 +192,6 @@ def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
     """``best`` (chosen on validation), ``last``, a checkpoint file name, or a path."""
     folder = Path(run_path) / CHECKPOINT_DIR
     if str(checkpoint) == "best":
-        import json
-
         best = Path(run_path) / "best.json"
         if best.is_file():
             name = json.loads(best.read_text())["checkpoint"]
@@ -215,8 +211,6 @@ def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
 
 
 def _run_model(run: Artifact) -> str | None:
-    import json
-
     path = run.path / "config.json"
     try:
         return json.loads(path.read_text(encoding="utf-8")).get("model") if path.is_file() else None
@@ -227,9 +221,7 @@ def _run_model(run: Artifact) -> str | None:
 def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpoint: str | Path = "best"
                        ) -> TrainedAgent:
     """Load a trained run's model (``best`` on validation by default), eval mode, with its observation builder."""
-    import json
-
-    from kgtool.agents.observation import ObservationBuilder
+    from kgtool.agents.observation import ObservationBuilder  # lazy: torch
 
     run = store.resolve(run_ref, "runs")
     path = resolve_checkpoint(run.path, checkpoint)
@@ -246,10 +238,10 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
         wv = data["model_inputs"].get("word_vectors")
     builder = ObservationBuilder(types, np.asarray(wv, dtype=np.float32)) if wv is not None else None
     upstream = _upstream(store, run)
-    from kgtool.agents.registry import model_spec
+    from kgtool.agents.registry import model_spec  # lazy: torch
 
     if builder is not None and model_spec(data["model_name"]).needs_features:  # visual models: + ResNet maps
-        from kgtool.vision.visual_inputs import visual_builder
+        from kgtool.vision.visual_inputs import visual_builder  # lazy: torch
 
         builder = visual_builder(store, builder, upstream)
     config_path = run.path / "config.json"

@@ -20,6 +20,7 @@ import torch
 from kgtool.actions import DONE, NO_ACTION
 from kgtool.agents.base import ObsBatch, build_context
 from kgtool.rewards.shaping import RewardConfig, batch_step_reward
+from kgtool.vision.feature_set import gather_features
 
 
 @dataclass
@@ -164,7 +165,6 @@ class BatchedEnv:
         tgt = self.target_t[rows]
         obs = ObsBatch(build_context(feats, tgt, self.cosine), tgt, torch.from_numpy(self.prev[rows]))
         if worlds and worlds[0].visual is not None:  # visual models read the feature map of each state
-            from kgtool.vision.feature_set import gather_features
 
             obs.features = gather_features(worlds, self.world[rows], self.state[rows])
         return obs

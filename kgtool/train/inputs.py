@@ -15,6 +15,8 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.rewards.matrix import load_partial_reward_matrix
+from kgtool.scenes.store import load_scene_set
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
 
 
@@ -111,7 +113,7 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
                    m_refs: dict[str, str] | None = None,
                    progress: Callable[[str, int, int], None] | None = None) -> TrainingInputs:
     """Resolve and check every upstream artifact; precompute the training and validation worlds."""
-    from kgtool.train.envs import prepare_world
+    from kgtool.train.envs import prepare_world  # lazy: torch
 
     graph_art = store.resolve(graph, "graph")
     g = read_graph(graph_art)
@@ -120,7 +122,6 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
     room_types = tuple(DEFAULT_ROOMS[r] if r in DEFAULT_ROOMS else room_by_name(r) for r in rooms)
     index = {t: i for i, t in enumerate(g.types)}
     upstream: list[Artifact] = [graph_art, emb_art]
-    from kgtool.scenes.store import load_scene_set
 
     scene_set = load_scene_set(store, scenes)
     jobs: list[tuple[RoomType, int, str]] = []
@@ -142,8 +143,6 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
             raise KgtoolError(f"{graph_art.ref}: none of the {room.name} targets are graph nodes")
     prob_tables: dict[str, np.ndarray] = {}
     if partial_reward:
-        from kgtool.rewards.matrix import load_partial_reward_matrix
-
         for room in room_types:
             m = load_partial_reward_matrix(store, room.name, (m_refs or {}).get(room.name))
             prob_tables[room.name] = m.prob_table(g.types)

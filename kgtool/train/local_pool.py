@@ -19,7 +19,7 @@ class LocalWorkers:
         """``run``: the training run (``kgtool.train.runs._Run``: its config, model, optimiser, episodes)."""
         import torch.multiprocessing as mp  # lazy: torch
 
-        from kgtool.train.a3c import worker_main
+        from kgtool.train.a3c import worker_main  # lazy: torch
 
         ctx = mp.get_context(run.cfg.start_method)
         self.q = ctx.Queue()

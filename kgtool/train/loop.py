@@ -20,11 +20,13 @@ import numpy as np
 from kgtool.artifacts import ArtifactStore
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
+from kgtool.rewards.shaping import RewardConfig
 from kgtool.train.accounting import _children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
 from kgtool.train.config import TrainConfig, lr_scale
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
+from kgtool.train.ray_backend import RayWorkers
 from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, _read_json, _session_seeds, _truncate_csv, _write_json
 
 
@@ -56,14 +58,13 @@ class _Run:
 
     def __init__(self, store: ArtifactStore, cfg: TrainConfig, inputs: TrainingInputs, run_dir: Path,
                  state: dict[str, Any], checkpoint: dict[str, Any] | None, progress: bool, params: dict[str, Any]):
-        import torch
+        import torch  # lazy: torch
 
-        from kgtool.agents.observation import cosine_matrix
-        from kgtool.agents.registry import make_model, model_spec
-        from kgtool.rewards.shaping import RewardConfig
-        from kgtool.train.a3c import LossConfig, SharedAdam, has_parameters
-        from kgtool.train.envs import BatchedEnv
-        from kgtool.train.validation import draw_validation_episodes
+        from kgtool.agents.observation import cosine_matrix  # lazy: torch
+        from kgtool.agents.registry import make_model, model_spec  # lazy: torch
+        from kgtool.train.a3c import LossConfig, SharedAdam, has_parameters  # lazy: torch
+        from kgtool.train.envs import BatchedEnv  # lazy: torch
+        from kgtool.train.validation import draw_validation_episodes  # lazy: torch
 
         self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
         self.params = params
@@ -140,7 +141,7 @@ class _Run:
         }
 
     def validate(self) -> dict[str, Any] | None:
-        from kgtool.train.validation import evaluate_policy
+        from kgtool.train.validation import evaluate_policy  # lazy: torch
 
         if not self.val_episodes:
             return None
@@ -182,7 +183,7 @@ class _Run:
 
     # ----- the training loop -----
     def train(self) -> tuple[str, int, float]:
-        from kgtool.train.a3c import WorkerSpec
+        from kgtool.train.a3c import WorkerSpec  # lazy: torch
 
         cfg = self.cfg
         budget = cfg.episode_budget
@@ -202,8 +203,6 @@ class _Run:
                           cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds,
                           cfg.sequence_learning)
         if self.backend == "ray":
-            from kgtool.train.ray_backend import RayWorkers
-
             pool: Any = RayWorkers(self, spec, budget, self.ray_options)
         else:
             pool = LocalWorkers(self, spec, budget)
@@ -348,7 +347,7 @@ class _Run:
 
     def _tensorboard(self):
         try:
-            from torch.utils.tensorboard import SummaryWriter
+            from torch.utils.tensorboard import SummaryWriter  # lazy: torch
         except ImportError:  # pragma: no cover - tensorboard is a dependency
             return None
         return SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes or None)

@@ -15,6 +15,8 @@ from typing import Any, Callable, Sequence
 import torch
 import torch.nn.functional as F
 
+from kgtool.train.loss import LossConfig, RolloutRecord
+
 
 def _select(state: tuple, keep: torch.Tensor) -> tuple:
     return tuple(t[keep] for t in state)
@@ -25,8 +27,6 @@ def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, los
               before_rollout: Callable[[], None] | None = None) -> tuple[list[dict[str, Any]], int]:
     """:func:`kgtool.train.rollout.run_batch` for an in-episode-adapting model: the whole episode is one rollout
     (``rollout_steps`` is ignored), the state is re-indexed only when episodes end."""
-    from kgtool.train.loss import LossConfig, RolloutRecord
-
     env.reset(episodes)
     n = len(episodes)
     training = update is not None

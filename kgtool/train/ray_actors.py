@@ -25,10 +25,10 @@ class ParameterServer:
     def __init__(self, model_name: str, model_inputs: dict[str, Any], model_state: dict[str, Any],
                  optimizer_state: dict[str, Any] | None, lr: float, amsgrad: bool, max_staleness: int,
                  incarnation: int = 0):
-        import torch
+        import torch  # lazy: torch
 
-        from kgtool.agents.registry import make_model
-        from kgtool.train.a3c import SharedAdam, has_parameters
+        from kgtool.agents.registry import make_model  # lazy: torch
+        from kgtool.train.a3c import SharedAdam, has_parameters  # lazy: torch
 
         torch.set_num_threads(1)
         _quiet_numpy_warnings()
@@ -70,7 +70,7 @@ class ParameterServer:
         A gradient computed on weights more than ``max_staleness`` versions old (or on another incarnation's
         weights) is dropped and counted.
         """
-        import torch
+        import torch  # lazy: torch
 
         stale = self.version - int(version)
         if stale < 0 or stale > self.max_staleness or self.optimizer is None:
@@ -107,9 +107,9 @@ class RolloutWorker:
     """Rollout worker ``rank``: the local backend's worker pieces, with weights and gradients over Ray."""
 
     def __init__(self, rank: int, spec: Any, push_delay_s: float = 0.0):
-        import torch
+        import torch  # lazy: torch
 
-        from kgtool.train.a3c import has_parameters, worker_parts
+        from kgtool.train.a3c import has_parameters, worker_parts  # lazy: torch
 
         torch.set_num_threads(1)
         _quiet_numpy_warnings()
@@ -129,11 +129,11 @@ class RolloutWorker:
 
     def run(self, ps: Any, n: int) -> tuple[list[dict[str, Any]], int, float, dict[str, float]]:
         """Run ``n`` episodes with A3C updates through ``ps``; (records, steps, wall s, transfer stats)."""
-        import ray
-        import torch
-        from torch import nn
+        import ray  # lazy: ray
+        import torch  # lazy: torch
+        from torch import nn  # lazy: torch
 
-        from kgtool.train.a3c import run_batch
+        from kgtool.train.a3c import run_batch  # lazy: torch
 
         st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
 
@@ -171,7 +171,7 @@ class RolloutWorker:
 
 def _reconstructed() -> bool:
     try:
-        import ray
+        import ray  # lazy: ray
 
         with warnings.catch_warnings():  # deprecated in recent Ray, still the way to ask
             warnings.simplefilter("ignore")

@@ -34,6 +34,7 @@ from collections import deque
 from typing import Any
 
 from kgtool.errors import KgtoolError
+from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.ray_actors import ParameterServer, RolloutWorker
 from kgtool.train.ray_connect import NAMESPACE, RayOptions, connect, first_line, release, require_ray
 
@@ -212,8 +213,6 @@ class RayWorkers:
         self.out.append(("log", k, f"ray: rollout worker {k} died ({reason}); {how}, training goes on", 0, 0.0))
 
     def _recover_ps(self, exc: BaseException) -> None:
-        from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
-
         ex = self.ray.exceptions
         try:
             self.ray.get(self.ps.ping.remote(), timeout=30)

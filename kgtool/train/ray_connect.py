@@ -3,8 +3,10 @@ made), the import check with its install hint, and connecting to (or starting) a
 
 from __future__ import annotations
 
+import logging
 import os
 import re
+import socket
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,7 +55,7 @@ class RayOptions:
 def require_ray():
     """The ``ray`` module, or one clear error saying how to install it."""
     try:
-        import ray
+        import ray  # lazy: ray
     except ImportError:
         raise KgtoolError(f"--backend ray needs Ray, which is not installed: {INSTALL_HINT}") from None
     parts = re.findall(r"\d+", getattr(ray, "__version__", "0"))[:2]
@@ -88,7 +90,6 @@ def connect(options: RayOptions, workers: int) -> bool:
     ray = require_ray()
     if ray.is_initialized():
         return False
-    import logging
 
     common = dict(namespace=NAMESPACE, log_to_driver=False, logging_level=logging.WARNING)
     if options.address is None:
@@ -100,7 +101,6 @@ def connect(options: RayOptions, workers: int) -> bool:
         _OWNED = True
         return True
     if options.address != "auto":  # fail in seconds, not after Ray's long retries, when nothing listens there
-        import socket
 
         host, _, port = options.address.removeprefix("ray://").rpartition(":")
         try:
@@ -122,7 +122,7 @@ def release() -> None:
     global _OWNED
     if _OWNED:
         _OWNED = False
-        import ray
+        import ray  # lazy: ray
 
         ray.shutdown()
 

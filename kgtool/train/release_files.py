@@ -7,34 +7,34 @@ file runs (torch files are read with ``weights_only=True``).
 
 from __future__ import annotations
 
+import pickle
+import re
+import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import read_text
+from kgtool.train.checkpoints import _safe_globals
+from kgtool.vocab import DEFAULT_VOCABULARY
 
 
 def read_state_dict(path: Path) -> dict[str, Any]:
     """The tensors of a released checkpoint (``weights_only``: nothing in the file runs)."""
-    import pickle
-    import warnings
-    import zipfile
-
-    import torch
+    import torch  # lazy: torch
 
     path = Path(path)
     if not path.is_file():
         raise KgtoolError(f"{path}: checkpoint not found")
-    from kgtool.train.checkpoints import _safe_globals  # kgtool's own checkpoints (numpy inside) are recognised
 
     try:
         with torch.serialization.safe_globals(_safe_globals()), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        import re
-
         m = re.search(r"GLOBAL ([\w.]+)", str(exc))
         what = f"calls or builds {m.group(1)}" if m else "holds objects other than tensors"
         raise KgtoolError(f"{path}: refused: the file {what}, which a released checkpoint (plain tensors) never "
@@ -64,7 +64,7 @@ def read_vectors(path: Path, types: tuple[str, ...]) -> tuple[np.ndarray, list[s
         raise KgtoolError(f"{path}: word-vector file not found")
     table: dict[str, np.ndarray] = {}
     if path.suffix in (".hdf5", ".h5"):
-        import h5py
+        import h5py  # lazy: h5py
 
         try:
             with h5py.File(path, "r") as f:
@@ -74,8 +74,6 @@ def read_vectors(path: Path, types: tuple[str, ...]) -> tuple[np.ndarray, list[s
         except OSError as exc:
             raise KgtoolError(f"{path}: cannot read HDF5 ({exc})") from None
     else:
-        from kgtool.jsonio import read_text
-
         wanted = set(types)
         for i, line in enumerate(read_text(path).splitlines(), 1):
             parts = line.split()
@@ -104,10 +102,7 @@ def read_types(path: Path | None) -> tuple[str, ...]:
     """The node order: ``objects.txt`` (one type per line, the release's ``data/gcn/objects.txt``), or kgtool's
     vocabulary (MJOLNIR's 101 types in MJOLNIR's order)."""
     if path is None:
-        from kgtool.vocab import DEFAULT_VOCABULARY
-
         return tuple(DEFAULT_VOCABULARY)
-    from kgtool.jsonio import read_text
 
     types = tuple(t.strip() for t in read_text(Path(path)).splitlines() if t.strip())
     if not types or len(set(types)) != len(types):
@@ -133,9 +128,7 @@ def read_adjacency(path: Path, v: int) -> np.ndarray:
 
 def read_state_dict_like(path: Path):
     """A tensor or array saved with torch.save (the release's adjmat.dat), read with weights_only."""
-    import torch
-
-    from kgtool.train.checkpoints import _safe_globals  # the release saved a numpy array: numpy's rebuilders only
+    import torch  # lazy: torch
 
     try:
         with torch.serialization.safe_globals(_safe_globals()):

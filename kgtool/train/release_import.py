@@ -43,6 +43,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.train.checkpoints import CHECKPOINT_DIR, save_checkpoint
 from kgtool.train.release_files import read_adjacency, read_state_dict, read_types, read_vectors
 
 FORMATS = ("mjolnir-o", "mjolnir-r", "savn", "nonadaptive-a3c")
@@ -176,7 +177,7 @@ def unused_modules(sd: dict[str, Any]) -> list[str]:
 def kgtool_state_dict(fmt: str, sd: dict[str, Any], word_vectors: np.ndarray) -> dict[str, Any]:
     """The released tensors under kgtool's names (see the module docstring), float32; ``word_vectors`` fill
     the visual embedding's target table (the release looks the target's vector up in its GloVe file)."""
-    import torch
+    import torch  # lazy: torch
 
     t = {k: v.detach().to(torch.float32).clone() for k, v in sd.items()}
     out: dict[str, Any] = {}
@@ -225,10 +226,9 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
                    objects: Path | str | None = None, graph: Path | str | None = None,
                    force: bool = False) -> ImportResult:
     """Map a released checkpoint onto kgtool's released-forward model and write ``runs/<name>/vN``."""
-    import torch
+    import torch  # lazy: torch
 
-    from kgtool.agents.registry import make_model
-    from kgtool.train.checkpoints import CHECKPOINT_DIR, save_checkpoint
+    from kgtool.agents.registry import make_model  # lazy: torch
 
     checkpoint = Path(checkpoint)
     sd = read_state_dict(checkpoint)
@@ -266,7 +266,7 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
         adjacency = (sd["A"].to(torch.float32).numpy() != 0).astype(np.float32)
         if graph is not None:
             adjacency = read_adjacency(Path(graph), v)
-            from kgtool.agents.mjolnir import normalize_adjacency
+            from kgtool.agents.mjolnir import normalize_adjacency  # lazy: torch
 
             diff = float(np.abs(normalize_adjacency(adjacency) - sd["A"].to(torch.float32).numpy()).max())
             notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to {diff:.3g} "

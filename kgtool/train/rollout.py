@@ -15,6 +15,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from kgtool.agents.base import ObsBatch
+from kgtool.agents.registry import rollout_function
 from kgtool.train.loss import LossConfig, RolloutRecord, a3c_loss
 
 
@@ -73,8 +74,6 @@ def run_batch(
     its loss computed in one batched learning pass (:func:`_run_batch_sequence`). A model whose registry spec
     names its own ``rollout`` (SAVN, kgtool.train.meta) runs that loop instead.
     """
-    from kgtool.agents.registry import rollout_function
-
     own = rollout_function(model)
     if own is not None:
         return own(model, env, episodes, generator=generator, loss_cfg=loss_cfg, rollout_steps=rollout_steps,

@@ -37,9 +37,18 @@ from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
 from kgtool.train.inputs import TrainingInputs, resolve_inputs
 from kgtool.train.loop import _Run
+from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
-    _upstream_refs, _write_json,
+    EPISODE_FIELDS,
+    INPROGRESS,
+    STAGE,
+    VAL_FIELDS,
+    _check_not_running,
+    _inprogress_dir,
+    _read_json,
+    _truncate_csv,
+    _upstream_refs,
+    _write_json,
 )
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
@@ -91,16 +100,14 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     ``features``: visual models only, the features artifact to read (default: the latest of the scene set;
     a resumed run keeps its own).
     """
-    import torch
+    import torch  # lazy: torch
 
-    from kgtool.agents.registry import model_spec
+    from kgtool.agents.registry import model_spec  # lazy: torch
 
     torch.set_num_threads(1)
     if backend not in ("local", "ray"):
         raise KgtoolError(f"--backend must be local or ray, not {backend!r}")
     if backend == "ray":
-        from kgtool.train.ray_connect import require_ray
-
         require_ray()
     say = log or (lambda m: None)
     messages: list[str] = []
@@ -130,7 +137,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
     if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
-        from kgtool.vision.visual_inputs import attach_visual_inputs
+        from kgtool.vision.visual_inputs import attach_visual_inputs  # lazy: torch
 
         attach_visual_inputs(store, inputs, refs.get("features", features))
     params = cfg.to_dict()
@@ -146,7 +153,6 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
             return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,
                                0.0, m.get("best"), m.get("validation"), [msg])
     if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
-        from kgtool.train.ray_connect import RayOptions, connect
 
         connect(ray_options or RayOptions(), cfg.workers)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, check_keys
+from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, _fit, _open, check_keys
 
 CACHE_DIR = ".cache"
 
@@ -72,7 +72,7 @@ class MemmapFeatureFile:
         out[...] = self.array[np.asarray(states, dtype=np.int64).reshape(-1)]
 
     def __getitem__(self, states):
-        import torch
+        import torch  # lazy: torch
 
         return torch.from_numpy(self.numpy(states))
 
@@ -105,8 +105,6 @@ def open_cached(source: Path, states: Sequence[str], cache: Path) -> MemmapFeatu
 
 
 def _write_cache(source: Path, states: list[str], cache: Path, digest: str) -> None:
-    from kgtool.vision.savn_io import _fit, _open
-
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
     with _open(source) as h5:

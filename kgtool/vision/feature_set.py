@@ -12,6 +12,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.vision.feature_cache import cache_path, cache_writable, open_cached
 from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, SavnFeatureFile
 
 FEATURES_STAGE = "features"
@@ -65,8 +66,6 @@ class FeatureSet:
     def _open_file(self, fp: int, world, preload: bool):
         """The memory-mapped training cache (kgtool.vision.feature_cache) where the store can hold it, else
         the HDF5 file itself."""
-        from kgtool.vision.feature_cache import cache_path, cache_writable, open_cached
-
         source = self.path(fp)
         if not preload and self.use_cache and cache_writable(self.artifact.path):
             return open_cached(source, world.states, cache_path(self.artifact.path, fp))
@@ -131,7 +130,7 @@ def has_features_for(store: ArtifactStore, scenes: Artifact | None) -> bool:
 
 def gather_features(env_worlds: Sequence[Any], world_ids: Sequence[int], states: Sequence[int]):
     """float32 (k, 512, 7, 7): the feature map of ``states[i]`` in ``env_worlds[world_ids[i]].visual``."""
-    import torch
+    import torch  # lazy: torch
 
     w = np.asarray(world_ids, dtype=np.int64)
     s = np.asarray(states, dtype=np.int64)

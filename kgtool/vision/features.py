@@ -16,17 +16,26 @@ to ``layer4``, and adaptive average pooling to 7 x 7 when the input is not 224 (
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
-from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.artifacts import Artifact, ArtifactStore, sha256_file
 from kgtool.errors import KgtoolError
+from kgtool.scenes.store import STAGE as SCENES_STAGE
+from kgtool.scenes.store import load_scene_set
+from kgtool.sim.world import SimConfig
 from kgtool.vision.feature_set import CLASS_HEAD_FILE, ENCODER_INFO_FILE, FEATURES_STAGE
-from kgtool.vision.resnet import MIN_INPUT_SIZE
+from kgtool.vision.pretrain import ENCODER_STAGE, PretrainConfig, load_encoder, pretrain_encoder
+from kgtool.vision.progress import Progress
+from kgtool.vision.render import Renderer
+from kgtool.vision.resnet import MIN_INPUT_SIZE, ResNet18, load_resnet18_state_dict, normalise
 from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, SavnWriter
 
 DTYPES = ("float32", "float16")
@@ -101,10 +110,6 @@ def resolve_encoder(store: ArtifactStore, resnet_weights: Path | None = None, en
                     show_progress: bool = True) -> Encoder:
     """The user's torchvision checkpoint (strictly checked), or an ``encoders`` artifact (given, or the
     stand-in pretrained on the scene set, built when absent)."""
-    from kgtool.artifacts import sha256_file
-    from kgtool.vision.pretrain import ENCODER_STAGE, PretrainConfig, load_encoder, pretrain_encoder
-    from kgtool.vision.resnet import load_resnet18_state_dict
-
     if resnet_weights is not None and encoder_ref is not None:
         raise KgtoolError("give either --resnet-weights or --encoder, not both")
     if resnet_weights is not None:
@@ -129,9 +134,6 @@ def resolve_encoder(store: ArtifactStore, resnet_weights: Path | None = None, en
 
 def _stand_in_for(store: ArtifactStore, scenes_ref: str | None) -> Artifact | None:
     """The newest ``encoders`` artifact whose upstream is this scene set (same fingerprint), if any."""
-    from kgtool.scenes.store import STAGE as SCENES_STAGE
-    from kgtool.vision.pretrain import ENCODER_STAGE
-
     scenes = store.resolve(scenes_ref, SCENES_STAGE)
     fingerprint = scenes.manifest.get("fingerprint")
     found = [a for a in store.list(ENCODER_STAGE)
@@ -142,11 +144,6 @@ def _stand_in_for(store: ArtifactStore, scenes_ref: str | None) -> Artifact | No
 
 def encode_frames(model, frames: np.ndarray, input_size: int, device: str = "cpu") -> np.ndarray:
     """uint8 (B, R, R, 3) frames -> float32 (B, 512, 7, 7) conv maps (see the module docstring)."""
-    import torch
-    import torch.nn.functional as F
-
-    from kgtool.vision.resnet import normalise
-
     with torch.inference_mode():
         x = normalise(torch.from_numpy(np.ascontiguousarray(frames))).to(device)
         if x.shape[-1] != input_size or x.shape[-2] != input_size:
@@ -173,8 +170,6 @@ def pick_floorplans(scene_set, wanted: Sequence[int]) -> list[int]:
 
 def sim_config(horizons: Sequence[int]):
     """The simulator configuration whose states have these camera pitches (KgtoolError when invalid)."""
-    from kgtool.sim.world import SimConfig
-
     try:
         return SimConfig(horizons=tuple(int(h) for h in horizons))
     except (ValueError, TypeError) as exc:
@@ -190,8 +185,6 @@ def per_second(n: int, seconds: float) -> float:
 def _extract_floorplan(scene_set, fp: int, cfg: FeaturesConfig, rt: RuntimeConfig, encoder_model, out_dir: Path,
                        tick=None) -> dict[str, Any]:
     """Render and encode every state of one floorplan into ``out_dir/FloorPlan<fp>/resnet18_featuremap.hdf5``."""
-    from kgtool.vision.render import Renderer
-
     world = scene_set.world(fp, sim_config(cfg.horizons))
     renderer = Renderer.for_world(world, cfg.resolution)
     render_s = encode_s = 0.0
@@ -214,17 +207,11 @@ def _extract_floorplan(scene_set, fp: int, cfg: FeaturesConfig, rt: RuntimeConfi
 
 
 def _worker_init(threads: int) -> None:
-    import torch
-
     torch.set_num_threads(threads)
 
 
 def _worker_run(args) -> dict[str, Any]:
     store_root, scenes_ref, fp, cfg, rt, state_path, out_dir = args
-    import torch
-
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.resnet import ResNet18
 
     scene_set = load_scene_set(ArtifactStore(store_root), scenes_ref)
     state = torch.load(state_path, map_location="cpu", weights_only=True)
@@ -239,10 +226,6 @@ def build_features(store: ArtifactStore, cfg: FeaturesConfig = FeaturesConfig(),
                    resnet_weights: Path | None = None, encoder_ref: str | None = None, name: str | None = None,
                    force: bool = False, show_progress: bool = True, pretrain_cfg=None) -> StageResult:
     """ResNet-18 feature maps of every state of the scene set (or of ``cfg.floorplans``): a features artifact."""
-    import torch
-
-    from kgtool.scenes.store import load_scene_set
-
     torch.set_num_threads(runtime.threads)
     scene_set = load_scene_set(store, scenes_ref)
     fps = pick_floorplans(scene_set, cfg.floorplans)
@@ -256,7 +239,6 @@ def build_features(store: ArtifactStore, cfg: FeaturesConfig = FeaturesConfig(),
     if build.existing is not None and not force:
         return StageResult(build.existing, True, build.existing.manifest.get("stats", {}))
     encoder.model.to(runtime.device)
-    from kgtool.vision.progress import Progress
 
     per_fp: list[dict[str, Any]] = []
     t_start = time.perf_counter()
@@ -274,8 +256,6 @@ def build_features(store: ArtifactStore, cfg: FeaturesConfig = FeaturesConfig(),
                 for fp in fps:
                     per_fp.append(_extract_floorplan(scene_set, fp, cfg, runtime, encoder.model, work, tick))
             else:
-                import multiprocessing as mp
-
                 state_path = work / ".encoder-state.pt"
                 torch.save(encoder.model.state_dict(), state_path)
                 jobs = [(str(store.root), scenes_ref, fp, cfg, runtime, str(state_path), str(work)) for fp in fps]

@@ -13,7 +13,10 @@ import numpy as np
 
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.scenes.store import load_scene_set
 from kgtool.vision.features import StageResult, per_second, pick_floorplans, sim_config
+from kgtool.vision.progress import Progress
+from kgtool.vision.render import MIN_RESOLUTION, Renderer, write_png
 from kgtool.vision.savn_io import IMAGES_FILE, SavnWriter
 
 FRAMES_STAGE = "frames"
@@ -28,8 +31,6 @@ class RenderConfig:
     floorplans: tuple[int, ...] = ()  # floorplans; empty = all (beware: ~270 KB per state at 300 x 300)
 
     def __post_init__(self) -> None:
-        from kgtool.vision.render import MIN_RESOLUTION
-
         if self.resolution < MIN_RESOLUTION:
             raise KgtoolError(f"resolution {self.resolution} is below the renderer's minimum of {MIN_RESOLUTION} px")
         if not self.horizons:
@@ -39,10 +40,6 @@ class RenderConfig:
 def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scenes_ref: str | None = None,
                   name: str | None = None, force: bool = False, show_progress: bool = True) -> StageResult:
     """Rendered frames of every state, SAVN's ``images.hdf5`` per floorplan, plus a preview PNG per floorplan."""
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.progress import Progress
-    from kgtool.vision.render import Renderer
-
     scene_set = load_scene_set(store, scenes_ref)
     fps = pick_floorplans(scene_set, cfg.floorplans)
     sim_cfg = sim_config(cfg.horizons)
@@ -78,8 +75,6 @@ def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scen
 
 def _preview(world, renderer, path: Path, n: int = 8) -> None:
     """A strip of the 8 rotations at the first reachable cell (horizon 0), for a quick look."""
-    from kgtool.vision.render import write_png
-
     first = [s for s in range(world.n_states) if world.state_cell[s] == world.state_cell[0]
              and world.state_horizon[s] == world.config.horizons[0]][:n]
     frames = renderer.render_world_states(world, first)
@@ -89,9 +84,6 @@ def _preview(world, renderer, path: Path, n: int = 8) -> None:
 def render_view(store: ArtifactStore, floorplan: int, state: str, png: Path, resolution: int = 300,
                 scenes_ref: str | None = None, horizons: Sequence[int] = (0, 30)) -> Path:
     """Write the frame of one state (a SAVN key) of one floorplan to a PNG file."""
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.vision.render import Renderer, write_png
-
     scene_set = load_scene_set(store, scenes_ref)
     pick_floorplans(scene_set, [floorplan])
     world = scene_set.world(int(floorplan), sim_config(horizons))

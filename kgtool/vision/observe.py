@@ -9,6 +9,8 @@ import torch
 
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.observation import ObservationBuilder
+from kgtool.errors import KgtoolError
+from kgtool.vision.feature_set import open_savn_features
 
 
 class VisualObservationBuilder(ObservationBuilder):
@@ -32,9 +34,6 @@ class VisualObservationBuilder(ObservationBuilder):
         cache = self.__dict__.setdefault("_savn_files", {})
         wf = cache.get(fp)
         if wf is None or wf.states != list(world.states):
-            from kgtool.errors import KgtoolError
-            from kgtool.vision.feature_set import open_savn_features
-
             path = world.scene.extras.get("savn_features")
             if not path:
                 raise KgtoolError(f"FloorPlan{fp}: no visual features (no features artifact for its scene set "

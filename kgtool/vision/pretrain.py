@@ -15,16 +15,25 @@ floorplans it never saw is recorded so its quality is visible.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
-from kgtool.vision.resnet import MIN_INPUT_SIZE
+from kgtool.figures import pyplot
+from kgtool.scenes.store import load_scene_set
+from kgtool.sim.world import SimConfig
+from kgtool.vision.progress import Progress
+from kgtool.vision.render import Renderer
+from kgtool.vision.resnet import MIN_INPUT_SIZE, ResNet18, check_resnet18_state_dict, normalise
+from kgtool.vocab import load_vocabulary
 
 ENCODER_STAGE = "encoders"
 DEFAULT_ENCODER_NAME = "builtin-multilabel"
@@ -77,8 +86,6 @@ def _labels(world, states: np.ndarray, type_index: dict[str, int]) -> np.ndarray
 def sample_frames(scene_set, floorplans: Sequence[int], n: int, input_size: int, sim_config, types: Sequence[str],
                   rng: np.random.Generator, progress=None) -> tuple[np.ndarray, np.ndarray]:
     """Render ``n`` frames of random states spread evenly over ``floorplans``: (uint8 frames, float labels)."""
-    from kgtool.vision.render import Renderer
-
     type_index = {t: i for i, t in enumerate(types)}
     per = [n // len(floorplans) + (1 if i < n % len(floorplans) else 0) for i in range(len(floorplans))]
     frames = np.empty((n, input_size, input_size, 3), dtype=np.uint8)
@@ -116,14 +123,6 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
                      name: str = DEFAULT_ENCODER_NAME, vocab_path: Path | None = None, force: bool = False,
                      threads: int = 1, show_progress: bool = True) -> PretrainResult:
     """Train (or reuse) the stand-in encoder on the scene set's own frames; an ``encoders/<name>`` artifact."""
-    import torch
-    import torch.nn.functional as F
-
-    from kgtool.scenes.store import load_scene_set
-    from kgtool.sim.world import SimConfig
-    from kgtool.vision.resnet import ResNet18, normalise
-    from kgtool.vocab import load_vocabulary
-
     torch.set_num_threads(max(1, int(threads)))
     vocab = load_vocabulary(vocab_path)
     types = list(vocab.types)
@@ -139,8 +138,6 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
                         upstream=[scene_set.artifact])
     if build.existing is not None and not force:
         return PretrainResult(build.existing, True, build.existing.manifest.get("stats", {}))
-
-    from kgtool.vision.progress import Progress
 
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -202,7 +199,6 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
         "input_size": cfg.input_size, "scenes": scene_set.artifact.ref, "note":
         "multi-label visible-type stand-in for ImageNet pretraining (kgtool.vision.pretrain)", **stats,
     }
-    import json
 
     with build as work:
         torch.save(model.state_dict(), work / "encoder.pt")
@@ -219,8 +215,6 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
 
 
 def _loss_plot(losses: list[float], path: Path, stats: dict[str, Any]) -> None:
-    from kgtool.figures import pyplot
-
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=110)
     steps = np.arange(1, len(losses) + 1)
@@ -243,12 +237,6 @@ def _loss_plot(losses: list[float], path: Path, stats: dict[str, Any]) -> None:
 
 def load_encoder(artifact: Artifact):
     """(ResNet18 in eval mode, encoder.json dict) of an ``encoders`` artifact."""
-    import json
-
-    import torch
-
-    from kgtool.vision.resnet import ResNet18, check_resnet18_state_dict
-
     info = json.loads(artifact.file("encoder.json").read_text(encoding="utf-8"))
     path = artifact.file("encoder.pt")
     state = check_resnet18_state_dict(torch.load(path, map_location="cpu", weights_only=True), str(path))

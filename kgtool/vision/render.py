@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.figures import pyplot
 from kgtool.scenes.model import Scene
 from kgtool.sim.camera import Camera, box_corners, camera_basis, project_box_corners
 from kgtool.sim.world import SEE_THROUGH
@@ -279,8 +280,6 @@ def render_world(world, states: Sequence[int] | None = None, resolution: int = D
 
 def write_png(frame: np.ndarray, path: Path) -> Path:
     """Write a uint8 (H, W, 3) image to a PNG file (matplotlib's writer; no extra dependency)."""
-    from kgtool.figures import pyplot
-
     path = Path(path)
     if path.parent and not path.parent.exists():
         raise KgtoolError(f"{path.parent}: folder does not exist")

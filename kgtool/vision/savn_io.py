@@ -9,6 +9,7 @@ real SAVN download), checking the keys against the simulator's states.
 from __future__ import annotations
 
 import contextlib
+import os
 from pathlib import Path
 from typing import Sequence
 
@@ -26,7 +27,7 @@ class SavnWriter:
 
     def __init__(self, path: Path, shape: tuple[int, ...], dtype: str, attrs: dict | None = None,
                  compression: str | None = None):
-        import h5py
+        import h5py  # lazy: h5py
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -59,7 +60,7 @@ class SavnWriter:
 
 
 def _open(path: Path):
-    import h5py
+    import h5py  # lazy: h5py
 
     path = Path(path)
     if not path.is_file():
@@ -84,7 +85,7 @@ def _h5_errors(path: Path):
 
 def _array(path: Path, h5, key: str) -> np.ndarray:
     """A dataset of the file as an array (a group or another object in its place is an error)."""
-    import h5py
+    import h5py  # lazy: h5py
 
     obj = h5[key]
     if not isinstance(obj, h5py.Dataset):
@@ -149,8 +150,6 @@ class SavnFeatureFile:
     """
 
     def __init__(self, path: Path, states: Sequence[str], preload: bool = False):
-        import os
-
         self.path = Path(path)
         self.states = list(states)
         self._pid = os.getpid()
@@ -169,8 +168,6 @@ class SavnFeatureFile:
         return len(self.states)
 
     def _handle(self):
-        import os
-
         if os.getpid() != self._pid:
             self._h5 = _open(self.path)
             self._pid = os.getpid()
@@ -188,7 +185,7 @@ class SavnFeatureFile:
         return out
 
     def __getitem__(self, states):
-        import torch
+        import torch  # lazy: torch
 
         return torch.from_numpy(self.numpy(states))
 

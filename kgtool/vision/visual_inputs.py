@@ -6,8 +6,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from kgtool.artifacts import Artifact, ArtifactStore
-from kgtool.vision.feature_set import (FEATURES_STAGE, FeatureSet, check_scene_set, has_features_for, load_features,
-                                       open_savn_features)
+from kgtool.scenes.store import load_scene_set
+from kgtool.vision.feature_set import (
+    FEATURES_STAGE,
+    FeatureSet,
+    check_scene_set,
+    has_features_for,
+    load_features,
+    open_savn_features,
+)
 from kgtool.vision.observe import VisualObservationBuilder
 
 
@@ -15,8 +22,6 @@ def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None 
     """Give the training stage's resolved inputs what a visual model needs: every train/validation EnvWorld
     gets ``visual`` (its floorplan's feature maps, keys checked against the world's states), the features
     artifact joins ``inputs.upstream`` and the encoder's class head joins the model inputs."""
-    from kgtool.scenes.store import load_scene_set
-
     scene_set = load_scene_set(store, inputs.scenes_ref)
     worlds = list(inputs.train_worlds) + list(inputs.val_worlds)
     if features_ref is None and not has_features_for(store, scene_set.artifact) and worlds and all(
