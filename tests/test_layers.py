@@ -125,3 +125,21 @@ def test_no_module_cycles():
     # a package's __init__ importing its own modules is not a cycle of jobs
     cycles = [c for c in cycles if c not in ALLOWED_MODULE_CYCLES]
     assert cycles == []
+
+
+def test_every_function_level_import_says_why_it_is_lazy():
+    """Imports belong at the top of a module; one inside a function is marked ``# lazy: <reason>`` (a heavy
+    library it keeps unloaded, or the CLI's start-up), docs/contributing.md."""
+    unmarked = []
+    for name, path in sorted(_modules().items()):
+        source = path.read_text(encoding="utf-8")
+        lines = source.splitlines()
+        for fn in ast.walk(ast.parse(source)):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, (ast.Import, ast.ImportFrom)):
+                    text = "\n".join(lines[node.lineno - 1:node.end_lineno])
+                    if "# lazy: " not in text:
+                        unmarked.append(f"{path.relative_to(ROOT.parent)}:{node.lineno}")
+    assert sorted(set(unmarked)) == []

@@ -70,7 +70,7 @@ def echo_reused(ref: str, redo: str = "rebuilds") -> None:
 
 
 def _model_names() -> str:
-    from kgtool.agents.registry import model_names  # torch: only when a help page lists the models
+    from kgtool.agents.registry import model_names  # lazy: torch, only when a help page lists the models
 
     return ", ".join(model_names())
 

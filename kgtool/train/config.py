@@ -18,7 +18,7 @@ DEFAULT_LR = 2e-3  # the learning rate of models without their own default_lr (8
 def default_lr(model: str) -> float:
     """The registry's ``default_lr`` of ``model`` (kgtool.agents.registry), else :data:`DEFAULT_LR`."""
     try:
-        from kgtool.agents.registry import model_spec  # imports torch: only when a config leaves lr unset
+        from kgtool.agents.registry import model_spec  # lazy: torch, only when a config leaves lr unset
 
         lr = model_spec(model).default_lr
     except KgtoolError:  # an unknown model is reported by the trainer, with the known names
