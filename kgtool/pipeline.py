@@ -133,6 +133,8 @@ class PipelineConfig:
     stop: tuple[str, ...] = ("sampled", "sampled+env")  # stopping rules evaluated (first: Tables 1-2)
     report: str = "md"  # md or html
     resnet_weights: str | None = None  # visual models: a torchvision ResNet-18 checkpoint instead of the stand-in
+    graph: str | None = None  # an existing graph artifact to train on (e.g. MJOLNIR's, imported by
+    # `kgtool build-graph --adjacency`); None: build it from the demo corpus (or ./data/vg)
 
 
 @dataclass
@@ -189,6 +191,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         from kgtool.vision.resnet import load_resnet18_state_dict  # lazy: torch
 
         load_resnet18_state_dict(weights)  # a bad checkpoint fails here, before any stage runs
+    given_graph = store.resolve(cfg.graph, "graph") if cfg.graph is not None else None  # a bad ref: no stage ran
     workers = cfg.workers or default_workers()
     result = PipelineResult()
 
@@ -202,11 +205,16 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
         say(f"{stage:12s} {artifact.ref:34s} {'reused' if reused else 'built '} {line.seconds:7.1f} s"
             f"{('  ' + note) if note else ''}")
 
-    # 1. knowledge graph from the demo VG corpus (or ./data/vg when the user put real data there)
-    from kgtool.graph.build import GraphConfig, build_graph  # lazy: CLI start-up
+    # 1. knowledge graph from the demo VG corpus (or ./data/vg when the user put real data there), or the given one
+    if given_graph is not None:
+        graph_artifact = given_graph
+        record("graph", graph_artifact, True, "(given: --graph)")
+    else:
+        from kgtool.graph.build import GraphConfig, build_graph  # lazy: CLI start-up
 
-    g = build_graph(GraphConfig(), store, force=force, progress=progress)
-    record("graph", g.artifact, g.reused, f"({g.inputs.source} corpus)")
+        g = build_graph(GraphConfig(), store, force=force, progress=progress)
+        graph_artifact = g.artifact
+        record("graph", g.artifact, g.reused, f"({g.inputs.source} corpus)")
 
     # 2. word vectors from the embedded offline source
     from kgtool.embeddings.config import ExportConfig  # lazy: CLI start-up
@@ -253,7 +261,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,
             workers=workers, seed=cfg.seed,
             envs_per_worker=budget.envs_per_worker, val_episodes_per_room=budget.val_episodes_per_room,
-            checkpoint_every=budget.checkpoint_every, graph=str(g.artifact.path), embeddings=str(e.artifact.path),
+            checkpoint_every=budget.checkpoint_every, graph=str(graph_artifact.path), embeddings=str(e.artifact.path),
             scenes=scenes_ref, **{k: v for k, v in optional.items() if v is not None},
         )
         unfinished = store.root / "runs" / tcfg.run_name / ".inprogress"

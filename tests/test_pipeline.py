@@ -39,6 +39,7 @@ def test_budgets():
     (["--report", "pdf"], "error: unknown report format 'pdf'; use md or html"),
     (["--models", "mjolnir-o,random"], "error: model 'random' has nothing to train"),
     (["--models", "", "--no-random"], "error: nothing to evaluate: no models and no Random"),
+    (["--graph", "mjolnir"], "error: no graph/mjolnir artifact under {out}; run the stage that builds it first"),
 ])
 def test_bad_options(tmp_path, args, message):
     out = tmp_path / "outputs"
@@ -47,7 +48,7 @@ def test_bad_options(tmp_path, args, message):
     args = [a.replace("{ckpt}", str(ckpt)) for a in args]
     res = runner.invoke(app, ["pipeline", "--out", str(out), *args])
     assert res.exit_code == 2, res.output
-    assert res.output.strip().splitlines()[-1].startswith(message.replace("{ckpt}", str(ckpt)))
+    assert res.output.strip().splitlines()[-1].startswith(message.replace("{ckpt}", str(ckpt)).replace("{out}", str(out)))
     assert not out.exists()  # validated before any stage ran
 
 
@@ -136,15 +137,28 @@ def test_repro_budget_trains_each_variant_for_an_hour():
     assert split_variant("mjolnir-o-w") == ("mjolnir-o-w", True, "mjolnir-o-w")
 
 
-def test_no_partial_reward_variant_trains_its_own_run(tmp_path):
-    """``<model>:no-pr`` is the model without partial rewards, under its own run name."""
+def test_no_partial_reward_variant_trains_its_own_run_on_a_given_graph(tmp_path):
+    """``<model>:no-pr`` is the model without partial rewards, under its own run name; ``graph=`` (``--graph``)
+    trains on an existing graph artifact (here one imported from an adjacency file) instead of building one."""
+    import numpy as np
+
     from kgtool.artifacts import ArtifactStore
+    from kgtool.graph.config import GraphConfig
+    from kgtool.graph.imported import import_adjacency
     from kgtool.pipeline import PipelineConfig, run_pipeline
 
     store = ArtifactStore(tmp_path / "o")
+    adjacency = np.eye(101, dtype=np.float32)
+    adjacency[0, 1] = adjacency[1, 0] = 1.0
+    np.save(tmp_path / "adjmat.npy", adjacency)
+    mine = import_adjacency(GraphConfig(adjacency=tmp_path / "adjmat.npy", name="mine"), store).artifact
     res = run_pipeline(store, PipelineConfig(budget="tiny", models=("mjolnir-o:no-pr",), random=False,
-                                             workers=1, stop=("sampled",)), progress=False)
+                                             workers=1, stop=("sampled",), graph="mine"), progress=False)
+    assert [(s.artifact, s.reused, s.note) for s in res.stages if s.stage == "graph"] == [
+        ("graph/mine/v1", True, "(given: --graph)")]
+    assert not (store.root / "graph" / "default").exists()  # nothing built from the demo corpus
     runs = [s for s in res.stages if s.stage == "train"]
     assert [s.artifact.split("/")[1] for s in runs] == ["mjolnir-o-no-pr"]
     manifest = store.resolve("mjolnir-o-no-pr", "runs").manifest
     assert manifest["params"]["partial_reward"] is False and manifest["params"]["model"] == "mjolnir-o"
+    assert manifest["params"]["graph"] == str(mine.path)

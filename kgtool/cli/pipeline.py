@@ -31,6 +31,10 @@ def pipeline_cmd(
         "--resnet-weights", exists=True, dir_okay=False, readable=True,
         help="Visual models: a torchvision-format ResNet-18 checkpoint (e.g. ImageNet's) to encode frames "
              "with, instead of the stand-in pretrained on the built-in scenes.")] = None,
+    graph: Annotated[Optional[str], typer.Option(
+        "--graph", help="Train on this graph artifact (e.g. mjolnir, imported from MJOLNIR's adjmat.npy by "
+                        "kgtool build-graph --adjacency) instead of building one from the demo corpus (or "
+                        "./data/vg).")] = None,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
@@ -42,7 +46,7 @@ def pipeline_cmd(
 
     chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
     cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
-                         resnet_weights=str(resnet_weights) if resnet_weights is not None else None)
+                         resnet_weights=str(resnet_weights) if resnet_weights is not None else None, graph=graph)
     b = budget_from(budget)
     per_model = (f"{b.train_minutes:g} training minutes" if b.train_minutes else f"{b.train_episodes:,} training "
                  "episodes")
