@@ -29,7 +29,6 @@ import os
 import shutil
 import subprocess
 import tempfile
-import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -37,11 +36,10 @@ from typing import Any, Mapping
 from kgtool import __version__
 from kgtool.builds import BUILD_PREFIX, OWNER, remove_stale, write_owner
 from kgtool.errors import KgtoolError
+from kgtool.hashes import HashCache, sha256_file
 
 MANIFEST = "manifest.json"
 DEFAULT_ROOT = Path("outputs")
-_HASH_CACHE = ".hash-cache.json"
-_hash_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -86,14 +84,6 @@ def read_manifest(version_dir: Path) -> dict[str, Any]:
         raise KgtoolError(f"{path}: corrupt manifest ({exc.msg} at line {exc.lineno})") from None
 
 
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
 def canonical_json(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
 
@@ -127,6 +117,7 @@ class ArtifactStore:
 
     def __init__(self, root: Path | str = DEFAULT_ROOT):
         self.root = Path(root)
+        self.hash_cache = HashCache(self.root)
 
     # ----- reading -----
     def versions(self, stage: str, name: str) -> list[Artifact]:
@@ -244,61 +235,22 @@ class ArtifactStore:
         return {"path": str(path), "size": path.stat().st_size, "sha256": self._cached_sha256(path)}
 
     def _cached_sha256(self, path: Path) -> str:
-        """sha256 of a file, cached by (absolute path, size, mtime) so multi-GB inputs hash once."""
-        known = self.known_sha256(path)
-        if known is not None:
-            return known
-        st = path.stat()
         try:
-            digest = sha256_file(path)
+            return self.hash_cache.sha256(path)
         except OSError as exc:
             raise KgtoolError(f"{path}: cannot read ({exc.strerror})") from None
-        if st.st_size >= 1 << 20:  # only worth remembering for large files
-            self.remember_sha256(path, digest, st)
-        return digest
-
-    @staticmethod
-    def _hash_key(path: Path, st: os.stat_result) -> str:
-        return f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
-
-    def _read_hash_cache(self) -> dict[str, str]:
-        cache_path = self.root / _HASH_CACHE
-        try:
-            return json.loads(cache_path.read_text()) if cache_path.is_file() else {}
-        except (json.JSONDecodeError, OSError):
-            return {}
 
     def known_sha256(self, path: Path) -> str | None:
         """The cached sha256 of a file when the hash cache has it for its current size and mtime, else None.
 
         Lets a stage that streams a large input anyway hash it on the way instead of reading it twice.
         """
-        path = Path(path)
-        key = self._hash_key(path, path.stat())
-        with _hash_lock:
-            return self._read_hash_cache().get(key)
+        return self.hash_cache.known(path)
 
     def remember_sha256(self, path: Path, digest: str, stat: os.stat_result | None = None) -> None:
-        """Put a sha256 computed while streaming ``path`` into the hash cache.
-
-        ``stat`` is the file's ``os.stat`` from before it was read; when the file changed since, nothing is
-        remembered (the next ``begin`` hashes it again).
-        """
-        path = Path(path)
-        st = path.stat()
-        if stat is not None and (stat.st_size, stat.st_mtime_ns) != (st.st_size, st.st_mtime_ns):
-            return
-        cache_path = self.root / _HASH_CACHE
-        with _hash_lock:
-            cache = self._read_hash_cache()
-            cache[self._hash_key(path, st)] = digest
-            try:
-                self.root.mkdir(parents=True, exist_ok=True)
-                tmp = cache_path.with_suffix(f".{os.getpid()}.tmp")
-                tmp.write_text(json.dumps(cache))
-                os.replace(tmp, cache_path)
-            except OSError:
-                pass
+        """Put a sha256 computed while streaming ``path`` into the hash cache (nothing when the file changed
+        since ``stat``, its ``os.stat`` from before it was read)."""
+        self.hash_cache.remember(path, digest, stat)
 
 
 @dataclass

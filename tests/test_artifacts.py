@@ -107,3 +107,31 @@ def test_large_input_hash_is_cached_until_the_file_changes(tmp_path):
     os.utime(big, ns=(1, 1))  # a new mtime: the cached hash no longer applies
     assert store.known_sha256(big) is None
     assert store.describe_input(big)["sha256"] == sha256_file(big) != first
+
+
+def test_a_hash_cache_temporary_left_by_a_dead_writer_is_collected(tmp_path, monkeypatch):
+    """A writer killed between writing its temporary and renaming it leaves ``.hash-cache.json.<pid>.tmp``:
+    the name ``kgtool artifacts gc`` removes once that process is gone (never while it lives)."""
+    import os
+
+    from kgtool import hashes
+    from kgtool.verify import collect_garbage
+
+    big = tmp_path / "big.bin"
+    big.write_bytes(b"a" * (1 << 20))
+    store = ArtifactStore(tmp_path / "o")
+
+    def killed(src, dst):  # the rename never happens
+        raise OSError("killed")
+
+    monkeypatch.setattr(hashes.os, "replace", killed)
+    store.describe_input(big)
+    monkeypatch.undo()
+    mine = store.root / f".hash-cache.json.{os.getpid()}.tmp"
+    assert [p.name for p in store.root.iterdir()] == [mine.name]
+    collect_garbage(store)
+    assert mine.exists()  # this process is alive
+    dead = store.root / ".hash-cache.json.999999999.tmp"
+    mine.rename(dead)
+    collect_garbage(store)
+    assert not dead.exists()
