@@ -7,6 +7,7 @@ errors, findings (type, message, where) and the time, and exits 1 when there is 
 
 Example (the figures in BENCHMARKS.md): nice -n 19 python benchmarks/fuzz_readers.py --cases 10000
 One reader: nice -n 19 python benchmarks/fuzz_readers.py --cases 10000 --only glove-gz
+Both cores, one reader per process: python benchmarks/fuzz_readers.py --cases 10000 --jobs 2
 """
 
 from __future__ import annotations
@@ -65,12 +66,20 @@ def run_target(target: ft.Target, cases: int, seed: int | None) -> dict:
     return {"cases": counter[0], "outcomes": outcomes, "findings": findings, "examples": examples, "wall_s": wall}
 
 
+def _run_named(name: str, cases: int, seed: int | None) -> dict:
+    """run_target by reader name, in a worker process (examples kept as text: cases need not pickle)."""
+    r = run_target(ft.targets()[name], cases, seed)
+    r["examples"] = {k: repr(v)[:600] for k, v in r["examples"].items()}
+    return r
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=10_000, help="cases per reader")
     ap.add_argument("--only", action="append", help="reader name (repeatable); default all")
     ap.add_argument("--seed", type=int, default=None, help="hypothesis seed (default: a fresh draw each run)")
     ap.add_argument("--show", action="store_true", help="print one input per finding")
+    ap.add_argument("--jobs", type=int, default=1, help="readers fuzzed at once, one process each")
     args = ap.parse_args()
     targets = ft.targets()
     names = args.only or list(targets)
@@ -81,8 +90,15 @@ def main() -> int:
     print(f"load average before: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     print(f"{'reader':22s} {'cases':>7s} {'results':>8s} {'errors':>7s} {'findings':>8s} {'wall s':>7s} {'ms/case':>7s}")
     total_findings = 0
-    for name in names:
-        r = run_target(targets[name], args.cases, args.seed)
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        pool = ProcessPoolExecutor(max_workers=args.jobs)
+        futures = {pool.submit(_run_named, n, args.cases, args.seed): n for n in names}
+        results = ((futures[f], f.result()) for f in as_completed(futures))
+    else:
+        results = ((n, run_target(targets[n], args.cases, args.seed)) for n in names)
+    for name, r in results:
         o = r["outcomes"]
         total_findings += o["finding"]
         print(f"{name:22s} {r['cases']:7d} {o['ok']:8d} {o['error']:7d} {o['finding']:8d} {r['wall_s']:7.1f} "
@@ -90,7 +106,8 @@ def main() -> int:
         for key, n in sorted(r["findings"].items(), key=lambda kv: -kv[1]):
             print(f"    {n:5d} x {key}")
             if args.show:
-                print(f"          e.g. {r['examples'][key]!r}"[:600])
+                ex = r["examples"][key]
+                print(f"          e.g. {ex if isinstance(ex, str) else repr(ex)}"[:600])
     print(f"load average after: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     print(f"total findings: {total_findings}")
     return 1 if total_findings else 0
