@@ -24,10 +24,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy._core import multiarray
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+
+try:
+    from numpy._core import multiarray  # numpy >= 2
+except ImportError:  # numpy 1.26, which pyproject allows
+    from numpy.core import multiarray
 
 FORMAT = "kgtool-a3c-checkpoint/1"
 CHECKPOINT_DIR = "checkpoints"
