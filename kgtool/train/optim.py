@@ -68,7 +68,6 @@ class SharedAdam(torch.optim.Optimizer):
                 p.addcdiv_(exp_avg, denom, value=-group["lr"] / bc1)
         return loss
 
-
     def _fused_step(self, group: dict[str, Any]) -> None:
         """The same update as the loop below in one fused kernel over every parameter (a few times faster)."""
         params = [p for p in group["params"] if p.grad is not None]
