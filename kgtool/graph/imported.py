@@ -21,7 +21,7 @@ from kgtool.figures import heatmap
 from kgtool.graph.compare import compare_adjacency, load_matrix, load_reference
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.inputs import ResolvedInputs
-from kgtool.graph.outputs import write_matrices
+from kgtool.graph.outputs import structure_stats, write_matrices
 from kgtool.graph.result import GraphResult
 from kgtool.vocab import Vocabulary, load_vocabulary
 
@@ -73,19 +73,8 @@ def import_adjacency(cfg: GraphConfig, store: ArtifactStore, force: bool = False
 
 def matrix_stats(binary: np.ndarray, weighted: np.ndarray, vocab: Vocabulary) -> dict:
     """Nodes, edges, self-loops, isolated nodes and degrees of a binary adjacency (and its weights' total)."""
-    out_deg, in_deg = binary.sum(axis=1), binary.sum(axis=0)
-    undirected = (binary + binary.T) > 0
-    np.fill_diagonal(undirected, False)
-    isolated = [t for i, t in enumerate(vocab.types) if not undirected[i].any() and not binary[i, i]]
-
-    def summary(deg: np.ndarray) -> dict:
-        return {"min": int(deg.min()), "mean": round(float(deg.mean()), 4), "median": float(np.median(deg)),
-                "max": int(deg.max())}
-
     total = weighted.sum()
-    return {"nodes": len(vocab), "edges": int(binary.sum()), "self_loops": int(np.trace(binary)),
-            "isolated_nodes": len(isolated), "isolated": isolated,
-            "degree": {"out": summary(out_deg), "in": summary(in_deg), "zero_out_degree_rows": int((out_deg == 0).sum())},
+    return {**structure_stats(binary, vocab.types),
             "weighted_total": int(total) if weighted.dtype.kind in "iu" else float(total), "source": SOURCE}
 
 

@@ -70,25 +70,11 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
     matched_types = {r[0] for r in mapping if r[3] > 0 or r[4] > 0}
     unmatched_types = [t for t in vocab.types if t not in matched_types]
 
-    edges = int(adjacency.sum())
-    out_deg = adjacency.sum(axis=1)
-    in_deg = adjacency.sum(axis=0)
-    undirected = ((adjacency + adjacency.T) > 0)
-    np.fill_diagonal(undirected, False)
-    isolated = [vocab.types[i] for i in range(v) if not undirected[i].any() and not adjacency[i, i]]
     rule_counts: dict[str, int] = {}
     for r in mapping:
         rule_counts[r[2]] = rule_counts.get(r[2], 0) + r[3]
     stats = {
-        "nodes": v,
-        "edges": edges,
-        "self_loops": int(np.trace(adjacency)),
-        "isolated_nodes": len(isolated),
-        "isolated": isolated,
-        "degree": {
-            "out": _summary(out_deg), "in": _summary(in_deg),
-            "zero_out_degree_rows": int((out_deg == 0).sum()),
-        },
+        **structure_stats(adjacency, vocab.types),
         "weighted_total": int(weighted.sum()),
         "threshold": cfg.threshold,
         "symmetric": cfg.symmetric,
@@ -113,6 +99,26 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
         "weighted": weighted, "adjacency": adjacency, "mapping": mapping, "stats": stats,
         "unmatched_names": top_unmatched, "object_unmatched": object_unmatched, "counts": counts,
         "unmatched_types": unmatched_types,
+    }
+
+
+def structure_stats(adjacency: np.ndarray, types) -> dict:
+    """Nodes, edges, self-loops, isolated nodes (no edge to another node, no self-loop) and degrees of a binary
+    adjacency, the first keys of every graph version's stats.json."""
+    out_deg, in_deg = adjacency.sum(axis=1), adjacency.sum(axis=0)
+    undirected = (adjacency + adjacency.T) > 0
+    np.fill_diagonal(undirected, False)
+    isolated = [t for i, t in enumerate(types) if not undirected[i].any() and not adjacency[i, i]]
+    return {
+        "nodes": len(types),
+        "edges": int(adjacency.sum()),
+        "self_loops": int(np.trace(adjacency)),
+        "isolated_nodes": len(isolated),
+        "isolated": isolated,
+        "degree": {
+            "out": _summary(out_deg), "in": _summary(in_deg),
+            "zero_out_degree_rows": int((out_deg == 0).sum()),
+        },
     }
 
 
