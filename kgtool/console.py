@@ -90,14 +90,8 @@ class ProgressDisplay:
     def __enter__(self) -> "ProgressDisplay":
         if self.enabled and self.stream.isatty():
             from rich.console import Console  # lazy: rich
-            from rich.progress import (
-                BarColumn,
-                DownloadColumn,
-                MofNCompleteColumn,
-                Progress,
-                ProgressColumn,
-                TextColumn,  # lazy: rich
-                TimeElapsedColumn,
+            from rich.progress import (  # lazy: rich
+                BarColumn, DownloadColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn,
                 TransferSpeedColumn,
             )
 
