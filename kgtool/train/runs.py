@@ -39,16 +39,8 @@ from kgtool.train.inputs import TrainingInputs, resolve_inputs
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS,
-    INPROGRESS,
-    STAGE,
-    VAL_FIELDS,
-    _check_not_running,
-    _inprogress_dir,
-    _read_json,
-    _truncate_csv,
-    _upstream_refs,
-    _write_json,
+    EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
+    _upstream_refs, _write_json,
 )
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
