@@ -16,18 +16,30 @@ from kgtool.figures import moving_mean, pyplot
 Curve = tuple[list[float], list[float]]
 
 
-def _read_columns(path: Path, x: str, ys: tuple[str, ...]) -> tuple[np.ndarray, ...] | None:
-    """Columns ``x, *ys`` of a CSV log as float arrays sorted by ``x``; None when absent, unreadable or empty."""
+def _read_rows(path: Path) -> list[dict[str, str]] | None:
+    """The rows of a CSV log; None when it is absent or unreadable."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
-            rows = [r for r in csv.DictReader(fh) if all(r.get(c) not in (None, "") for c in (x, *ys))]
-        cols = [np.array([float(r[c]) for r in rows]) for c in (x, *ys)]
-    except (OSError, ValueError, KeyError):
+            return list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error):
         return None
-    if not cols[0].size:
+
+
+def _columns(rows: list[dict[str, str]] | None, x: str, y: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """Columns ``x`` and ``y`` of the rows holding both, as float arrays sorted by ``x``; None when none does
+    or a value is not a number."""
+    if rows is None:
         return None
-    order = np.argsort(cols[0], kind="stable")
-    return tuple(c[order] for c in cols)
+    kept = [r for r in rows if r.get(x) not in (None, "") and r.get(y) not in (None, "")]
+    try:
+        xs = np.array([float(r[x]) for r in kept])
+        ys = np.array([float(r[y]) for r in kept])
+    except ValueError:
+        return None
+    if not xs.size:
+        return None
+    order = np.argsort(xs, kind="stable")
+    return xs[order], ys[order]
 
 
 def read_run_curves(run_dir: Path) -> dict[str, Curve] | None:
@@ -38,14 +50,15 @@ def read_run_curves(run_dir: Path) -> dict[str, Curve] | None:
     (``episodes.csv``: ``episode``, ``success``, ``reward``; the reward curve only when the column is there).
     """
     out: dict[str, Curve] = {}
-    val = _read_columns(run_dir / "validation.csv", "episode", ("sr",))
+    val = _columns(_read_rows(run_dir / "validation.csv"), "episode", "sr")
     if val is not None:
         out["val"] = (val[0].tolist(), (100 * val[1]).tolist())
-    train = _read_columns(run_dir / "episodes.csv", "episode", ("success",))
+    episodes = _read_rows(run_dir / "episodes.csv")  # read once for both curves: it holds every episode
+    train = _columns(episodes, "episode", "success")
     if train is not None:
         xm, sm = moving_mean(*train)
         out["train"] = (xm.tolist(), (100 * sm).tolist())
-        rewards = _read_columns(run_dir / "episodes.csv", "episode", ("reward",))
+        rewards = _columns(episodes, "episode", "reward")
         if rewards is not None:
             xr, rm = moving_mean(*rewards)
             out["reward"] = (xr.tolist(), rm.tolist())
