@@ -288,6 +288,6 @@ def load_rooms(path: Path | str | None) -> dict[str, RoomType]:
                 name, plans, train, val, test,
                 tuple(spec.get("targets", ())), tuple(spec.get("parents", ())),
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # int(inf): OverflowError
             raise KgtoolError(f"{path}: room {name!r} is malformed ({exc})") from None
     return rooms

@@ -112,6 +112,8 @@ def test_thor_metadata_malformed_object(tmp_path, obj, message):
     ("grid.json", lambda g: g[0].update(y=[0.9]), r"grid\.json: position 0: position is not numeric"),
     ("objects_bb.json", lambda b: b["0.00|0.00|0|0"].update({"Mug|+00.50|+00.90|+00.00": [1, 2, 3]}),
      "expected 4 numbers, got 3"),
+    ("graph.json", lambda g: g.update(nodes=None), r'no list of "nodes"'),  # found: iterating None
+    ("graph.json", lambda g: g.update(links=True), r'"links" is not a list'),  # found: iterating a bool
 ])
 def test_savn_malformed_files(tmp_path, file, edit, message):
     """Found: KeyError, unhashable list / dict, float() of a list, a zero grid step in the SAVN importer."""
@@ -133,6 +135,39 @@ def test_savn_malformed_files(tmp_path, file, edit, message):
     p.write_bytes(ft._savn_folder()[f"FloorPlan1/{file}"])
     [scene] = import_savn(root)
     assert scene.room_type == "kitchen"
+
+
+def test_savn_boxes_of_a_state_not_an_object(tmp_path):
+    """Found (10,000-case run): a number in place of a state's boxes raised TypeError ("argument of type 'float'
+    is not iterable") while looking up an object that only metadata.json lists."""
+    from kgtool.scenes.import_savn import import_savn
+
+    root = tmp_path / "savn"
+    for rel, data in ft._savn_folder().items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_bytes(data)
+    meta = json.loads((root / "FloorPlan1/metadata.json").read_text())
+    meta["objects"].append({"objectId": "Apple|+01.00|+00.90|+00.00", "objectType": "Apple",
+                            "center": [1.0, 0.9, 0.0], "size": [0.1, 0.1, 0.1]})
+    (root / "FloorPlan1/metadata.json").write_text(json.dumps(meta))
+    boxes = json.loads((root / "FloorPlan1/objects_bb.json").read_text())
+    boxes["0.25|0.00|0|0"] = 1.5
+    (root / "FloorPlan1/objects_bb.json").write_text(json.dumps(boxes))
+    _one_line(lambda: import_savn(root), r"state '0\.25\|0\.00\|0\|0': expected \{objectId")
+
+
+@pytest.mark.parametrize("suffix, text", [
+    (".json", '{"kitchen": {"floorplans": [1, 1e400]}}'),  # json reads 1e400 as inf
+    (".toml", 'kitchen = {floorplans = [1, inf]}'),
+    (".json", '{"kitchen": {"floorplans": [1, 2], "train": [-1e400]}}'),
+])
+def test_rooms_file_with_an_infinite_floorplan(tmp_path, suffix, text):
+    """Found (10,000-case run): int(inf) raised OverflowError in the rooms reader."""
+    from kgtool.vocab import load_rooms
+
+    p = tmp_path / f"rooms{suffix}"
+    p.write_text(text)
+    _one_line(lambda: load_rooms(p), r"room 'kitchen' is malformed \(cannot convert float infinity")
 
 
 def test_damaged_hdf5_feature_files(tmp_path):

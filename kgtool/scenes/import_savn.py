@@ -71,9 +71,11 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         # graph
         gpath = folder / "graph.json"
         graph = read_json(gpath)
-        if not isinstance(graph, dict) or "nodes" not in graph:
-            raise KgtoolError(f"{gpath}: not a networkx node-link graph (no \"nodes\")")
+        if not isinstance(graph, dict) or not isinstance(graph.get("nodes"), list):
+            raise KgtoolError(f"{gpath}: not a networkx node-link graph (no list of \"nodes\")")
         links = graph.get("links", graph.get("edges", []))
+        if not isinstance(links, list):
+            raise KgtoolError(f"{gpath}: \"links\" is not a list")
         nodes = []
         for i, n in enumerate(graph["nodes"]):
             key = n.get("id") if isinstance(n, dict) else n
@@ -123,7 +125,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         # metadata order first (a kgtool export: the original object order), then any other ids
         all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per]
         for oid in dict.fromkeys(all_ids):
-            src = vpath if oid in vis else (bpath if boxes and any(oid in per for per in boxes.values()) else folder / "metadata.json")
+            src = vpath if oid in vis else (bpath if boxes and any(isinstance(per, dict) and oid in per for per in boxes.values()) else folder / "metadata.json")
             try:
                 src_type, center = parse_object_id(oid)
             except KgtoolError as exc:
