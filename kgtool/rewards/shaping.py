@@ -29,8 +29,9 @@ The rules (defaults, the paper's algorithm as we read it; ``docs/rewards.md`` gi
 
 Quirks of the released code, off by default, for faithfulness studies (``RewardConfig.quirks``):
 
-* ``"revisit-only"`` — a partial reward is paid only on a state the agent has visited before in the episode
-  (pass ``revisited``);
+* ``"revisit-only"`` — a partial reward is paid only on a step whose new pose is already in the worker's
+  list of visited poses (pass ``revisited``). The release never clears that list between episodes, so it
+  soon holds nearly every pose (docs/rewards.md, ``benchmarks/release_revisits.py``);
 * ``"no-reset"`` — the seen list is not emptied when an episode ends by the step limit; only a Done empties it,
   so it carries over into the next episode (:func:`reset_seen` keeps those rows);
 * ``"substring"`` — type names match by substring, so a visible ``Potato`` counts as a ``Pot`` and a visible
