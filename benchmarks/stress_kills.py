@@ -4,7 +4,9 @@ One round: four processes finishing one build at the same instant (distinct vers
 SIGKILL at a random moment of a --force build (the store verifies: no partial version, only stale build
 folders). Every ``--every`` rounds, and in the last, also two real processes running the same stage into one
 fresh store (distinct versions or one reused) and a complete build of each stage, which must remove what the
-kills left. Prints one line per round and the totals; exit 1 on any failure.
+kills left. The ``train`` stage is killed at a random moment of its training (after its run folder
+appeared) and resumed with ``--resume``: the run lost at most one checkpoint interval and the resumed
+version counts every episode once. Prints one line per round and the totals; exit 1 on any failure.
 
 Example (the figures in BENCHMARKS.md):
     nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages build-graph --every 10
@@ -30,13 +32,15 @@ import _stress as ss  # noqa: E402
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=50)
-    ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval,features,pipeline",
-                    help=f"comma-separated, of {', '.join(ss.STAGES)}")
+    ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval,features,pipeline,train",
+                    help=f"comma-separated, of {', '.join(ss.STAGES)}, train (killed while training, then resumed)")
     ap.add_argument("--race-stage", default="build-graph", help="the stage two processes run at once ('' for none)")
     ap.add_argument("--every", type=int, default=1, help="the stage race and the complete builds every N rounds")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    stages = [ss.STAGES[s] for s in args.stages.split(",") if s]
+    names = [s for s in args.stages.split(",") if s]
+    with_train = "train" in names
+    stages = [ss.STAGES[s] for s in names if s != "train"]
     rng = random.Random(args.seed)
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
     work = Path(tempfile.mkdtemp(prefix="kgtool-stress-"))
@@ -47,6 +51,10 @@ def main() -> int:
             out = work / st.name
             stores[st.name] = (out, ss.prepare(out, st))
             print(f"prepared {st.name}: one build {stores[st.name][1]:.1f} s", flush=True)
+        if with_train:
+            train_span = ss.prepare_train(work / "train")
+            print(f"prepared train: {ss.TRAIN_EPISODES} episodes trained in {train_span:.1f} s", flush=True)
+        lost_counts: list[int] = []
         for r in range(1, args.rounds + 1):
             t0 = time.monotonic()
             notes = []
@@ -64,6 +72,13 @@ def main() -> int:
                     if full:
                         ss.finish_after_kills(out, st)
                         notes.append(f"{st.name} rebuilt, stale folders gone")
+                if with_train:
+                    at, lost = ss.kill_and_resume_train(work / "train", train_span, rng)
+                    if lost is None:
+                        notes.append(f"train killed at {at:.1f} s, nothing unfinished")
+                    else:
+                        lost_counts.append(lost)
+                        notes.append(f"train killed at {at:.1f} s, lost {lost} episodes, resumed ok")
                 status = "ok"
             except Exception as exc:  # noqa: BLE001 - count it and go on: the totals are the result
                 failures += 1
@@ -77,6 +92,9 @@ def main() -> int:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if with_train and lost_counts:
+        print(f"train: {len(lost_counts)} kills left an unfinished run; episodes lost {min(lost_counts)}-"
+              f"{max(lost_counts)} (bound {ss.TRAIN_INTERVAL + ss.TRAIN_BATCH})")
     print(f"{args.rounds - failures} of {args.rounds} rounds passed")
     return 1 if failures else 0
 

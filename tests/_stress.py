@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from kgtool.artifacts import ArtifactStore
+from kgtool.train.checkpoints import list_checkpoints
 from kgtool.verify import verify_store
 
 REPO = Path(__file__).resolve().parent.parent
@@ -171,3 +172,80 @@ def race_stage(out: Path, st: Stage, n: int = 2) -> list[int]:
     assert len({a.manifest["fingerprint"] for a in versions}) == 1
     check_store(out, st.stage, allow_stale=False)
     return [a.version for a in versions]
+
+
+# ----------------------------------------------------------------------------------------------- train: kill, resume
+#: A training run of seconds: kitchens only, one worker, a checkpoint every 32 episodes (8 per batch).
+TRAIN_EPISODES, TRAIN_INTERVAL, TRAIN_BATCH = 256, 32, 8
+TRAIN_ARGS = ("train", "--model", "mjolnir-o", "--rooms", "kitchen", "--scenes", "builtin-subset",
+              "--episodes", str(TRAIN_EPISODES), "--workers", "1", "--envs-per-worker", str(TRAIN_BATCH),
+              "--checkpoint-every", str(TRAIN_INTERVAL), "--val-episodes", "2", "--name", "killme", "--quiet")
+TRAIN_NEEDS = (("build-graph", "--quiet"), ("export-glove",),
+               ("scenes", "generate", "--floorplans", "1,17"),  # a training and a validation kitchen
+               ("build-m", "--room", "kitchen", "--scenes", "builtin-subset"))
+
+
+def _inprogress(out: Path) -> Path:
+    return out / "runs" / "killme" / ".inprogress"
+
+
+def _start_train(out: Path, *extra: str) -> tuple[subprocess.Popen, float]:
+    """Start the training run; returns the process and the moment its unfinished run folder appeared."""
+    proc = subprocess.Popen(kgtool(*TRAIN_ARGS, *extra, "--out", str(out)), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env=_env(), cwd=REPO, start_new_session=True)
+    deadline = time.monotonic() + TIMEOUT_S
+    while not (_inprogress(out) / "config.json").is_file():
+        assert proc.poll() is None, f"train exited {proc.returncode} before training: {proc.stderr.read()[-800:]}"
+        assert time.monotonic() < deadline, "no training run folder within the timeout"
+        time.sleep(0.01)
+    return proc, time.monotonic()
+
+
+def prepare_train(out: Path) -> float:
+    """The training run's inputs, then one complete run (v1); returns how long it trained, from its run folder's
+    appearance to its end (the span kills are drawn in: start-up kills are the other stages' scenarios)."""
+    for cmd in TRAIN_NEEDS:
+        run_ok(kgtool(*cmd, "--out", str(out)))
+    proc, started = _start_train(out)
+    _, err = proc.communicate(timeout=TIMEOUT_S)
+    assert proc.returncode == 0, err[-800:]
+    return time.monotonic() - started
+
+
+def _episode_numbers(csv_path: Path) -> list[int]:
+    return [int(line.split(",", 1)[0]) for line in csv_path.read_text().splitlines()[1:]]
+
+
+def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple[float, int | None]:
+    """SIGKILL a --force training run (and its workers) at a random moment of its training; the store verifies; the unfinished
+    run lost at most one checkpoint interval (+ the batch in flight); ``--resume`` finishes it with every episode
+    counted once. Returns (the moment, the episodes lost; None when the kill left no unfinished run)."""
+    at = rng.uniform(0.0, span_s)
+    store = ArtifactStore(out)
+    before = {a.version for a in store.versions("runs", "killme")}
+    proc, started = _start_train(out, "--force")
+    time.sleep(max(0.0, started + at - time.monotonic()))
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=60)
+    time.sleep(0.05)
+    check_store(out)
+    after = {a.version for a in store.versions("runs", "killme")}
+    assert before <= after and len(after - before) <= 1, (before, after)
+    folder = _inprogress(out)
+    if not folder.is_dir():  # killed before the run started, or after it became a version
+        return at, None
+    played = _episode_numbers(folder / "episodes.csv") if (folder / "episodes.csv").is_file() else []
+    saved = max((e for e, _ in list_checkpoints(folder / "checkpoints")), default=0)
+    assert played == list(range(1, len(played) + 1)), "episodes.csv is not 1..N"
+    lost = len(played) - saved
+    assert 0 <= lost <= TRAIN_INTERVAL + TRAIN_BATCH, (saved, len(played))
+    run_ok(kgtool("train", "--resume", "killme", "--quiet", "--out", str(out)))
+    assert not folder.exists()
+    newest = store.versions("runs", "killme")[-1]
+    assert newest.version not in after and newest.manifest["episodes_trained"] == TRAIN_EPISODES
+    assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
+    check_store(out)
+    return at, lost

@@ -44,6 +44,15 @@ def test_sigkill_at_a_random_moment_leaves_a_store_that_verifies(tmp_path, stage
     assert ArtifactStore(out).versions(st.stage, st.artifact)[-1].manifest["stage"] == st.stage
 
 
+@pytest.mark.slow
+def test_train_killed_while_training_resumes_losing_at_most_one_interval(tmp_path):
+    """Real processes: `kgtool train` SIGKILLed at a random moment of its training, then `--resume`."""
+    out = tmp_path / "out"
+    span = ss.prepare_train(out)
+    at, lost = ss.kill_and_resume_train(out, span, random.Random("train"))
+    assert lost is None or 0 <= lost <= ss.TRAIN_INTERVAL + ss.TRAIN_BATCH
+
+
 # ----------------------------------------------------------------------------------------------- disk full
 def _no_build_left(out: Path) -> None:
     assert not list(out.rglob(".building-*")) and not list(out.rglob(".stale-*"))
