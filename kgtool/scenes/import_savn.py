@@ -125,7 +125,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         # metadata order first (a kgtool export: the original object order), then any other ids
         all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per]
         for oid in dict.fromkeys(all_ids):
-            src = vpath if oid in vis else (bpath if boxes and any(isinstance(per, dict) and oid in per for per in boxes.values()) else folder / "metadata.json")
+            in_boxes = bool(boxes) and any(isinstance(per, dict) and oid in per for per in boxes.values())
+            src = vpath if oid in vis else (bpath if in_boxes else folder / "metadata.json")
             try:
                 src_type, center = parse_object_id(oid)
             except KgtoolError as exc:
