@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from kgtool import __version__
-from kgtool.builds import BUILD_PREFIX, OWNER, remove_stale, write_owner
+from kgtool.builds import OWNER, build_prefix, remove_stale, write_owner
 from kgtool.errors import KgtoolError
 from kgtool.hashes import HashCache, sha256_file
 
@@ -88,17 +88,21 @@ def canonical_json(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
 
 
-def _git_commit() -> str | None:
+def _git_commit(here: Path | None = None) -> str | None:
+    """The commit of kgtool's checkout (``here``: another folder), ``-dirty`` when tracked files changed; None
+    outside a git checkout. Never writes to the repository."""
     try:
-        here = Path(__file__).resolve().parent
+        here = Path(__file__).resolve().parent if here is None else Path(here)
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=False
         )
         if out.returncode == 0:
             commit = out.stdout.strip()
+            # --no-optional-locks: a plain status refreshes the index under .git/index.lock, and a kgtool
+            # killed meanwhile (SIGKILL reaches the whole process group) left that lock in the checkout
             dirty = subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
-                text=True, timeout=5, check=False,
+                ["git", "--no-optional-locks", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                capture_output=True, text=True, timeout=5, check=False,
             ).stdout.strip()
             return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -273,7 +277,7 @@ class Build:
         parent = self.store.root / self.stage / self.name
         parent.mkdir(parents=True, exist_ok=True)
         remove_stale(self.store.root, self.stage)  # what killed builds of this stage left (never a live one)
-        self._tmp = Path(tempfile.mkdtemp(prefix=BUILD_PREFIX, dir=parent))
+        self._tmp = Path(tempfile.mkdtemp(prefix=build_prefix(), dir=parent))  # the name says who writes it
         os.chmod(self._tmp, 0o777 & ~_current_umask())  # mkdtemp makes 0700; versions are for everyone
         try:
             write_owner(self._tmp)

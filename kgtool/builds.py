@@ -4,8 +4,12 @@ Every build folder (``<root>/<stage>/<name>/.building-*``) holds :data:`OWNER`, 
 host, boot id and the process's start time, so a pid reused by another process (or after a reboot) is not
 mistaken for the writer. A folder is *stale* when its writer is gone: the owner's host is this machine and the
 process no longer exists (or is another process now), or it has no owner record and has not been touched for
-:data:`ORPHAN_AGE_S` (a build of an older kgtool, or a kill in the microseconds before the record was written).
-A folder owned by another host is never judged: it may be written over a shared file system.
+:data:`ORPHAN_AGE_S` (a build of an older kgtool). A folder owned by another host is never judged: it may be
+written over a shared file system.
+
+The folder's name carries the writer too (:func:`build_prefix`: a tag of the host, the pid and the process's
+start time), because ``mkdir`` makes the name and the record follows a moment later: a kill in between left,
+before names carried it, a folder nobody could judge for an hour. A folder with no record is judged by its name.
 
 Removal renames a stale folder to ``.stale-*`` first (one atomic step, so two cleaners never fight and a kill
 during the removal leaves a name that is always safe to delete), then deletes it.
@@ -13,8 +17,10 @@ during the removal leaves a name that is always safe to delete), then deletes it
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import shutil
 import socket
 import time
@@ -46,6 +52,29 @@ def _start_ticks(pid: int) -> int | None:
         return int(stat[stat.rindex(")") + 2:].split()[19])
     except (ValueError, IndexError):
         return None
+
+
+def _host_tag(host: str | None = None) -> str:
+    return hashlib.sha1((host or socket.gethostname()).encode("utf-8")).hexdigest()[:8]
+
+
+def build_prefix() -> str:
+    """The name prefix of this process's build folders: ``.building-<host tag>-<pid>-<start ticks>-``."""
+    pid = os.getpid()
+    return f"{BUILD_PREFIX}{_host_tag()}-{pid}-{_start_ticks(pid) or 0}-"
+
+
+_NAMED = re.compile(re.escape(BUILD_PREFIX) + r"([0-9a-f]{8})-(\d+)-(\d+)-")
+
+
+def owner_from_name(folder: Path) -> dict[str, Any] | None:
+    """The writer that a build folder's name records (:func:`build_prefix`), as an owner record; None for names
+    without one (folders of an older kgtool)."""
+    m = _NAMED.match(Path(folder).name)
+    if m is None:
+        return None
+    host = socket.gethostname() if m[1] == _host_tag() else f"the host tagged {m[1]}"
+    return {"pid": int(m[2]), "host": host, "start_ticks": int(m[3]) or None}
 
 
 def process_identity() -> dict[str, Any]:
@@ -122,6 +151,17 @@ def classify(folder: Path) -> BuildFolder:
         return BuildFolder(folder, "stale", "left by an interrupted removal")
     owner = read_owner(folder)
     if owner is None:
+        named = owner_from_name(folder)
+        if named is not None:
+            who = f"process {named['pid']} on {named['host']}"
+            alive = owner_alive(named)
+            if alive is None:
+                return BuildFolder(folder, "unknown", f"{who}, named by the folder (another host: cannot check "
+                                                      "from here)", named)
+            if alive:
+                return BuildFolder(folder, "live", f"{who}, named by the folder, is starting to write it", named)
+            return BuildFolder(folder, "stale", f"{who}, named by the folder, is gone (killed before it wrote "
+                                                "its owner record)", named)
         age = _age_s(folder)
         if age >= ORPHAN_AGE_S:
             return BuildFolder(folder, "stale", f"no owner record, untouched for {age / 3600:.1f} h")

@@ -8,14 +8,16 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from kgtool.artifacts import ArtifactStore
-from kgtool.builds import OWNER, build_folders, classify, process_identity, remove_stale
+from kgtool.builds import OWNER, build_folders, build_prefix, classify, process_identity, remove_stale
 from kgtool.cli import app
 
 REPO = Path(__file__).resolve().parent.parent
@@ -120,6 +122,64 @@ def test_owner_records_that_cannot_be_trusted(tmp_path):
     removed = {b.path for b in remove_stale(tmp_path / "out")}
     assert removed == {reused, rebooted, old_orphan, half_removed}
     assert sorted(p.name for p in parent.iterdir()) == [".building-fresh", ".building-mine", ".building-other"]
+
+
+_MKDIR_THEN_DIE = textwrap.dedent("""
+    import os, sys, tempfile
+    from kgtool.builds import build_prefix
+    print(tempfile.mkdtemp(prefix=build_prefix(), dir=sys.argv[1]), flush=True)
+    os._exit(9)  # killed after mkdir, before the owner record: what a SIGKILL there leaves
+""")
+
+
+def test_build_killed_before_its_owner_record_is_judged_by_its_name(tmp_path):
+    """Found by benchmarks/stress_kills.py: a kill between mkdir and the owner record left a folder judged
+    "unknown" for an hour, which made every later check of the store fail."""
+    parent = tmp_path / "out" / "graph" / "default"
+    parent.mkdir(parents=True)
+    proc = subprocess.run([sys.executable, "-c", _MKDIR_THEN_DIE, str(parent)], capture_output=True, text=True,
+                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
+    assert proc.returncode == 9, proc.stderr[-800:]
+    dead = Path(proc.stdout.strip())
+    assert dead.is_dir() and not (dead / OWNER).exists()
+    b = classify(dead)
+    assert (b.state, b.owner["pid"]) == ("stale", int(dead.name.split("-")[2]))
+    assert b.reason.endswith("named by the folder, is gone (killed before it wrote its owner record)")
+    mine = Path(tempfile.mkdtemp(prefix=build_prefix(), dir=parent))  # a writer that runs: this process
+    assert classify(mine).state == "live"
+    elsewhere = parent / ".building-00000000-1-1-abc"  # a tag no host here has
+    elsewhere.mkdir()
+    assert classify(elsewhere).state == "unknown" and "another host" in classify(elsewhere).reason
+    assert [b.path for b in remove_stale(tmp_path / "out")] == [dead]
+    assert sorted(p.name for p in parent.iterdir()) == sorted([mine.name, elsewhere.name])
+
+
+def test_recording_the_git_commit_never_writes_the_checkout(tmp_path):
+    """Found by benchmarks/stress_kills.py: the commit check ran a plain `git status`, which rewrites a stale
+    index under .git/index.lock. A kgtool killed meanwhile left that lock, and git refused to work in the
+    checkout until it was removed by hand."""
+    import shutil
+
+    from kgtool.artifacts import _git_commit
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-c", "user.email=t@example.org", "-c", "user.name=t"]
+    subprocess.run([*git, "init", "-q"], cwd=repo, check=True)
+    (repo / "f.txt").write_text("a\n")
+    subprocess.run([*git, "add", "f.txt"], cwd=repo, check=True)
+    subprocess.run([*git, "commit", "-qm", "x"], cwd=repo, check=True)
+    later = time.time() + 5
+    os.utime(repo / "f.txt", (later, later))  # the index's stat data is now stale: a plain status would rewrite it
+    before = (repo / ".git" / "index").read_bytes()
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True).stdout.strip()
+    assert _git_commit(repo) == head  # same content: not dirty
+    assert (repo / ".git" / "index").read_bytes() == before
+    (repo / "f.txt").write_text("b\n")
+    assert _git_commit(repo) == head + "-dirty"
+    assert (repo / ".git" / "index").read_bytes() == before
 
 
 def test_verify_reports_missing_changed_unexpected_and_corrupt(tmp_path):
