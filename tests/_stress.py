@@ -235,8 +235,8 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     after = {a.version for a in store.versions("runs", "killme")}
     assert before <= after and len(after - before) <= 1, (before, after)
     folder = _inprogress(out)
-    if not folder.is_dir():  # killed before the run started, or after it became a version
-        return at, None
+    if not folder.is_dir() or after - before:  # killed before the run started, or after it became a version
+        return at, None  # (a leftover folder of a made version is --resume's and the next --force's to remove)
     played = _episode_numbers(folder / "episodes.csv") if (folder / "episodes.csv").is_file() else []
     saved = max((e for e, _ in list_checkpoints(folder / "checkpoints")), default=0)
     assert played == list(range(1, len(played) + 1)), "episodes.csv is not 1..N"

@@ -21,7 +21,6 @@ Life of a run folder (``<out>/runs/<name>/``):
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import socket
 from dataclasses import dataclass, field
@@ -40,7 +39,7 @@ from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
     EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
-    _upstream_refs, _write_json,
+    _upstream_refs, _write_json, discard_folder, link_or_copy_run,
 )
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
@@ -121,7 +120,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
             if not force:
                 raise KgtoolError(f"{run_dir}: an unfinished run named {cfg.run_name!r} exists; "
                                   f"continue it with --resume {cfg.run_name} or discard it with --force")
-            shutil.rmtree(run_dir)
+            discard_folder(run_dir)
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
@@ -186,8 +185,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
         (run_dir / "learning_curve.error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
     build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
     with build as workdir:
-        for child in list(run_dir.iterdir()):
-            os.rename(child, workdir / child.name)
+        link_or_copy_run(run_dir, workdir, CHECKPOINT_DIR)  # run_dir stays whole until the version exists
         build.extra.update({
             "status": status, "model": cfg.model, "episodes_trained": run.episodes, "frames": run.frames,
             "wall_s": round(float(run.state.get("wall_s", 0.0)), 2),
@@ -196,7 +194,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"),
         })
-    shutil.rmtree(run_dir, ignore_errors=True)
+    discard_folder(run_dir)
     assert build.artifact is not None
     return build.artifact
 
@@ -210,6 +208,20 @@ def _latest_checkpoint(folder: Path) -> dict[str, Any] | None:
     return data
 
 
+def _is_finalized_leftover(store: ArtifactStore, name: str, inprog: Path) -> bool:
+    """True when the unfinished folder is a run that its name's latest version already holds (same sessions)."""
+    state_path = inprog / "state.json"
+    versions = store.versions(STAGE, name)
+    if not versions or not state_path.is_file():
+        return False
+    try:
+        state = json.loads(state_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (isinstance(state, dict) and state.get("status") not in (None, "running")
+            and bool(state.get("sessions")) and state.get("sessions") == versions[-1].manifest.get("sessions"))
+
+
 def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
     """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref)."""
     text = str(ref).strip("/")
@@ -219,6 +231,8 @@ def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
     name = parts[0] if parts else text
     inprog = _inprogress_dir(store, name)
     allowed = {k: v for k, v in overrides.items() if v is not None}
+    if len(parts) == 1 and inprog.is_dir() and _is_finalized_leftover(store, name, inprog):
+        discard_folder(inprog)  # a kill came after its version was made, before the folder's removal
     if len(parts) == 1 and inprog.is_dir():
         state = _check_not_running(inprog)
         cfg_path = inprog / "config.json"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -318,6 +319,66 @@ def test_resume_after_sigkill_continues_episode_count(tmp_path):
     assert r2.artifact.version == r.artifact.version + 1 and r2.episodes == saved + 16
     assert r2.artifact.manifest["resumed_from"] == r.artifact.ref
     assert json.loads((r.artifact.path / "manifest.json").read_text()) == before
+
+
+_DIE_WHILE_FINALIZING = textwrap.dedent("""
+    import os, sys
+    sys.path.insert(0, {tests!r})
+    import _train_world as tw
+    import kgtool.train.runs as runs
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.train.config import TrainConfig
+
+    real = runs.link_or_copy_run
+    def then_die(*a, **k):  # killed while the run's files go into its version's build folder
+        real(*a, **k)
+        os._exit(9)
+    runs.link_or_copy_run = then_die
+    cfg = TrainConfig(model="mjolnir-o", name="killme", episodes=48, workers=1, hidden_size=16, envs_per_worker=8,
+                      checkpoint_every=16, val_episodes_per_room=0)
+    runs.train(ArtifactStore({out!r}), cfg, inputs=tw.tiny_inputs(), progress=False)
+""")
+
+
+def test_kill_while_a_finished_run_becomes_a_version_loses_nothing(tmp_path):
+    """Found by benchmarks/stress_kills.py: finishing moved the run's files one by one into the version's build
+    folder, so a kill in between left an unfinished run without its config or checkpoints (not resumable) and
+    the trained checkpoints in a stale build folder that the next build deletes."""
+    from kgtool.train.runs import train
+    from kgtool.verify import verify_store
+
+    out = tmp_path / "out"
+    script = tmp_path / "run.py"
+    script.write_text(_DIE_WHILE_FINALIZING.format(tests=str(TESTS), out=str(out)))
+    proc = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 9, proc.stderr[-800:]
+    store = ArtifactStore(out)
+    assert store.versions("runs", "killme") == []
+    folder = out / "runs" / "killme" / ".inprogress"
+    assert sorted(e for e, _ in list_checkpoints(folder / "checkpoints"))[-1] == 48
+    assert (folder / "config.json").is_file()
+    rep = verify_store(store)
+    assert rep.ok and [b.state for b in rep.builds] == ["stale"]  # the half-made version, removable
+    r = train(store, TrainConfig(), resume="killme", inputs=tw.tiny_inputs(), progress=False)
+    assert r.status == "finished" and r.episodes == 48 and r.session_episodes == 0
+    assert [int(x.split(",")[0]) for x in (r.artifact.path / "episodes.csv").read_text().splitlines()[1:]] == \
+        list(range(1, 49))
+    assert not folder.exists() and verify_store(store).ok and verify_store(store).builds == []
+
+
+def test_resume_after_the_version_was_made_discards_the_leftover(tmp_path):
+    """A kill after the version is made but before the unfinished folder is removed: --resume sees that the version
+    holds the run (same sessions), removes the leftover and continues the version instead."""
+    from kgtool.train.runs import train
+
+    store = ArtifactStore(tmp_path / "out")
+    r = train(store, _cfg(name="left", episodes=16, checkpoint_every=8), inputs=tw.tiny_inputs(), progress=False)
+    leftover = tmp_path / "out" / "runs" / "left" / ".inprogress"
+    shutil.copytree(r.artifact.path, leftover, ignore=shutil.ignore_patterns(".kgtool-build-owner.json"))
+    r2 = train(store, TrainConfig(), resume="left", inputs=tw.tiny_inputs(), progress=False,
+               overrides={"episodes": 24})
+    assert not leftover.exists()
+    assert r2.artifact.version == 2 and r2.artifact.manifest["resumed_from"] == r.artifact.ref and r2.episodes == 24
 
 
 def test_resume_corrupt_checkpoint_is_one_line(tmp_path):
