@@ -53,7 +53,8 @@ def main() -> int:
     window_steps = window_lifetime = window_episode = 0
     print(f"{'episodes':>9} {'steps':>9} {'revisited, worker life %':>25} {'revisited, per episode %':>25}")
     for ep in range(1, args.episodes + 1):
-        fp, world = rooms[(ep - 1) % len(rooms)][int(rng.integers(len(rooms[(ep - 1) % len(rooms)])))]
+        room = rooms[(ep - 1) % len(rooms)]
+        fp, world = room[int(rng.integers(len(room)))]
         starts = np.asarray(getattr(world, "start_candidates", np.arange(len(world.transitions))))
         state = int(starts[int(rng.integers(len(starts)))])
         episode = {state}

@@ -150,29 +150,26 @@ def classify(folder: Path) -> BuildFolder:
     if folder.name.startswith(STALE_PREFIX):
         return BuildFolder(folder, "stale", "left by an interrupted removal")
     owner = read_owner(folder)
-    if owner is None:
-        named = owner_from_name(folder)
-        if named is not None:
-            who = f"process {named['pid']} on {named['host']}"
-            alive = owner_alive(named)
-            if alive is None:
-                return BuildFolder(folder, "unknown", f"{who}, named by the folder (another host: cannot check "
-                                                      "from here)", named)
-            if alive:
-                return BuildFolder(folder, "live", f"{who}, named by the folder, is starting to write it", named)
-            return BuildFolder(folder, "stale", f"{who}, named by the folder, is gone (killed before it wrote "
-                                                "its owner record)", named)
-        age = _age_s(folder)
-        if age >= ORPHAN_AGE_S:
-            return BuildFolder(folder, "stale", f"no owner record, untouched for {age / 3600:.1f} h")
-        return BuildFolder(folder, "unknown", f"no owner record, touched {age:.0f} s ago")
-    who = f"process {owner.get('pid')} on {owner.get('host')}"
+    if owner is not None:
+        return _judge(folder, owner, "", f"is still writing it (since {owner.get('since')})", "is gone")
+    named = owner_from_name(folder)
+    if named is not None:
+        return _judge(folder, named, ", named by the folder,", "is starting to write it",
+                      "is gone (killed before it wrote its owner record)")
+    age = _age_s(folder)
+    if age >= ORPHAN_AGE_S:
+        return BuildFolder(folder, "stale", f"no owner record, untouched for {age / 3600:.1f} h")
+    return BuildFolder(folder, "unknown", f"no owner record, touched {age:.0f} s ago")
+
+
+def _judge(folder: Path, owner: dict[str, Any], source: str, live: str, gone: str) -> BuildFolder:
+    """A folder by its writer (a record inside, or its name): live, stale, or unknown on another host."""
+    who = f"process {owner.get('pid')} on {owner.get('host')}{source}"
     alive = owner_alive(owner)
     if alive is None:
-        return BuildFolder(folder, "unknown", f"{who} (another host: cannot check from here)", owner)
-    if alive:
-        return BuildFolder(folder, "live", f"{who} is still writing it (since {owner.get('since')})", owner)
-    return BuildFolder(folder, "stale", f"{who} is gone", owner)
+        return BuildFolder(folder, "unknown", f"{who.rstrip(',')} (another host: cannot check from here)", owner)
+    return BuildFolder(folder, "live", f"{who} {live}", owner) if alive else \
+        BuildFolder(folder, "stale", f"{who} {gone}", owner)
 
 
 def build_folders(root: Path, stage: str | None = None) -> list[BuildFolder]:
@@ -208,13 +205,21 @@ def remove_stale(root: Path, stage: str | None = None) -> list[BuildFolder]:
     for bf in build_folders(root, stage):
         if bf.state != "stale":
             continue
-        target = bf.path
-        if not bf.path.name.startswith(STALE_PREFIX):
-            target = bf.path.with_name(f"{STALE_PREFIX}{uuid.uuid4().hex[:12]}")
+        if bf.path.name.startswith(STALE_PREFIX):
+            shutil.rmtree(bf.path, ignore_errors=True)
+        else:
             try:
-                os.rename(bf.path, target)  # another cleaner may have taken it first
-            except OSError:
+                discard(bf.path)
+            except OSError:  # another cleaner took it first
                 continue
-        shutil.rmtree(target, ignore_errors=True)
         removed.append(bf)
     return removed
+
+
+def discard(folder: Path) -> None:
+    """Delete a folder, renamed first to ``.stale-*`` beside it in one atomic step: a kill during the deletion
+    leaves a name that the next build of the stage (or ``kgtool artifacts gc``) removes, never a half-deleted
+    folder under its old name. The rename's OSError (the folder is gone) reaches the caller."""
+    target = Path(folder).with_name(f"{STALE_PREFIX}{uuid.uuid4().hex[:12]}")
+    os.rename(folder, target)
+    shutil.rmtree(target, ignore_errors=True)

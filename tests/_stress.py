@@ -100,6 +100,13 @@ def kill_once(out: Path, st: Stage, span_s: float, rng: random.Random) -> float:
     proc = subprocess.Popen(kgtool(*st.args, "--force", "--out", str(out)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=_env(), cwd=REPO, start_new_session=True)
     time.sleep(at)
+    _kill_and_check(proc, out, st.stage, st.artifact, before)
+    return at
+
+
+def _kill_and_check(proc: subprocess.Popen, out: Path, stage: str, name: str, before: set[int]) -> set[int]:
+    """SIGKILL ``proc`` and its children; the store verifies and holds at most one new version of stage/name
+    (the one that finished in time). Returns the versions after the kill."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
@@ -107,9 +114,9 @@ def kill_once(out: Path, st: Stage, span_s: float, rng: random.Random) -> float:
     proc.wait(timeout=60)
     time.sleep(0.05)
     check_store(out)
-    after = {a.version for a in ArtifactStore(out).versions(st.stage, st.artifact)}
-    assert before <= after and len(after - before) <= 1, (before, after)  # at most the one finished in time
-    return at
+    after = {a.version for a in ArtifactStore(out).versions(stage, name)}
+    assert before <= after and len(after - before) <= 1, (before, after)
+    return after
 
 
 def finish_after_kills(out: Path, st: Stage) -> None:
@@ -225,15 +232,7 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     before = {a.version for a in store.versions("runs", "killme")}
     proc, started = _start_train(out, "--force")
     time.sleep(max(0.0, started + at - time.monotonic()))
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    proc.wait(timeout=60)
-    time.sleep(0.05)
-    check_store(out)
-    after = {a.version for a in store.versions("runs", "killme")}
-    assert before <= after and len(after - before) <= 1, (before, after)
+    after = _kill_and_check(proc, out, "runs", "killme", before)
     folder = _inprogress(out)
     if not folder.is_dir() or after - before:  # killed before the run started, or after it became a version
         return at, None  # (a leftover folder of a made version is --resume's and the next --force's to remove)

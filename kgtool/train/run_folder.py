@@ -6,14 +6,12 @@ import csv
 import json
 import os
 import shutil
-import uuid
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from kgtool.artifacts import ArtifactStore
-from kgtool.builds import STALE_PREFIX
 from kgtool.errors import KgtoolError
 
 STAGE = "runs"
@@ -90,14 +88,6 @@ def _check_not_running(run_dir: Path) -> dict[str, Any]:
     if state.get("status") == "running" and _pid_alive(pid):
         raise KgtoolError(f"{run_dir}: this run is being trained right now (pid {pid})")
     return state
-
-
-def discard_folder(folder: Path) -> None:
-    """Delete a run folder, renamed first to ``.stale-*`` in one atomic step: a kill during the deletion leaves a
-    name that the next build of the stage (or ``kgtool artifacts gc``) removes, never a half-deleted run."""
-    target = folder.with_name(f"{STALE_PREFIX}{uuid.uuid4().hex[:12]}")
-    os.rename(folder, target)
-    shutil.rmtree(target, ignore_errors=True)
 
 
 def link_or_copy_run(src: Path, dst: Path, checkpoint_dir: str) -> None:

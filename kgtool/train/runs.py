@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.builds import discard
 from kgtool.console import reusing_message
 from kgtool.errors import KgtoolError
 from kgtool.train.accounting import collapse_warning, process_cpu_seconds, wilson_interval
@@ -39,7 +40,7 @@ from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
     EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
-    _upstream_refs, _write_json, discard_folder, link_or_copy_run,
+    _upstream_refs, _write_json, link_or_copy_run,
 )
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
@@ -120,7 +121,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
             if not force:
                 raise KgtoolError(f"{run_dir}: an unfinished run named {cfg.run_name!r} exists; "
                                   f"continue it with --resume {cfg.run_name} or discard it with --force")
-            discard_folder(run_dir)
+            discard(run_dir)
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
@@ -194,7 +195,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"),
         })
-    discard_folder(run_dir)
+    discard(run_dir)
     assert build.artifact is not None
     return build.artifact
 
@@ -215,8 +216,8 @@ def _is_finalized_leftover(store: ArtifactStore, name: str, inprog: Path) -> boo
     if not versions or not state_path.is_file():
         return False
     try:
-        state = json.loads(state_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        state = _read_json(state_path)
+    except KgtoolError:
         return False
     return (isinstance(state, dict) and state.get("status") not in (None, "running")
             and bool(state.get("sessions")) and state.get("sessions") == versions[-1].manifest.get("sessions"))
@@ -232,7 +233,7 @@ def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
     inprog = _inprogress_dir(store, name)
     allowed = {k: v for k, v in overrides.items() if v is not None}
     if len(parts) == 1 and inprog.is_dir() and _is_finalized_leftover(store, name, inprog):
-        discard_folder(inprog)  # a kill came after its version was made, before the folder's removal
+        discard(inprog)  # a kill came after its version was made, before the folder's removal
     if len(parts) == 1 and inprog.is_dir():
         state = _check_not_running(inprog)
         cfg_path = inprog / "config.json"
