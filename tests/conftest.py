@@ -4,6 +4,8 @@ skipping cleanly with what is missing when it is absent (docs/contributing.md)."
 from __future__ import annotations
 
 import os
+import signal
+import warnings
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,19 @@ def shared_path(*parts: str) -> Path:
         pytest.skip(f"needs {what}: {'/'.join(parts)} is not under {SHARED_DATA}; point KGTOOL_SHARED at a "
                     f"folder holding data/{parts[0] if parts else ''} (docs/data.md says where to get it)")
     return p
+
+
+@pytest.fixture(autouse=True)
+def _sigint_handler_kept():
+    """Every test leaves SIGINT's handler as it found it. A handler left changed (e.g. to SIG_DFL or SIG_IGN by
+    a library) makes ``_thread.interrupt_main`` do nothing, and the kill tests stop their runs with it: they
+    would train on forever. So a changed handler is put back, with a warning naming the test."""
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    after = signal.getsignal(signal.SIGINT)
+    if after is not before:
+        signal.signal(signal.SIGINT, before)
+        warnings.warn(f"the test left SIGINT's handler changed ({after!r}, was {before!r}); put back", stacklevel=1)
 
 
 @pytest.fixture
