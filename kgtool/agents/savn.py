@@ -235,9 +235,10 @@ class SavnModel(nn.Module):
         return logits, value, tuple(s)
 
 
-# default_lr: SAVN's code trains at 1e-4 for millions of episodes; its base network (the baseline here) learned
-# at 2e-3 in 20,000 episodes (BENCHMARKS.md), so SAVN starts from that; no SAVN learning-rate trial yet.
-@register_model("savn", needs_features=True, rollout="kgtool.train.meta:run_batch", default_lr=2e-3,
+# default_lr: SAVN's code trains at 1e-4 for millions of episodes. Two 20,000-episode trials through kgtool
+# pipeline (BENCHMARKS.md, "Learning-rate trials"): best validation SR 29 % at 5e-4 (rising to the end), 18 %
+# at 2e-3 (flat from 9,440 episodes).
+@register_model("savn", needs_features=True, rollout="kgtool.train.meta:run_batch", default_lr=5e-4,
                 description="SAVN (Wortsman et al. 2019): A3C over ResNet-18 features that adapts its weights "
                             "every 6 steps with a meta-learned interaction loss")
 def _make_savn(*, word_vectors=None, dropout=0.25, hidden_size=512, k=K_STEPS, gradient_limit=GRADIENT_LIMIT,
