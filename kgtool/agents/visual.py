@@ -236,7 +236,9 @@ def _need(name: str, **inputs: Any) -> None:
         raise KgtoolError(f"model {name} needs {', '.join(missing)}")
 
 
-@register_model("baseline", needs_features=True, default_lr=2e-3,
+# default_lr: two 20,000-episode trials through kgtool pipeline (BENCHMARKS.md, "Learning-rate trials"): best
+# validation SR 29 % at 5e-4, 16 % at 2e-3.
+@register_model("baseline", needs_features=True, default_lr=5e-4,
                 description="Zhu et al. 2017: ResNet-18 features + target word vector, A3C LSTM, no graph")
 def _make_baseline(*, word_vectors=None, dropout=0.25, hidden_size=HIDDEN, **_: Any) -> nn.Module:
     _need("baseline", word_vectors=word_vectors)

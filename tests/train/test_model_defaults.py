@@ -9,7 +9,7 @@ from kgtool.train.runs import collapse_warning
 
 def test_lr_none_resolves_to_the_models_default():
     assert TrainConfig(model="mjolnir-r").lr == 5e-4
-    assert TrainConfig(model="baseline").lr == 2e-3
+    assert TrainConfig(model="baseline").lr == 5e-4
     assert TrainConfig(model="savn").lr == 5e-4
     assert TrainConfig(model="scene-priors").lr == 5e-4
     assert TrainConfig(model="mjolnir-o").lr == 2e-3  # no default of its own: kgtool's DEFAULT_LR
