@@ -276,6 +276,8 @@ def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
             shutil.copy2(src, inprog / CHECKPOINT_DIR / src.name)
     prior = art.manifest
     state = {"name": name, "sessions": list(prior.get("sessions", [])), "wall_s": prior.get("wall_s", 0.0)}
+    if prior.get("cpu_s") is not None:  # the new version's CPU seconds go on from the old one's, as its wall does
+        state["cpu_s"] = prior["cpu_s"]
     for u in prior.get("upstream", []):
         state.setdefault("upstream", []).append(u)
     return cfg, inprog, state, ckpt, art.ref
