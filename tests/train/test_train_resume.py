@@ -84,7 +84,7 @@ def test_resume_applies_learning_rate_and_budgets(tmp_path):
     # the cost goes on from the first version's: wall and CPU seconds of both sessions
     m1, m2 = first.artifact.manifest, again.artifact.manifest
     assert m2["wall_s"] > m1["wall_s"] > 0 and m2["cpu_s"] > m1["cpu_s"] > 0
-    v2 = list(csv.DictReader((again.artifact.path / "validation.csv").open()))
+    v2 = list(csv.DictReader((again.artifact.path / "validation.csv").read_text().splitlines()))
     assert float(v2[-1]["cpu_s"]) > m1["cpu_s"]  # the validation curve's CPU axis too
     found = [e for e, _ in list_checkpoints(again.artifact.path / "checkpoints")]
     assert found == [8, 16, 20, 24]  # every 4 episodes after the resume (episodes now finish 2 at a time)
