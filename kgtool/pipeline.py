@@ -67,7 +67,7 @@ class Budget:
 
     name: str  # preset name (or "N episodes")
     train_episodes: int  # training episodes per model
-    envs_per_worker: int  # episodes each A3C worker steps together
+    envs_per_worker: int | None  # episodes each A3C worker steps together; None: the trainer's default
     val_episodes_per_room: int  # validation episodes per room (checkpoint choice)
     checkpoint_every: int  # training episodes between checkpoints (and validations)
     eval_per_room: int  # evaluation episodes per room type
@@ -92,13 +92,16 @@ BUDGETS: dict[str, Budget] = {
                    pretrain_steps=10, pretrain_frames=256, pretrain_input_size=32),
     # A short budget makes a few thousand Adam steps, too few at the paper's 1e-4 (see BENCHMARKS.md,
     # training: 1e-3 showed no change in 2,400 episodes, 2e-3 learned); the paper preset keeps 1e-4.
-    "small": Budget("small", train_episodes=15_000, envs_per_worker=8, val_episodes_per_room=25,
-                    checkpoint_every=5000, eval_per_room=100, eval_seeds=1, lr=2e-3),
+    # The main job: MJOLNIR-o alone at the trainer's defaults, 40,000 episodes (about 850 CPU-seconds on the
+    # development machine, BENCHMARKS.md "time to quality"), its checkpoint chosen on 400 validation episodes,
+    # 1,000 test episodes; the ablations at an equal budget do not fit in its 15 minutes (--budget repro).
+    "small": Budget("small", train_episodes=40_000, envs_per_worker=None, val_episodes_per_room=100,
+                    checkpoint_every=10_000, eval_per_room=250, eval_seeds=1, models=("mjolnir-o",)),
     # Table 3's reproduction: each MJOLNIR-o variant one hour on every core with the trainer's chosen
     # settings (docs/train.md), 250 test episodes per room; see README for its measured wall time.
     # Validation as in the hour-long run (250 per room every 5 minutes): the rule whose chosen checkpoint's
     # validation interval held its test SR (BENCHMARKS.md, checkpoint choice).
-    "repro": Budget("repro", train_episodes=0, envs_per_worker=8, val_episodes_per_room=250,
+    "repro": Budget("repro", train_episodes=0, envs_per_worker=None, val_episodes_per_room=250,
                     checkpoint_every=50_000, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
                     checkpoint_minutes=5.0, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
                                                     "mjolnir-o" + NO_PARTIAL_REWARD)),
@@ -115,7 +118,7 @@ def budget_from(text: str) -> Budget:
         return BUDGETS[key]
     if key.replace("_", "").isdigit() and int(key.replace("_", "")) > 0:
         n = int(key.replace("_", ""))
-        return replace(BUDGETS["small"], name=f"{n} episodes", train_episodes=n,
+        return replace(BUDGETS["small"], name=f"{n} episodes", train_episodes=n, models=None,
                        checkpoint_every=max(1, min(BUDGETS["small"].checkpoint_every, n // 3 or 1)))
     raise KgtoolError(f"unknown budget {text!r}; use {', '.join(BUDGETS)} or a number of training episodes")
 
@@ -255,12 +258,13 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     for entry in models:
         model, partial, run_name = split_variant(entry)
         own_lr = model_spec(model).default_lr  # a model's own default learning rate before the budget's
-        optional = {"lr": budget.lr if own_lr is None else own_lr, "checkpoint_minutes": budget.checkpoint_minutes}
+        optional = {"lr": budget.lr if own_lr is None else own_lr, "checkpoint_minutes": budget.checkpoint_minutes,
+                    "envs_per_worker": budget.envs_per_worker}
         tcfg = TrainConfig(
             model=model, name=None if run_name == model else run_name, partial_reward=partial,
             episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,
             workers=workers, seed=cfg.seed,
-            envs_per_worker=budget.envs_per_worker, val_episodes_per_room=budget.val_episodes_per_room,
+            val_episodes_per_room=budget.val_episodes_per_room,
             checkpoint_every=budget.checkpoint_every, graph=str(graph_artifact.path), embeddings=str(e.artifact.path),
             scenes=scenes_ref, **{k: v for k, v in optional.items() if v is not None},
         )

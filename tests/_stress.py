@@ -184,6 +184,7 @@ def race_stage(out: Path, st: Stage, n: int = 2) -> list[int]:
 # ----------------------------------------------------------------------------------------------- train: kill, resume
 #: A training run of seconds: kitchens only, one worker, a checkpoint every 32 episodes (8 per batch).
 TRAIN_EPISODES, TRAIN_INTERVAL, TRAIN_BATCH = 256, 32, 8
+TRAIN_IN_FLIGHT = TRAIN_BATCH * 10  # one rollout's ended episodes: rows x the default 10 steps (refilled rows)
 TRAIN_ARGS = ("train", "--model", "mjolnir-o", "--rooms", "kitchen", "--scenes", "builtin-subset",
               "--episodes", str(TRAIN_EPISODES), "--workers", "1", "--envs-per-worker", str(TRAIN_BATCH),
               "--checkpoint-every", str(TRAIN_INTERVAL), "--val-episodes", "2", "--name", "killme", "--quiet")
@@ -225,7 +226,7 @@ def _episode_numbers(csv_path: Path) -> list[int]:
 
 def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple[float, int | None]:
     """SIGKILL a --force training run (and its workers) at a random moment of its training; the store verifies; the unfinished
-    run lost at most one checkpoint interval (+ the batch in flight); ``--resume`` finishes it with every episode
+    run lost at most one checkpoint interval (+ one rollout's episodes in flight); ``--resume`` finishes it with every episode
     counted once. Returns (the moment, the episodes lost; None when the kill left no unfinished run)."""
     at = rng.uniform(0.0, span_s)
     store = ArtifactStore(out)
@@ -240,7 +241,7 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     saved = max((e for e, _ in list_checkpoints(folder / "checkpoints")), default=0)
     assert played == list(range(1, len(played) + 1)), "episodes.csv is not 1..N"
     lost = len(played) - saved
-    assert 0 <= lost <= TRAIN_INTERVAL + TRAIN_BATCH, (saved, len(played))
+    assert 0 <= lost <= TRAIN_INTERVAL + TRAIN_IN_FLIGHT, (saved, len(played))
     run_ok(kgtool("train", "--resume", "killme", "--quiet", "--out", str(out)))
     assert not folder.exists()
     newest = store.versions("runs", "killme")[-1]

@@ -36,6 +36,7 @@ from kgtool.errors import KgtoolError
 
 ACTION_EMBED = 10
 CONTEXT_DIM = 5
+FEATURE_ALIGN = 8  # node-feature width padded to a multiple of this (MjolnirO.graph_embedding)
 PREV_ACTION_MODES = ("index", "probs")
 
 
@@ -147,11 +148,22 @@ class MjolnirO(nn.Module):
         return self.lstm.input_size
 
     # ----- the per-rollout cache -----
+    @property
+    def padded_width(self) -> int:
+        """The node-feature width F = V + D rounded up to a multiple of 8 (see :meth:`graph_embedding`)."""
+        f = self.num_types + self.word_dim
+        return -(-f // FEATURE_ALIGN) * FEATURE_ALIGN
+
+    def _pad_rows(self, w: torch.Tensor) -> torch.Tensor:
+        """``w`` (F, k) with zero rows appended up to the padded width."""
+        extra = self.padded_width - w.shape[0]
+        return F.pad(w, (0, 0, 0, extra)) if extra else w
+
     def _static_term(self) -> torch.Tensor:
-        """``(Â Wv) W0b``: the word-vector half of the first layer, (V, V+D)."""
+        """``(Â Wv) W0b``: the word-vector half of the first layer, (V, F) padded with zero columns."""
         a_wv = self.a_hat @ self.word_vectors if self.train_adjacency else self.a_wv
         w0b = self.W0.weight[:, self.num_types:]  # (F, D)
-        return a_wv @ w0b.T
+        return a_wv @ self._pad_rows(w0b).T
 
     @contextlib.contextmanager
     def rollout_cache(self) -> Iterator[None]:
@@ -163,20 +175,38 @@ class MjolnirO(nn.Module):
             self._cache = None
 
     # ----- forward -----
+    def node_embedding(self, detected: torch.Tensor) -> torch.Tensor:
+        """(B, V) one-hot of the detected types -> H3 (B, V, 5), once per distinct detected set.
+
+        The three GCN layers see nothing of a frame but its detected set, and a rollout's frames repeat
+        one often (about half of them are repeats: the same view again, or nothing in view); the layers run
+        on the distinct rows and the result is gathered back (its gradient summed over the repeats).
+        The node features are carried F wide padded with zero columns to a multiple of 8 (W0 and W1 get zero
+        rows and columns to match): the values are the same, and on CPUs whose matrix-product kernels are
+        slow for a width like 151 (AMD's Zen cores with MKL: 1.8x) the products run at full speed.
+        """
+        if detected.shape[0] > 1:
+            distinct, inverse = torch.unique(detected, dim=0, return_inverse=True)
+            if distinct.shape[0] < detected.shape[0]:
+                return self.node_embedding(distinct)[inverse]
+        a = self.a_hat
+        static = self._cache if self._cache is not None else self._static_term()  # (V, Fp)
+        w0a = self._pad_rows(self.W0.weight[:, : self.num_types])  # (Fp, V)
+        pad = self.padded_width - self.W1.weight.shape[0]
+        w1 = F.pad(self.W1.weight, (0, pad, 0, pad)) if pad else self.W1.weight  # (Fp, Fp)
+        w2 = F.pad(self.W2.weight, (0, pad)) if pad else self.W2.weight  # (5, Fp)
+        row_sum = a.sum(dim=1)  # (V,)
+        h = F.relu(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, Fp)
+        h = F.relu(torch.matmul(a, F.linear(h, w1)))
+        return F.relu(torch.matmul(a, F.linear(h, w2)))  # (B, V, 5)
+
     def graph_embedding(self, context: torch.Tensor) -> torch.Tensor:
         """(B, V, 5) context -> (B, 512) graph embedding (or (B, V*5) for no-g)."""
-        a = self.a_hat
-        detected = context[..., 0]  # (B, V)
-        static = self._cache if self._cache is not None else self._static_term()
-        w0a = self.W0.weight[:, : self.num_types]  # (F, V)
-        row_sum = a.sum(dim=1)  # (V,)
-        h = F.relu(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, F)
-        h = F.relu(torch.matmul(a, self.W1(h)))
-        h = F.relu(torch.matmul(a, self.W2(h)))  # (B, V, 5)
+        h = self.node_embedding(context[..., 0])
         if not self.use_context_layer:
             return h.flatten(1)
         x = torch.cat([h, context], dim=-1)  # (B, V, 10)
-        x = F.relu(torch.matmul(a, self.W3(x))).squeeze(-1)  # (B, V)
+        x = F.relu(torch.matmul(self.a_hat, self.W3(x))).squeeze(-1)  # (B, V)
         return self.final_mapping(x)
 
     def _action_input(self, obs: ObsBatch, prev_probs: torch.Tensor | None) -> torch.Tensor:
@@ -213,19 +243,20 @@ class MjolnirO(nn.Module):
         """What the learning pass needs from the acting pass's recurrent state at a step (previous probs)."""
         return state[2] if self.prev_action == "probs" else None
 
-    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None,
+                         keep: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (N, 6) and values (N,) of a whole rollout in one pass.
 
         ``obs`` holds the N valid steps in time-major order (step t's active rows in ascending order, then
         step t + 1's), ``valid`` (T, B) marks them, ``state0`` is the recurrent state at the rollout's start
         and ``extra`` the concatenated :meth:`sequence_extra` of each step. Equal to calling :meth:`forward`
         step by step with the same dropout masks (tested); with ``prev_action="probs"`` the previous
-        probabilities are the ones recorded while acting (detached in both).
+        probabilities are the ones recorded while acting (detached in both). ``keep`` (T, B) bool: False where
+        a row starts a new episode at step t (its recurrent state restarts from zeros; kgtool.train.refill).
         """
         graph = self.graph_embedding(obs.context)  # every step at once: one batch of N
         x = self._lstm_input(obs, graph, extra)
-        h = lstm_over_steps(self.lstm, x, valid, state0)
+        h = lstm_over_steps(self.lstm, x, valid, state0, keep)
         return self.actor(h), self.critic(h).squeeze(1)
 
     def forward_reference(self, obs: ObsBatch, state=None):

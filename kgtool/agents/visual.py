@@ -118,12 +118,12 @@ class _RecurrentActorCritic(nn.Module):
     def lstm_inputs(self, obs: ObsBatch) -> torch.Tensor:
         raise NotImplementedError
 
-    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra=None):
+    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra=None, keep=None):
         """Logits (N, 6) and values (N,) of a rollout's N valid steps (time-major) in one pass: the embedding
         and the LSTM input projection of every step at once, then the recurrence; equal to :meth:`forward`
-        step by step with the same dropout masks (tested)."""
+        step by step with the same dropout masks (tested). ``keep``: as MJOLNIR-o's (kgtool.train.refill)."""
         x = self.lstm_inputs(obs)
-        h = lstm_over_steps(self.lstm, x, valid, state0)
+        h = lstm_over_steps(self.lstm, x, valid, state0, keep)
         return self.actor(h), self.critic(h).squeeze(1)
 
 

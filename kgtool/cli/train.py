@@ -42,6 +42,11 @@ def train_cmd(
                                                        f"--episodes; default {TrainConfig.lr_schedule}).")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
                                                            f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
+    rollout_steps: Annotated[Optional[int], typer.Option("--rollout-steps", help="Steps per update "
+                                                         f"(default {TrainConfig.rollout_steps}).")] = None,
+    refill: Annotated[Optional[bool], typer.Option("--refill/--no-refill", help="A row whose episode ends starts "
+                                                   "the next one at once (default); --no-refill: each batch "
+                                                   "of episodes runs to its end.")] = None,
     checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
                                                             "checkpoints + validation (default "
                                                             f"{TrainConfig.checkpoint_every}).")] = None,
@@ -87,7 +92,7 @@ def train_cmd(
     given = {
         "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
         "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "lr_schedule": lr_schedule,
-        "envs_per_worker": envs_per_worker,
+        "envs_per_worker": envs_per_worker, "rollout_steps": rollout_steps, "refill": refill,
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
         "val_episodes_per_room": val_episodes, "start_method": start_method, "dropout": dropout,
         "prev_action": prev_action,

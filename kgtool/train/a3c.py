@@ -23,10 +23,11 @@ from kgtool.agents.registry import make_model
 from kgtool.train.envs import BatchedEnv, TaskSampler
 from kgtool.train.loss import LossConfig, a3c_loss
 from kgtool.train.optim import SharedAdam
-from kgtool.train.rollout import _cat_obs, has_parameters, run_batch
+from kgtool.train.refill import RefillStepper, can_refill
+from kgtool.train.rollout import cat_obs, has_parameters, run_batch
 
 __all__ = ["LossConfig", "SharedAdam", "WorkerSpec", "a3c_loss", "claim", "has_parameters", "run_batch",
-           "worker_main", "worker_parts", "_cat_obs"]
+           "worker_main", "worker_parts", "cat_obs"]
 
 
 # ----------------------------------------------------------------------------------------------- worker
@@ -48,6 +49,7 @@ class WorkerSpec:
     grad_clip: float
     seeds: list[int]
     sequence_learning: bool = True
+    refill: bool = False
 
 
 def claim(claimed, budget: int | None, n: int) -> int:
@@ -108,6 +110,10 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
             optimizer.step()
 
         parent = os.getppid()
+        if trainable and spec.refill and can_refill(local, spec.sequence_learning):
+            _refill_loop(rank, spec, local, env, sampler, gen, sync, update, claimed, budget, queue,
+                         lambda: stop.is_set() or os.getppid() != parent)
+            return
         while not stop.is_set() and os.getppid() == parent:  # a killed main process: stop, do not run orphaned
             n = claim(claimed, budget, spec.envs_per_worker)
             if n == 0:
@@ -123,3 +129,26 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
         queue.put(("error", rank, f"{type(exc).__name__}: {exc}", 0, 0.0))
     finally:
         queue.put(("exit", rank, None, 0, 0.0))
+
+
+def _refill_loop(rank: int, spec: WorkerSpec, local, env, sampler, gen, sync, update, claimed, budget, queue,
+                 stopping) -> None:
+    """The worker's loop with rows that never idle: each rollout's ended episodes are reported as they end.
+
+    New episodes are claimed from the budget one row at a time as rows free up; once the budget is spent or
+    the run stops, the running episodes are played to their end (with updates) and the loop returns.
+    """
+    def next_episodes(k: int) -> list:
+        if stopping():
+            return []
+        n = claim(claimed, budget, k)
+        return sampler.sample_many(n) if n else []
+
+    stepper = RefillStepper(local, env, spec.envs_per_worker, generator=gen, loss_cfg=spec.loss,
+                            rollout_steps=spec.rollout_steps, update=update, before_rollout=sync)
+    while True:
+        t0 = time.perf_counter()
+        records, steps = stepper.rollout(next_episodes)
+        if steps == 0:
+            return
+        queue.put(("episodes", rank, records, steps, time.perf_counter() - t0))

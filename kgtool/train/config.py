@@ -47,8 +47,8 @@ class TrainConfig:
     """A3C worker processes."""
     seed: int = 0
     """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
-    envs_per_worker: int = 8
-    """Episodes each worker steps together (one batched forward per step)."""
+    envs_per_worker: int = 16
+    """Episodes each worker steps together (one batched forward per step): its rows, with ``refill``."""
     lr: float | None = None
     """Shared Adam learning rate; None: the model's registry ``default_lr``, else 2e-3 (paper: 1e-4; with 8
     episodes per update and an hour's budget, 2e-3)."""
@@ -67,8 +67,14 @@ class TrainConfig:
     """Weight of the value loss."""
     grad_clip: float = 100.0
     """Gradient-norm clip per update."""
-    rollout_steps: int = 50
-    """Steps per A3C update (an episode of at most max_episode_steps fits in one rollout by default)."""
+    rollout_steps: int = 10
+    """Steps per A3C update. With ``refill`` every row takes this many steps (episodes running at its end
+    bootstrap from V(s_T)); without, a batch's episodes of at most max_episode_steps fit in one rollout."""
+    refill: bool = True
+    """Rows that never idle (kgtool.train.refill): a worker's row whose episode ends starts the next one at
+    once, so every step runs envs_per_worker rows; False: each batch of envs_per_worker episodes runs to its
+    end and the batch shrinks as they finish (the paper's way). Models without a batched learning pass
+    (SAVN) always run whole batches."""
     max_episode_steps: int = 30
     """Step limit of a training episode."""
     hidden_size: int = 512
@@ -164,8 +170,9 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        """The config of a recorded run; a field it lacks (added since) takes the value that behaves as before."""
         known = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in d.items() if k in known}
+        kw = {**ADDED_FIELDS, **{k: v for k, v in d.items() if k in known}}
         if "rooms" in kw:
             kw["rooms"] = tuple(kw["rooms"])
         return cls(**kw)
@@ -179,7 +186,7 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
-ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant"}
+ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
 
 
@@ -193,7 +200,7 @@ def lr_scale(schedule: str, progress: float) -> float:
 PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
     "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
-              "val_episodes_per_room": 25, "checkpoint_every": 5000},
+              "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50},
 }
 """Named settings ``kgtool train --preset`` starts from (options given beside it win). ``kgtool``: the
 defaults above, chosen on the validation floorplans for a budget of CPU-hours (BENCHMARKS.md, "time to

@@ -133,27 +133,48 @@ class BatchedEnv:
 
     # ----- episodes -----
     def reset(self, episodes: Sequence[EpisodeSpec]) -> None:
-        n = len(episodes)
-        self.episodes = list(episodes)
+        """Start ``episodes``, one per row (rows 0..n-1; the batch's size becomes n)."""
+        self.open(len(episodes))
+        self.start(np.arange(len(episodes)), episodes)
+
+    def open(self, n: int) -> None:
+        """Make room for ``n`` rows, all ended until :meth:`start` gives them an episode."""
         self.n = n
-        self.world = np.array([e.world for e in episodes], dtype=np.int64)
-        self.target = np.array([e.target for e in episodes], dtype=np.int64)
-        self.target_t = torch.from_numpy(self.target)
-        self.state = np.array([e.start for e in episodes], dtype=np.int64)
-        self.max_steps = np.array([e.max_steps for e in episodes], dtype=np.int64)
+        self.episodes: list[EpisodeSpec | None] = [None] * n
+        self.world = np.zeros(n, dtype=np.int64)
+        self.target = np.zeros(n, dtype=np.int64)
+        self.target_t = torch.from_numpy(self.target)  # shares memory with self.target
+        self.state = np.zeros(n, dtype=np.int64)
+        self.max_steps = np.zeros(n, dtype=np.int64)
         self.prev = np.full(n, NO_ACTION, dtype=np.int64)
         self.steps = np.zeros(n, dtype=np.int64)
-        self.active = np.ones(n, dtype=bool)
+        self.active = np.zeros(n, dtype=bool)
         self.success = np.zeros(n, dtype=bool)
         self.ended_by_done = np.zeros(n, dtype=bool)
         self.total_reward = np.zeros(n, dtype=np.float64)
         self.seen = np.zeros((n, self.v), dtype=bool)
-        probs = []
-        for e in episodes:
+        self.parent_probs = np.zeros((n, self.v), dtype=np.float64)
+        self.optimal = np.zeros(n, dtype=np.int64)
+
+    def start(self, rows: np.ndarray, episodes: Sequence[EpisodeSpec]) -> None:
+        """Begin a new episode in each of ``rows`` (ended rows, or rows of a fresh :meth:`open`)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        for r, e in zip(rows.tolist(), episodes):
+            self.episodes[r] = e
             table = self.prob_tables.get(self.worlds[e.world].room)
-            probs.append(table[e.target] if table is not None else self._zero_probs)
-        self.parent_probs = np.stack(probs) if probs else np.zeros((0, self.v))
-        self.optimal = np.array([self.worlds[e.world].distance[e.target][e.start] for e in episodes], dtype=np.int64)
+            self.parent_probs[r] = table[e.target] if table is not None else self._zero_probs
+            self.optimal[r] = self.worlds[e.world].distance[e.target][e.start]
+        self.world[rows] = [e.world for e in episodes]
+        self.target[rows] = [e.target for e in episodes]
+        self.state[rows] = [e.start for e in episodes]
+        self.max_steps[rows] = [e.max_steps for e in episodes]
+        self.prev[rows] = NO_ACTION
+        self.steps[rows] = 0
+        self.active[rows] = True
+        self.success[rows] = False
+        self.ended_by_done[rows] = False
+        self.total_reward[rows] = 0.0
+        self.seen[rows] = False
 
     def active_rows(self) -> np.ndarray:
         return np.flatnonzero(self.active)
@@ -197,18 +218,20 @@ class BatchedEnv:
         self.active[rows[ended]] = False
         return reward, ended
 
+    def result(self, i: int) -> dict[str, Any]:
+        """The record of row ``i``'s episode (after it ended)."""
+        e = self.episodes[i]
+        w = self.worlds[e.world]
+        length = int(self.steps[i])
+        opt = int(self.optimal[i])
+        success = bool(self.success[i])
+        return {
+            "room": w.room, "floorplan": w.floorplan, "target": int(e.target), "start": int(e.start),
+            "success": success, "length": length, "optimal_length": opt,
+            "spl": (opt / max(opt, length)) if success and opt > 0 else 0.0,
+            "reward": float(self.total_reward[i]),
+        }
+
     def results(self) -> list[dict[str, Any]]:
         """One record per episode of the batch (after it ended)."""
-        out = []
-        for i, e in enumerate(self.episodes):
-            w = self.worlds[e.world]
-            length = int(self.steps[i])
-            opt = int(self.optimal[i])
-            success = bool(self.success[i])
-            out.append({
-                "room": w.room, "floorplan": w.floorplan, "target": int(e.target), "start": int(e.start),
-                "success": success, "length": length, "optimal_length": opt,
-                "spl": (opt / max(opt, length)) if success and opt > 0 else 0.0,
-                "reward": float(self.total_reward[i]),
-            })
-        return out
+        return [self.result(i) for i in range(self.n)]

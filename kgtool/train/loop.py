@@ -104,6 +104,7 @@ class _Run:
         self.torch = torch
         self.worker_pids: list[int] = []  # the local backend's worker processes (CPU accounting)
         self._worker_cpu: dict[int, float] = {}
+        self.validation_cpu_s = 0.0  # this session's CPU seconds in validation (the main process)
         self._cpu0 = time.process_time()
         self._children0 = _children_cpu()
         self._prior_wall = float(state.get("wall_s", 0.0))
@@ -146,7 +147,9 @@ class _Run:
         if not self.val_episodes:
             return None
         self.eval_model.load_state_dict(self.model.state_dict())
+        c0 = time.process_time()
         res = evaluate_policy(self.eval_model, self.val_env, self.val_episodes, seed=self.cfg.val_seed)
+        self.validation_cpu_s += time.process_time() - c0
         res.pop("records", None)
         return res
 
@@ -201,7 +204,7 @@ class _Run:
         spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
                           self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
                           cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds,
-                          cfg.sequence_learning)
+                          cfg.sequence_learning, cfg.refill)
         if self.backend == "ray":
             pool: Any = RayWorkers(self, spec, budget, self.ray_options)
         else:
@@ -334,7 +337,12 @@ class _Run:
             self._log_validation(tb, prog, path)
         if tb is not None:
             tb.close()
-        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **pool.summary())
+        cpu_split = {}
+        if self.backend == "local":  # where this session's CPU went: the main process (logs, validation), workers
+            main_s = time.process_time() - self._cpu0
+            cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validation_cpu_s, 2),
+                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), _children_cpu() - self._children0), 2)}
+        self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
         _write_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
 

@@ -17,14 +17,20 @@ class LossConfig:
 
 
 def a3c_loss(values: torch.Tensor, log_probs: torch.Tensor, entropies: torch.Tensor, rewards: torch.Tensor,
-             valid: torch.Tensor, bootstrap: torch.Tensor, cfg: LossConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """A3C loss of a rollout of B episodes, all tensors (T, B) except bootstrap (B,).
+             valid: torch.Tensor, bootstrap: torch.Tensor, cfg: LossConfig, ended: torch.Tensor | None = None
+             ) -> tuple[torch.Tensor, dict[str, float]]:
+    """A3C loss of a rollout of B rows, all tensors (T, B) except bootstrap (B,).
 
     Row t of an episode is used where ``valid[t]`` (an episode's valid steps are a prefix of the rollout).
     ``bootstrap`` is V(s_T) of episodes still running at the rollout's end and 0 for ended ones. Per episode,
     exactly the released code's loss: ``R = gamma R + r``, value loss ``0.5 (R - V)^2``, GAE with
     ``delta = r + gamma V' - V``, policy loss ``-log pi * gae - entropy_coef * H``, total
     ``policy + value_loss_coef * value``; summed over steps and averaged over the B episodes.
+
+    ``ended`` (T, B) bool, optional: True at the step where a row's episode ended (a refilled row then goes on
+    with its next episode at step t + 1): the return, the next value and the GAE restart from 0 there, so the
+    losses of the two episodes do not mix. ``bootstrap`` is then V(s_T) of the rows' episodes still running.
+    Without ``ended`` each row holds one episode whose valid steps are a prefix (then the two agree).
     """
     T, B = values.shape
     R = bootstrap.detach().clone()
@@ -37,6 +43,9 @@ def a3c_loss(values: torch.Tensor, log_probs: torch.Tensor, entropies: torch.Ten
         if not bool(m.any()):
             continue
         mf = m.to(values.dtype)
+        if ended is not None and bool(ended[t].any()):
+            e = ended[t]
+            R, next_v, gae = R.masked_fill(e, 0.0), next_v.masked_fill(e, 0.0), gae.masked_fill(e, 0.0)
         R = torch.where(m, cfg.gamma * R + rewards[t], R)
         adv = R - values[t]
         value_loss = value_loss + mf * 0.5 * adv.pow(2)

@@ -134,6 +134,7 @@ class RolloutWorker:
         from torch import nn  # lazy: torch
 
         from kgtool.train.a3c import run_batch  # lazy: torch
+        from kgtool.train.refill import RefillStepper, can_refill, run_episodes  # lazy: torch
 
         st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
 
@@ -161,6 +162,13 @@ class RolloutWorker:
             st["updates"] += 1
 
         t0 = time.perf_counter()
+        if self.trainable and getattr(self.spec, "refill", False) and can_refill(self.local, self.spec.sequence_learning):
+            # the task's n episodes through rows that never idle (the same loss as the local workers')
+            stepper = RefillStepper(self.local, self.env, min(n, self.spec.envs_per_worker), generator=self.gen,
+                                    loss_cfg=self.spec.loss, rollout_steps=self.spec.rollout_steps, update=update,
+                                    before_rollout=sync)
+            records, steps = run_episodes(stepper, self.sampler.sample_many(n))
+            return records, steps, time.perf_counter() - t0, st
         records, steps = run_batch(
             self.local, self.env, self.sampler.sample_many(n), generator=self.gen, loss_cfg=self.spec.loss,
             rollout_steps=self.spec.rollout_steps, update=update if self.trainable else None,

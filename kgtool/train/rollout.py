@@ -20,35 +20,40 @@ from kgtool.train.loss import LossConfig, RolloutRecord, a3c_loss
 
 
 # ----------------------------------------------------------------------------------------------- state helpers
-def _select(state: Any, idx: torch.Tensor) -> Any:
+def select_state(state: Any, idx: torch.Tensor) -> Any:
+    """Rows ``idx`` of a recurrent state (a tensor, a tuple of them, or None)."""
     if state is None:
         return None
     if isinstance(state, torch.Tensor):
         return state[idx]
-    return type(state)(_select(s, idx) for s in state)
+    return type(state)(select_state(s, idx) for s in state)
 
 
-def _scatter(state: Any, idx: torch.Tensor, new: Any) -> Any:
+def scatter_state(state: Any, idx: torch.Tensor, new: Any) -> Any:
+    """A copy of ``state`` with rows ``idx`` replaced by ``new``."""
     if state is None:
         return None
     if isinstance(state, torch.Tensor):
         return state.index_copy(0, idx, new)
-    return type(state)(_scatter(s, idx, n) for s, n in zip(state, new))
+    return type(state)(scatter_state(s, idx, n) for s, n in zip(state, new))
 
 
-def _detach(state: Any) -> Any:
+def detach_state(state: Any) -> Any:
+    """The recurrent state cut from the autograd graph."""
     if state is None:
         return None
     if isinstance(state, torch.Tensor):
         return state.detach()
-    return type(state)(_detach(s) for s in state)
+    return type(state)(detach_state(s) for s in state)
 
 
 def has_parameters(model: nn.Module) -> bool:
+    """Whether ``model`` has trainable parameters."""
     return any(p.requires_grad for p in model.parameters())
 
 
-def _rollout_cache(model: nn.Module):
+def rollout_cache(model: nn.Module):
+    """The model's per-rollout cache (weights fixed inside it), or a no-op block."""
     cache = getattr(model, "rollout_cache", None)
     return cache() if cache is not None else contextlib.nullcontext()
 
@@ -91,7 +96,7 @@ def run_batch(
         while env.active.any():
             if before_rollout is not None:
                 before_rollout()
-            with _rollout_cache(model):
+            with rollout_cache(model):
                 record = RolloutRecord(n)
                 for _ in range(rollout_steps):
                     rows = env.active_rows()
@@ -99,8 +104,8 @@ def run_batch(
                         break
                     idx = torch.from_numpy(rows)
                     obs = env.observe(rows)
-                    logits, value, new = model(obs, _select(state, idx))
-                    state = _scatter(state, idx, new)
+                    logits, value, new = model(obs, select_state(state, idx))
+                    state = scatter_state(state, idx, new)
                     logp_all = F.log_softmax(logits, dim=1)
                     prob = logp_all.exp()
                     action = torch.multinomial(prob, 1, generator=generator).squeeze(1)
@@ -114,15 +119,16 @@ def run_batch(
                     if len(rows):
                         idx = torch.from_numpy(rows)
                         with torch.no_grad():
-                            _, v, _ = model(env.observe(rows), _select(state, idx))
+                            _, v, _ = model(env.observe(rows), select_state(state, idx))
                         bootstrap[idx] = v.squeeze(1)
                     loss, _ = record.loss(bootstrap, loss_cfg or LossConfig())
                     update(loss)
-            state = _detach(state)
+            state = detach_state(state)
     return env.results(), steps_taken
 
 
-def _dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> torch.Tensor | None:
+def dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> torch.Tensor | None:
+    """The scaled keep-mask of the LSTM input for ``rows`` rows, drawn from ``generator`` (None: no dropout)."""
     p = float(getattr(model, "dropout_p", 0.0))
     if not model.training or p <= 0.0:
         return None
@@ -130,7 +136,7 @@ def _dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> to
     return keep.to(torch.float32).mul_(1.0 / (1.0 - p))
 
 
-def _cat_obs(steps: list[ObsBatch]) -> ObsBatch:
+def cat_obs(steps: list[ObsBatch]) -> ObsBatch:
     """The observations of a rollout's steps as one batch (time-major), with their dropout masks."""
     masks = [o.dropout_mask for o in steps]
     return ObsBatch(torch.cat([o.context for o in steps]), torch.cat([o.target for o in steps]),
@@ -156,24 +162,24 @@ def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator:
     while env.active.any():
         if before_rollout is not None:
             before_rollout()
-        state0 = _detach(state)
+        state0 = detach_state(state)
         obs_steps: list[ObsBatch] = []
         extras: list[torch.Tensor] = []
         actions: list[torch.Tensor] = []
         rewards: list[torch.Tensor] = []
         valid_rows: list[torch.Tensor] = []
-        with torch.no_grad(), _rollout_cache(model):
+        with torch.no_grad(), rollout_cache(model):
             for _ in range(rollout_steps):
                 rows = env.active_rows()
                 if len(rows) == 0:
                     break
                 idx = torch.from_numpy(rows)
                 obs = env.observe(rows)
-                obs.dropout_mask = _dropout_mask(model, len(rows), generator)
-                sub = _select(state, idx)
+                obs.dropout_mask = dropout_mask(model, len(rows), generator)
+                sub = select_state(state, idx)
                 extra = model.sequence_extra(sub)
                 logits, _, new = model(obs, sub)
-                state = _scatter(state, idx, new)
+                state = scatter_state(state, idx, new)
                 action = torch.multinomial(F.softmax(logits, dim=1), 1, generator=generator).squeeze(1)
                 reward, _ = env.step(rows, action.numpy())
                 steps_taken += len(rows)
@@ -189,14 +195,14 @@ def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator:
             rows = env.active_rows()
             if len(rows):
                 idx = torch.from_numpy(rows)
-                _, v, _ = model(env.observe(rows), _select(state, idx))
+                _, v, _ = model(env.observe(rows), select_state(state, idx))
                 bootstrap[idx] = v.squeeze(1)
         T = len(obs_steps)
         valid = torch.zeros(T, n, dtype=torch.bool)
         for t, idx in enumerate(valid_rows):
             valid[t, idx] = True
-        with _rollout_cache(model):
-            logits, values = model.forward_sequence(_cat_obs(obs_steps), valid, state0,
+        with rollout_cache(model):
+            logits, values = model.forward_sequence(cat_obs(obs_steps), valid, state0,
                                                     torch.cat(extras) if extras else None)
         logp_all = F.log_softmax(logits, dim=1)
         act = torch.cat(actions)

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from kgtool.train.rollout import run_batch
+from kgtool.train.refill import act_episodes
 from kgtool.train.envs import BatchedEnv, EnvWorld, EpisodeSpec, sample_episode
 
 
@@ -32,8 +32,11 @@ def draw_validation_episodes(worlds: Sequence[EnvWorld], rooms: Sequence[str], p
 
 
 def evaluate_policy(model: torch.nn.Module, env: BatchedEnv, episodes: Sequence[EpisodeSpec], seed: int = 0,
-                    batch: int = 16) -> dict[str, Any]:
+                    batch: int = 32) -> dict[str, Any]:
     """Run ``episodes`` with the model (eval mode, sampled actions); SR, SPL, mean length and reward.
+
+    The episodes run through ``batch`` rows, a row starting the next episode as soon as its own ends
+    (:func:`kgtool.train.refill.act_episodes`), so that no step runs a nearly empty batch.
 
     Returns ``{"episodes", "sr", "spl", "length", "reward", "rooms": {room: {"episodes", "sr", "spl"}},
     "records": [...]}``.
@@ -43,9 +46,7 @@ def evaluate_policy(model: torch.nn.Module, env: BatchedEnv, episodes: Sequence[
     gen = torch.Generator().manual_seed(int(seed))
     records: list[dict[str, Any]] = []
     try:
-        for i in range(0, len(episodes), batch):
-            recs, _ = run_batch(model, env, episodes[i:i + batch], generator=gen, rollout_steps=10**9)
-            records.extend(recs)
+        records = act_episodes(model, env, list(episodes), batch, gen)
     finally:
         model.train(was_training)
     return summarize(records)

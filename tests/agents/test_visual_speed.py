@@ -141,7 +141,7 @@ def test_visual_forward_sequence_equals_stepwise(name):
     acting steps, with the same dropout masks; row 1 ends after the second step."""
     from kgtool.agents.base import ObsBatch
     from kgtool.agents.registry import make_model
-    from kgtool.train.a3c import _cat_obs
+    from kgtool.train.a3c import cat_obs
 
     torch.manual_seed(0)
     v = 6
@@ -166,7 +166,7 @@ def test_visual_forward_sequence_equals_stepwise(name):
         logits_ref.append(logits)
         values_ref.append(value.squeeze(1))
     valid = torch.tensor([[True, True], [True, True], [True, False]])
-    logits, values = model.forward_sequence(_cat_obs(steps), valid, state0)
+    logits, values = model.forward_sequence(cat_obs(steps), valid, state0)
     assert torch.allclose(logits, torch.cat(logits_ref), atol=1e-5)
     assert torch.allclose(values, torch.cat(values_ref), atol=1e-5)
 

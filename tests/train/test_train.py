@@ -302,7 +302,8 @@ def test_resume_after_sigkill_continues_episode_count(tmp_path):
     assert folder.is_dir()
     saved = max(e for e, _ in list_checkpoints(folder / "checkpoints"))
     played = len((folder / "episodes.csv").read_text().splitlines()) - 1
-    assert 0 <= played - saved <= 16 + 4  # lost: at most one checkpoint interval (+ the batch in flight)
+    # lost: at most one checkpoint interval (+ the episodes of one rollout in flight: 4 rows x 10 steps)
+    assert 0 <= played - saved <= 16 + 4 * 10
     store = ArtifactStore(out)
     r = train(store, TrainConfig(), resume="killme", inputs=tw.tiny_inputs(), progress=False,
               overrides={"episodes": saved + 8})
