@@ -41,7 +41,7 @@ def train_cmd(
                                                        "zero at the end of the budget: --minutes, else "
                                                        f"--episodes; default {TrainConfig.lr_schedule}).")] = None,
     envs_per_worker: Annotated[Optional[int], typer.Option("--envs-per-worker", help="Episodes stepped together "
-                                                           f"per worker (default {TrainConfig.envs_per_worker}).")] = None,
+                                                           "per worker (default 16; SAVN 8).")] = None,
     rollout_steps: Annotated[Optional[int], typer.Option("--rollout-steps", help="Steps per update "
                                                          f"(default {TrainConfig.rollout_steps}).")] = None,
     refill: Annotated[Optional[bool], typer.Option("--refill/--no-refill", help="A row whose episode ends starts "

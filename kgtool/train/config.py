@@ -12,7 +12,7 @@ PAPER_EPISODES = 3_000_000
 
 
 default_workers = available_cores  # the machine's cores (those this process may use)
-DEFAULT_LR = 2e-3  # the learning rate of models without their own default_lr (8 episodes per update, hours)
+DEFAULT_LR = 3e-3  # the learning rate of models without their own default_lr (16 refilled rows, linear decay)
 
 
 def default_lr(model: str) -> float:
@@ -24,6 +24,17 @@ def default_lr(model: str) -> float:
     except KgtoolError:  # an unknown model is reported by the trainer, with the known names
         lr = None
     return DEFAULT_LR if lr is None else float(lr)
+
+
+def default_envs_per_worker(model: str) -> int:
+    """16 rows (refilled), or 8 episodes for a model with its own episode loop (the registry's ``rollout``)."""
+    try:
+        from kgtool.agents.registry import model_spec  # lazy: torch, only when a config leaves it unset
+
+        own_loop = bool(model_spec(model).rollout)
+    except KgtoolError:
+        own_loop = False
+    return 8 if own_loop else 16
 
 
 @dataclass(frozen=True)
@@ -47,14 +58,15 @@ class TrainConfig:
     """A3C worker processes."""
     seed: int = 0
     """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
-    envs_per_worker: int = 16
-    """Episodes each worker steps together (one batched forward per step): its rows, with ``refill``."""
+    envs_per_worker: int | None = None
+    """Episodes each worker steps together (one batched forward per step): its rows, with ``refill``; None:
+    16, or 8 for a model that runs its own episode loop (SAVN, whose whole batches do not refill)."""
     lr: float | None = None
-    """Shared Adam learning rate; None: the model's registry ``default_lr``, else 2e-3 (paper: 1e-4; with 8
-    episodes per update and an hour's budget, 2e-3)."""
-    lr_schedule: str = "constant"
-    """How the learning rate moves over the run's budget: constant (the paper's), or linear (from lr down to
-    zero at the end of the budget: the wall-clock one with --minutes, else the episode one)."""
+    """Shared Adam learning rate; None: the model's registry ``default_lr``, else 3e-3 (paper: 1e-4; with 16
+    refilled rows per update and a budget of CPU-minutes, 3e-3 decayed linearly; BENCHMARKS.md)."""
+    lr_schedule: str = "linear"
+    """How the learning rate moves over the run's budget: linear (from lr down to zero at the end of the
+    budget: the wall-clock one with --minutes, else the episode one), or constant (the paper's)."""
     amsgrad: bool = True
     """AMSGrad variant of the shared Adam (released code)."""
     gamma: float = 0.99
@@ -122,6 +134,8 @@ class TrainConfig:
     """Scenes artifact reference (None: latest)."""
 
     def __post_init__(self) -> None:
+        if self.envs_per_worker is None:
+            object.__setattr__(self, "envs_per_worker", default_envs_per_worker(self.model))
         if self.episodes is not None and self.episodes <= 0:
             raise KgtoolError(f"--episodes must be > 0 (got {self.episodes})")
         if self.minutes is not None and not self.minutes > 0:
@@ -200,7 +214,8 @@ def lr_scale(schedule: str, progress: float) -> float:
 PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
     "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
-              "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50},
+              "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50,
+              "lr_schedule": "constant"},
 }
 """Named settings ``kgtool train --preset`` starts from (options given beside it win). ``kgtool``: the
 defaults above, chosen on the validation floorplans for a budget of CPU-hours (BENCHMARKS.md, "time to

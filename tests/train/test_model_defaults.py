@@ -12,7 +12,7 @@ def test_lr_none_resolves_to_the_models_default():
     assert TrainConfig(model="baseline").lr == 5e-4
     assert TrainConfig(model="savn").lr == 5e-4
     assert TrainConfig(model="scene-priors").lr == 5e-4
-    assert TrainConfig(model="mjolnir-o").lr == 2e-3  # no default of its own: kgtool's DEFAULT_LR
+    assert TrainConfig(model="mjolnir-o").lr == 3e-3  # no default of its own: kgtool's DEFAULT_LR
     assert TrainConfig(model="mjolnir-r", lr=3e-3).lr == 3e-3  # a given --lr wins
     assert TrainConfig.from_dict(TrainConfig(model="mjolnir-r").to_dict()).lr == 5e-4
 

@@ -221,7 +221,8 @@ def test_the_learning_pass_gives_autograds_gradient_across_episode_ends():
 def test_refill_is_on_by_default_and_off_for_earlier_runs_and_the_paper_preset():
     from kgtool.train.config import preset_config
 
-    assert TrainConfig().refill is True
+    assert TrainConfig().refill is True and TrainConfig().envs_per_worker == 16 and TrainConfig().rollout_steps == 10
+    assert TrainConfig(model="savn").envs_per_worker == 8  # its own whole-batch loop keeps 8 episodes per batch
     old = TrainConfig(refill=False).to_dict()
     assert "refill" not in old  # an earlier run's parameters (and fingerprint) are unchanged
     assert TrainConfig.from_dict(old).refill is False
