@@ -203,7 +203,10 @@ def main(argv: list[str] | None = None) -> int:
           f"at {frames / cpu:.0f} frames/CPU-s that is {gflop_frame * frames / cpu:.1f} GFLOP/s")
     h = cfg.hidden_size
     lstm_in = getattr(local, "lstm_input_size", 0)
-    shapes = [(512, 512, 512), (cfg.envs_per_worker, lstm_in + h, 4 * h), (30 * cfg.envs_per_worker, lstm_in, 4 * h)]
+    # the square reference, the acting LSTM's product, the learning pass's input projection, and the GCN's
+    # first product at the node-feature width 151 and padded to 152 (MKL's kernels differ a lot between them)
+    shapes = [(512, 512, 512), (cfg.envs_per_worker, lstm_in + h, 4 * h), (30 * cfg.envs_per_worker, lstm_in, 4 * h),
+              (8080, 151, 151), (8080, 152, 152)]
     for m, k, n in shapes:
         if k > 0:
             print(f"core's one-thread rate, ({m} x {k}) @ ({k} x {n}): {matmul_rate(m, k, n):.1f} GFLOP/s")

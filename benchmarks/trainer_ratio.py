@@ -25,13 +25,14 @@ from pathlib import Path
 def train_once(tree: Path, store: Path, name: str, minutes: float, workers: int, extra: list[str]) -> dict:
     """One ``kgtool train`` with ``tree`` first on the import path; its manifest's cost figures."""
     env = {**os.environ, "PYTHONPATH": str(tree.resolve())}
+    # run from the tree itself: ``python -m`` puts the working directory first on the import path
     cmd = [sys.executable, "-m", "kgtool", "train", "--model", "mjolnir-o", "--minutes", str(minutes),
            "--workers", str(workers), "--name", name, "--out", str(store), "--quiet", "--force", *extra]
     load0 = os.getloadavg()[0]
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, env=env, cwd=tree.resolve(), check=True, stdout=subprocess.DEVNULL)
     versions = sorted((store / "runs" / name).glob("v*"), key=lambda p: int(p.name[1:]))
     manifest = json.loads((versions[-1] / "manifest.json").read_text())
-    return {"frames": int(manifest["frames"]), "cpu_s": float(manifest["cpu_s"]),
+    return {"commit": manifest.get("git_commit", "")[:7], "frames": int(manifest["frames"]), "cpu_s": float(manifest["cpu_s"]),
             "episodes": int(manifest["episodes_trained"]), "wall_s": float(manifest["wall_s"]),
             "best_sr": (manifest.get("best") or {}).get("sr"), "load": (load0, os.getloadavg()[0])}
 
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--old", required=True, type=Path, help="source tree of the baseline (a git worktree)")
     ap.add_argument("--new", default=Path("."), type=Path, help="source tree to compare (default: this one)")
-    ap.add_argument("--store", default=Path("outputs"), type=Path)
+    ap.add_argument("--store", default=Path("outputs").resolve(), type=lambda t: Path(t).resolve())
     ap.add_argument("--minutes", type=float, default=2.5, help="training minutes per run")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--workers", type=int, default=2)
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             totals[tag][0] += r["frames"]
             totals[tag][1] += r["cpu_s"]
             sr = "-" if r["best_sr"] is None else f"{100 * r['best_sr']:.1f}"
-            print(f"round {rnd} {tag}: {r['frames']:,} frames, {r['episodes']:,} episodes in {r['cpu_s']:.0f} CPU-s "
+            print(f"round {rnd} {tag} ({r['commit']}): {r['frames']:,} frames, {r['episodes']:,} episodes in {r['cpu_s']:.0f} CPU-s "
                   f"({r['frames'] / r['cpu_s']:.0f} frames/CPU-s), wall {r['wall_s']:.0f} s, best val SR {sr} %, "
                   f"load {r['load'][0]:.2f} -> {r['load'][1]:.2f}", flush=True)
     old = totals["old"][0] / totals["old"][1]
