@@ -212,6 +212,13 @@ def test_one_worker_run_is_reproducible_from_its_seed(tmp_path):
         finals.append(load_checkpoint(r.artifact.path / "checkpoints" / "checkpoint-ep000000016.pt")["model_state"])
     assert torch.equal(finals[0]["lstm.weight_ih"], finals[1]["lstm.weight_ih"])
     assert not torch.equal(finals[0]["lstm.weight_ih"], finals[2]["lstm.weight_ih"])
+    # whole batches (the paper's way) are reproducible too, and train differently from refilled rows
+    whole = train(store, _cfg(episodes=16, name="whole", seed=3, val_episodes_per_room=0, refill=False),
+                  inputs=tw.tiny_inputs(), progress=False)
+    assert "refill" not in whole.artifact.manifest["params"]  # recorded as the runs from before the field
+    assert store.resolve("a", "runs").manifest["params"]["refill"] is True
+    w = load_checkpoint(whole.artifact.path / "checkpoints" / "checkpoint-ep000000016.pt")["model_state"]
+    assert not torch.equal(w["lstm.weight_ih"], finals[0]["lstm.weight_ih"])
 
 
 def test_spawn_workers_update_the_shared_model(tmp_path):
@@ -428,6 +435,8 @@ def test_cli_bad_inputs(tmp_path):
     assert res.exit_code == 2 and "episodes must be > 0" in res.output
     res = runner.invoke(app, ["train", "--minutes", "0", "--out", str(out)])
     assert res.exit_code == 2 and "minutes must be > 0" in res.output
+    res = runner.invoke(app, ["train", "--rollout-steps", "0", "--no-refill", "--out", str(out)])
+    assert res.exit_code == 2 and res.output.strip().splitlines() == ["error: rollout-steps must be > 0 (got 0)"]
     empty = tmp_path / "empty"
     res = runner.invoke(app, ["train", "--episodes", "5", "--out", str(empty)])
     assert res.exit_code == 2 and "no graph artifact" in res.output
