@@ -249,3 +249,19 @@ def test_validation_runs_every_episode_once_in_order_and_reproducibly():
     rnd = evaluate_policy(RandomAgent(), env, episodes, seed=1)
     assert rnd["episodes"] == 9 and len(rnd["records"]) == 9
     assert model.training  # evaluate_policy restores the mode; act_episodes leaves it alone
+
+
+def test_the_paper_preset_trains_whole_episodes_one_per_worker(tmp_path):
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.train.config import preset_config
+    from kgtool.train.runs import train
+
+    cfg = preset_config("paper", model="mjolnir-o", episodes=6, workers=1, hidden_size=16, checkpoint_every=3,
+                        val_episodes_per_room=1, val_max_steps=5)
+    r = train(ArtifactStore(tmp_path / "out"), cfg, inputs=tw.tiny_inputs(), progress=False)
+    params = r.artifact.manifest["params"]
+    assert r.status == "finished" and r.episodes == 6
+    assert params["envs_per_worker"] == 1 and params["rollout_steps"] == 50 and params["lr"] == 1e-4
+    assert "refill" not in params and "lr_schedule" not in params  # whole batches, a constant rate
+    rows = (r.artifact.path / "episodes.csv").read_text().splitlines()[1:]
+    assert [int(x.split(",")[0]) for x in rows] == list(range(1, 7))
