@@ -3,7 +3,8 @@
 Each round trains MJOLNIR-o with each tree's own defaults for ``--minutes`` (``kgtool train --minutes M
 --workers W``, validation included: the trainer's checkpoints and its final validation count), one tree
 after the other, and reads frames and CPU seconds (the main process and its workers) from the finished
-run's manifest. The trees alternate so that a change of machine load hits both; the ratio is of the sums.
+run: its manifest, or its last validation.csv row where that is later (it is taken after the final
+validation, which the manifests of older trees leave out). The trees alternate so that a change of machine load hits both; the ratio is of the sums.
 
     git worktree add /tmp/kgtool-old cc7152f
     python benchmarks/trainer_ratio.py --old /tmp/kgtool-old --new . --store outputs --minutes 2.5 --rounds 2
@@ -15,6 +16,7 @@ written under it as ``runs/ratio-<old|new>-<round>``.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import subprocess
@@ -32,7 +34,12 @@ def train_once(tree: Path, store: Path, name: str, minutes: float, workers: int,
     subprocess.run(cmd, env=env, cwd=tree.resolve(), check=True, stdout=subprocess.DEVNULL)
     versions = sorted((store / "runs" / name).glob("v*"), key=lambda p: int(p.name[1:]))
     manifest = json.loads((versions[-1] / "manifest.json").read_text())
-    return {"commit": manifest.get("git_commit", "")[:7], "frames": int(manifest["frames"]), "cpu_s": float(manifest["cpu_s"]),
+    cpu_s = float(manifest["cpu_s"])
+    with open(versions[-1] / "validation.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    if rows and rows[-1].get("cpu_s"):  # taken after the final validation (older manifests stop before it)
+        cpu_s = max(cpu_s, float(rows[-1]["cpu_s"]))
+    return {"commit": manifest.get("git_commit", "")[:7], "frames": int(manifest["frames"]), "cpu_s": cpu_s,
             "episodes": int(manifest["episodes_trained"]), "wall_s": float(manifest["wall_s"]),
             "best_sr": (manifest.get("best") or {}).get("sr"), "load": (load0, os.getloadavg()[0])}
 

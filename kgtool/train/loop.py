@@ -335,6 +335,9 @@ class _Run:
         if self._last_saved != (self.episodes, True):
             path = self.checkpoint()
             self._log_validation(tb, prog, path)
+            cpu_now = self.cost()[1]  # the run's CPU seconds count its final validation too
+            if cpu_now is not None:
+                self.state["cpu_s"] = cpu_now
         if tb is not None:
             tb.close()
         cpu_split = {}

@@ -523,3 +523,29 @@ def test_wilson_interval_of_the_validation_sr():
     assert round(lo, 4) == 0.4038 and round(hi, 4) == 0.5962
     assert wilson_interval(0.0, 10) == (0.0, pytest.approx(0.27754, abs=1e-5))
     assert wilson_interval(0.3, 0) == (0.0, 1.0)
+
+
+def test_the_runs_cpu_seconds_count_its_final_validation(tmp_path, monkeypatch):
+    """The manifest's cpu_s was taken before the final validation, which validation.csv's last row counts."""
+    import csv
+
+    from kgtool.train import validation
+    from kgtool.train.runs import train
+
+    real = validation.evaluate_policy
+
+    def costly(*a, **k):  # a validation that takes a measurable 0.3 CPU-seconds
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.3:
+            pass
+        return real(*a, **k)
+
+    monkeypatch.setattr(validation, "evaluate_policy", costly)
+    r = train(ArtifactStore(tmp_path / "out"), _cfg(episodes=16, name="cost", val_episodes_per_room=3),
+              inputs=tw.tiny_inputs(), progress=False)
+    with open(r.artifact.path / "validation.csv", newline="", encoding="utf-8") as fh:
+        last = list(csv.DictReader(fh))[-1]
+    assert int(last["episode"]) == 16
+    assert r.artifact.manifest["cpu_s"] >= float(last["cpu_s"]) >= 0.3
+    session = r.artifact.manifest["sessions"][-1]
+    assert session["validation_cpu_s"] >= 0.3 and session["main_cpu_s"] >= session["validation_cpu_s"]
