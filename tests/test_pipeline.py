@@ -26,7 +26,7 @@ def test_budgets():
     assert custom.checkpoint_every == 200
     # the main job trains MJOLNIR-o alone at the trainer's defaults; a number of episodes trains every default model
     small = BUDGETS["small"]
-    assert small.models == ("mjolnir-o",) and small.train_episodes == 40_000 and small.envs_per_worker is None
+    assert small.models == ("mjolnir-o",) and small.train_episodes == 70_000 and small.envs_per_worker is None
     assert small.eval_per_room == 250 and custom.models is None
     with pytest.raises(KgtoolError, match="unknown budget 'huge'"):
         budget_from("huge")

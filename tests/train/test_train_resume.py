@@ -60,8 +60,9 @@ def test_shared_adam_load_keeps_its_own_learning_rate():
 
 
 def _cfg(**kw):
+    # whole batches: their episodes are reported a batch at a time, so the checkpoints fall where counted below
     base = dict(model="mjolnir-o", episodes=16, workers=1, hidden_size=16, envs_per_worker=8, checkpoint_every=8,
-                val_episodes_per_room=2, val_max_steps=10, lr=1e-3, keep_checkpoints=9)
+                val_episodes_per_room=2, val_max_steps=10, lr=1e-3, keep_checkpoints=9, refill=False)
     base.update(kw)
     return TrainConfig(**base)
 
