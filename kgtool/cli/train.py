@@ -65,6 +65,11 @@ def train_cmd(
     rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on, of "
                                                  "{rooms} (default: all; rooms the scene set lacks are "
                                                  "skipped).")] = None,
+    holdout_targets: Annotated[Optional[str], typer.Option("--holdout-targets", help="Comma-separated target "
+                                                           "types no training or validation episode has, e.g. "
+                                                           "Mug,CD,Towel,Vase (they stay in the graph and the "
+                                                           "vocabulary; evaluate on them with kgtool episodes "
+                                                           "--targets).")] = None,
     backend: Annotated[str, typer.Option("--backend", help="local (worker processes on this machine) or ray "
                                          "(a Ray cluster; pip install 'kgtool\\[ray]', docs/ray.md).")] = "local",
     address: Annotated[Optional[str], typer.Option("--address", help="--backend ray: auto or HOST:PORT of a "
@@ -99,6 +104,8 @@ def train_cmd(
     }
     if rooms is not None:
         given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())
+    if holdout_targets is not None:
+        given["holdout_targets"] = tuple(t.strip() for t in holdout_targets.split(",") if t.strip())
     if no_partial_reward:
         given["partial_reward"] = False
     if train_adjacency:

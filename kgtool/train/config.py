@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from kgtool.cores import available_cores
 from kgtool.errors import KgtoolError
+from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, room_by_name
 
 PAPER_EPISODES = 3_000_000
 
@@ -112,6 +113,10 @@ class TrainConfig:
     """k in R_p = Pr(t|p) R_t k."""
     rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
     """Room types training cycles over."""
+    holdout_targets: tuple[str, ...] = ()
+    """Target types no training or validation episode has (``--holdout-targets``): they stay graph nodes,
+    in the vocabulary and in the model's inputs, so an evaluation on them alone asks whether the graph
+    carries what was learnt to targets never trained on. Kept in vocabulary order."""
     val_episodes_per_room: int = 250
     """Fixed validation episodes per room type (validation floorplans 17-20 of each room)."""
     val_max_steps: int = 100
@@ -160,6 +165,7 @@ class TrainConfig:
             raise KgtoolError(f"--lr-schedule must be {' or '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
+        object.__setattr__(self, "holdout_targets", check_holdout_targets(self.holdout_targets, self.rooms))
 
     @property
     def run_name(self) -> str:
@@ -176,10 +182,12 @@ class TrainConfig:
         """The fields as plain data; fields added since runs were first recorded are left out at their
         default (:data:`ADDED_FIELDS`), so an earlier run's parameters, and so its fingerprint, stay the same."""
         d = asdict(self)
-        d["rooms"] = list(self.rooms)
         for name, default in ADDED_FIELDS.items():
             if d.get(name) == default:
                 del d[name]
+        d["rooms"] = list(self.rooms)
+        if "holdout_targets" in d:
+            d["holdout_targets"] = list(self.holdout_targets)
         return d
 
     @classmethod
@@ -187,8 +195,9 @@ class TrainConfig:
         """The config of a recorded run; a field it lacks (added since) takes the value that behaves as before."""
         known = {f.name for f in fields(cls)}
         kw = {**ADDED_FIELDS, **{k: v for k, v in d.items() if k in known}}
-        if "rooms" in kw:
-            kw["rooms"] = tuple(kw["rooms"])
+        for name in ("rooms", "holdout_targets"):
+            if name in kw:
+                kw[name] = tuple(kw[name])
         return cls(**kw)
 
     def fingerprint_params(self) -> dict[str, Any]:
@@ -200,8 +209,34 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
-ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False}
+ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": ()}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
+
+
+def check_holdout_targets(names: Sequence[str], rooms: Sequence[str]) -> tuple[str, ...]:
+    """The held-out target types in vocabulary order, or one KgtoolError: a type outside the vocabulary, a
+    type that is no room's target, or every target of a trained room (of ``rooms``) held out."""
+    if not names:
+        return ()
+    flag = "--holdout-targets"
+    unknown = [t for t in names if t not in DEFAULT_VOCABULARY]
+    if unknown:
+        raise KgtoolError(f"{flag}: unknown type {', '.join(map(repr, unknown))} (not in the vocabulary)")
+    targets = {t for room in DEFAULT_ROOMS.values() for t in room.targets}
+    no_target = [t for t in names if t not in targets]
+    if no_target:
+        raise KgtoolError(f"{flag}: {', '.join(no_target)} {'is' if len(no_target) == 1 else 'are'} not a target "
+                          f"of any room ({', '.join(DEFAULT_ROOMS)})")
+    held = set(names)
+    for name in rooms:
+        try:
+            room = room_by_name(name)
+        except KgtoolError:
+            continue  # an unknown room is reported where the rooms are resolved
+        if set(room.targets) <= held:
+            raise KgtoolError(f"{flag}: every target of {room.name} would be held out "
+                              f"({', '.join(room.targets)}); keep at least one to train on")
+    return tuple(t for t in DEFAULT_VOCABULARY.types if t in held)
 
 
 def lr_scale(schedule: str, progress: float) -> float:

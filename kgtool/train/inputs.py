@@ -7,7 +7,7 @@ model and the batched environment need.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -163,3 +163,28 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
         raise KgtoolError(f"{scene_set.artifact.ref}: no training floorplan has a reachable target")
     return TrainingInputs(g.types, g.adjacency, g.adjacency_weighted, wv, room_types, train_worlds, val_worlds,
                           prob_tables, upstream, scene_set.artifact.ref)
+
+
+def hold_out_targets(inputs: TrainingInputs, held_out: Sequence[str]) -> TrainingInputs:
+    """``inputs`` whose training and validation worlds have no goal of a ``held_out`` type (worlds left with
+    no goal are dropped); the types stay in ``types``, the graph, the word vectors and the reward tables.
+
+    The worlds are copied, never changed, so the inputs given stay usable for a run without held-out targets.
+    """
+    if not held_out:
+        return inputs
+    drop = {i for i, t in enumerate(inputs.types) if t in set(held_out)}
+
+    def keep(worlds: list) -> list:
+        out = []
+        for w in worlds:
+            goal = {t: g for t, g in w.goal.items() if t not in drop}
+            if goal:
+                out.append(replace(w, goal=goal, distance={t: d for t, d in w.distance.items() if t in goal}))
+        return out
+
+    train_worlds = keep(inputs.train_worlds)
+    if not train_worlds:
+        raise KgtoolError(f"--holdout-targets: no training floorplan has a reachable target left once "
+                          f"{', '.join(held_out)} are held out")
+    return replace(inputs, train_worlds=train_worlds, val_worlds=keep(inputs.val_worlds))

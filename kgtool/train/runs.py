@@ -35,7 +35,7 @@ from kgtool.train.accounting import collapse_warning, process_cpu_seconds, wilso
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
-from kgtool.train.inputs import TrainingInputs, resolve_inputs
+from kgtool.train.inputs import TrainingInputs, hold_out_targets, resolve_inputs
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
@@ -128,6 +128,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
         inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph), embeddings=refs.get("embeddings", cfg.embeddings),
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
+    inputs = hold_out_targets(inputs, cfg.holdout_targets)  # no episode of theirs, in training or validation
     if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
         from kgtool.vision.visual_inputs import attach_visual_inputs  # lazy: torch
 
@@ -193,7 +194,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "cpu_s": round(float(run.state["cpu_s"]), 1) if run.state.get("cpu_s") is not None else None,
             "sessions": run.state.get("sessions", []),
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
-            "resumed_from": run.state.get("resumed_from"),
+            "resumed_from": run.state.get("resumed_from"), "holdout_targets": list(cfg.holdout_targets),
         })
     discard(run_dir)
     assert build.artifact is not None
