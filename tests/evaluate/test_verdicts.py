@@ -1,0 +1,116 @@
+"""The page of verdicts (kgtool.evaluate.verdicts, benchmarks/reproduction_page.py) on hand-made results."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from kgtool.evaluate.verdicts import build_rows, figure_verdict, order_verdict, pooled_difference, render_page
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _results(models, outcomes, stop="sampled", scenes="scenes/builtin/v1", length=3, **extra):
+    """A results dict: ``models`` [(label, kind)], ``outcomes`` {label: [success per episode]} (SPL = success)."""
+    rows = [{"stop": stop, "model": label, "seed": 0, "episode_id": f"e{i}", "target": "Mug",
+             "optimal_length": length, "success": bool(s), "spl": float(s)}
+            for label, seq in outcomes.items() for i, s in enumerate(seq)]
+    return {"models": [{"label": lab, "model": kind.split(":")[0], "variant": kind} for lab, kind in models],
+            "config": {"runs": [lab for lab, _ in models], "stop": [stop], "seeds": 1}, "episodes": "episodes/default/v1",
+            "scenes": scenes, "episode_rows": rows, **extra}
+
+
+@pytest.fixture
+def files():
+    # file 1: two MJOLNIR-o runs (seeds), MJOLNIR-r and SAVN on four episodes
+    one = _results([("o-s0", "mjolnir-o"), ("o-s1", "mjolnir-o"), ("r", "mjolnir-r"), ("savn", "savn")],
+                   {"o-s0": [1, 1, 1, 1], "o-s1": [1, 1, 1, 0], "r": [0, 0, 0, 0], "savn": [1, 1, 1, 1]})
+    # file 2: MJOLNIR-o against w, each winning half of the episodes
+    two = _results([("o", "mjolnir-o"), ("w", "mjolnir-o-w")], {"o": [1, 0, 1, 0], "w": [0, 1, 0, 1]})
+    return [one, two]
+
+
+def test_verdicts_of_intervals():
+    assert order_verdict(0.01, 0.2) == "holds"
+    assert order_verdict(-0.3, -0.1) == "reversed"
+    assert order_verdict(-0.1, 0.2) == "not shown: interval crosses 0"
+    assert figure_verdict(50.0, 70.0, 65.3) == "matches"
+    assert figure_verdict(10.0, 20.0, 65.3) == "below the paper"
+    assert figure_verdict(70.0, 80.0, 65.3) == "above the paper"
+
+
+def test_pooled_paired_difference_averages_the_runs_of_a_model(files):
+    m, lo, hi, n, used = pooled_difference(files, "mjolnir-o", "mjolnir-r")
+    assert (m, n, used) == (0.875, 4, 1)  # per episode (1 + 1) / 2 - 0, ..., (1 + 0) / 2 - 0
+    assert 0.5 <= lo <= m <= hi == 1.0
+    assert pooled_difference(files, "mjolnir-o", "scene-priors") is None
+
+
+def test_rows_hold_reverse_cross_zero_and_not_measured(files):
+    rows = {r.claim: r for r in build_rows(files)}
+    held = rows["MJOLNIR-o > MJOLNIR-r (SR L>=1, sampled)"]
+    assert held.verdict == "holds" and held.figure.startswith("+87.5 [") and "(4 episodes, 1 file(s))" in held.figure
+    assert held.paper == "65.3 vs 54.8 (+10.5 pp)"
+    assert held.command == "kgtool eval --run o-s0 --run o-s1 --run r --run savn --episodes episodes/default/v1 " \
+                           "--stop sampled --seeds 1"
+    rev = rows["MJOLNIR-r > SAVN (SR L>=1, sampled)"]
+    assert rev.verdict == "reversed" and rev.figure == "-100.0 [-100.0, -100.0] pp (4 episodes, 1 file(s))"
+    tie = rows["MJOLNIR-o > w (SR L>=1, sampled)"]
+    assert tie.verdict == "not shown: interval crosses 0" and tie.figure.startswith("+0.0 [")
+    assert tie.paper == "65.3 vs 64.7 (+0.6 pp)"
+    missing = rows["SAVN > Scene Priors (SR L>=1, sampled)"]
+    assert (missing.figure, missing.verdict) == ("not measured: no results file with scene-priors", "not measured")
+    assert rows["MJOLNIR-o > no-g (SR L>=1, sampled)"].figure == "not measured: no results file with mjolnir-o-no-g"
+    # Table 2's figures: MJOLNIR-o pooled over both files (8 episodes), R at 0 against the paper's 54.8
+    o_sr = rows["MJOLNIR-o SR L>=1 (Tables 1-2)"]
+    assert o_sr.figure.startswith("68.8 [") and "(8 episodes, 3 run(s))" in o_sr.figure and o_sr.paper == "65.3"
+    assert o_sr.verdict == "matches"
+    r_sr = rows["MJOLNIR-r SR L>=1 (Tables 1-2)"]
+    assert r_sr.figure == "0.0 [0.0, 0.0] (4 episodes, 1 run(s))" and r_sr.verdict == "below the paper"
+    assert rows["MJOLNIR-o SR L>=5 (Tables 1-2)"].figure == "not measured: no episode of optimal length >= 5"
+    for claim in ("convergence: training and validation SR rise together (MJOLNIR); Scene Priors overfits",
+                  "sampled+env raises MJOLNIR-o's SR over sampled (L>=1)",
+                  "held-out targets: MJOLNIR-o > no-g (SR L>=1)",
+                  "MJOLNIR-o on real iTHOR layouts (ALFRED test floorplans), SR L>=1"):
+        assert rows[claim].verdict == "not measured" and rows[claim].figure.startswith("not measured: "), claim
+
+
+def test_held_out_rows_use_only_runs_that_held_the_targets_out():
+    f = _results([("o", "mjolnir-o"), ("g", "mjolnir-o-no-g"), ("g-trained", "mjolnir-o-no-g")],
+                 {"o": [1, 1, 1], "g": [0, 0, 0], "g-trained": [1, 1, 1]}, episode_targets=["Mug"])
+    for m in f["models"]:
+        m["evaluated_held_out"] = [] if m["label"] == "g-trained" else ["Mug"]
+    row = {r.claim: r for r in build_rows([f])}["held-out targets: MJOLNIR-o > no-g (SR L>=1)"]
+    assert row.verdict == "holds" and row.figure == "+100.0 [+100.0, +100.0] pp (3 episodes, 1 file(s))"
+
+
+def test_script_writes_the_page_from_results_files(tmp_path, files):
+    folder = tmp_path / "eval" / "v1"
+    folder.mkdir(parents=True)
+    data = dict(files[0])
+    rows = data.pop("episode_rows")
+    (folder / "results.json").write_text(json.dumps(data))
+    with open(folder / "episodes.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["stop", "model", "seed", "episode_id", "room", "floorplan", "target",
+                                           "optimal_length", "success", "length", "spl"])
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, "room": "kitchen", "floorplan": 21, "length": 3})
+    out = tmp_path / "reproduction.md"
+    proc = subprocess.run([sys.executable, "benchmarks/reproduction_page.py", "--results", str(folder / "results.json"),
+                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    page = out.read_text()
+    assert "| MJOLNIR-o > MJOLNIR-r (SR L>=1, sampled) | +87.5 [" in page
+    assert "| SAVN > Scene Priors (SR L>=1, sampled) | not measured: no results file with scene-priors |" in page
+    assert page == render_page(build_rows([{**data, "episode_rows": rows}]), [str(folder / "results.json")])
+    bad = subprocess.run([sys.executable, "benchmarks/reproduction_page.py", "--results", str(tmp_path / "no.json"),
+                          "--out", str(tmp_path / "x.md")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert bad.stderr.startswith(f"error: {tmp_path / 'no.json'}: cannot read eval results")
+    assert not (tmp_path / "x.md").exists()
