@@ -81,8 +81,12 @@ def scripted(plan, label="scripted", types=TYPES):
     return EvalModel(label, "scripted", ScriptedModel(plan), builder, tuple(types))
 
 
-def make_run(store: ArtifactStore, name: str, types: tuple[str, ...], with_checkpoint: bool = True):
-    """A runs artifact holding one checkpoint of an untrained (tiny) MJOLNIR-o over ``types``."""
+def make_run(store: ArtifactStore, name: str, types: tuple[str, ...], with_checkpoint: bool = True,
+             config: dict | None = None):
+    """A runs artifact holding one checkpoint of an untrained (tiny) MJOLNIR-o over ``types``; ``config``: its
+    config.json (default ``{"model": "mjolnir-o"}``)."""
+    import json
+
     import torch
 
     from kgtool.agents.registry import make_model
@@ -98,7 +102,7 @@ def make_run(store: ArtifactStore, name: str, types: tuple[str, ...], with_check
     model = make_model("mjolnir-o", **inputs)
     build = store.begin("runs", name, params={"model": "mjolnir-o", "types": list(types)})
     with build as wd:
-        (wd / "config.json").write_text('{"model": "mjolnir-o"}')
+        (wd / "config.json").write_text(json.dumps(config or {"model": "mjolnir-o"}))
         (wd / "validation.csv").write_text("episode,sr,spl,length,reward,episodes,checkpoint,best\n"
                                            "10,0.1,0.05,20,0,8,x,0\n20,0.3,0.1,18,0,8,x,1\n")
         if with_checkpoint:

@@ -34,6 +34,9 @@ def episodes_cmd(
         "--floorplans", help="Floorplans to draw from, e.g. 21-30,221-230. Default: each room's test split.")] = None,
     scenes: Annotated[Optional[str], typer.Option(
         "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
+    targets: Annotated[Optional[str], typer.Option(
+        "--targets", help="Comma-separated target types: only episodes of these (e.g. the --holdout-targets of "
+                          "a run); rooms with none of them are skipped. Default: every target.")] = None,
     savn: Annotated[Optional[list[Path]], typer.Option(
         "--savn", exists=True, dir_okay=False, readable=True,
         help="Read SAVN episode lists (<room>_test.json) instead of drawing; repeatable.")] = None,
@@ -45,16 +48,20 @@ def episodes_cmd(
     """Draw (or import from SAVN) the evaluation episode list every model is evaluated on."""
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.cli.rewards import parse_floorplans  # lazy: CLI start-up
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
     from kgtool.evaluate.episodes import generate_episodes, import_savn_episodes  # lazy: CLI start-up
     from kgtool.vocab import room_by_name  # lazy: CLI start-up
 
     store = ArtifactStore(out)
+    if savn and targets is not None:
+        raise KgtoolError("--targets cannot be given with --savn (SAVN's lists are read as they are)")
     if savn:
         res = import_savn_episodes(store, list(savn), name=name or "savn", scenes=scenes, force=force)
     else:
         room_names = tuple(room_by_name(r).name for r in rooms.split(",") if r.strip())
+        target_names = tuple(t.strip() for t in targets.split(",") if t.strip()) if targets is not None else None
         cfg = EpisodesConfig(per_room=per_room, seed=seed, rooms=room_names,
-                             floorplans=parse_floorplans(floorplans) if floorplans else None,
+                             floorplans=parse_floorplans(floorplans) if floorplans else None, targets=target_names,
                              name=name or "default", scenes=scenes)
         res = generate_episodes(store, cfg, force=force)
     if res.reused:
@@ -100,6 +107,8 @@ def eval_cmd(
                      max_steps=max_steps, max_steps_living_room=max_steps_living_room, report=report,
                      bootstrap=bootstrap, name=name, workers=workers)
     res = evaluate(ArtifactStore(out), cfg, force=force)
+    for note in res.notes:
+        echo(note)
     if res.reused:
         echo_reused(res.artifact.ref)
     else:

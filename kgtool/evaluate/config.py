@@ -66,5 +66,6 @@ class EpisodesConfig:
     seed: int = 0  # seed of the draw (floorplan, target, start state)
     rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")  # room types, in this order
     floorplans: tuple[int, ...] | None = None  # floorplans to draw from; None = each room's test split (21-30)
+    targets: tuple[str, ...] | None = None  # only episodes of these target types (rooms with none are skipped)
     name: str = "default"  # artifact name
     scenes: str | None = None  # scenes artifact reference; None = the latest scenes artifact

@@ -168,14 +168,31 @@ def _room_floorplans(scene_set, room: RoomType, wanted: Sequence[int] | None) ->
     return fps
 
 
+def check_episode_targets(targets: Sequence[str] | None, room_names: Sequence[str],
+                          rooms: dict[str, RoomType] | None = None) -> None:
+    """KgtoolError unless every type of ``targets`` (``--targets``; None: all) is a target of a room drawn."""
+    if targets is None:
+        return
+    if not targets:
+        raise KgtoolError("--targets: no target type given")
+    drawn = [room_by_name(r, rooms) for r in room_names]
+    known = {t for room in drawn for t in room.targets}
+    bad = [t for t in targets if t not in known]
+    if bad:
+        raise KgtoolError(f"--targets: {', '.join(bad)} {'is' if len(bad) == 1 else 'are'} not a target of the "
+                          f"rooms drawn ({', '.join(r.name for r in drawn)})")
+
+
 def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | None = None,
                   progress=None) -> list[Episode]:
     """Draw ``cfg.per_room`` episodes per room: floorplan, then a target present and reachable, then a start.
 
     Every random choice is uniform; each room has its own seeded stream, so a room's episodes do not change
-    when another room is added or dropped. A start state is redrawn when it cannot reach the target.
+    when another room is added or dropped. A start state is redrawn when it cannot reach the target. With
+    ``cfg.targets`` only those target types are drawn, and rooms with none of them are skipped.
     """
     rooms = DEFAULT_ROOMS if rooms is None else rooms
+    check_episode_targets(cfg.targets, cfg.rooms, rooms)
     if cfg.per_room < 1:
         raise KgtoolError(f"--per-room must be at least 1, got {cfg.per_room}")
     wanted = list(cfg.floorplans) if cfg.floorplans is not None else None
@@ -186,6 +203,9 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
     episodes: list[Episode] = []
     for room_name in cfg.rooms:
         room = room_by_name(room_name, rooms)
+        room_targets = [t for t in room.targets if cfg.targets is None or t in cfg.targets]
+        if not room_targets:
+            continue
         fps = _room_floorplans(scene_set, room, wanted)
         if not fps:
             continue
@@ -195,7 +215,7 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
         for fp in fps:
             world = scene_set.world(fp)
             present = set(scene_set.scenes[fp].types)
-            for t in room.targets:
+            for t in room_targets:
                 if t not in present:
                     continue
                 d = np.asarray(world.distance_to(t))
@@ -203,7 +223,7 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
                     valid.setdefault(fp, []).append(t)
                     dist[(fp, t)] = d
         if not valid:
-            raise KgtoolError(f"no {room.name} floorplan among {fps} has a reachable target of {room.targets}")
+            raise KgtoolError(f"no {room.name} floorplan among {fps} has a reachable target of {tuple(room_targets)}")
         rng = np.random.default_rng([cfg.seed, zlib.crc32(room.name.encode())])
         fp_list = sorted(valid)
         for i in range(cfg.per_room):
@@ -230,9 +250,14 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
 def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig(), force: bool = False,
                       rooms: dict[str, RoomType] | None = None) -> EpisodesResult:
     """The ``episodes`` stage: draw (or reuse) an episode list from a scene set."""
+    check_episode_targets(cfg.targets, cfg.rooms, rooms)
     scene_set = load_scene_set(store, cfg.scenes)
     params = asdict(cfg)
     params.pop("scenes")
+    if cfg.targets is None:
+        params.pop("targets")  # lists drawn before --targets existed keep their fingerprint
+    else:
+        params["targets"] = list(cfg.targets)
     params["rooms"] = list(cfg.rooms)
     params["floorplans"] = list(cfg.floorplans) if cfg.floorplans is not None else None
     if rooms is not None:
@@ -241,7 +266,8 @@ def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig
     if build.existing is not None and not force:
         episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
         return EpisodesResult(build.existing, episodes, True, _counts(episodes))
-    with progress_bar(True, "drawing episodes", cfg.per_room * len(cfg.rooms), unit="episodes") as advance:
+    drawn = [r for r in cfg.rooms if cfg.targets is None or set(room_by_name(r, rooms).targets) & set(cfg.targets)]
+    with progress_bar(True, "drawing episodes", cfg.per_room * len(drawn), unit="episodes") as advance:
         episodes = draw_episodes(scene_set, cfg, rooms, advance)
     with build as workdir:
         write_episodes(workdir, episodes)

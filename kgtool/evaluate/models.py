@@ -73,6 +73,24 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
     return models
 
 
+def holdout_of(model: EvalModel) -> tuple[str, ...]:
+    """The target types the model's run held out of training (``kgtool train --holdout-targets``)."""
+    config = model.config if isinstance(model.config, dict) else {}
+    return tuple(config.get("holdout_targets") or ())
+
+
+def holdout_notes(models: Sequence[EvalModel], targets: Sequence[str] | None) -> list[str]:
+    """One line per run that trained on some of ``targets`` (an episode list's ``--targets``; None: none)."""
+    notes = []
+    for m in models:
+        if not targets or m.run is None:
+            continue
+        trained = [t for t in targets if t not in holdout_of(m)]
+        if trained:
+            notes.append(f"note: run {m.run.ref} trained on {', '.join(trained)} (not held out)")
+    return notes
+
+
 def scenes_ref_of(episodes_artifact: Artifact) -> str | None:
     """The scenes artifact an episode list was drawn from (its manifest's upstream), when recorded."""
     for u in episodes_artifact.manifest.get("upstream", []):

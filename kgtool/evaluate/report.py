@@ -33,7 +33,8 @@ import numpy as np
 from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
 from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, paired_difference
-from kgtool.evaluate.order import order_blocks
+from kgtool.evaluate.models import holdout_of
+from kgtool.evaluate.order import order_blocks, variant_key
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
 from kgtool.train.curve import read_run_curves
@@ -50,8 +51,11 @@ def write_report(
     episodes_artifact,
     m_artifacts: dict[str, Any],
     rooms: dict[str, Any],
+    episode_targets: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """Write every report file into ``folder``; returns the ``results.json`` content."""
+    """Write every report file into ``folder``; returns the ``results.json`` content.
+
+    ``episode_targets``: the target types the episode list was drawn for (``kgtool episodes --targets``)."""
     folder = Path(folder)
     figs = folder / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -100,12 +104,17 @@ def write_report(
     if cfg.report == "html":
         (folder / "report.html").write_text(render_html(blocks, "kgtool evaluation report"), encoding="utf-8")
 
+    evaluated = sorted({e.target for e in episodes})
     results = {
         "config": {**asdict(cfg), "stop": list(cfg.stop), "runs": list(cfg.runs)},
         "episodes": episodes_artifact.ref,
+        "episode_targets": list(episode_targets) if episode_targets is not None else None,
         "scenes": scene_set.artifact.ref,
         "models": [{"label": m.label, "model": m.model_name, "run": m.run.ref if m.run else None,
-                    "checkpoint": str(m.checkpoint) if m.checkpoint else None, "episodes_trained": m.episodes_trained}
+                    "checkpoint": str(m.checkpoint) if m.checkpoint else None, "episodes_trained": m.episodes_trained,
+                    "variant": variant_key(m.model_name, m.config if isinstance(m.config, dict) else None),
+                    "holdout_targets": list(holdout_of(m)),
+                    "evaluated_held_out": [t for t in evaluated if t in holdout_of(m)]}
                    for m in models],
         "table1": table1,
         "table3": table3_rows,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from kgtool.artifacts import Artifact, ArtifactStore
@@ -11,7 +11,9 @@ from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.config import EpisodesConfig, EvalConfig
 from kgtool.evaluate.episodes import generate_episodes, load_episodes
-from kgtool.evaluate.models import attach_visual_features, check_inputs, load_models, reward_tables, scenes_ref_of
+from kgtool.evaluate.models import (
+    attach_visual_features, check_inputs, holdout_notes, load_models, reward_tables, scenes_ref_of,
+)
 from kgtool.evaluate.report import write_report
 from kgtool.evaluate.runner import run_all
 from kgtool.scenes.store import load_scene_set
@@ -28,6 +30,7 @@ class EvalResult:
     table: dict[str, dict[str, float]]  # {model: {"SR L>=1": %, "SPL L>=1": %, "SR L>=5": %, "SPL L>=5": %}}
     episodes: Artifact | None = None
     n_episodes: int = 0
+    notes: list[str] = field(default_factory=list)  # e.g. a run that trained on targets the list holds out
 
 
 def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
@@ -51,6 +54,8 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     if not reachable:
         raise KgtoolError(f"{source}: no episode has a reachable target")
     episodes = reachable
+    chosen = (ep_artifact.manifest.get("params") or {}).get("targets")  # the list's --targets, if any
+    notes = holdout_notes(models, [t for t in chosen if any(e.target == t for e in episodes)] if chosen else None)
     room_names = list(dict.fromkeys(e.room for e in episodes))
     for r in room_names:
         room_by_name(r, rooms)
@@ -69,7 +74,8 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     report_name = "report.html" if cfg.report == "html" else "report.md"
     if build.existing is not None and not force:
         table = json.loads(build.existing.file("results.json").read_text())["table1"]
-        return EvalResult(build.existing, True, build.existing.file(report_name), table, ep_artifact, len(episodes))
+        return EvalResult(build.existing, True, build.existing.file(report_name), table, ep_artifact, len(episodes),
+                          notes)
 
     parents = {r: room_by_name(r, rooms).parents for r in room_names}
     total = len(episodes) * len(models) * cfg.seeds * len(cfg.stop)
@@ -78,9 +84,9 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     with build as workdir:
         summary = write_report(
             workdir, cfg=cfg, models=models, episodes=episodes, traces=traces, scene_set=scene_set,
-            episodes_artifact=ep_artifact, m_artifacts=m_used, rooms=rooms,
+            episodes_artifact=ep_artifact, m_artifacts=m_used, rooms=rooms, episode_targets=chosen,
         )
         build.extra["summary"] = summary["table1"]
     assert build.artifact is not None
     return EvalResult(build.artifact, False, build.artifact.file(report_name), summary["table1"], ep_artifact,
-                      len(episodes))
+                      len(episodes), notes)
