@@ -17,7 +17,7 @@ PAPER_SOURCE = "Qiu, Pal, Christensen, CoRL 2020 (Tables 1-3), measured on AI2-T
 PAPER_NAMES: dict[str, str] = {
     "random": "Random",
     "baseline": "Baseline (Zhu et al.)",
-    "scene-prior": "Scene Prior (Yang et al.)",
+    "scene-priors": "Scene Prior (Yang et al.)",
     "savn": "SAVN (Wortsman et al.)",
     "mjolnir-r": "MJOLNIR-r",
     "mjolnir-o": "MJOLNIR-o",
@@ -29,7 +29,7 @@ PAPER_NAMES: dict[str, str] = {
 TABLE1: dict[str, tuple[float, float, float, float]] = {
     "random": (11.2, 5.1, 1.1, 0.50),
     "baseline": (35.0, 10.3, 25.0, 10.5),
-    "scene-prior": (35.4, 10.9, 23.8, 10.7),
+    "scene-priors": (35.4, 10.9, 23.8, 10.7),
     "savn": (35.7, 9.3, 23.9, 9.4),
     "mjolnir-r": (54.8, 19.2, 41.7, 18.9),
     "mjolnir-o": (65.3, 21.1, 50.0, 20.9),
@@ -39,7 +39,7 @@ TABLE1: dict[str, tuple[float, float, float, float]] = {
 TABLE2: dict[str, dict[str, tuple[float, float]]] = {
     "baseline": {"bathroom": (53.2, 13.4), "bedroom": (28.8, 9.0), "kitchen": (32.4, 10.9),
                  "living_room": (35.2, 10.0), "average": (37.4, 10.8)},
-    "scene-prior": {"bathroom": (41.6, 13.3), "bedroom": (33.6, 10.4), "kitchen": (26.4, 9.1),
+    "scene-priors": {"bathroom": (41.6, 13.3), "bedroom": (33.6, 10.4), "kitchen": (26.4, 9.1),
                     "living_room": (36.0, 9.9), "average": (34.4, 10.7)},
     "savn": {"bathroom": (47.6, 14.6), "bedroom": (21.6, 6.7), "kitchen": (34.8, 8.3),
              "living_room": (40.0, 9.0), "average": (36.9, 9.7)},

@@ -28,7 +28,6 @@ from kgtool.evaluate.order import NO_PARTIAL_REWARD
 NAMES = {"mjolnir-o": "MJOLNIR-o", "mjolnir-r": "MJOLNIR-r", "savn": "SAVN", "scene-priors": "Scene Priors",
          "baseline": "baseline", "mjolnir-o-no-g": "no-g", "mjolnir-o-w": "w",
          "mjolnir-o" + NO_PARTIAL_REWARD: "MJOLNIR-o without partial rewards"}
-PAPER_KEY = {"scene-priors": "scene-prior"}  # kgtool.evaluate.paper's key where the registry name differs
 METRICS = (("SR", "success", 1), ("SPL", "spl", 1), ("SR", "success", 5), ("SPL", "spl", 5))
 TRAIN = "kgtool train --model {model} --seed S --minutes M --name {model}-sS   (two seeds or more)"
 
@@ -183,7 +182,7 @@ def _order_row(files, a, b, paper_text, stop="sampled", held_out_only=False, cla
 
 
 def _paper_diff(a: str, b: str) -> str:
-    pa, pb = paper.TABLE1.get(PAPER_KEY.get(a, a)), paper.TABLE1.get(PAPER_KEY.get(b, b))
+    pa, pb = paper.TABLE1.get(a), paper.TABLE1.get(b)
     if pa is None or pb is None:
         return "—"
     return f"{pa[0]} vs {pb[0]} ({pa[0] - pb[0]:+.1f} pp)"
@@ -197,7 +196,7 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     for a, b in zip(order, order[1:]):
         rows.append(_order_row(files, a, b, _paper_diff(a, b)))
     for kind in order:
-        p = paper.TABLE1.get(PAPER_KEY.get(kind, kind))
+        p = paper.TABLE1.get(kind)
         for (name, metric, thr), pv in zip(METRICS, p or (None,) * 4):
             claim = f"{NAMES[kind]} {name} L>={thr} (Tables 1-2)"
             v = pooled_value(files, kind, metric=metric, thr=thr)

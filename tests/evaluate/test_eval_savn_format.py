@@ -62,3 +62,13 @@ def test_bad_results_file(tmp_path):
     p.write_text('"a.dat"{"success": 1}')
     with pytest.raises(KgtoolError, match="expected"):
         read_savn_results(p)
+
+
+def test_the_paper_rows_are_keyed_by_registered_model_names():
+    """The report looks the paper's rows up by the model's registry name (a 'scene-prior' key never matched)."""
+    from kgtool.agents.registry import MODELS, model_spec
+
+    model_spec("mjolnir-o")  # the registry's visual models are registered on first lookup
+    known = set(MODELS) | {"random"}
+    assert set(paper.TABLE1) <= known and set(paper.TABLE2) <= known and set(paper.PAPER_NAMES) <= known
+    assert paper.TABLE1["scene-priors"] == (35.4, 10.9, 23.8, 10.7)
