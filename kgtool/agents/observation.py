@@ -9,7 +9,8 @@ observation is one gather plus the cosine column::
     logits, value, state = model(obs, state)
 
 The world only needs ``type_features(types) -> (S, V, 4)`` (any object with that method works, e.g. a
-numpy stand-in in tests).
+numpy stand-in in tests); a builder with ``box_rule="release"`` (imported MJOLNIR checkpoints: how the release
+summarises several instances of a type) calls ``type_features(types, box_rule="release")``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import torch
 from kgtool.actions import NO_ACTION
 from kgtool.agents.base import ObsBatch, build_context
 from kgtool.errors import KgtoolError
+from kgtool.sim.world import BOX_RULES
 
 
 def cosine_matrix(word_vectors: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -38,8 +40,11 @@ def cosine_matrix(word_vectors: np.ndarray | torch.Tensor) -> torch.Tensor:
 class ObservationBuilder:
     """Turns (world, state indices, targets, previous actions) into an :class:`ObsBatch`."""
 
-    def __init__(self, types: Sequence[str], word_vectors: np.ndarray | torch.Tensor):
+    def __init__(self, types: Sequence[str], word_vectors: np.ndarray | torch.Tensor, box_rule: str = "largest"):
+        if box_rule not in BOX_RULES:
+            raise KgtoolError(f"unknown box rule {box_rule!r}; use one of: {', '.join(BOX_RULES)}")
         self.types = tuple(types)
+        self.box_rule = box_rule  # how several instances of a type make its row (World.type_features)
         wv = np.asarray(word_vectors, dtype=np.float32)
         if wv.ndim != 2 or wv.shape[0] != len(self.types):
             raise KgtoolError(f"word vectors have shape {wv.shape}, expected ({len(self.types)}, D)")
@@ -73,7 +78,8 @@ class ObservationBuilder:
         hit = self._features.get(key)
         if hit is not None and hit[0]() is world:
             return hit[1]
-        feats = np.asarray(world.type_features(self.types), dtype=np.float32)
+        feats = np.asarray(world.type_features(self.types) if self.box_rule == "largest"
+                           else world.type_features(self.types, box_rule=self.box_rule), dtype=np.float32)
         if feats.ndim != 3 or feats.shape[1:] != (len(self.types), 4):
             raise KgtoolError(f"world type features have shape {feats.shape}, expected (S, {len(self.types)}, 4)")
         tensor = torch.from_numpy(np.ascontiguousarray(feats))
@@ -122,8 +128,8 @@ class ObservationBuilder:
         return ObsBatch(self.context(feats, tgt), tgt, prev)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"types": list(self.types), "word_vectors": self.word_vectors}
+        return {"types": list(self.types), "word_vectors": self.word_vectors, "box_rule": self.box_rule}
 
     @classmethod
     def from_state_dict(cls, d: dict[str, Any]) -> "ObservationBuilder":
-        return cls(d["types"], np.asarray(d["word_vectors"], dtype=np.float32))
+        return cls(d["types"], np.asarray(d["word_vectors"], dtype=np.float32), d.get("box_rule", "largest"))

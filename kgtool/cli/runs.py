@@ -34,6 +34,9 @@ def import_cmd(
         help="savn: the test-time SGD step size on the learned loss (default: the release's 1e-4).")] = None,
     gradient_limit: Annotated[Optional[int], typer.Option(
         help="savn: inner steps per episode, one every k = 6 actions (default: the release's 4; 0: never adapt).")] = None,
+    box_rule: Annotated[Optional[str], typer.Option(
+        help="mjolnir-o/-r: several visible instances of a type as the release sums them up ('release': mean of "
+             "the box centres, area of the enclosing box; the default) or as kgtool's models do ('largest').")] = None,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
@@ -43,7 +46,8 @@ def import_cmd(
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.train.release_import import ImportConfig, import_release  # lazy: CLI start-up
 
-    cfg = ImportConfig(format=format_, name=name, episodes=episodes, inner_lr=inner_lr, gradient_limit=gradient_limit)
+    cfg = ImportConfig(format=format_, name=name, episodes=episodes, inner_lr=inner_lr, gradient_limit=gradient_limit,
+                       box_rule=box_rule)
     res = import_release(ArtifactStore(out), cfg, checkpoint, glove=glove, objects=objects, graph=graph, force=force)
     if res.reused:
         echo_reused(res.artifact.ref)

@@ -13,6 +13,7 @@ from kgtool.errors import KgtoolError
 from kgtool.jsonio import read_json
 from kgtool.scenes.import_common import AGENT_Y, checked_scene, finite, json_object, room_name, size_of
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
+from kgtool.scenes.objects_bb import key_kind, read_boxes
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
 from kgtool.sim.world import parse_state_key
@@ -26,6 +27,8 @@ def savn_scene_folders(path: Path) -> list[Path]:
     path = Path(path)
     if not path.is_dir():
         raise KgtoolError(f"{path}: folder not found")
+    if (path / "thor_v1_offline_data").is_dir():  # MJOLNIR's data/ folder
+        path = path / "thor_v1_offline_data"
     if (path / "graph.json").exists() or (path / "grid.json").exists():
         return [path]
     subs = sorted((p for p in path.iterdir() if p.is_dir() and re.match(r"^FloorPlan\d+(_physics)?$", p.name)),
@@ -41,7 +44,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 warnings: list[str] | None = None) -> list[Scene]:
     """SAVN/MJOLNIR offline data: per scene ``graph.json`` (networkx node-link, node ids are state keys),
     ``grid.json`` (reachable positions ``{x, y, z}``), ``visible_object_map.json`` (objectId -> state keys),
-    optionally MJOLNIR's ``objects_bb.json`` (state key -> {objectId: [x1, y1, x2, y2]}), kgtool's
+    optionally MJOLNIR's ``objects_bb.json`` (state key -> {object type: flat boxes of its instances}, the
+    release's layout, or {objectId: [x1, y1, x2, y2]}: :mod:`kgtool.scenes.objects_bb`), kgtool's
     ``metadata.json`` (exact object boxes) and ``resnet18_featuremap.hdf5`` (passed through: its path is
     recorded, the file is not read).
 
@@ -114,7 +118,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         if bpath.is_file():
             boxes = read_json(bpath)
             if not isinstance(boxes, dict):
-                raise KgtoolError(f"{bpath}: expected an object {{state key: {{objectId: [x1, y1, x2, y2]}}}}")
+                raise KgtoolError(f"{bpath}: expected an object {{state key: {{object type or objectId: [x1, y1, x2, y2, ...]}}}}")
         objects: list[SceneObject] = []
         id_map: dict[str, str] = {}  # source objectId -> scene objectId
         known = {}
@@ -123,14 +127,18 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 raise KgtoolError(f"{folder / 'metadata.json'}: objects[{i}] is not an object with an objectId")
             known[o["objectId"]] = o
         # metadata order first (a kgtool export: the original object order), then any other ids
-        all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per]
+        all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per
+                                             if key_kind(str(oid)) == "objectId"]  # the release's type keys are no ids
+        source_type: dict[str, str] = {}
         for oid in dict.fromkeys(all_ids):
             in_boxes = bool(boxes) and any(isinstance(per, dict) and oid in per for per in boxes.values())
             src = vpath if oid in vis else (bpath if in_boxes else folder / "metadata.json")
             try:
                 src_type, center = parse_object_id(oid)
             except KgtoolError as exc:
-                raise KgtoolError(f"{src}: {exc}") from None
+                where = next((f"state {k}: " for k, per in (boxes or {}).items() if isinstance(per, dict) and oid in per),
+                             "") if src == bpath else ""
+                raise KgtoolError(f"{src}: {where}{exc}") from None
             if oid in known:
                 rec = known[oid]
                 otype = rec.get("objectType", src_type)
@@ -148,6 +156,7 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 size = size_of(t, sizes)
             objects.append(SceneObject(oid if t == src_type else make_object_id(t, center), t, center, size))  # type: ignore[arg-type]
             id_map[oid] = objects[-1].object_id
+            source_type[oid] = otype if oid in known else src_type
         node_set = set(nodes)
         visible = {}
         for oid, keys in vis.items():
@@ -163,16 +172,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                         raise KgtoolError(f"{vpath}: {oid}: {k!r} is not a state key") from None
             visible[id_map[oid]] = [str(k) for k in keys]
         box_map = None
-        if boxes is not None:
-            box_map = {}
-            for k, per in boxes.items():
-                if not isinstance(per, dict):
-                    raise KgtoolError(f"{bpath}: state {k!r}: expected {{objectId: [x1, y1, x2, y2]}}")
-                row = {}
-                for oid, b in per.items():
-                    if oid in id_map:
-                        row[id_map[oid]] = list(finite(b, f"{bpath}: state {k}, {oid}", 4))
-                box_map[str(k)] = row
+        if boxes is not None:  # either layout: kgtool's {objectId: box} or the release's {type: flat boxes}
+            box_map = read_boxes(bpath, boxes, id_map, source_type, vis, warnings)
         extras: dict[str, Any] = {
             "offline": {"visible": visible, "boxes": box_map, "edges": edges, "nodes": nodes},
             "floor_y": finite((meta.get("floor_y", round(float(np.median(ys)) - AGENT_Y, 4) if ys else 0.0),),

@@ -33,12 +33,15 @@ from kgtool.sim.visibility import CLOSED_CONTAINERS, SEE_THROUGH, apply_offline,
 
 __all__ = ["CLOSED_CONTAINERS", "SEE_THROUGH", "SIM_VERSION", "SimConfig", "World", "format_state_key", "parse_state_key"]
 
+#: how several visible instances of one type make the type's [visible, cx, cy, area] (World.type_features)
+BOX_RULES = ("largest", "release")
+
 
 @dataclass
 class _Cache:
     goal_matrix: np.ndarray | None = None
     distances: dict[str, np.ndarray] = field(default_factory=dict)
-    type_features: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict)
+    type_features: dict[tuple[tuple[str, ...], str], np.ndarray] = field(default_factory=dict)
     reverse: tuple[np.ndarray, np.ndarray] | None = None
 
 
@@ -248,18 +251,24 @@ class World:
             self._cache.distances[object_type] = cached
         return cached
 
-    def type_features(self, types: Sequence[str]) -> np.ndarray:
-        """float32 (S, V, 4): per state and type ``[visible, cx, cy, area]`` of the largest visible instance.
+    def type_features(self, types: Sequence[str], box_rule: str = "largest") -> np.ndarray:
+        """float32 (S, V, 4): per state and type ``[visible, cx, cy, area]``, normalised by the image size
+        (``cx, cy`` by its side, ``area`` by its area); zeros for types not visible. Cached per
+        (``types``, ``box_rule``).
 
-        ``cx, cy`` are the box centre divided by the image size, ``area`` the box area divided by the image
-        area; zeros for types not visible. Cached per ``types`` tuple.
+        Several visible instances of a type are summarised by ``box_rule`` (:data:`BOX_RULES`):
+        ``largest`` (kgtool's): the centre and area of the instance with the largest box; ``release``
+        (cassieqiuyd/MJOLNIR's ``list_from_raw_obj``): the mean of the instances' box centres and the area
+        of the box enclosing them all. With one instance the two agree.
         """
-        key = tuple(types)
+        if box_rule not in BOX_RULES:
+            raise KgtoolError(f"unknown box rule {box_rule!r}; use one of: {', '.join(BOX_RULES)}")
+        key = (tuple(types), box_rule)
         cached = self._cache.type_features.get(key)
         if cached is not None:
             return cached
-        V = len(key)
-        tindex = {t: i for i, t in enumerate(key)}
+        V = len(key[0])
+        tindex = {t: i for i, t in enumerate(key[0])}
         out = np.zeros((self.n_states, V, 4), dtype=np.float32)
         if len(self.visible_obj):
             obj_v = np.array([tindex.get(o.type, -1) for o in self.objects], dtype=np.int64)
@@ -268,18 +277,31 @@ class World:
             keep = v >= 0
             st, v, bx = state_of[keep], v[keep], self.visible_box[keep].astype(np.float64)
             size = float(self.config.image_size)
-            area = (bx[:, 2] - bx[:, 0]) * (bx[:, 3] - bx[:, 1])
             flat = st * V + v
-            order = np.lexsort((area, flat))  # by cell, then area ascending: the last of a group is largest
-            flat, bx, area = flat[order], bx[order], area[order]
-            last = np.ones(len(flat), dtype=bool)
-            last[:-1] = flat[1:] != flat[:-1]
-            flat, bx, area = flat[last], bx[last], area[last]
             rows = out.reshape(-1, 4)
-            rows[flat, 0] = 1.0
-            rows[flat, 1] = (bx[:, 0] + bx[:, 2]) / 2 / size
-            rows[flat, 2] = (bx[:, 1] + bx[:, 3]) / 2 / size
-            rows[flat, 3] = area / (size * size)
+            if box_rule == "largest":
+                area = (bx[:, 2] - bx[:, 0]) * (bx[:, 3] - bx[:, 1])
+                order = np.lexsort((area, flat))  # by cell, then area ascending: the last of a group is largest
+                flat, bx, area = flat[order], bx[order], area[order]
+                last = np.ones(len(flat), dtype=bool)
+                last[:-1] = flat[1:] != flat[:-1]
+                flat, bx, area = flat[last], bx[last], area[last]
+                rows[flat, 0] = 1.0
+                rows[flat, 1] = (bx[:, 0] + bx[:, 2]) / 2 / size
+                rows[flat, 2] = (bx[:, 1] + bx[:, 3]) / 2 / size
+                rows[flat, 3] = area / (size * size)
+            else:
+                cells, inv, count = np.unique(flat, return_inverse=True, return_counts=True)
+                cx = np.bincount(inv, (bx[:, 0] + bx[:, 2]) / 2) / count
+                cy = np.bincount(inv, (bx[:, 1] + bx[:, 3]) / 2) / count
+                lo = np.full((len(cells), 2), np.inf)
+                hi = np.full((len(cells), 2), -np.inf)
+                np.minimum.at(lo, inv, bx[:, :2])
+                np.maximum.at(hi, inv, bx[:, 2:])
+                rows[cells, 0] = 1.0
+                rows[cells, 1] = cx / size
+                rows[cells, 2] = cy / size
+                rows[cells, 3] = np.abs(hi[:, 0] - lo[:, 0]) * np.abs(hi[:, 1] - lo[:, 1]) / (size * size)
         self._cache.type_features[key] = out
         return out
 

@@ -3,7 +3,7 @@
 A checkpoint ``checkpoint-ep000123456.pt`` (episodes trained, zero-padded) is one ``torch.save`` dict:
 ``format``, ``model_name``, ``model_state``, ``optimizer_state``, ``episodes``, ``frames``, ``config``,
 ``model_inputs`` (the raw adjacency, weighted adjacency, word vectors and types the model was built from, so
-a checkpoint is self-contained), ``observation`` (the observation builder's types and word vectors) and
+a checkpoint is self-contained), ``observation`` (the observation builder's types, word vectors and box rule) and
 ``validation`` (the validation result of this checkpoint when it was validated). It is written to a
 temporary file and moved into place with ``os.replace``, so a kill never leaves a half-written checkpoint.
 
@@ -240,7 +240,8 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
     wv = obs.get("word_vectors")
     if wv is None:
         wv = data["model_inputs"].get("word_vectors")
-    builder = ObservationBuilder(types, np.asarray(wv, dtype=np.float32)) if wv is not None else None
+    builder = (ObservationBuilder(types, np.asarray(wv, dtype=np.float32), str(obs.get("box_rule", "largest")))
+               if wv is not None else None)
     upstream = _upstream(store, run)
     from kgtool.agents.registry import model_spec  # lazy: torch
 

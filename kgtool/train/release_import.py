@@ -43,6 +43,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.sim.world import BOX_RULES
 from kgtool.train.checkpoints import CHECKPOINT_DIR, save_checkpoint
 from kgtool.train.release_files import read_adjacency, read_state_dict, read_types, read_vectors
 
@@ -58,6 +59,10 @@ UNUSED_PREFIXES = ("action_predict_linear.", "resnet18.", "ll_key.", "ll_linear.
                    "ll_tc.ll_temporal_block1.ll_conv2.")
 #: SAVN's test-time adaptation as its evaluation runs it (utils/flag_parser.py, main_eval.py)
 RELEASE_INNER_LR, RELEASE_GRADIENT_LIMIT, RELEASE_K, RELEASE_DROPOUT = 1e-4, 4, 6, 0.25
+#: MJOLNIR-o/-r's list_from_raw_obj: several instances of a type -> the mean of their box centres and the area
+#: of the box enclosing them (kgtool's own models take the largest instance)
+RELEASE_BOX_RULE = "release"
+BOX_FORMATS = ("mjolnir-o", "mjolnir-r")
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,7 @@ class ImportConfig:
     episodes: int = 0  # training episodes behind the checkpoint, when known (reports show it)
     inner_lr: float | None = None  # savn: the inner SGD step size (None: the release's 1e-4)
     gradient_limit: int | None = None  # savn: inner steps per episode (None: the release's 4; 0: never adapt)
+    box_rule: str | None = None  # mjolnir-o/-r: several instances of a type (None: the release's rule)
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -82,6 +88,17 @@ class ImportConfig:
             raise KgtoolError(f"--inner-lr must be a finite number >= 0, got {self.inner_lr}")
         if self.gradient_limit is not None and self.gradient_limit < 0:
             raise KgtoolError(f"--gradient-limit must be >= 0, got {self.gradient_limit}")
+        if self.box_rule is not None and self.box_rule not in BOX_RULES:
+            raise KgtoolError(f"--box-rule must be one of {', '.join(BOX_RULES)}, got {self.box_rule!r}")
+        if self.box_rule is not None and self.format not in BOX_FORMATS:
+            raise KgtoolError(f"--box-rule is the context vector's rule of MJOLNIR-o/-r; --format {self.format} "
+                              f"has no context vector")
+
+    def observation_box_rule(self) -> str:
+        """The box rule the imported run's observations use: the release's for its MJOLNIR models."""
+        if self.box_rule is not None:
+            return self.box_rule
+        return RELEASE_BOX_RULE if self.format in BOX_FORMATS else "largest"
 
     def adaptation(self) -> tuple[float, int]:
         """SAVN's (inner lr, gradient limit), the release's where not given."""
@@ -293,19 +310,22 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
         raise KgtoolError(f"internal: the mapping gives no value for {', '.join(missing)} of {model_name}")
     model.load_state_dict({k: mapped[k] for k in expected}, strict=True)
     name = cfg.name or cfg.format
-    params = {"import": asdict(cfg) | {"name": name} | adapt, "model": model_name}
+    params = {"import": asdict(cfg) | {"name": name, "box_rule": cfg.observation_box_rule()} | adapt,
+              "model": model_name}
     build = store.begin("runs", name, params=params,
                         inputs={"checkpoint": checkpoint, "glove": glove, "objects": objects, "graph": graph})
     if build.existing is not None and not force:
         return ImportResult(build.existing, True, model_name, notes)
+    box_rule = cfg.observation_box_rule()
     config = {"model": model_name, "name": name, "imported": {"format": cfg.format, "checkpoint": str(checkpoint),
-                                                              "glove": str(glove) if glove else None},
+                                                              "glove": str(glove) if glove else None,
+                                                              "box_rule": box_rule},
               "hidden_size": h, "dropout": inputs["dropout"], "episodes": cfg.episodes} | adapt
     with build as workdir:
         path = save_checkpoint(workdir / CHECKPOINT_DIR, {
             "model_name": model_name, "model_state": model.state_dict(), "optimizer_state": None,
             "episodes": cfg.episodes, "frames": 0, "config": config, "model_inputs": inputs,
-            "observation": {"types": list(types), "word_vectors": wv}, "validation": None})
+            "observation": {"types": list(types), "word_vectors": wv, "box_rule": box_rule}, "validation": None})
         (workdir / "config.json").write_text(json.dumps(config, indent=1) + "\n", encoding="utf-8")
         (workdir / "best.json").write_text(json.dumps({"checkpoint": path.name, "episodes": cfg.episodes,
                                                        "note": "imported release"}, indent=1) + "\n", encoding="utf-8")

@@ -21,7 +21,7 @@ class VisualObservationBuilder(ObservationBuilder):
 
     @classmethod
     def wrap(cls, builder: ObservationBuilder, feature_set: Any) -> "VisualObservationBuilder":
-        new = cls(builder.types, builder.word_vectors)
+        new = cls(builder.types, builder.word_vectors, getattr(builder, "box_rule", "largest"))
         new.feature_set = feature_set
         return new
 
