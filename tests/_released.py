@@ -3,6 +3,7 @@ shapes (cassieqiuyd/MJOLNIR, allenai/savn), and the pieces of the released forwa
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -67,3 +68,28 @@ def release_visual(sd, feature, target_vec, probs):
     img = F.relu(F.conv2d(feature[None], sd["conv1.weight"], sd["conv1.bias"]))
     x = F.relu(F.conv2d(torch.cat([img, glove, act], dim=1), sd["pointwise.weight"], sd["pointwise.bias"]))
     return x.view(1, -1)
+
+
+# ----------------------------------------------------------------- the release's offline data, by hand
+MUG_A, MUG_B, TOASTER = "Mug|+0.50|+0.90|+0.50", "Mug|-0.50|+0.90|+0.50", "Toaster|+0.00|+0.90|+1.00"
+S0, S45 = "0.00|0.00|0|0", "0.00|0.00|45|0"
+
+
+def release_folder(root: Path, boxes_at_s0: dict | None = None) -> Path:
+    """One position, 16 states; two mugs and a toaster seen from S0, one mug from S45, nothing elsewhere (and a
+    box for Doorway, a type outside the graph with no instance, which both readers ignore)."""
+    folder = root / "data" / "thor_v1_offline_data" / "FloorPlan1"
+    folder.mkdir(parents=True)
+    states = [f"0.00|0.00|{r}|{h}" for r in range(0, 360, 45) for h in (0, 30)]
+    links = [{"source": f"0.00|0.00|{r}|{h}", "target": f"0.00|0.00|{(r + 45) % 360}|{h}"}
+             for r in range(0, 360, 45) for h in (0, 30)]
+    (folder / "graph.json").write_text(json.dumps({"directed": True, "multigraph": False, "graph": {},
+                                                   "nodes": [{"id": s} for s in states], "links": links}))
+    (folder / "grid.json").write_text(json.dumps([{"x": 0.0, "y": 0.9009992, "z": 0.0}]))
+    (folder / "visible_object_map.json").write_text(json.dumps({MUG_A: [S0, S45], MUG_B: [S0], TOASTER: [S0]}))
+    bb = {s: {} for s in states}
+    bb[S0] = boxes_at_s0 if boxes_at_s0 is not None else {"Mug": [0, 0, 30, 60, 150, 30, 210, 90],
+                                                           "Toaster": [100, 100, 160, 130], "Doorway": [1, 2, 3, 4]}
+    bb[S45] = {"Mug": [30, 30, 90, 60]}
+    (folder / "objects_bb.json").write_text(json.dumps(bb))
+    return root / "data"

@@ -3,7 +3,6 @@ state): imported, summed up by both box rules with hand-computed values, and its
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,30 +15,9 @@ from kgtool.scenes.import_savn import import_savn
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.world import World
 
+from _released import MUG_A, MUG_B, S0, S45, TOASTER, release_folder
+
 runner = CliRunner()
-MUG_A, MUG_B, TOASTER = "Mug|+0.50|+0.90|+0.50", "Mug|-0.50|+0.90|+0.50", "Toaster|+0.00|+0.90|+1.00"
-S0, S45 = "0.00|0.00|0|0", "0.00|0.00|45|0"
-
-
-def release_folder(root: Path, boxes_at_s0: dict | None = None) -> Path:
-    """One position, 16 states; two mugs and a toaster seen from S0, one mug from S45, nothing elsewhere."""
-    folder = root / "data" / "thor_v1_offline_data" / "FloorPlan1"
-    folder.mkdir(parents=True)
-    states = [f"0.00|0.00|{r}|{h}" for r in range(0, 360, 45) for h in (0, 30)]
-    links = [{"source": f"0.00|0.00|{r}|{h}", "target": f"0.00|0.00|{(r + 45) % 360}|{h}"}
-             for r in range(0, 360, 45) for h in (0, 30)]
-    (folder / "graph.json").write_text(json.dumps({"directed": True, "multigraph": False, "graph": {},
-                                                   "nodes": [{"id": s} for s in states], "links": links}))
-    (folder / "grid.json").write_text(json.dumps([{"x": 0.0, "y": 0.9009992, "z": 0.0}]))
-    (folder / "visible_object_map.json").write_text(json.dumps({MUG_A: [S0, S45], MUG_B: [S0], TOASTER: [S0]}))
-    bb = {s: {} for s in states}
-    bb[S0] = boxes_at_s0 if boxes_at_s0 is not None else {"Mug": [0, 0, 30, 60, 150, 30, 210, 90],
-                                                           "Toaster": [100, 100, 160, 130], "Shelf": [1, 2, 3, 4]}
-    bb[S45] = {"Mug": [30, 30, 90, 60]}
-    (folder / "objects_bb.json").write_text(json.dumps(bb))
-    return root / "data"
-
-
 def test_type_keyed_boxes_and_both_box_rules(tmp_path):
     [scene] = import_savn(release_folder(tmp_path))
     w = World(scene)
