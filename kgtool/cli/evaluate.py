@@ -36,7 +36,8 @@ def episodes_cmd(
         "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
     savn: Annotated[Optional[list[Path]], typer.Option(
         "--savn", exists=True, dir_okay=False, readable=True,
-        help="Read SAVN episode lists (<room>_test.json) instead of drawing; repeatable.")] = None,
+        help="Read SAVN episode lists (<room>_test.json) or MJOLNIR's (test_val_split/<room>_test.pkl, "
+             "read as data only) instead of drawing; repeatable.")] = None,
     name: Annotated[Optional[str], typer.Option(
         "--name", help="Artifact name (default: 'default', or 'savn' with --savn).")] = None,
     out: OutOption = DEFAULT_OUT,

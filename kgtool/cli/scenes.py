@@ -202,23 +202,53 @@ def scrape_cmd(
 @scenes_app.command("export")
 @handle_errors
 def export_cmd(
-    format_: Annotated[str, typer.Option("--format", help="Export format (savn).")] = "savn",
+    format_: Annotated[str, typer.Option("--format", help="Export format: savn (the offline scene folders) or mjolnir "
+                                                      "(the released MJOLNIR's whole data/ and test_val_split/).")] = "savn",
     scenes: Annotated[Optional[str], typer.Option(help="Scenes artifact (default: the latest).")] = None,
     floorplans: Annotated[Optional[str], typer.Option(help="Only these floorplans, e.g. '1-5,201'.")] = None,
+    graph: Annotated[Optional[str], typer.Option(help="mjolnir: graph artifact (gcn/adjmat.dat, objects.txt; default: the latest).")] = None,
+    embeddings: Annotated[Optional[str], typer.Option(
+        help="mjolnir: embeddings artifact (thor_glove/glove_thorv1_300.hdf5; the release needs 300-d; default: the latest).")] = None,
+    features: Annotated[Optional[str], typer.Option(
+        help="mjolnir: features artifact for resnet18_featuremap.hdf5 (default: the scene set's latest, if any).")] = None,
+    episodes: Annotated[Optional[str], typer.Option(
+        help="mjolnir: episode list written as test_val_split/<room>_test.pkl (default: episodes/default).")] = None,
+    val_episodes: Annotated[Optional[str], typer.Option(
+        "--val-episodes", help="mjolnir: episode list written as test_val_split/<room>_val.pkl (default: none).")] = None,
     name: Annotated[Optional[str], typer.Option(help="Name of the export artifact (default: the scene set's).")] = None,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
-    """Export a scene set with its precomputed states in SAVN/MJOLNIR's offline format (artifact savn/<name>)."""
+    """Export a scene set with its precomputed states in SAVN/MJOLNIR's offline format (artifact savn/<name>),
+    or, with --format mjolnir, everything the released MJOLNIR code reads (artifact mjolnir/<name>)."""
     from kgtool.errors import KgtoolError  # lazy: CLI start-up
     from kgtool.scenes.savn import export_savn  # lazy: CLI start-up
     from kgtool.scenes.store import load_scene_set, parse_floorplan_list  # lazy: CLI start-up
 
-    if format_ != "savn":
-        raise KgtoolError(f"unknown export format {format_!r}; use savn")
+    if format_ not in ("savn", "mjolnir"):
+        raise KgtoolError(f"unknown export format {format_!r}; use savn or mjolnir")
+    if format_ == "savn" and any(v is not None for v in (graph, embeddings, features, episodes, val_episodes)):
+        raise KgtoolError("--graph, --embeddings, --features, --episodes and --val-episodes belong to --format mjolnir")
     store = _store(out)
-    ss = load_scene_set(store, scenes)
     plans = parse_floorplan_list(floorplans) if floorplans else ()
+    if format_ == "mjolnir":
+        from kgtool.evaluate.release_export import MjolnirExportConfig, export_mjolnir  # lazy: CLI start-up
+
+        cfg = MjolnirExportConfig(scenes=scenes, floorplans=tuple(plans), graph=graph, embeddings=embeddings,
+                                  features=features, episodes=episodes, val_episodes=val_episodes, name=name)
+        res = export_mjolnir(store, cfg, force=force)
+        a = res.artifact
+        if res.reused:
+            echo_reused(a.ref)
+        else:
+            echo(f"wrote {a.ref}: {len(a.manifest.get('params', {}).get('floorplans', []))} floorplans in the released "
+                 f"MJOLNIR's layout -> {a.path}")
+        for note in res.notes:
+            echo(f"  note: {note}")
+        echo(f"  in the release's checkout: ln -s {a.path / 'data'} data && rm -rf test_val_split && "
+             f"ln -s {a.path / 'test_val_split'} test_val_split")
+        return
+    ss = load_scene_set(store, scenes)
     with _progress(len(plans) or len(ss.scenes), "exporting") as advance:
         art, reused = export_savn(store, ss, floorplans=plans, name=name, force=force, progress=advance)
     if reused:

@@ -24,6 +24,7 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.config import EpisodesConfig
+from kgtool.evaluate.release_pickle import StateRecord, read_release_pickle
 from kgtool.jsonio import read_json
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.world import format_state_key, parse_state_key
@@ -275,20 +276,29 @@ def _stats(episodes: Sequence[Episode]) -> dict[str, Any]:
 # SAVN's episode lists
 # ----------------------------------------------------------------------------------------------------------
 def read_savn_episodes(path: Path | str, rooms: dict[str, RoomType] | None = None) -> list[dict[str, Any]]:
-    """Parse one of SAVN's ``<room>_{val,test}.json`` lists into raw records (no optimal length yet).
+    """Parse one of SAVN's ``<room>_{val,test}.json`` lists, or MJOLNIR's ``test_val_split/<room>_test.pkl``
+    (read by :func:`kgtool.evaluate.release_pickle.read_release_pickle`: no code in it runs), into raw records
+    (no optimal length yet).
 
-    Each SAVN record holds ``scene`` ("FloorPlan28_physics"), ``goal_object_type``, ``task_data`` (the goal
-    objectIds) and the start ``state`` {x, y, z, rotation, horizon}.
+    Each record holds ``scene`` ("FloorPlan28_physics"), ``goal_object_type``, ``task_data`` (the goal
+    objectIds) and the start ``state`` {x, y, z, rotation, horizon} (in MJOLNIR's pickles a ThorAgentState).
     """
     path = Path(path)
-    data = read_json(path, "SAVN episode list")
-    if not isinstance(data, list) or not data:
-        raise KgtoolError(f"{path}: expected a non-empty JSON list of SAVN episodes")
+    if path.suffix == ".pkl":
+        data = read_release_pickle(path)
+        if not data:
+            raise KgtoolError(f"{path}: expected a non-empty list of MJOLNIR episodes")
+    else:
+        data = read_json(path, "SAVN episode list")
+        if not isinstance(data, list) or not data:
+            raise KgtoolError(f"{path}: expected a non-empty JSON list of SAVN episodes")
     out = []
     for i, rec in enumerate(data, 1):
         try:
             fp = floorplan_number(rec["scene"])
             state = rec["state"]
+            if isinstance(state, StateRecord):
+                state = vars(state)
             key = format_state_key(float(state["x"]), float(state["z"]), int(round(float(state["rotation"]))),
                                    int(round(float(state["horizon"]))))
             target = str(rec["goal_object_type"])

@@ -8,7 +8,8 @@ Per floorplan, a folder ``FloorPlanN/`` with:
 * ``grid.json``: the reachable positions ``[{"x", "y", "z"}]``, ``y`` the agent's height as in iTHOR;
 * ``visible_object_map.json``: ``{objectId: [state keys from which it is visible]}``;
 * ``objects_bb.json``: ``{state key: {objectId: [x1, y1, x2, y2]}}`` (pixels of the 300x300 image), for
-  the states where something is visible (MJOLNIR's per-state boxes);
+  the states where something is visible; the MJOLNIR export (:mod:`kgtool.evaluate.release_export`) writes
+  the released MJOLNIR's layout instead (type keys, flat box lists, every state);
 * ``metadata.json`` (kgtool's addition): floorplan, room type, objects with their exact boxes, the simulator
   configuration, so that importing the export back gives identical objects;
 * ``resnet18_featuremap.hdf5``: linked (or copied) unchanged when the scene came from SAVN data with one.
@@ -27,14 +28,22 @@ from typing import Any, Callable
 from kgtool.actions import ACTIONS
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.scenes.objects_bb import release_boxes
 from kgtool.sim.scene import AGENT_Y
 from kgtool.sim.world import SimConfig, World
 
 EXPORT_STAGE = "savn"
 
 
-def write_savn_scene(world: World, folder: Path) -> dict[str, Any]:
-    """Write one World in the SAVN offline layout into ``folder``; returns counts."""
+def write_savn_scene(world: World, folder: Path, box_layout: str = "objectId", features: bool = True) -> dict[str, Any]:
+    """Write one World in the SAVN offline layout into ``folder``; returns counts.
+
+    ``box_layout``: ``objectId`` (kgtool's ``objects_bb.json``, the states where something is visible) or
+    ``release`` (the released MJOLNIR's: type keys, flat box lists, every state; :mod:`kgtool.scenes.objects_bb`).
+    ``features``: pass the scene's own SAVN ``resnet18_featuremap.hdf5`` through when it has one.
+    """
+    if box_layout not in ("objectId", "release"):
+        raise KgtoolError(f"unknown objects_bb.json layout {box_layout!r}; use objectId or release")
     folder.mkdir(parents=True, exist_ok=True)
     scene = world.scene
     states = world.states
@@ -65,6 +74,8 @@ def write_savn_scene(world: World, folder: Path) -> dict[str, Any]:
         boxes[states[s]] = row
     vis = {k: v for k, v in vis.items() if v}
     (folder / "visible_object_map.json").write_text(json.dumps(vis, separators=(",", ":")), encoding="utf-8")
+    if box_layout == "release":
+        boxes = release_boxes(world)  # type: ignore[assignment]
     (folder / "objects_bb.json").write_text(json.dumps(boxes, separators=(",", ":")), encoding="utf-8")
     meta = {"floorplan": scene.floorplan, "scene": scene.scene_id, "room_type": scene.room_type,
             "source": scene.source, "floor_y": float(scene.extras.get("floor_y", 0.0)),
@@ -75,7 +86,7 @@ def write_savn_scene(world: World, folder: Path) -> dict[str, Any]:
         if k in scene.extras:
             meta[k] = scene.extras[k]
     (folder / "metadata.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
-    feats = scene.extras.get("savn_features")
+    feats = scene.extras.get("savn_features") if features else None
     if feats and Path(feats).is_file():
         target = folder / "resnet18_featuremap.hdf5"
         try:
