@@ -229,6 +229,35 @@ def kgtool_state_dict(fmt: str, sd: dict[str, Any], word_vectors: np.ndarray) ->
     return out
 
 
+def release_state_dict(model_state: dict[str, Any]) -> dict[str, Any]:
+    """A kgtool ``mjolnir-o`` state dict (``prev_action="probs"``, the trainer's default) under the released
+    MJOLNIR_O's names, shapes and LSTM column order: the inverse of :func:`kgtool_state_dict`, plus the
+    ``action_predict_linear`` the release builds (and never calls) as zeros, so its ``load_state_dict`` fits."""
+    import torch  # lazy: torch
+
+    t = {k: v.detach().to(torch.float32).clone() for k, v in model_state.items()}
+    need = ("a_hat", "word_vectors", "embed_action.weight", "lstm.weight_ih", "W0.weight", "actor.weight")
+    missing = [k for k in need if k not in t]
+    if missing:
+        raise KgtoolError(f"not a kgtool mjolnir-o state dict (no {', '.join(missing)})")
+    if t["embed_action.weight"].ndim != 2 or t["embed_action.weight"].shape[1] != 6:
+        raise KgtoolError("a mjolnir-o trained with --prev-action index: the release feeds the previous action "
+                          "probabilities (train with --prev-action probs)")
+    v = t["a_hat"].shape[0]
+    w = t["lstm.weight_ih"]  # kgtool columns: [action 10 | context 5V | graph 512] -> release [context | action | graph]
+    out = {"A": t["a_hat"], "all_glove": t["word_vectors"], "embed_action.weight": t["embed_action.weight"],
+           "embed_action.bias": t["embed_action.bias"],
+           "lstm.weight_ih": torch.cat([w[:, 10:10 + 5 * v], w[:, :10], w[:, 10 + 5 * v:]], dim=1)}
+    for k in ("lstm.weight_hh", "lstm.bias_ih", "lstm.bias_hh", "W0.weight", "W1.weight", "W2.weight", "W3.weight",
+              "final_mapping.weight", "final_mapping.bias"):
+        out[k] = t[k]
+    out.update({"actor_linear.weight": t["actor.weight"], "actor_linear.bias": t["actor.bias"],
+                "critic_linear.weight": t["critic.weight"], "critic_linear.bias": t["critic.bias"],
+                "action_predict_linear.weight": torch.zeros(6, 2 * w.shape[1]),
+                "action_predict_linear.bias": torch.zeros(6)})
+    return out
+
+
 @dataclass
 class ImportResult:
     """What ``kgtool runs import`` returns."""

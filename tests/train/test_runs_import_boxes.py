@@ -79,3 +79,18 @@ def test_box_rule_bad_values(tmp_path):
                           (["--format", "nonadaptive-a3c", "--box-rule", "largest"], "has no context vector")):
         r = runner.invoke(app, ["runs", "import", str(ckpt), *extra, "--out", str(tmp_path / "o")])
         assert r.exit_code == 2 and expect in r.output and len(r.output.strip().splitlines()) == 1, r.output
+
+
+def test_release_state_dict_inverts_the_import(tmp_path):
+    from kgtool.train.release_import import release_state_dict
+
+    sd = released_state_dict("mjolnir-o")
+    agent = _import(tmp_path)
+    back = release_state_dict(agent.model.state_dict())
+    assert set(back) == set(sd)
+    for k, v in sd.items():
+        assert back[k].shape == v.shape and torch.equal(back[k], v.to(torch.float32)), k
+    with pytest.raises(Exception, match="--prev-action index"):
+        state = dict(agent.model.state_dict())
+        state["embed_action.weight"] = torch.zeros(7, 10)  # an nn.Embedding of the previous action index
+        release_state_dict(state)
