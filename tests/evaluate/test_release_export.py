@@ -273,3 +273,43 @@ def test_bad_pickles(tmp_path, case):
     assert expect in line, line
     assert not marker.exists()
     assert not (out / "episodes").exists()
+
+
+MAKE_RELEASE_PICKLE = textwrap.dedent('''
+    import os, pickle, sys, types
+    import numpy as np
+    mod = types.ModuleType("datasets.offline_controller_with_small_rotation")
+    class ThorAgentState:
+        def __init__(self, x, y, z, rotation, horizon):
+            self.x, self.y, self.z, self.rotation, self.horizon = x, y, z, rotation, horizon
+    ThorAgentState.__module__ = mod.__name__
+    mod.ThorAgentState = ThorAgentState
+    sys.modules["datasets"] = types.ModuleType("datasets")
+    sys.modules[mod.__name__] = mod
+    rec = {"scene": "FloorPlan1", "state": ThorAgentState(0.25, 0.9009992, 0.5, 90, 0),
+           "task_data": ["Mug|+1.90|+0.98|+0.40"], "goal_object_type": "Mug", "room": "Kitchen",
+           "glove_embedding": np.arange(8, dtype=np.float32)}
+    pickle.dump([rec], open(sys.argv[1], "wb"), protocol=int(sys.argv[2]))
+''')
+
+
+@pytest.mark.parametrize("protocol", [0, 2, 3, 4])
+def test_a_release_pickled_list_with_its_classes_reads_as_data(tmp_path, protocol):
+    """As the release's authors would have pickled it: ThorAgentState instances and numpy vectors."""
+    from kgtool.evaluate.release_pickle import StateRecord, read_release_pickle
+
+    script, f = tmp_path / "make.py", tmp_path / "kitchen_test.pkl"
+    script.write_text(MAKE_RELEASE_PICKLE)
+    subprocess.run([sys.executable, str(script), str(f), str(protocol)], check=True)
+    [rec] = read_release_pickle(f)
+    assert isinstance(rec["state"], StateRecord) and vars(rec["state"]) == {
+        "x": 0.25, "y": 0.9009992, "z": 0.5, "rotation": 90, "horizon": 0}
+    assert rec["glove_embedding"].dtype == np.float32 and rec["glove_embedding"].tolist() == list(range(8))
+    out = tmp_path / "o"
+    tiny_store(out)
+    r = runner.invoke(app, ["episodes", "--savn", str(f), "--scenes", "tiny", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    from kgtool.evaluate.episodes import load_episodes
+
+    [e] = load_episodes(ArtifactStore(out), "savn")[1]
+    assert (e.floorplan, e.target, e.start, e.target_ids) == (1, "Mug", "0.25|0.50|90|0", ("Mug|+1.90|+0.98|+0.40",))
