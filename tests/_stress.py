@@ -34,6 +34,24 @@ def kgtool(*args: str) -> list[str]:
     return [sys.executable, "-m", "kgtool", *args]
 
 
+def end_all(procs: list[subprocess.Popen]) -> None:
+    """SIGKILL each process still running (with its group when it leads one) and reap it: a scenario that fails
+    leaves no process behind."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                if os.getpgid(p.pid) == p.pid:
+                    os.killpg(p.pid, signal.SIGKILL)
+                else:
+                    p.kill()
+            except ProcessLookupError:
+                pass
+        try:
+            p.communicate(timeout=60)
+        except (subprocess.TimeoutExpired, ValueError, OSError):
+            pass
+
+
 def run_ok(cmd: list[str]) -> float:
     """Run a command to the end (it must succeed); its wall time."""
     t0 = time.monotonic()
@@ -99,8 +117,10 @@ def kill_once(out: Path, st: Stage, span_s: float, rng: random.Random) -> float:
     before = {a.version for a in ArtifactStore(out).versions(st.stage, st.artifact)}
     proc = subprocess.Popen(kgtool(*st.args, "--force", "--out", str(out)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=_env(), cwd=REPO, start_new_session=True)
-    time.sleep(at)
-    _kill_and_check(proc, out, st.stage, st.artifact, before)
+    try:
+        time.sleep(at)
+    finally:
+        _kill_and_check(proc, out, st.stage, st.artifact, before)
     return at
 
 
@@ -145,20 +165,24 @@ def race_store(out: Path, n: int = 4) -> list[int]:
     gate = out.parent / f"{out.name}.gate"
     procs = [subprocess.Popen([sys.executable, "-c", _RACER, str(out), str(gate)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(n)]
-    deadline = time.monotonic() + TIMEOUT_S
-    folder = out / "race" / "default"
-    while time.monotonic() < deadline:  # all of them inside their build
-        if folder.is_dir() and len(list(folder.glob(".building-*"))) == n:
-            break
-        assert all(p.poll() is None for p in procs), [p.communicate()[1][-800:] for p in procs if p.poll() is not None]
-        time.sleep(0.01)
-    time.sleep(0.2)
-    gate.write_text("go")
-    got = []
-    for p in procs:
-        so, se = p.communicate(timeout=TIMEOUT_S)
-        assert p.returncode == 0, se[-800:]
-        got.append(int(so.strip()))
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        folder = out / "race" / "default"
+        while time.monotonic() < deadline:  # all of them inside their build
+            if folder.is_dir() and len(list(folder.glob(".building-*"))) == n:
+                break
+            assert all(p.poll() is None for p in procs), \
+                [p.communicate()[1][-800:] for p in procs if p.poll() is not None]
+            time.sleep(0.01)
+        time.sleep(0.2)
+        gate.write_text("go")
+        got = []
+        for p in procs:
+            so, se = p.communicate(timeout=TIMEOUT_S)
+            assert p.returncode == 0, se[-800:]
+            got.append(int(so.strip()))
+    finally:
+        end_all(procs)
     assert sorted(got) == list(range(1, n + 1)), got
     check_store(out, "race", allow_stale=False)
     return got
@@ -170,9 +194,12 @@ def race_stage(out: Path, st: Stage, n: int = 2) -> list[int]:
         run_ok(kgtool(*cmd, "--out", str(out)))
     procs = [subprocess.Popen(kgtool(*st.args, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, env=_env(), cwd=REPO) for _ in range(n)]
-    for p in procs:
-        _, se = p.communicate(timeout=TIMEOUT_S)
-        assert p.returncode == 0, se[-800:]
+    try:
+        for p in procs:
+            _, se = p.communicate(timeout=TIMEOUT_S)
+            assert p.returncode == 0, se[-800:]
+    finally:
+        end_all(procs)
     store = ArtifactStore(out)
     versions = store.versions(st.stage, st.artifact)
     assert 1 <= len(versions) <= n and [a.version for a in versions] == list(range(1, len(versions) + 1))
@@ -201,10 +228,14 @@ def _start_train(out: Path, *extra: str) -> tuple[subprocess.Popen, float]:
     proc = subprocess.Popen(kgtool(*TRAIN_ARGS, *extra, "--out", str(out)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env=_env(), cwd=REPO, start_new_session=True)
     deadline = time.monotonic() + TIMEOUT_S
-    while not (_inprogress(out) / "config.json").is_file():
-        assert proc.poll() is None, f"train exited {proc.returncode} before training: {proc.stderr.read()[-800:]}"
-        assert time.monotonic() < deadline, "no training run folder within the timeout"
-        time.sleep(0.01)
+    try:
+        while not (_inprogress(out) / "config.json").is_file():
+            assert proc.poll() is None, f"train exited {proc.returncode} before training: {proc.stderr.read()[-800:]}"
+            assert time.monotonic() < deadline, "no training run folder within the timeout"
+            time.sleep(0.01)
+    except BaseException:
+        end_all([proc])
+        raise
     return proc, time.monotonic()
 
 
@@ -214,7 +245,10 @@ def prepare_train(out: Path) -> float:
     for cmd in TRAIN_NEEDS:
         run_ok(kgtool(*cmd, "--out", str(out)))
     proc, started = _start_train(out)
-    _, err = proc.communicate(timeout=TIMEOUT_S)
+    try:
+        _, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        end_all([proc])
     assert proc.returncode == 0, err[-800:]
     return time.monotonic() - started
 
@@ -231,7 +265,11 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     store = ArtifactStore(out)
     before = {a.version for a in store.versions("runs", "killme")}
     proc, started = _start_train(out, "--force")
-    time.sleep(max(0.0, started + at - time.monotonic()))
+    try:
+        time.sleep(max(0.0, started + at - time.monotonic()))
+    except BaseException:
+        end_all([proc])
+        raise
     after = _kill_and_check(proc, out, "runs", "killme", before)
     folder = _inprogress(out)
     if not folder.is_dir() or after - before:  # killed before the run started, or after it became a version

@@ -1,10 +1,12 @@
 """Shared test fixtures: the path to the real reference data (``KGTOOL_SHARED``, by default ``../shared``),
-skipping cleanly with what is missing when it is absent (docs/contributing.md)."""
+skipping cleanly with what is missing when it is absent (docs/contributing.md); the longer timeout of slow tests;
+Ctrl-C that works when the suite runs with SIGINT ignored; processes that end with their test."""
 
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import warnings
 from pathlib import Path
 
@@ -36,6 +38,48 @@ def shared_path(*parts: str) -> Path:
         pytest.skip(f"needs {what}: {'/'.join(parts)} is not under {SHARED_DATA}; point KGTOOL_SHARED at a "
                     f"folder holding data/{parts[0] if parts else ''} (docs/data.md says where to get it)")
     return p
+
+
+#: pyproject.toml's timeout is for every test; a test marked slow gets this one (unless it names its own).
+SLOW_TIMEOUT_S = 900
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("slow") is not None and item.get_closest_marker("timeout") is None:
+            item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
+
+
+@pytest.fixture
+def ctrl_c():
+    """Python's own SIGINT handler for the test, put back after: a test that simulates Ctrl-C in this process
+    (``_thread.interrupt_main``) needs it. Started with SIGINT ignored (``nohup python -m pytest &`` from a
+    script, cron, many CI runners), Python installs no handler, and ``interrupt_main`` then does nothing: the run
+    it should stop trains on to its budget."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+@pytest.fixture
+def processes():
+    """A list for the ``subprocess.Popen`` objects a test starts: each one still running when the test ends
+    (passed or failed) is killed, with its process group when it leads one (``start_new_session=True``)."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for proc in started:
+        if proc.poll() is None:
+            try:
+                if os.getpgid(proc.pid) == proc.pid:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                else:
+                    proc.kill()
+            except (ProcessLookupError, PermissionError):
+                pass
+        try:
+            proc.communicate(timeout=60)
+        except (subprocess.TimeoutExpired, ValueError, OSError):
+            pass
 
 
 @pytest.fixture(autouse=True)

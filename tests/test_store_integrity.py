@@ -34,10 +34,11 @@ _HOLD = textwrap.dedent("""
 """)
 
 
-def _holder(out: Path, tag: str) -> tuple[subprocess.Popen, Path]:
+def _holder(out: Path, tag: str, processes: list) -> tuple[subprocess.Popen, Path]:
     """A process in the middle of a build (its folder written, the version not yet made); returns it and the folder."""
     proc = subprocess.Popen([sys.executable, "-c", _HOLD, str(out), tag], stdout=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONPATH": str(REPO)})
+    processes.append(proc)  # killed when the test ends, passed or failed
     line = proc.stdout.readline().strip()
     assert line, "the holder process did not start its build"
     return proc, Path(line)
@@ -53,12 +54,12 @@ def _version(store: ArtifactStore, stage="graph", name="default", **files) -> Pa
     return b.artifact.path
 
 
-def test_killed_build_folder_is_stale_live_one_is_kept(tmp_path):
+def test_killed_build_folder_is_stale_live_one_is_kept(tmp_path, processes):
     out = tmp_path / "out"
     store = ArtifactStore(out)
     _version(store, **{"objects.txt": "Mug\n"})
-    dead, dead_dir = _holder(out, "dead")
-    live, live_dir = _holder(out, "live")
+    dead, dead_dir = _holder(out, "dead", processes)
+    live, live_dir = _holder(out, "live", processes)
     try:
         dead.send_signal(signal.SIGKILL)
         dead.wait()

@@ -114,9 +114,12 @@ def _actor_names(prefix: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_ray, tmp_path):
+def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_ray, tmp_path, ctrl_c):
     """Worker 0's process dies (Ray restarts it), worker 1 is killed for good (the driver replaces it), then
-    the parameter server is lost (recreated from the latest checkpoint); training goes on through all three."""
+    the parameter server is lost (recreated from the latest checkpoint); training goes on through all three.
+
+    The run is stopped by a simulated Ctrl-C (``_thread.interrupt_main``), which needs Python's SIGINT handler
+    (``ctrl_c``): in a suite started with SIGINT ignored it did nothing, and this test trained on forever."""
     from kgtool.train.runs import INPROGRESS, train
 
     store = ArtifactStore(tmp_path / "out")

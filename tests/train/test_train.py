@@ -19,6 +19,7 @@ import torch
 from typer.testing import CliRunner
 
 import _train_world as tw
+from _procs import sigint_default
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.train.a3c import LossConfig, SharedAdam, a3c_loss
@@ -226,9 +227,10 @@ def test_spawn_workers_update_the_shared_model(tmp_path):
     assert torch.equal(first["a_hat"], last["a_hat"])  # frozen adjacency
 
 
-def test_interrupted_run_never_shadows_the_finished_one(tmp_path):
+def test_interrupted_run_never_shadows_the_finished_one(tmp_path, ctrl_c):
     """Ctrl-C of a second training of the same name leaves runs/<name>/v1 the latest; the interrupted run stays
-    in .inprogress (status interrupted) and --resume finishes it into v2."""
+    in .inprogress (status interrupted) and --resume finishes it into v2. (``ctrl_c``: with SIGINT ignored, as
+    under ``nohup python -m pytest &``, ``interrupt_main`` did nothing and this trained 100,000 episodes.)"""
     import _thread
     import threading
 
@@ -276,7 +278,7 @@ _KILL_SCRIPT = textwrap.dedent("""
 
 
 @pytest.mark.slow
-def test_resume_after_sigkill_continues_episode_count(tmp_path):
+def test_resume_after_sigkill_continues_episode_count(tmp_path, processes):
     from kgtool.train.runs import train
 
     out = tmp_path / "out"
@@ -284,6 +286,7 @@ def test_resume_after_sigkill_continues_episode_count(tmp_path):
     script.write_text(_KILL_SCRIPT.format(tests=str(TESTS), out=str(out)))
     proc = subprocess.Popen([sys.executable, str(script)], cwd=REPO, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    processes.append(proc)
     folder = out / "runs" / "killme" / ".inprogress"
     deadline = time.time() + 60
     try:
@@ -471,12 +474,15 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_cleanly_with_a_usable_checkpoint(tmp_path):
+def test_ctrl_c_stops_cleanly_with_a_usable_checkpoint(tmp_path, processes):
     out = tmp_path / "out"
     store = tw.tiny_store(out)
     cmd = [sys.executable, "-m", "kgtool", "train", "--episodes", "100000", "--workers", "1", "--envs-per-worker", "4",
            "--val-episodes", "2", "--checkpoint-every", "1000", "--out", str(out), "--quiet", "--name", "ctrlc"]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT's default action in the child: with SIGINT ignored here (nohup python -m pytest &) it inherited that
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=sigint_default)
+    processes.append(proc)
     csv_path = out / "runs" / "ctrlc" / ".inprogress" / "episodes.csv"
     deadline = time.time() + 90
     while time.time() < deadline and not (csv_path.is_file() and len(csv_path.read_text().splitlines()) > 20):
