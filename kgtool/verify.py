@@ -2,13 +2,16 @@
 
 Verification re-hashes every output of a version (never the hash cache) and compares it with the manifest:
 *missing* (listed, not on disk), *changed* (size or sha256 differs), *unexpected* (on disk, not listed), and a
-*corrupt* manifest or a ``vN`` folder without one. It also lists the build folders that crashed builds left
+*corrupt* manifest or a ``vN`` folder without one. A training run's version is also checked for its internal
+consistency (*inconsistent*, :func:`run_findings`): a run written by two processes at once can hash fine and
+still count episodes twice. It also lists the build folders that crashed builds left
 (:mod:`kgtool.builds`) and unfinished training runs; those belong to no version, so they are reported without
 counting as a mismatch.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 import socket
@@ -26,7 +29,7 @@ _TMP_CACHE = re.compile(r"^\.hash-cache\.json\.(\d+)\.tmp$")
 class Finding:
     """One mismatch of a version against its manifest."""
 
-    kind: str  # missing | changed | unexpected | corrupt
+    kind: str  # missing | changed | unexpected | corrupt | inconsistent
     ref: str  # stage/name/vN (or the folder for a version that cannot be read)
     file: str  # path inside the version ("" for the whole version)
     detail: str = ""
@@ -87,7 +90,72 @@ def verify_version(path: Path, ref: str) -> tuple[list[Finding], int]:
         rel = f.relative_to(path).as_posix()
         if rel != MANIFEST and rel not in outputs:
             findings.append(Finding("unexpected", ref, rel))
+    if manifest.get("stage") == "runs":
+        findings.extend(run_findings(path, ref, manifest))
     return findings, hashed
+
+
+def _episode_column(path: Path) -> list[str] | None:
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            return [row.get("episode") or "" for row in csv.DictReader(fh)]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None
+
+
+def run_findings(path: Path, ref: str, manifest: dict) -> list[Finding]:
+    """A training run's version against itself: ``episodes.csv`` numbers every episode once, in order, 1 to the
+    manifest's ``episodes_trained``; ``validation.csv`` validates only within the episodes trained, in order;
+    the manifest's ``sessions`` are numbered 0, 1, ... and each starts where the one before ended (episode 0
+    for the first). A file the version does not have (an imported release) is not checked."""
+    found: list[Finding] = []
+    trained = manifest.get("episodes_trained")
+    trained = trained if isinstance(trained, int) else None
+    rows = _episode_column(path / "episodes.csv") if (path / "episodes.csv").is_file() else None
+    if rows is not None:
+        bad = next((i for i, e in enumerate(rows) if e != str(i + 1)), None)
+        if bad is not None:
+            found.append(Finding("inconsistent", ref, "episodes.csv", f"row {bad + 1} is episode {rows[bad] or '?'}, "
+                                 f"expected {bad + 1}: every episode must appear once and in order"))
+        elif trained is not None and len(rows) != trained:
+            found.append(Finding("inconsistent", ref, "episodes.csv",
+                                 f"{len(rows)} episodes, the manifest says {trained} were trained"))
+    vals = _episode_column(path / "validation.csv") if (path / "validation.csv").is_file() else None
+    if vals is not None:
+        last = -1
+        for i, e in enumerate(vals):
+            n = int(e) if e.isdigit() else None
+            if n is None or n < last or (trained is not None and n > trained):
+                found.append(Finding("inconsistent", ref, "validation.csv",
+                                     f"row {i + 1} validates at episode {e or '?'}, outside the run's episodes "
+                                     f"0-{trained if trained is not None else '?'} or out of order"))
+                break
+            last = n
+    sessions = manifest.get("sessions")
+    if isinstance(sessions, list) and sessions:
+        found.extend(_session_findings(sessions, ref, trained))
+    return found
+
+
+def _session_findings(sessions: list, ref: str, trained: int | None) -> list[Finding]:
+    for i, s in enumerate(sessions):
+        if not isinstance(s, dict) or s.get("session") != i or not isinstance(s.get("start_episode"), int):
+            return [Finding("inconsistent", ref, MANIFEST, f"sessions[{i}] is not session {i} with a start episode")]
+        start, prev = s["start_episode"], sessions[i - 1] if i else None
+        if prev is None:
+            ok, after = start == 0, "the run's start (episode 0)"
+        elif isinstance(prev.get("end_episode"), int):
+            ok, after = start == prev["end_episode"], f"session {i - 1}, which ended at episode {prev['end_episode']}"
+        else:  # killed: no end recorded; the next session restarts from a checkpoint the killed one wrote
+            ok, after = start >= prev["start_episode"], f"session {i - 1}, which started at episode {prev['start_episode']}"
+        if not ok:
+            return [Finding("inconsistent", ref, MANIFEST, f"sessions[{i}] starts at episode {start}, after {after}: "
+                            "the run's history is not contiguous")]
+    last = sessions[-1].get("end_episode")
+    if trained is not None and isinstance(last, int) and last != trained:
+        return [Finding("inconsistent", ref, MANIFEST,
+                        f"the last session ends at episode {last}, the manifest says {trained} were trained")]
+    return []
 
 
 def _all_versions(store: ArtifactStore, report: VerifyReport) -> list[Artifact]:

@@ -82,8 +82,14 @@ def _inprogress_dir(store: ArtifactStore, name: str) -> Path:
 
 
 def _check_not_running(run_dir: Path) -> dict[str, Any]:
+    """The run's state; refuses a run that an older kgtool (no writer lock) is training right now. Called by the
+    holder of the run's writer lock (kgtool.train.writer), so a run with a ``writer`` record has no other writer."""
     state_path = run_dir / "state.json"
     state = _read_json(state_path) if state_path.is_file() else {}
+    if not isinstance(state, dict):
+        raise KgtoolError(f"{state_path}: unreadable run state (not a JSON object)")
+    if state.get("writer"):
+        return state
     pid = int(state.get("pid") or 0)
     if state.get("status") == "running" and _pid_alive(pid):
         raise KgtoolError(f"{run_dir}: this run is being trained right now (pid {pid})")

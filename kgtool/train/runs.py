@@ -38,6 +38,7 @@ from kgtool.train.curve import learning_curve
 from kgtool.train.inputs import TrainingInputs, resolve_inputs
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
+from kgtool.train.writer import RunWriter
 from kgtool.train.run_folder import (
     EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
     _upstream_refs, _write_json, link_or_copy_run,
@@ -94,34 +95,45 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     """
     import torch  # lazy: torch
 
-    from kgtool.agents.registry import model_spec  # lazy: torch
-
     torch.set_num_threads(1)
     if backend not in ("local", "ray"):
         raise KgtoolError(f"--backend must be local or ray, not {backend!r}")
     if backend == "ray":
         require_ray()
     say = log or (lambda m: None)
-    messages: list[str] = []
-    checkpoint = None
-    resumed_from = None
     if finish and (resume is None or not _inprogress_dir(store, str(resume).strip("/").split("/")[-1]).is_dir()):
         raise KgtoolError(f"--finish needs --resume NAME of an unfinished run ({resume or 'none given'} is not one)")
     if resume is not None:
         refuse_fixed_on_resume(resume, overrides or {}, features=features, force=force)
-        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, overrides or {})
+    writer = RunWriter(store.root / STAGE, _resume_name(store, resume) if resume is not None else cfg.run_name)
+    try:
+        if writer.name_dir.is_dir():  # else nothing of the run exists yet: the lock is taken before its first write
+            writer.acquire()  # refuses while another process writes the run
+        return _train_as_writer(store, cfg, writer, resume=resume, force=force, progress=progress, inputs=inputs,
+                                overrides=overrides, say=say, backend=backend, ray_options=ray_options,
+                                features=features, finish=finish)
+    finally:
+        writer.release()
+
+
+def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, *, resume: str | None, force: bool,
+                     progress: bool, inputs: TrainingInputs | None, overrides: dict[str, Any] | None,
+                     say: Callable[[str], None], backend: str, ray_options: Any, features: str | None,
+                     finish: bool) -> TrainResult:
+    from kgtool.agents.registry import model_spec  # lazy: torch
+
+    messages: list[str] = []
+    checkpoint = None
+    resumed_from = None
+    if resume is not None:
+        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, writer.name, overrides or {})
         if finish and checkpoint is None:
             raise KgtoolError(f"{run_dir}: the unfinished run has no checkpoint to keep; --resume trains it")
         spec = model_spec(cfg.model)
     else:
         spec = model_spec(cfg.model)
         run_dir = _inprogress_dir(store, cfg.run_name)
-        if run_dir.exists():
-            _check_not_running(run_dir)
-            if not force:
-                raise KgtoolError(f"{run_dir}: an unfinished run named {cfg.run_name!r} exists; "
-                                  f"continue it with --resume {cfg.run_name} or discard it with --force")
-            discard(run_dir)
+        _clear_for_fresh(run_dir, cfg.run_name, force)
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
@@ -147,11 +159,15 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
 
         connect(ray_options or RayOptions(), cfg.workers)
+    if not writer.held:  # a fresh run of a new name: the lock first, then the folder is looked at again
+        writer.acquire()
+        _clear_for_fresh(run_dir, cfg.run_name, force)
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "config.json", cfg.to_dict())
     state.setdefault("name", cfg.run_name)
     state["upstream"] = [u.identity() for u in inputs.upstream]
     state["host"] = socket.gethostname()
+    state["writer"] = writer.record
     if resumed_from:
         state["resumed_from"] = resumed_from
     run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
@@ -172,6 +188,29 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
     return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
                        run.last_validation, messages)
+
+
+def _resume_name(store: ArtifactStore, ref: str) -> str:
+    """The run that ``--resume ref`` writes: ``name``, or the name of the version ``ref`` names."""
+    text = str(ref).strip("/")
+    parts = [p for p in text.split("/") if p]
+    if parts and parts[0] == STAGE:
+        parts = parts[1:]
+    if len(parts) == 1:
+        return parts[0]
+    return store.resolve(text, STAGE).name
+
+
+def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
+    """A fresh run of ``name``: refuse an unfinished run of the name, or discard it with ``--force`` (this
+    process holds the run's writer lock, so its writer is gone)."""
+    if not run_dir.exists():
+        return
+    _check_not_running(run_dir)
+    if not force:
+        raise KgtoolError(f"{run_dir}: an unfinished run named {name!r} exists; "
+                          f"continue it with --resume {name} or discard it with --force")
+    discard(run_dir)
 
 
 def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, params: dict[str, Any],
@@ -223,13 +262,12 @@ def _is_finalized_leftover(store: ArtifactStore, name: str, inprog: Path) -> boo
             and bool(state.get("sessions")) and state.get("sessions") == versions[-1].manifest.get("sessions"))
 
 
-def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
-    """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref)."""
+def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str, Any]):
+    """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref) of run ``name``."""
     text = str(ref).strip("/")
     parts = [p for p in text.split("/") if p]
     if parts and parts[0] == STAGE:
         parts = parts[1:]
-    name = parts[0] if parts else text
     inprog = _inprogress_dir(store, name)
     allowed = {k: v for k, v in overrides.items() if v is not None}
     if len(parts) == 1 and inprog.is_dir() and _is_finalized_leftover(store, name, inprog):
