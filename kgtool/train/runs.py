@@ -196,9 +196,9 @@ def _resume_name(store: ArtifactStore, ref: str) -> str:
     parts = [p for p in text.split("/") if p]
     if parts and parts[0] == STAGE:
         parts = parts[1:]
-    if len(parts) == 1:
+    if len(parts) == 1 and not Path(str(ref), "manifest.json").is_file():
         return parts[0]
-    return store.resolve(text, STAGE).name
+    return store.resolve(str(ref) if Path(str(ref), "manifest.json").is_file() else text, STAGE).name
 
 
 def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
@@ -289,7 +289,8 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
                 best.unlink()
         return cfg, inprog, state, ckpt, None
     # continue a finished version into a new one
-    art = store.resolve(text if len(parts) != 1 else name, STAGE)
+    art = store.resolve(str(ref) if Path(str(ref), "manifest.json").is_file() else text if len(parts) != 1 else name,
+                        STAGE)
     if inprog.exists():
         raise KgtoolError(f"{inprog}: an unfinished run named {name!r} exists; resume it with --resume {name}")
     cfg = TrainConfig.from_dict({**json.loads((art.path / "config.json").read_text()), **allowed})

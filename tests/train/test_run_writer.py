@@ -204,3 +204,16 @@ def test_verify_catches_a_run_that_two_writers_corrupted(tmp_path, monkeypatch):
             "out of order") in kinds
     assert ("inconsistent", "manifest.json", "sessions[0] starts at episode 8, after the run's start (episode 0): "
             "the run's history is not contiguous") in kinds
+
+
+def test_resume_of_a_version_folder_writes_that_runs_name(tmp_path):
+    """`--resume /path/to/runs/x/v1` continues run x (it wrote its unfinished folder as runs/<first part of the
+    path>, e.g. runs/tmp, and held nothing of run x)."""
+    store = ArtifactStore(tmp_path / "out")
+    cfg = TrainConfig(name="x", episodes=8, workers=1, hidden_size=16, envs_per_worker=4, checkpoint_every=8,
+                      val_episodes_per_room=0)
+    first = runs_mod.train(store, cfg, inputs=tw.tiny_inputs(), progress=False)
+    r = runs_mod.train(store, TrainConfig(), resume=str(first.artifact.path), inputs=tw.tiny_inputs(), progress=False,
+                       overrides={"episodes": 16})
+    assert r.artifact.ref == "runs/x/v2" and r.episodes == 16 and r.artifact.manifest["resumed_from"] == "runs/x/v1"
+    assert sorted(p.name for p in (tmp_path / "out" / "runs").iterdir()) == ["x"]
