@@ -106,6 +106,10 @@ def eval_cmd(
         echo(f"wrote {res.artifact.ref}: {res.n_episodes} episodes from {res.episodes.ref if res.episodes else '?'}")
     for line in table_lines(res.table):
         echo(line)
+    from kgtool.evaluate.versus_random import not_better_lines  # lazy: CLI start-up
+
+    for line in not_better_lines(res.versus_random):
+        echo(line)
     echo(f"report: {res.report}")
 
 

@@ -36,6 +36,7 @@ from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, pai
 from kgtool.evaluate.order import order_blocks
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
+from kgtool.evaluate.versus_random import versus_random
 from kgtool.train.curve import read_run_curves
 
 
@@ -77,6 +78,8 @@ def write_report(
     blocks += table3_blocks
     paired_blocks, paired_rows = _paired_differences(agg, traces[main_stop], main_stop, cfg)
     blocks += paired_blocks
+    random_blocks, random_rows = versus_random(traces[main_stop], main_stop, cfg)
+    blocks += random_blocks
     order_rows: list[dict[str, Any]] = []
     for stop in cfg.stop:  # Table 3's claims, under each stopping rule
         stop_blocks, rows = order_blocks(models, [t.result for t in traces[stop]], stop, cfg.bootstrap, cfg.seed)
@@ -110,6 +113,7 @@ def write_report(
         "table1": table1,
         "table3": table3_rows,
         "paired": paired_rows,
+        "versus_random": random_rows,
         "table3_order": order_rows,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
         "failures": fails,

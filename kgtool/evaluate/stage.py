@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import progress_bar
@@ -28,6 +29,7 @@ class EvalResult:
     table: dict[str, dict[str, float]]  # {model: {"SR L>=1": %, "SPL L>=1": %, "SR L>=5": %, "SPL L>=5": %}}
     episodes: Artifact | None = None
     n_episodes: int = 0
+    versus_random: list[dict[str, Any]] = field(default_factory=list)  # kgtool.evaluate.versus_random's rows
 
 
 def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
@@ -68,8 +70,9 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     build = store.begin("eval", cfg.name, params=params, inputs=inputs, upstream=upstream)
     report_name = "report.html" if cfg.report == "html" else "report.md"
     if build.existing is not None and not force:
-        table = json.loads(build.existing.file("results.json").read_text())["table1"]
-        return EvalResult(build.existing, True, build.existing.file(report_name), table, ep_artifact, len(episodes))
+        done = json.loads(build.existing.file("results.json").read_text())
+        return EvalResult(build.existing, True, build.existing.file(report_name), done["table1"], ep_artifact,
+                          len(episodes), done.get("versus_random", []))
 
     parents = {r: room_by_name(r, rooms).parents for r in room_names}
     total = len(episodes) * len(models) * cfg.seeds * len(cfg.stop)
@@ -83,4 +86,4 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
         build.extra["summary"] = summary["table1"]
     assert build.artifact is not None
     return EvalResult(build.artifact, False, build.artifact.file(report_name), summary["table1"], ep_artifact,
-                      len(episodes))
+                      len(episodes), summary["versus_random"])

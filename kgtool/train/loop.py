@@ -24,6 +24,7 @@ from kgtool.rewards.shaping import RewardConfig
 from kgtool.train.accounting import _children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
 from kgtool.train.config import TrainConfig, lr_scale
+from kgtool.train.guards import NonFiniteGuard
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.ray_backend import RayWorkers
@@ -99,6 +100,7 @@ class _Run:
         self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
         self.last_validation: dict[str, Any] | None = None
         self.warnings: list[str] = []  # validation SR falls (collapse_warning), repeated in the result
+        self.guard = NonFiniteGuard(cfg.run_name, run_dir / CHECKPOINT_DIR)  # no checkpoint of NaN weights
         self._last_saved: tuple[int, bool] | None = None
         self.progress = progress
         self.torch = torch
@@ -151,6 +153,7 @@ class _Run:
         return res
 
     def checkpoint(self, validate: bool = True) -> Path:
+        self.guard.check(self.model, self.optimizer, self.episodes)
         val = self.validate() if validate else None
         path = save_checkpoint(self.run_dir / CHECKPOINT_DIR, self.payload(val))
         is_best = False
@@ -270,6 +273,7 @@ class _Run:
                                     "wall_s": f"{prior_wall + now - t0:.2f}",
                                 })
                             fh.flush()
+                            self.guard.check(self.model, self.optimizer, self.episodes, force=False)
                             if tb is not None and body:
                                 tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])), self.episodes)
                                 tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])), self.episodes)

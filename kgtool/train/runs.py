@@ -35,6 +35,7 @@ from kgtool.train.accounting import collapse_warning, process_cpu_seconds, wilso
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
+from kgtool.train.guards import NonFiniteWeights, not_above_random, random_success_rate
 from kgtool.train.inputs import TrainingInputs, resolve_inputs
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
@@ -175,7 +176,12 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
     if finish:
         status, session_eps, wall = "interrupted", 0, 0.0
     else:
-        status, session_eps, wall = run.train()
+        try:
+            status, session_eps, wall = run.train()
+        except NonFiniteWeights:  # the run stays unfinished: its latest checkpoint is the last finite one
+            run.state["status"] = "diverged"
+            _write_json(run_dir / "state.json", run.state)
+            raise
     if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
         run.state["status"] = "interrupted"
         _write_json(run_dir / "state.json", run.state)
@@ -183,8 +189,12 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
                         f"in {run_dir}")
         return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
                            run.last_validation, messages)
-    art = _finalize(store, cfg, run, status, params, inputs)
+    random_sr = random_success_rate(inputs.val_worlds, run.val_episodes)
+    weak = not_above_random(run.best, random_sr)
+    art = _finalize(store, cfg, run, status, params, inputs, random_sr)
     messages.extend(run.warnings)
+    if weak:
+        messages.append(weak)
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
     return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
                        run.last_validation, messages)
@@ -214,7 +224,7 @@ def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
 
 
 def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, params: dict[str, Any],
-              inputs: TrainingInputs) -> Artifact:
+              inputs: TrainingInputs, random_sr: float | None) -> Artifact:
     run_dir = run.run_dir
     run.state["status"] = status
     _write_json(run_dir / "state.json", run.state)
@@ -233,6 +243,9 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "sessions": run.state.get("sessions", []),
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"),
+            # Random's exact expected SR on the validation episodes; False: the best checkpoint is not above it
+            "random_val_sr": None if random_sr is None else round(random_sr, 6),
+            "better_than_random": None if run.best is None or random_sr is None else float(run.best["sr"]) > random_sr,
         })
     discard(run_dir)
     assert build.artifact is not None

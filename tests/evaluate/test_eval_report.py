@@ -95,7 +95,7 @@ def test_report_links_existing_images(report_dir):
         data = (out / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     html = (out / "report.html").read_text()
-    assert html.count("<table>") == md.count("\n|---|") == 9
+    assert html.count("<table>") == md.count("\n|---|") == 10
     assert all(f'src="{link}"' in html for link in links)
 
 

@@ -137,7 +137,7 @@ def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_r
         return found[-1][0] if found else -1
 
     def killer():
-        deadline = time.monotonic() + 240
+        deadline = time.monotonic() + 600  # a loaded machine (load 8 on 2 cores) took over 240 s to train 4 episodes
 
         def wait(cond):
             while not cond():
@@ -164,8 +164,12 @@ def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_r
 
     thread = threading.Thread(target=killer, daemon=True)
     thread.start()
-    r = train(store, _cfg(name="killed", episodes=100_000, envs_per_worker=4, checkpoint_every=8, keep_checkpoints=50,
-                          val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False, backend="ray")
+    try:
+        r = train(store, _cfg(name="killed", episodes=100_000, envs_per_worker=4, checkpoint_every=8,
+                              keep_checkpoints=50, val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False,
+                  backend="ray")
+    except KeyboardInterrupt:  # the killer gave up before the training loop ran: a failure, not the suite's end
+        pytest.fail(f"interrupted before training started (killer saw {seen})")
     thread.join(timeout=30)
     assert r.status == "interrupted" and set(seen) == {"w0", "w1", "checkpoint", "ps"}, seen
     assert r.artifact is None and r.run_dir == folder  # interrupted: the run stays unfinished, resumable
