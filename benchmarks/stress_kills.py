@@ -6,10 +6,14 @@ folders). Every ``--every`` rounds, and in the last, also two real processes run
 fresh store (distinct versions or one reused) and a complete build of each stage, which must remove what the
 kills left. The ``train`` stage is killed at a random moment of its training (after its run folder
 appeared) and resumed with ``--resume``: the run lost at most one checkpoint interval and the resumed
-version counts every episode once. Prints one line per round and the totals; exit 1 on any failure.
+version counts every episode once. The ``train-race`` scenario leaves such an unfinished run, then starts two
+``--resume`` of it together (every other round a ``--resume`` and a fresh ``--force``): exactly one trains it, the
+other is refused naming the winner, and the store verifies. Prints one line per round and the totals; exit 1 on
+any failure.
 
 Example (the figures in BENCHMARKS.md):
     nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages build-graph --every 10
+    nice -n 19 python benchmarks/stress_kills.py --rounds 50 --stages train-race --race-stage ''
 """
 
 from __future__ import annotations
@@ -33,14 +37,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=50)
     ap.add_argument("--stages", default="build-graph,scenes,export-glove,build-m,eval,features,pipeline,train",
-                    help=f"comma-separated, of {', '.join(ss.STAGES)}, train (killed while training, then resumed)")
+                    help=f"comma-separated, of {', '.join(ss.STAGES)}, train (killed while training, then resumed), "
+                         "train-race (two trainings of one unfinished run at once)")
     ap.add_argument("--race-stage", default="build-graph", help="the stage two processes run at once ('' for none)")
     ap.add_argument("--every", type=int, default=1, help="the stage race and the complete builds every N rounds")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     names = [s for s in args.stages.split(",") if s]
     with_train = "train" in names
-    stages = [ss.STAGES[s] for s in names if s != "train"]
+    with_race = "train-race" in names
+    stages = [ss.STAGES[s] for s in names if s not in ("train", "train-race")]
     rng = random.Random(args.seed)
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
     work = Path(tempfile.mkdtemp(prefix="kgtool-stress-"))
@@ -54,14 +60,18 @@ def main() -> int:
         if with_train:
             train_span = ss.prepare_train(work / "train")
             print(f"prepared train: {ss.TRAIN_EPISODES} episodes trained in {train_span:.1f} s", flush=True)
+        if with_race:
+            race_span = ss.prepare_train(work / "train-race")
+            print(f"prepared train-race: {ss.TRAIN_EPISODES} episodes trained in {race_span:.1f} s", flush=True)
         lost_counts: list[int] = []
         for r in range(1, args.rounds + 1):
             t0 = time.monotonic()
             notes = []
             try:
                 full = r % args.every == 0 or r == args.rounds
-                ss.race_store(work / f"race{r}", 4)
-                notes.append("race x4 ok")
+                if args.race_stage or stages:
+                    ss.race_store(work / f"race{r}", 4)
+                    notes.append("race x4 ok")
                 if args.race_stage and full:
                     v = ss.race_stage(work / f"stage{r}", ss.STAGES[args.race_stage], 2)
                     notes.append(f"{args.race_stage} x2 -> {len(v)} version{'s' if len(v) > 1 else ''}")
@@ -79,6 +89,8 @@ def main() -> int:
                     else:
                         lost_counts.append(lost)
                         notes.append(f"train killed at {at:.1f} s, lost {lost} episodes, resumed ok")
+                if with_race:
+                    notes.append("train-race " + ss.race_train(work / "train-race", race_span, rng, r % 2 == 0))
                 status = "ok"
             except Exception as exc:  # noqa: BLE001 - count it and go on: the totals are the result
                 failures += 1

@@ -286,3 +286,46 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
     check_store(out)
     return at, lost
+
+
+def race_train(out: Path, span_s: float, rng: random.Random, with_force: bool) -> str:
+    """Two `kgtool train` of one run at once: a --force training is SIGKILLed at a random moment of its training
+    (an unfinished run of a dead writer), then two ``--resume`` (or, ``with_force``, a ``--resume`` and a fresh
+    ``--force``) start together. Exactly one trains the run into a version, the other is refused in one line naming
+    the winner (exit 2); the store verifies, the run's consistency included, and episodes.csv is 1..N. What
+    happened, in words."""
+    at = rng.uniform(0.1, 0.6) * span_s
+    store = ArtifactStore(out)
+    before = {a.version for a in store.versions("runs", "killme")}
+    proc, started = _start_train(out, "--force")
+    try:
+        time.sleep(max(0.0, started + at - time.monotonic()))
+    except BaseException:
+        end_all([proc])
+        raise
+    after = _kill_and_check(proc, out, "runs", "killme", before)
+    folder = _inprogress(out)
+    if not folder.is_dir() or after - before:
+        return f"killed at {at:.1f} s, nothing unfinished: no race"
+    second = kgtool(*TRAIN_ARGS, "--force", "--out", str(out)) if with_force else \
+        kgtool("train", "--resume", "killme", "--quiet", "--out", str(out))
+    cmds = [kgtool("train", "--resume", "killme", "--quiet", "--out", str(out)), second]
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=REPO,
+                              start_new_session=True) for c in cmds]
+    try:
+        outs = [p.communicate(timeout=TIMEOUT_S) for p in procs]
+    finally:
+        end_all(procs)
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], [(p.returncode, e[-800:]) for p, (_, e) in zip(procs, outs)]
+    winner = next(p for p in procs if p.returncode == 0)
+    refused = next(e for p, (_, e) in zip(procs, outs) if p.returncode == 2).splitlines()
+    assert len(refused) == 1 and refused[0].startswith(
+        f"error: {folder}: run 'killme' is being trained by process {winner.pid} on "), refused
+    assert not folder.exists()
+    newest = store.versions("runs", "killme")[-1]
+    assert newest.version not in after and newest.manifest["episodes_trained"] == TRAIN_EPISODES
+    assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
+    check_store(out)
+    won = "the fresh --force" if winner is procs[1] and with_force else "a --resume"
+    return f"killed at {at:.1f} s; {'resume vs --force' if with_force else 'resume vs resume'}: {won} trained, the other refused"

@@ -53,6 +53,18 @@ def test_train_killed_while_training_resumes_losing_at_most_one_interval(tmp_pat
     assert lost is None or 0 <= lost <= ss.TRAIN_INTERVAL + ss.TRAIN_BATCH
 
 
+@pytest.mark.slow
+def test_two_trainings_of_one_unfinished_run_at_once_give_one_run_and_one_refusal(tmp_path):
+    """Real processes: an unfinished run of a killed writer, then two `--resume` started together, then a `--resume`
+    and a fresh `--force` (benchmarks/stress_kills.py --stages train-race runs it 50 rounds)."""
+    out = tmp_path / "out"
+    span = ss.prepare_train(out)
+    rng = random.Random("train-race")
+    for with_force in (False, True):
+        note = ss.race_train(out, span, rng, with_force)
+        assert "trained, the other refused" in note or "no race" in note, note
+
+
 # ----------------------------------------------------------------------------------------------- disk full
 def _no_build_left(out: Path) -> None:
     assert not list(out.rglob(".building-*")) and not list(out.rglob(".stale-*"))

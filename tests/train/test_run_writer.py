@@ -71,6 +71,7 @@ _HOLD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_a_live_writer_is_named_and_nothing_is_touched_and_its_death_frees_the_run(tmp_path, monkeypatch, processes):
     out = tmp_path / "out"
     store = tw.tiny_store(out)

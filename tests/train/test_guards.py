@@ -1,0 +1,136 @@
+"""Honest ends of training (kgtool.train.guards): Random's exact SR on the validation episodes and the warning of
+a run not above it; NaN weights stop the run before any checkpoint holds them."""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+import _train_world as tw
+import kgtool.train.runs as runs_mod
+from kgtool.artifacts import ArtifactStore
+from kgtool.cli import app
+from kgtool.train.checkpoints import list_checkpoints, load_checkpoint
+from kgtool.train.config import TrainConfig
+from kgtool.train.envs import EpisodeSpec
+from kgtool.train.guards import first_nonfinite, not_above_random, random_success_rate
+from kgtool.train.loop import _Run
+
+torch.set_num_threads(1)
+
+
+def test_random_success_rate_by_hand():
+    """Two states; MoveAhead (action 0) leads from 0 to 1, where the target is seen; every other action stays.
+    p_1 = (0, 1/6); p_2(0) = p_1(1)/6 = 1/36. Episodes (start 0, 2 steps) and (start 1, 1 step): (1/36 + 1/6) / 2."""
+    trans = np.array([[1, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1]])
+    world = SimpleNamespace(transitions=trans, goal={3: np.array([False, True])})
+    eps = [EpisodeSpec(0, 3, 0, 2), EpisodeSpec(0, 3, 1, 1)]
+    assert random_success_rate([world], eps) == pytest.approx((1 / 36 + 1 / 6) / 2, abs=1e-12)
+    assert random_success_rate([world], [EpisodeSpec(0, 3, 0, 1)]) == 0.0
+    assert random_success_rate([world], []) is None
+
+
+def test_random_success_rate_matches_random_episodes_in_the_env():
+    """The exact rate against 1,200 sampled episodes of the Random agent in the batched environment."""
+    from kgtool.agents.base import RandomAgent
+    from kgtool.agents.observation import cosine_matrix
+    from kgtool.rewards.shaping import RewardConfig
+    from kgtool.train.envs import BatchedEnv
+    from kgtool.train.validation import draw_validation_episodes, evaluate_policy
+
+    inp = tw.tiny_inputs()
+    eps = draw_validation_episodes(inp.val_worlds, ["kitchen"], 1200, 5, 12)
+    exact = random_success_rate(inp.val_worlds, eps)
+    env = BatchedEnv(inp.val_worlds, cosine_matrix(inp.word_vectors), RewardConfig(), inp.prob_tables)
+    sampled = evaluate_policy(RandomAgent(), env, eps, seed=1, batch=400)["sr"]
+    assert 0.05 < exact < 0.5
+    assert abs(sampled - exact) < 3 * math.sqrt(0.25 / len(eps))  # three standard errors at most
+
+
+def test_not_above_random_warning():
+    best = {"checkpoint": "checkpoint-ep000000100.pt", "sr": 0.1, "val_episodes": 40}
+    assert not_above_random(best, 0.1) == (
+        "warning: the best validation SR, 10.0% (checkpoint-ep000000100.pt), is not above Random's 10.0% on the "
+        "same 40 validation episodes: the policy did not learn to find targets (a smaller --lr or more episodes may)")
+    assert not_above_random(best, 0.0999) is None and not_above_random(None, 0.1) is None
+    assert not_above_random(best, None) is None
+
+
+@pytest.mark.slow
+def test_a_run_not_above_random_ends_with_a_warning_and_its_manifest_says_so(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    args = ["train", "--name", "weak", "--episodes", "16", "--workers", "1", "--envs-per-worker", "8",
+            "--val-episodes", "5", "--checkpoint-every", "8", "--out", str(out), "--quiet"]
+    seen = {}
+    real = runs_mod.random_success_rate
+
+    def exact(worlds, episodes):
+        seen["sr"] = real(worlds, episodes)
+        return seen["sr"]
+
+    monkeypatch.setattr(runs_mod, "random_success_rate", exact)
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    m = store.resolve("weak", "runs").manifest
+    assert m["random_val_sr"] == round(seen["sr"], 6) and m["better_than_random"] == (m["best"]["sr"] > seen["sr"])
+    # Random made as good as a perfect agent: no checkpoint is above it
+    monkeypatch.setattr(runs_mod, "random_success_rate", lambda worlds, episodes: 1.0)
+    res = CliRunner().invoke(app, [*args, "--force"])
+    assert res.exit_code == 0, res.output
+    m = store.versions("runs", "weak")[-1].manifest
+    assert m["random_val_sr"] == 1.0 and m["better_than_random"] is False
+    warnings = [line for line in res.output.splitlines() if line.startswith("warning: ")]
+    assert warnings == [not_above_random(m["best"], 1.0)]
+    monkeypatch.setattr(runs_mod, "random_success_rate", real)
+    no_val = CliRunner().invoke(app, [*args, "--force", "--val-episodes", "0", "--name", "noval"])
+    assert no_val.exit_code == 0 and "warning" not in no_val.output
+    m = store.resolve("noval", "runs").manifest
+    assert m["random_val_sr"] is None and m["better_than_random"] is None
+
+
+@pytest.mark.slow
+def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeypatch):
+    """A NaN injected into the weights just before the checkpoint at 16 episodes: the run stops in one line naming
+    the episode; checkpoint 8 stays the latest; --resume continues from it."""
+    out = tmp_path / "out"
+    store = tw.tiny_store(out)
+    real = _Run.checkpoint
+    hit = {}
+
+    def poisoned(self, validate=True):
+        if self.episodes >= 16 and not hit:
+            name = next(k for k, v in self.model.state_dict().items() if v.is_floating_point())
+            with torch.no_grad():
+                self.model.state_dict()[name].view(-1)[0] = float("nan")
+            hit["name"] = name
+        return real(self, validate)
+
+    monkeypatch.setattr(_Run, "checkpoint", poisoned)
+    res = CliRunner().invoke(app, ["train", "--name", "nan", "--episodes", "48", "--workers", "1", "--envs-per-worker",
+                                   "8", "--val-episodes", "2", "--checkpoint-every", "8", "--out", str(out), "--quiet"])
+    assert res.exit_code == 2, res.output
+    assert res.output.splitlines() == [
+        f"error: training diverged: weight {hit['name']} is not finite (NaN or infinity) at episode 16; the run "
+        "stopped and its latest checkpoint stays checkpoint-ep000000008.pt, the last finite one; try a smaller --lr, "
+        "then `kgtool train --resume nan` continues from it"]
+    folder = out / "runs" / "nan" / ".inprogress"
+    assert json.loads((folder / "state.json").read_text())["status"] == "diverged"
+    found = list_checkpoints(folder / "checkpoints")
+    assert [e for e, _ in found] == [0, 8]
+    for _, path in found:
+        data = load_checkpoint(path)
+        model = SimpleNamespace(state_dict=lambda d=data: d["model_state"])
+        opt = SimpleNamespace(state_dict=lambda d=data: d["optimizer_state"])
+        assert first_nonfinite(model, opt) is None, path
+    monkeypatch.setattr(_Run, "checkpoint", real)
+    r = runs_mod.train(store, TrainConfig(), resume="nan", progress=False)
+    assert r.status == "finished" and r.episodes == 48
+    assert [s["start_episode"] for s in r.artifact.manifest["sessions"]] == [0, 8]
+    assert r.artifact.ref == "runs/nan/v1"
