@@ -16,6 +16,10 @@ Life of a run folder (``<out>/runs/<name>/``):
 * after a crash or SIGKILL the ``.inprogress`` folder stays too; ``--resume <name>`` continues it from its
   last checkpoint (rows of the logs after that checkpoint are dropped, so nothing is counted twice);
 * ``--resume <name>/vN`` (or a finished name) continues a finished version into a new version.
+
+One process writes a run: :func:`train` takes the run's writer lock (:mod:`kgtool.train.writer`) before it looks
+at the run's folder and holds it to the end, so a second ``kgtool train`` of the name (a ``--resume``, a
+``--force``) while the writer lives is refused, naming it, and touches nothing.
 """
 
 from __future__ import annotations
@@ -127,6 +131,10 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
     checkpoint = None
     resumed_from = None
     if resume is not None:
+        if not writer.held:  # train() found no folder of the run: nothing to resume, unless it appeared since
+            if not writer.name_dir.is_dir():
+                store.resolve(writer.name, STAGE)  # no such run: its one-line error
+            writer.acquire()
         cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, writer.name, overrides or {})
         if finish and checkpoint is None:
             raise KgtoolError(f"{run_dir}: the unfinished run has no checkpoint to keep; --resume trains it")
@@ -134,6 +142,8 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
     else:
         spec = model_spec(cfg.model)
         run_dir = _inprogress_dir(store, cfg.run_name)
+        if run_dir.exists() and not writer.held:  # appeared since train() looked: never judged without the lock
+            writer.acquire()
         _clear_for_fresh(run_dir, cfg.run_name, force)
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}

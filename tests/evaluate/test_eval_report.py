@@ -174,3 +174,24 @@ def test_savn_layout_file(report_dir):
     assert m["GreaterThan/5/success"] is None  # no episode with l >= 5 here: null, not a made-up 0
     assert m["done_count"] == 1.0 and m["total_time"] > 0
     assert savn["sampled+env"]["mjolnir-o-no-g"]["done_count"] == 0.0
+
+
+def test_each_model_against_random(report_dir):
+    """mjolnir-o always succeeds: better than Random; the ablation never does: not better, and marked so."""
+    from kgtool.evaluate.versus_random import not_better_lines
+
+    out, results = report_dir
+    md = (out / "report.md").read_text()
+    assert "## Against Random (stop: sampled)" in md
+    rows = {r["model"]: r for r in results["versus_random"]}
+    assert set(rows) == {"mjolnir-o", "mjolnir-o-no-g"}
+    assert rows["mjolnir-o"]["better_than_random"] is True and rows["mjolnir-o-no-g"]["better_than_random"] is False
+    random_sr = results["table1"]["Random"]["SR L>=1"] / 100
+    weak = rows["mjolnir-o-no-g"]["SR L>=1 minus Random"]
+    assert weak["value"] == pytest.approx(-random_sr) and weak["ci95"][1] <= 0
+    assert rows["mjolnir-o"]["SR L>=1 minus Random"]["value"] == pytest.approx(1 - random_sr)
+    assert "**Not better than Random** on the paired interval: mjolnir-o-no-g." in md
+    lo, hi = weak["ci95"]
+    assert not_better_lines(results["versus_random"]) == [
+        f"  not better than Random: mjolnir-o-no-g (SR L>=1 {-100 * random_sr:+.1f} points against Random on the same "
+        f"episodes, paired 95 % interval [{100 * lo:+.1f}, {100 * hi:+.1f}])"]

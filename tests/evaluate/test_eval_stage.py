@@ -69,12 +69,17 @@ def test_eval_report_md_and_html_then_reuse(store_dir):
         assert b["n"] == 8 and sum(b["outcomes"].values()) == pytest.approx(1.0)
         assert b["success"] + b["seen_not_stopped"] + b["never_seen"] == pytest.approx(1.0)
     assert "run tiny (mjolnir-o): `runs/tiny/v1`, checkpoint `checkpoint-ep000000020.pt` after 20" in md
+    from kgtool.evaluate.versus_random import not_better_lines
+
+    marked = not_better_lines(json.loads((folder / "results.json").read_text())["versus_random"])
+    assert [line for line in res.output.splitlines() if line.startswith("  not better than Random: ")] == marked
     manifest = json.loads((folder / "manifest.json").read_text())
     assert {u["stage"] for u in manifest["upstream"]} == {"episodes", "scenes", "runs"}
     assert any(k.startswith("checkpoint_") for k in manifest["inputs"])
     again = runner.invoke(app, args)
     assert again.exit_code == 0
     assert again.output.startswith("reusing eval/happy/v1 (inputs and parameters unchanged; --force rebuilds)")
+    assert [line for line in again.output.splitlines() if line.startswith("  not better than Random: ")] == marked
     # --workers does not change the fingerprint
     other = runner.invoke(app, [("2" if a == "1" else a) for a in args])
     assert other.exit_code == 0 and other.output.startswith("reusing eval/happy/v1")

@@ -107,8 +107,9 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
     def poisoned(self, validate=True):
         if self.episodes >= 16 and not hit:
             name = next(k for k, v in self.model.state_dict().items() if v.is_floating_point())
+            t = self.model.state_dict()[name]
             with torch.no_grad():
-                self.model.state_dict()[name].view(-1)[0] = float("nan")
+                t[(0,) * t.dim()] = float("nan")  # in place: the shared weights the workers read
             hit["name"] = name
         return real(self, validate)
 
