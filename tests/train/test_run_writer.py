@@ -151,6 +151,7 @@ def _consistent(store: ArtifactStore, episodes: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # three rounds of two trainings: over 900 s on a machine at load 10
 def test_two_resumes_started_together_give_one_run_and_one_refusal(tmp_path, monkeypatch):
     out = tmp_path / "out"
     store = tw.tiny_store(out)
