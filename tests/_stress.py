@@ -34,6 +34,24 @@ def kgtool(*args: str) -> list[str]:
     return [sys.executable, "-m", "kgtool", *args]
 
 
+def end_all(procs: list[subprocess.Popen]) -> None:
+    """SIGKILL each process still running (with its group when it leads one) and reap it: a scenario that fails
+    leaves no process behind."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                if os.getpgid(p.pid) == p.pid:
+                    os.killpg(p.pid, signal.SIGKILL)
+                else:
+                    p.kill()
+            except ProcessLookupError:
+                pass
+        try:
+            p.communicate(timeout=60)
+        except (subprocess.TimeoutExpired, ValueError, OSError):
+            pass
+
+
 def run_ok(cmd: list[str]) -> float:
     """Run a command to the end (it must succeed); its wall time."""
     t0 = time.monotonic()
@@ -99,8 +117,10 @@ def kill_once(out: Path, st: Stage, span_s: float, rng: random.Random) -> float:
     before = {a.version for a in ArtifactStore(out).versions(st.stage, st.artifact)}
     proc = subprocess.Popen(kgtool(*st.args, "--force", "--out", str(out)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=_env(), cwd=REPO, start_new_session=True)
-    time.sleep(at)
-    _kill_and_check(proc, out, st.stage, st.artifact, before)
+    try:
+        time.sleep(at)
+    finally:
+        _kill_and_check(proc, out, st.stage, st.artifact, before)
     return at
 
 
@@ -145,20 +165,24 @@ def race_store(out: Path, n: int = 4) -> list[int]:
     gate = out.parent / f"{out.name}.gate"
     procs = [subprocess.Popen([sys.executable, "-c", _RACER, str(out), str(gate)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(n)]
-    deadline = time.monotonic() + TIMEOUT_S
-    folder = out / "race" / "default"
-    while time.monotonic() < deadline:  # all of them inside their build
-        if folder.is_dir() and len(list(folder.glob(".building-*"))) == n:
-            break
-        assert all(p.poll() is None for p in procs), [p.communicate()[1][-800:] for p in procs if p.poll() is not None]
-        time.sleep(0.01)
-    time.sleep(0.2)
-    gate.write_text("go")
-    got = []
-    for p in procs:
-        so, se = p.communicate(timeout=TIMEOUT_S)
-        assert p.returncode == 0, se[-800:]
-        got.append(int(so.strip()))
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        folder = out / "race" / "default"
+        while time.monotonic() < deadline:  # all of them inside their build
+            if folder.is_dir() and len(list(folder.glob(".building-*"))) == n:
+                break
+            assert all(p.poll() is None for p in procs), \
+                [p.communicate()[1][-800:] for p in procs if p.poll() is not None]
+            time.sleep(0.01)
+        time.sleep(0.2)
+        gate.write_text("go")
+        got = []
+        for p in procs:
+            so, se = p.communicate(timeout=TIMEOUT_S)
+            assert p.returncode == 0, se[-800:]
+            got.append(int(so.strip()))
+    finally:
+        end_all(procs)
     assert sorted(got) == list(range(1, n + 1)), got
     check_store(out, "race", allow_stale=False)
     return got
@@ -170,9 +194,12 @@ def race_stage(out: Path, st: Stage, n: int = 2) -> list[int]:
         run_ok(kgtool(*cmd, "--out", str(out)))
     procs = [subprocess.Popen(kgtool(*st.args, "--out", str(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, env=_env(), cwd=REPO) for _ in range(n)]
-    for p in procs:
-        _, se = p.communicate(timeout=TIMEOUT_S)
-        assert p.returncode == 0, se[-800:]
+    try:
+        for p in procs:
+            _, se = p.communicate(timeout=TIMEOUT_S)
+            assert p.returncode == 0, se[-800:]
+    finally:
+        end_all(procs)
     store = ArtifactStore(out)
     versions = store.versions(st.stage, st.artifact)
     assert 1 <= len(versions) <= n and [a.version for a in versions] == list(range(1, len(versions) + 1))
@@ -202,10 +229,14 @@ def _start_train(out: Path, *extra: str) -> tuple[subprocess.Popen, float]:
     proc = subprocess.Popen(kgtool(*TRAIN_ARGS, *extra, "--out", str(out)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env=_env(), cwd=REPO, start_new_session=True)
     deadline = time.monotonic() + TIMEOUT_S
-    while not (_inprogress(out) / "config.json").is_file():
-        assert proc.poll() is None, f"train exited {proc.returncode} before training: {proc.stderr.read()[-800:]}"
-        assert time.monotonic() < deadline, "no training run folder within the timeout"
-        time.sleep(0.01)
+    try:
+        while not (_inprogress(out) / "config.json").is_file():
+            assert proc.poll() is None, f"train exited {proc.returncode} before training: {proc.stderr.read()[-800:]}"
+            assert time.monotonic() < deadline, "no training run folder within the timeout"
+            time.sleep(0.01)
+    except BaseException:
+        end_all([proc])
+        raise
     return proc, time.monotonic()
 
 
@@ -215,7 +246,10 @@ def prepare_train(out: Path) -> float:
     for cmd in TRAIN_NEEDS:
         run_ok(kgtool(*cmd, "--out", str(out)))
     proc, started = _start_train(out)
-    _, err = proc.communicate(timeout=TIMEOUT_S)
+    try:
+        _, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        end_all([proc])
     assert proc.returncode == 0, err[-800:]
     return time.monotonic() - started
 
@@ -232,7 +266,11 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     store = ArtifactStore(out)
     before = {a.version for a in store.versions("runs", "killme")}
     proc, started = _start_train(out, "--force")
-    time.sleep(max(0.0, started + at - time.monotonic()))
+    try:
+        time.sleep(max(0.0, started + at - time.monotonic()))
+    except BaseException:
+        end_all([proc])
+        raise
     after = _kill_and_check(proc, out, "runs", "killme", before)
     folder = _inprogress(out)
     if not folder.is_dir() or after - before:  # killed before the run started, or after it became a version
@@ -249,3 +287,46 @@ def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple
     assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
     check_store(out)
     return at, lost
+
+
+def race_train(out: Path, span_s: float, rng: random.Random, with_force: bool) -> str:
+    """Two `kgtool train` of one run at once: a --force training is SIGKILLed at a random moment of its training
+    (an unfinished run of a dead writer), then two ``--resume`` (or, ``with_force``, a ``--resume`` and a fresh
+    ``--force``) start together. Exactly one trains the run into a version, the other is refused in one line naming
+    the winner (exit 2); the store verifies, the run's consistency included, and episodes.csv is 1..N. What
+    happened, in words."""
+    at = rng.uniform(0.1, 0.6) * span_s
+    store = ArtifactStore(out)
+    before = {a.version for a in store.versions("runs", "killme")}
+    proc, started = _start_train(out, "--force")
+    try:
+        time.sleep(max(0.0, started + at - time.monotonic()))
+    except BaseException:
+        end_all([proc])
+        raise
+    after = _kill_and_check(proc, out, "runs", "killme", before)
+    folder = _inprogress(out)
+    if not folder.is_dir() or after - before:
+        return f"killed at {at:.1f} s, nothing unfinished: no race"
+    second = kgtool(*TRAIN_ARGS, "--force", "--out", str(out)) if with_force else \
+        kgtool("train", "--resume", "killme", "--quiet", "--out", str(out))
+    cmds = [kgtool("train", "--resume", "killme", "--quiet", "--out", str(out)), second]
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=REPO,
+                              start_new_session=True) for c in cmds]
+    try:
+        outs = [p.communicate(timeout=TIMEOUT_S) for p in procs]
+    finally:
+        end_all(procs)
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 2], [(p.returncode, e[-800:]) for p, (_, e) in zip(procs, outs)]
+    winner = next(p for p in procs if p.returncode == 0)
+    refused = next(e for p, (_, e) in zip(procs, outs) if p.returncode == 2).splitlines()
+    assert len(refused) == 1 and refused[0].startswith(
+        f"error: {folder}: run 'killme' is being trained by process {winner.pid} on "), refused
+    assert not folder.exists()
+    newest = store.versions("runs", "killme")[-1]
+    assert newest.version not in after and newest.manifest["episodes_trained"] == TRAIN_EPISODES
+    assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
+    check_store(out)
+    won = "the fresh --force" if winner is procs[1] and with_force else "a --resume"
+    return f"killed at {at:.1f} s; {'resume vs --force' if with_force else 'resume vs resume'}: {won} trained, the other refused"

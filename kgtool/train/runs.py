@@ -16,6 +16,10 @@ Life of a run folder (``<out>/runs/<name>/``):
 * after a crash or SIGKILL the ``.inprogress`` folder stays too; ``--resume <name>`` continues it from its
   last checkpoint (rows of the logs after that checkpoint are dropped, so nothing is counted twice);
 * ``--resume <name>/vN`` (or a finished name) continues a finished version into a new version.
+
+One process writes a run: :func:`train` takes the run's writer lock (:mod:`kgtool.train.writer`) before it looks
+at the run's folder and holds it to the end, so a second ``kgtool train`` of the name (a ``--resume``, a
+``--force``) while the writer lives is refused, naming it, and touches nothing.
 """
 
 from __future__ import annotations
@@ -35,9 +39,11 @@ from kgtool.train.accounting import collapse_warning, process_cpu_seconds, wilso
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
+from kgtool.train.guards import NonFiniteWeights, not_above_random, random_success_rate
 from kgtool.train.inputs import TrainingInputs, hold_out_targets, resolve_inputs
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
+from kgtool.train.writer import RunWriter
 from kgtool.train.run_folder import (
     EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
     _upstream_refs, _write_json, link_or_copy_run,
@@ -94,34 +100,51 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     """
     import torch  # lazy: torch
 
-    from kgtool.agents.registry import model_spec  # lazy: torch
-
     torch.set_num_threads(1)
     if backend not in ("local", "ray"):
         raise KgtoolError(f"--backend must be local or ray, not {backend!r}")
     if backend == "ray":
         require_ray()
     say = log or (lambda m: None)
-    messages: list[str] = []
-    checkpoint = None
-    resumed_from = None
     if finish and (resume is None or not _inprogress_dir(store, str(resume).strip("/").split("/")[-1]).is_dir()):
         raise KgtoolError(f"--finish needs --resume NAME of an unfinished run ({resume or 'none given'} is not one)")
     if resume is not None:
         refuse_fixed_on_resume(resume, overrides or {}, features=features, force=force)
-        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, overrides or {})
+    writer = RunWriter(store.root / STAGE, _resume_name(store, resume) if resume is not None else cfg.run_name)
+    try:
+        if writer.name_dir.is_dir():  # else nothing of the run exists yet: the lock is taken before its first write
+            writer.acquire()  # refuses while another process writes the run
+        return _train_as_writer(store, cfg, writer, resume=resume, force=force, progress=progress, inputs=inputs,
+                                overrides=overrides, say=say, backend=backend, ray_options=ray_options,
+                                features=features, finish=finish)
+    finally:
+        writer.release()
+
+
+def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, *, resume: str | None, force: bool,
+                     progress: bool, inputs: TrainingInputs | None, overrides: dict[str, Any] | None,
+                     say: Callable[[str], None], backend: str, ray_options: Any, features: str | None,
+                     finish: bool) -> TrainResult:
+    from kgtool.agents.registry import model_spec  # lazy: torch
+
+    messages: list[str] = []
+    checkpoint = None
+    resumed_from = None
+    if resume is not None:
+        if not writer.held:  # train() found no folder of the run: nothing to resume, unless it appeared since
+            if not writer.name_dir.is_dir():
+                store.resolve(writer.name, STAGE)  # no such run: its one-line error
+            writer.acquire()
+        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, writer.name, overrides or {})
         if finish and checkpoint is None:
             raise KgtoolError(f"{run_dir}: the unfinished run has no checkpoint to keep; --resume trains it")
         spec = model_spec(cfg.model)
     else:
         spec = model_spec(cfg.model)
         run_dir = _inprogress_dir(store, cfg.run_name)
-        if run_dir.exists():
-            _check_not_running(run_dir)
-            if not force:
-                raise KgtoolError(f"{run_dir}: an unfinished run named {cfg.run_name!r} exists; "
-                                  f"continue it with --resume {cfg.run_name} or discard it with --force")
-            discard(run_dir)
+        if run_dir.exists() and not writer.held:  # appeared since train() looked: never judged without the lock
+            writer.acquire()
+        _clear_for_fresh(run_dir, cfg.run_name, force)
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
@@ -148,11 +171,15 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
 
         connect(ray_options or RayOptions(), cfg.workers)
+    if not writer.held:  # a fresh run of a new name: the lock first, then the folder is looked at again
+        writer.acquire()
+        _clear_for_fresh(run_dir, cfg.run_name, force)
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "config.json", cfg.to_dict())
     state.setdefault("name", cfg.run_name)
     state["upstream"] = [u.identity() for u in inputs.upstream]
     state["host"] = socket.gethostname()
+    state["writer"] = writer.record
     if resumed_from:
         state["resumed_from"] = resumed_from
     run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
@@ -160,7 +187,12 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if finish:
         status, session_eps, wall = "interrupted", 0, 0.0
     else:
-        status, session_eps, wall = run.train()
+        try:
+            status, session_eps, wall = run.train()
+        except NonFiniteWeights:  # the run stays unfinished: its latest checkpoint is the last finite one
+            run.state["status"] = "diverged"
+            _write_json(run_dir / "state.json", run.state)
+            raise
     if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
         run.state["status"] = "interrupted"
         _write_json(run_dir / "state.json", run.state)
@@ -168,15 +200,42 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
                         f"in {run_dir}")
         return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
                            run.last_validation, messages)
-    art = _finalize(store, cfg, run, status, params, inputs)
+    random_sr = random_success_rate(inputs.val_worlds, run.val_episodes)
+    weak = not_above_random(run.best, random_sr)
+    art = _finalize(store, cfg, run, status, params, inputs, random_sr)
     messages.extend(run.warnings)
+    if weak:
+        messages.append(weak)
     messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
     return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
                        run.last_validation, messages)
 
 
+def _resume_name(store: ArtifactStore, ref: str) -> str:
+    """The run that ``--resume ref`` writes: ``name``, or the name of the version ``ref`` names."""
+    text = str(ref).strip("/")
+    parts = [p for p in text.split("/") if p]
+    if parts and parts[0] == STAGE:
+        parts = parts[1:]
+    if len(parts) == 1 and not Path(str(ref), "manifest.json").is_file():
+        return parts[0]
+    return store.resolve(str(ref) if Path(str(ref), "manifest.json").is_file() else text, STAGE).name
+
+
+def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
+    """A fresh run of ``name``: refuse an unfinished run of the name, or discard it with ``--force`` (this
+    process holds the run's writer lock, so its writer is gone)."""
+    if not run_dir.exists():
+        return
+    _check_not_running(run_dir)
+    if not force:
+        raise KgtoolError(f"{run_dir}: an unfinished run named {name!r} exists; "
+                          f"continue it with --resume {name} or discard it with --force")
+    discard(run_dir)
+
+
 def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, params: dict[str, Any],
-              inputs: TrainingInputs) -> Artifact:
+              inputs: TrainingInputs, random_sr: float | None) -> Artifact:
     run_dir = run.run_dir
     run.state["status"] = status
     _write_json(run_dir / "state.json", run.state)
@@ -195,6 +254,9 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "sessions": run.state.get("sessions", []),
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"), "holdout_targets": list(cfg.holdout_targets),
+            # Random's exact expected SR on the validation episodes; False: the best checkpoint is not above it
+            "random_val_sr": None if random_sr is None else round(random_sr, 6),
+            "better_than_random": None if run.best is None or random_sr is None else float(run.best["sr"]) > random_sr,
         })
     discard(run_dir)
     assert build.artifact is not None
@@ -224,13 +286,12 @@ def _is_finalized_leftover(store: ArtifactStore, name: str, inprog: Path) -> boo
             and bool(state.get("sessions")) and state.get("sessions") == versions[-1].manifest.get("sessions"))
 
 
-def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
-    """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref)."""
+def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str, Any]):
+    """(config, in-progress folder, state, checkpoint to continue from, resumed_from ref) of run ``name``."""
     text = str(ref).strip("/")
     parts = [p for p in text.split("/") if p]
     if parts and parts[0] == STAGE:
         parts = parts[1:]
-    name = parts[0] if parts else text
     inprog = _inprogress_dir(store, name)
     allowed = {k: v for k, v in overrides.items() if v is not None}
     if len(parts) == 1 and inprog.is_dir() and _is_finalized_leftover(store, name, inprog):
@@ -252,7 +313,8 @@ def _open_resume(store: ArtifactStore, ref: str, overrides: dict[str, Any]):
                 best.unlink()
         return cfg, inprog, state, ckpt, None
     # continue a finished version into a new one
-    art = store.resolve(text if len(parts) != 1 else name, STAGE)
+    art = store.resolve(str(ref) if Path(str(ref), "manifest.json").is_file() else text if len(parts) != 1 else name,
+                        STAGE)
     if inprog.exists():
         raise KgtoolError(f"{inprog}: an unfinished run named {name!r} exists; resume it with --resume {name}")
     cfg = TrainConfig.from_dict({**json.loads((art.path / "config.json").read_text()), **allowed})
