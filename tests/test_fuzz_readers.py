@@ -111,7 +111,7 @@ def test_thor_metadata_malformed_object(tmp_path, obj, message):
     ("metadata.json", lambda m: m.update(grid_size=0), "grid_size 0.0 is not a lattice step"),
     ("grid.json", lambda g: g[0].update(y=[0.9]), r"grid\.json: position 0: position is not numeric"),
     ("objects_bb.json", lambda b: b["0.00|0.00|0|0"].update({"Mug|+00.50|+00.90|+00.00": [1, 2, 3]}),
-     "expected 4 numbers, got 3"),
+     "3 numbers; expected 4 numbers per instance"),
     ("graph.json", lambda g: g.update(nodes=None), r'no list of "nodes"'),  # found: iterating None
     ("graph.json", lambda g: g.update(links=True), r'"links" is not a list'),  # found: iterating a bool
 ])
@@ -153,7 +153,7 @@ def test_savn_boxes_of_a_state_not_an_object(tmp_path):
     boxes = json.loads((root / "FloorPlan1/objects_bb.json").read_text())
     boxes["0.25|0.00|0|0"] = 1.5
     (root / "FloorPlan1/objects_bb.json").write_text(json.dumps(boxes))
-    _one_line(lambda: import_savn(root), r"state '0\.25\|0\.00\|0\|0': expected \{objectId")
+    _one_line(lambda: import_savn(root), r"state '0\.25\|0\.00\|0\|0': expected \{object type or objectId")
 
 
 @pytest.mark.parametrize("suffix, text", [

@@ -47,7 +47,7 @@ def test_train_help_lists_every_registered_model_and_room():
     assert {"mjolnir-o", "mjolnir-r", "baseline", "scene-priors", "savn", "random"} <= set(names)
     assert f"Registered model: {', '.join(names)} (default mjolnir-o)." in text
     assert "kitchen, living_room, bedroom, bathroom" in text
-    assert ("Learning rate (default: the model's own, chosen on validation floorplans, else 0.002; the paper's "
+    assert ("Learning rate (default: the model's own, chosen on validation floorplans, else 0.003; the paper's "
             "1e-4 is --preset paper).") in text
     pipeline = " ".join(_help("pipeline").split())
     from kgtool.pipeline import BUDGETS

@@ -114,8 +114,10 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
         return real(self, validate)
 
     monkeypatch.setattr(_Run, "checkpoint", poisoned)
+    # whole batches (--no-refill): episodes are counted 8 at a time, so the checkpoints fall at 8, 16, ...
     res = CliRunner().invoke(app, ["train", "--name", "nan", "--episodes", "48", "--workers", "1", "--envs-per-worker",
-                                   "8", "--val-episodes", "2", "--checkpoint-every", "8", "--out", str(out), "--quiet"])
+                                   "8", "--no-refill", "--val-episodes", "2", "--checkpoint-every", "8", "--out",
+                                   str(out), "--quiet"])
     assert res.exit_code == 2, res.output
     assert res.output.splitlines() == [
         f"error: training diverged: weight {hit['name']} is not finite (NaN or infinity) at episode 16; the run "

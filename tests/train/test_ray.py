@@ -66,8 +66,9 @@ def test_ray_run_has_the_local_layout_and_resumes_on_the_local_backend(local_ray
     assert res.exit_code == 0, res.output
     assert "finished: 16 episodes" in res.output and "runs/mjolnir-o/v1" in res.output
     r = store.resolve("mjolnir-o", "runs")
+    # the CLI's defaults otherwise; whole batches, so that its checkpoints fall where the Ray tasks' do
     local = train(store, TrainConfig(name="local", workers=1, episodes=16, envs_per_worker=4, checkpoint_every=8,
-                                     val_episodes_per_room=2), progress=False)  # the CLI's defaults otherwise
+                                     val_episodes_per_room=2, refill=False), progress=False)
     assert _layout(r.path) == _layout(local.artifact.path)
     for path in (r.path, local.artifact.path):  # the last two and the best (validation picks it)
         kept = [e for e, _ in list_checkpoints(path / "checkpoints")]
@@ -79,7 +80,7 @@ def test_ray_run_has_the_local_layout_and_resumes_on_the_local_backend(local_ray
     session = r.manifest["sessions"][0]
     assert session["backend"] == "ray" and session["ray"]["address"] == "local"
     assert session["ray"]["updates_applied"] >= 1 and session["ray"]["max_staleness"] == 3
-    assert r.manifest["params"] == {**local.artifact.manifest["params"], "name": None, "workers": 2}
+    assert r.manifest["params"] == {**local.artifact.manifest["params"], "name": None, "workers": 2, "refill": True}
     first = load_checkpoint(r.path / "checkpoints" / "checkpoint-ep000000008.pt")
     last = load_checkpoint(r.path / "checkpoints" / "checkpoint-ep000000016.pt")
     assert not torch.equal(first["model_state"]["actor.weight"], last["model_state"]["actor.weight"])

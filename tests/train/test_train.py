@@ -468,7 +468,8 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
                                                                 ("scenes", "tiny"), ("m", "kitchen")}
     assert (run.path / "learning_curve.png").stat().st_size > 1000
     agent = load_trained_agent(store, None)
-    assert set(agent.upstream) >= {"graph", "embeddings", "scenes", "m/kitchen"} and agent.episodes_trained in (8, 16)
+    # the best checkpoint: the interval's (at 8, or a few episodes after with refilled rows) or the last
+    assert set(agent.upstream) >= {"graph", "embeddings", "scenes", "m/kitchen"} and 8 <= agent.episodes_trained <= 16
     from kgtool.cli import app
 
     again = CliRunner().invoke(app, cmd[3:])

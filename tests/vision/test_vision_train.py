@@ -63,7 +63,11 @@ def test_smoke_training_and_loading(visual_store, name):
     logits, value, _ = agent.model(obs, agent.model.initial_state(2))
     assert logits.shape == (2, 6) and torch.isfinite(logits).all()
     # the weights moved away from their initialisation during training
-    first = load_trained_agent(visual_store, name, "checkpoint-ep000000008.pt")
+    from kgtool.train.checkpoints import list_checkpoints
+
+    kept = [path for episodes, path in list_checkpoints(r.artifact.path / "checkpoints") if 0 < episodes < 16]
+    assert kept  # the interval's checkpoint (refilled rows report a rollout's episodes at once: at 8 or a few after)
+    first = load_trained_agent(visual_store, name, kept[0].name)
     moved = [(a - b).abs().max().item() for a, b in zip(agent.model.state_dict().values(),
                                                           first.model.state_dict().values()) if a.is_floating_point()]
     assert max(moved) > 0
