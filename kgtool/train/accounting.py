@@ -31,7 +31,7 @@ def collapse_warning(best: dict[str, Any] | None, val: dict[str, Any], episodes:
             f"{best['checkpoint']} is kept for evaluation; a lower --lr may help")
 
 
-def _children_cpu() -> float:
+def children_cpu() -> float:
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     return ru.ru_utime + ru.ru_stime
 

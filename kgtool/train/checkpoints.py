@@ -74,7 +74,7 @@ def save_checkpoint(folder: Path, payload: dict[str, Any]) -> Path:
     return path
 
 
-def _safe_globals() -> list:
+def safe_globals() -> list:
     """The numpy globals a kgtool checkpoint needs beyond torch's own weights-only set (arrays and scalars).
 
     Each only rebuilds an array or a scalar from bytes; the object dtype is not among them, so no pickled Python
@@ -92,7 +92,7 @@ def _safe_globals() -> list:
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Read a checkpoint; one clear error when it is missing, truncated, not a kgtool checkpoint or unsafe.
 
-    Unsafe: the pickle names any global outside torch's weights-only set and :func:`_safe_globals` (for
+    Unsafe: the pickle names any global outside torch's weights-only set and :func:`safe_globals` (for
     instance a function to call); nothing of it runs.
     """
     import torch  # lazy: torch
@@ -101,7 +101,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise KgtoolError(f"{path}: checkpoint not found")
     try:
-        with torch.serialization.safe_globals(_safe_globals()), warnings.catch_warnings():
+        with torch.serialization.safe_globals(safe_globals()), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # torch's pickle-protocol notice on foreign files: not the user's concern
             data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:

@@ -21,14 +21,14 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.rewards.shaping import RewardConfig
-from kgtool.train.accounting import _children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
+from kgtool.train.accounting import children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
 from kgtool.train.config import TrainConfig, lr_scale
 from kgtool.train.guards import NonFiniteGuard
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.ray_backend import RayWorkers
-from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, _read_json, _session_seeds, _truncate_csv, _write_json
+from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, read_run_json, session_seeds, truncate_csv, write_run_json
 
 
 class _Progress:
@@ -97,7 +97,7 @@ class _Run:
                                                      cfg.val_episodes_per_room, cfg.val_seed, cfg.val_max_steps)
         self.eval_model = make_model(cfg.model, **self.model_inputs)
         best_path = run_dir / "best.json"
-        self.best: dict[str, Any] | None = _read_json(best_path) if best_path.is_file() else None
+        self.best: dict[str, Any] | None = read_run_json(best_path) if best_path.is_file() else None
         self.last_validation: dict[str, Any] | None = None
         self.warnings: list[str] = []  # validation SR falls (collapse_warning), repeated in the result
         self.guard = NonFiniteGuard(cfg.run_name, run_dir / CHECKPOINT_DIR)  # no checkpoint of NaN weights
@@ -108,7 +108,7 @@ class _Run:
         self._worker_cpu: dict[int, float] = {}
         self.validation_cpu_s = 0.0  # this session's CPU seconds in validation (the main process)
         self._cpu0 = time.process_time()
-        self._children0 = _children_cpu()
+        self._children0 = children_cpu()
         self._prior_wall = float(state.get("wall_s", 0.0))
         self._prior_cpu = float(state.get("cpu_s", 0.0))
         self._session_t0: float | None = None
@@ -127,7 +127,7 @@ class _Run:
             c = process_cpu_seconds(pid)
             if c is not None:
                 self._worker_cpu[pid] = c
-        reaped = _children_cpu() - self._children0  # workers that were joined
+        reaped = children_cpu() - self._children0  # workers that were joined
         workers = max(sum(self._worker_cpu.values()), reaped)
         return wall, self._prior_cpu + time.process_time() - self._cpu0 + workers
 
@@ -166,12 +166,12 @@ class _Run:
                 self.best = {"checkpoint": path.name, "episodes": self.episodes, "sr": val["sr"], "spl": val["spl"],
                              "split": "val", "val_episodes": val["episodes"],
                              "sr_ci95": list(wilson_interval(val["sr"], val["episodes"]))}
-                _write_json(self.run_dir / "best.json", self.best)
+                write_run_json(self.run_dir / "best.json", self.best)
                 is_best = True
             self.last_validation = {"episodes_trained": self.episodes, **val}
             val_csv = self.run_dir / "validation.csv"
             if val_csv.is_file() and val_csv.read_text(encoding="utf-8").split("\n", 1)[0] != ",".join(VAL_FIELDS):
-                _truncate_csv(val_csv, VAL_FIELDS, 10**15)  # a run from before the cost columns
+                truncate_csv(val_csv, VAL_FIELDS, 10**15)  # a run from before the cost columns
             wall, cpu = self.cost()
             with open(val_csv, "a", newline="", encoding="utf-8") as fh:
                 w = csv.DictWriter(fh, fieldnames=VAL_FIELDS)
@@ -194,12 +194,12 @@ class _Run:
         cfg = self.cfg
         budget = cfg.episode_budget
         session = len(self.state.setdefault("sessions", []))
-        seeds = _session_seeds(cfg.seed, session, cfg.workers)
+        seeds = session_seeds(cfg.seed, session, cfg.workers)
         self.state["sessions"].append({"session": session, "start_episode": self.episodes, "seeds": seeds,
                                        "workers": cfg.workers, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                        "pid": os.getpid(), "backend": self.backend})
         self.state["status"], self.state["pid"] = "running", os.getpid()
-        _write_json(self.run_dir / "state.json", self.state)
+        write_run_json(self.run_dir / "state.json", self.state)
         if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
             self.checkpoint(validate=False)  # a usable checkpoint from the first second
         if budget is not None and self.episodes >= budget:
@@ -310,7 +310,7 @@ class _Run:
                         cpu_now = self.cost()[1]
                         if cpu_now is not None:
                             self.state["cpu_s"] = cpu_now
-                        _write_json(self.run_dir / "state.json", self.state)
+                        write_run_json(self.run_dir / "state.json", self.state)
                     sr = float(np.mean(recent_s)) if recent_s else 0.0
                     rw = float(np.mean(recent_r)) if recent_r else 0.0
                     prog.update(f"{self.episodes:,} ep  {self.frames:,} frames  {eps_rate:.1f} ep/s  "
@@ -334,7 +334,7 @@ class _Run:
         if errors:
             self.checkpoint(validate=False)
             self.state["status"] = "crashed"
-            _write_json(self.run_dir / "state.json", self.state)
+            write_run_json(self.run_dir / "state.json", self.state)
             raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
         if self._last_saved != (self.episodes, True):
             path = self.checkpoint()
@@ -348,9 +348,9 @@ class _Run:
         if self.backend == "local":  # where this session's CPU went: the main process (logs, validation), workers
             main_s = time.process_time() - self._cpu0
             cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validation_cpu_s, 2),
-                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), _children_cpu() - self._children0), 2)}
+                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), children_cpu() - self._children0), 2)}
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
-        _write_json(self.run_dir / "state.json", self.state)
+        write_run_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
 
     def _budget_progress(self, wall_s: float) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 
 from kgtool.errors import KgtoolError
 from kgtool.jsonio import read_text
-from kgtool.train.checkpoints import _safe_globals
+from kgtool.train.checkpoints import safe_globals
 from kgtool.vocab import DEFAULT_VOCABULARY
 
 
@@ -31,7 +31,7 @@ def read_state_dict(path: Path) -> dict[str, Any]:
         raise KgtoolError(f"{path}: checkpoint not found")
 
     try:
-        with torch.serialization.safe_globals(_safe_globals()), warnings.catch_warnings():
+        with torch.serialization.safe_globals(safe_globals()), warnings.catch_warnings():
             warnings.simplefilter("ignore")
             data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -131,7 +131,7 @@ def read_state_dict_like(path: Path):
     import torch  # lazy: torch
 
     try:
-        with torch.serialization.safe_globals(_safe_globals()):
+        with torch.serialization.safe_globals(safe_globals()):
             obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any failure of a foreign file is one line
         raise KgtoolError(f"{path}: cannot read as a tensor file ({type(exc).__name__}); convert it to .npy") from None

@@ -34,20 +34,20 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def read_run_json(path: Path) -> dict[str, Any]:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise KgtoolError(f"{path}: unreadable run state ({exc})") from None
 
 
-def _write_json(path: Path, data: Any) -> None:
+def write_run_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
     os.replace(tmp, path)
 
 
-def _truncate_csv(path: Path, fields: list[str], max_episode: int) -> None:
+def truncate_csv(path: Path, fields: list[str], max_episode: int) -> None:
     """Keep the header and the rows whose episode is <= max_episode."""
     if not path.is_file():
         return
@@ -72,7 +72,7 @@ def _upstream_refs(upstream: list[dict[str, Any]]) -> dict[str, Any]:
     return refs
 
 
-def _session_seeds(seed: int, session: int, workers: int) -> list[int]:
+def session_seeds(seed: int, session: int, workers: int) -> list[int]:
     ss = np.random.SeedSequence([int(seed), int(session)])
     return [int(s) for s in ss.generate_state(workers, dtype=np.uint32)]
 
@@ -85,7 +85,7 @@ def _check_not_running(run_dir: Path) -> dict[str, Any]:
     """The run's state; refuses a run that an older kgtool (no writer lock) is training right now. Called by the
     holder of the run's writer lock (kgtool.train.writer), so a run with a ``writer`` record has no other writer."""
     state_path = run_dir / "state.json"
-    state = _read_json(state_path) if state_path.is_file() else {}
+    state = read_run_json(state_path) if state_path.is_file() else {}
     if not isinstance(state, dict):
         raise KgtoolError(f"{state_path}: unreadable run state (not a JSON object)")
     if state.get("writer"):

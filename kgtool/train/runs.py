@@ -45,8 +45,8 @@ from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.writer import RunWriter
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, _read_json, _truncate_csv,
-    _upstream_refs, _write_json, link_or_copy_run,
+    EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, read_run_json, truncate_csv,
+    _upstream_refs, write_run_json, link_or_copy_run,
 )
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
@@ -175,7 +175,7 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
         writer.acquire()
         _clear_for_fresh(run_dir, cfg.run_name, force)
     run_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(run_dir / "config.json", cfg.to_dict())
+    write_run_json(run_dir / "config.json", cfg.to_dict())
     state.setdefault("name", cfg.run_name)
     state["upstream"] = [u.identity() for u in inputs.upstream]
     state["host"] = socket.gethostname()
@@ -191,11 +191,11 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
             status, session_eps, wall = run.train()
         except NonFiniteWeights:  # the run stays unfinished: its latest checkpoint is the last finite one
             run.state["status"] = "diverged"
-            _write_json(run_dir / "state.json", run.state)
+            write_run_json(run_dir / "state.json", run.state)
             raise
     if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
         run.state["status"] = "interrupted"
-        _write_json(run_dir / "state.json", run.state)
+        write_run_json(run_dir / "state.json", run.state)
         messages.append(f"interrupted: {run.episodes:,} episodes, {run.frames:,} frames; the run stays unfinished "
                         f"in {run_dir}")
         return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
@@ -238,7 +238,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
               inputs: TrainingInputs, random_sr: float | None) -> Artifact:
     run_dir = run.run_dir
     run.state["status"] = status
-    _write_json(run_dir / "state.json", run.state)
+    write_run_json(run_dir / "state.json", run.state)
     try:
         learning_curve(run_dir, run_dir / "learning_curve.png",
                        f"{cfg.model} ({run.episodes:,} episodes, best on validation floorplans)")
@@ -279,7 +279,7 @@ def _is_finalized_leftover(store: ArtifactStore, name: str, inprog: Path) -> boo
     if not versions or not state_path.is_file():
         return False
     try:
-        state = _read_json(state_path)
+        state = read_run_json(state_path)
     except KgtoolError:
         return False
     return (isinstance(state, dict) and state.get("status") not in (None, "running")
@@ -301,14 +301,14 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
         cfg_path = inprog / "config.json"
         if not cfg_path.is_file():
             raise KgtoolError(f"{inprog}: unfinished run without config.json; discard it with --force")
-        cfg = TrainConfig.from_dict({**_read_json(cfg_path), **allowed})
+        cfg = TrainConfig.from_dict({**read_run_json(cfg_path), **allowed})
         ckpt = _latest_checkpoint(inprog)
         n = int(ckpt["episodes"]) if ckpt else 0
         for f, fields in (("episodes.csv", EPISODE_FIELDS), ("validation.csv", VAL_FIELDS)):
-            _truncate_csv(inprog / f, fields, n)
+            truncate_csv(inprog / f, fields, n)
         best = inprog / "best.json"
         if best.is_file():
-            b = _read_json(best)
+            b = read_run_json(best)
             if not (inprog / CHECKPOINT_DIR / b.get("checkpoint", "")).is_file() or b.get("episodes", 0) > n:
                 best.unlink()
         return cfg, inprog, state, ckpt, None
@@ -333,7 +333,7 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
     shutil.copy2(ckpt["_path"], inprog / CHECKPOINT_DIR / Path(ckpt["_path"]).name)
     best = inprog / "best.json"
     if best.is_file():
-        b = _read_json(best)
+        b = read_run_json(best)
         src = art.path / CHECKPOINT_DIR / b.get("checkpoint", "")
         if src.is_file() and not (inprog / CHECKPOINT_DIR / src.name).exists():
             shutil.copy2(src, inprog / CHECKPOINT_DIR / src.name)

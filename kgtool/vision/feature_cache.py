@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, _fit, _open, check_keys
+from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, fit_dataset_shape, open_feature_file, check_keys
 
 CACHE_DIR = ".cache"
 
@@ -107,7 +107,7 @@ def open_cached(source: Path, states: Sequence[str], cache: Path) -> MemmapFeatu
 def _write_cache(source: Path, states: list[str], cache: Path, digest: str) -> None:
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_name(f".{cache.stem}.{os.getpid()}.tmp.npy")
-    with _open(source) as h5:
+    with open_feature_file(source) as h5:
         check_keys(source, list(h5.keys()), states)
         first = np.asarray(h5[states[0]])
         dtype = first.dtype if first.dtype in (np.float16, np.float32) else np.dtype(np.float32)
@@ -115,7 +115,7 @@ def _write_cache(source: Path, states: list[str], cache: Path, digest: str) -> N
         done = False
         try:
             for i, key in enumerate(states):
-                arr[i] = _fit(source, key, np.asarray(h5[key]), FEATURE_SHAPE)
+                arr[i] = fit_dataset_shape(source, key, np.asarray(h5[key]), FEATURE_SHAPE)
             arr.flush()
             done = True
         finally:

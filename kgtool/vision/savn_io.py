@@ -59,7 +59,7 @@ class SavnWriter:
         self.close()
 
 
-def _open(path: Path):
+def open_feature_file(path: Path):
     import h5py  # lazy: h5py
 
     path = Path(path)
@@ -116,7 +116,7 @@ def read_savn(path: Path, states: Sequence[str] | None = None, shape: tuple[int,
     """Read a SAVN-layout HDF5 file whole: (keys, stacked arrays). With ``states``, the keys must match them
     and the arrays come in ``states`` order; with ``shape``, every dataset must have it (a leading 1, as some
     exports write (1, 512, 7, 7), is accepted)."""
-    with _open(path) as h5, _h5_errors(path):
+    with open_feature_file(path) as h5, _h5_errors(path):
         keys = list(h5.keys())
         if states is not None:
             check_keys(path, keys, states)
@@ -124,14 +124,14 @@ def read_savn(path: Path, states: Sequence[str] | None = None, shape: tuple[int,
         if not keys:
             raise KgtoolError(f"{path}: no datasets")
         first = _array(path, h5, keys[0])
-        one = _fit(path, keys[0], first, shape)
+        one = fit_dataset_shape(path, keys[0], first, shape)
         out = np.empty((len(keys),) + one.shape, dtype=one.dtype)
         for i, key in enumerate(keys):
-            out[i] = _fit(path, key, _array(path, h5, key), shape or one.shape)
+            out[i] = fit_dataset_shape(path, key, _array(path, h5, key), shape or one.shape)
     return keys, out
 
 
-def _fit(path: Path, key: str, arr: np.ndarray, shape: tuple[int, ...] | None) -> np.ndarray:
+def fit_dataset_shape(path: Path, key: str, arr: np.ndarray, shape: tuple[int, ...] | None) -> np.ndarray:
     if shape is None:
         return arr
     if arr.shape != tuple(shape) and arr.shape[:1] == (1,) and arr.shape[1:] == tuple(shape):
@@ -153,12 +153,12 @@ class SavnFeatureFile:
         self.path = Path(path)
         self.states = list(states)
         self._pid = os.getpid()
-        self._h5 = _open(self.path)
+        self._h5 = open_feature_file(self.path)
         with _h5_errors(self.path):
             check_keys(self.path, list(self._h5.keys()), self.states)
             first = _array(self.path, self._h5, self.states[0])
         self._fit_shape = FEATURE_SHAPE
-        _fit(self.path, self.states[0], first, FEATURE_SHAPE)
+        fit_dataset_shape(self.path, self.states[0], first, FEATURE_SHAPE)
         self._memory: np.ndarray | None = None
         if preload:
             _, self._memory = read_savn(self.path, self.states, FEATURE_SHAPE)
@@ -169,7 +169,7 @@ class SavnFeatureFile:
 
     def _handle(self):
         if os.getpid() != self._pid:
-            self._h5 = _open(self.path)
+            self._h5 = open_feature_file(self.path)
             self._pid = os.getpid()
         return self._h5
 
@@ -181,7 +181,7 @@ class SavnFeatureFile:
         out = np.empty((len(idx),) + FEATURE_SHAPE, dtype=np.float32)
         with _h5_errors(self.path):
             for i, s in enumerate(idx.tolist()):
-                out[i] = _fit(self.path, self.states[s], _array(self.path, h5, self.states[s]), FEATURE_SHAPE)
+                out[i] = fit_dataset_shape(self.path, self.states[s], _array(self.path, h5, self.states[s]), FEATURE_SHAPE)
         return out
 
     def __getitem__(self, states):
