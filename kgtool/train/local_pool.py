@@ -76,6 +76,8 @@ class LocalWorkers:
     def close(self) -> None:
         self.stop_event.set()
         for p in self.procs:
+            if p.pid is None:  # never started (Ctrl-C while the pool started)
+                continue
             p.join(timeout=10)
             if p.is_alive():
                 p.terminate()

@@ -189,8 +189,7 @@ class _Run:
 
     # ----- the training loop -----
     def train(self) -> tuple[str, int, float]:
-        from kgtool.train.a3c import WorkerSpec  # lazy: torch
-
+        """One session of training: (status ``finished`` or ``interrupted``, episodes trained, wall seconds)."""
         cfg = self.cfg
         budget = cfg.episode_budget
         session = len(self.state.setdefault("sessions", []))
@@ -200,18 +199,47 @@ class _Run:
                                        "pid": os.getpid(), "backend": self.backend})
         self.state["status"], self.state["pid"] = "running", os.getpid()
         write_run_json(self.run_dir / "state.json", self.state)
+        old_term = None
+        try:
+            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+        except ValueError:  # not the main thread
+            pass
+        try:
+            try:  # Ctrl-C or a refusal before the loop (a Ray start-up, say) never leaves the run marked running
+                pool = self._start_pool(budget, seeds)
+            except KeyboardInterrupt:
+                self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=0.0)
+                return "interrupted", 0, 0.0
+            except BaseException:
+                self.state["status"] = "crashed"
+                write_run_json(self.run_dir / "state.json", self.state)
+                raise
+            if pool is None:
+                return "finished", 0, 0.0
+            return self._loop(pool, budget)
+        finally:
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+
+    def _start_pool(self, budget: int | None, seeds: list[int]) -> Any:
+        """The first checkpoint, then the worker pool (None when the budget is already trained)."""
+        from kgtool.train.a3c import WorkerSpec  # lazy: torch
+
+        cfg = self.cfg
         if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
             self.checkpoint(validate=False)  # a usable checkpoint from the first second
         if budget is not None and self.episodes >= budget:
-            return "finished", 0, 0.0
+            return None
         spec = WorkerSpec(cfg.model, self.model_inputs, self.inputs.train_worlds, self.cosine, self.inputs.prob_tables,
                           self.reward, tuple(r.name for r in self.inputs.rooms), cfg.max_episode_steps,
                           cfg.envs_per_worker, cfg.rollout_steps, self.loss, cfg.grad_clip, seeds,
                           cfg.sequence_learning, cfg.refill)
         if self.backend == "ray":
-            pool: Any = RayWorkers(self, spec, budget, self.ray_options)
-        else:
-            pool = LocalWorkers(self, spec, budget)
+            return RayWorkers(self, spec, budget, self.ray_options)
+        return LocalWorkers(self, spec, budget)
+
+    def _loop(self, pool: Any, budget: int | None) -> tuple[str, int, float]:
+        cfg = self.cfg
         prog = _Progress(self.progress, budget, cfg.minutes, self.episodes)
         csv_path = self.run_dir / "episodes.csv"
         new_file = not csv_path.is_file()
@@ -232,18 +260,18 @@ class _Run:
         self._budget_wall_s = prior_wall + cfg.minutes * 60 if cfg.minutes is not None else None
         errors: list[str] = []
         interrupted = False
-        old_term = None
-        try:
-            old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
-        except ValueError:  # not the main thread
-            pass
         self._session_t0 = t0
         try:
             if cfg.lr_schedule != "constant":  # resumed mid-budget: the first updates already take their rate
                 pool.set_lr(cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(prior_wall)))
-            pool.start()
+            started = True
+            try:
+                pool.start()
+            except KeyboardInterrupt:  # the workers were still starting: no loop, close() stops those started
+                started, interrupted = False, True
+                prog.log("interrupted while the workers started: stopping them and writing a checkpoint ...")
             self.worker_pids = [p.pid for p in getattr(pool, "procs", []) if p.pid is not None]
-            while pool.running:
+            while started and pool.running:
                 try:
                     msg = pool.poll(0.25)
                     now = time.monotonic()
@@ -324,8 +352,6 @@ class _Run:
             pool.close()  # stops the workers (the ray backend: syncs the model first)
             fh.close()
             prog.stop()
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
         wall = time.monotonic() - t0
         total_wall, total_cpu = self.cost()
         self.state["wall_s"] = prior_wall + wall

@@ -63,11 +63,17 @@ class RayWorkers:
         self.tag = f"{run.cfg.run_name}-{os.getpid()}-{int(time.time())}"
         self.claimed = int(run.episodes)
         self.incarnation = 0
-        self.spec_ref = ray.put(spec)  # the worlds travel once through the object store, to every node
         self.lr = float(run.cfg.lr)  # the schedule's learning rate of the moment (set_lr)
-        self.ps = self._new_ps(*self._run_state())
         self.generation = [0] * self.n
-        self.workers = [self._new_worker(k) for k in range(self.n)]
+        self.ps, self.workers = None, []
+        try:  # Ctrl-C while the actors start: none of them outlives this call
+            self.spec_ref = ray.put(spec)  # the worlds travel once through the object store, to every node
+            self.ps = self._new_ps(*self._run_state())
+            for k in range(self.n):
+                self.workers.append(self._new_worker(k))
+        except BaseException:
+            self._kill_actors()
+            raise
         self.pending: dict[Any, tuple[int, int, int]] = {}
         self.idle: set[int] = set(range(self.n))
         self.out: deque = deque()
@@ -313,9 +319,15 @@ class RayWorkers:
                       f"(> {self.max_staleness} versions), {r['worker_failures']} worker failure(s), "
                       f"{r['ps_restarts']} parameter-server restart(s)", file=sys.stderr)
         finally:
-            for actor in [*self.workers, self.ps]:
-                try:
-                    self.ray.kill(actor, no_restart=True)
-                except Exception:  # noqa: BLE001 - already gone
-                    pass
-            release()
+            self._kill_actors()
+
+    def _kill_actors(self) -> None:
+        """Kill the parameter server and the workers started so far, then leave Ray (see ``release``)."""
+        for actor in [*self.workers, self.ps]:
+            if actor is None:
+                continue
+            try:
+                self.ray.kill(actor, no_restart=True)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        release()

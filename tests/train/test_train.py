@@ -271,6 +271,52 @@ def test_interrupted_run_never_shadows_the_finished_one(tmp_path, ctrl_c):
         train(store, TrainConfig(), resume="mjolnir-o", inputs=inputs, progress=False, finish=True)
 
 
+@pytest.mark.parametrize("where", ["building the pool", "starting the workers"])
+def test_ctrl_c_before_the_first_episode_leaves_the_run_interrupted_not_running(tmp_path, monkeypatch, where):
+    """Ctrl-C while the worker pool is built (a Ray start-up) or its processes start: the run ends as
+    interrupted with its first checkpoint, never marked running, and --resume trains it."""
+    import kgtool.train.loop as loop
+    from kgtool.train.runs import train
+
+    class Interrupted(loop.LocalWorkers):
+        def __init__(self, *a, **kw):
+            if where == "building the pool":
+                raise KeyboardInterrupt
+            super().__init__(*a, **kw)
+
+        def start(self):
+            raise KeyboardInterrupt
+
+    store = ArtifactStore(tmp_path / "out")
+    inputs = tw.tiny_inputs()
+    monkeypatch.setattr(loop, "LocalWorkers", Interrupted)
+    r = train(store, _cfg(episodes=16, val_episodes_per_room=0), inputs=inputs, progress=False)
+    folder = store.root / "runs" / "mjolnir-o" / ".inprogress"
+    state = json.loads((folder / "state.json").read_text())
+    assert (r.status, r.artifact, r.episodes) == ("interrupted", None, 0)
+    assert state["status"] == "interrupted" and state["sessions"][-1]["end_episode"] == 0
+    assert [e for e, _ in list_checkpoints(folder / "checkpoints")] == [0]
+    monkeypatch.setattr(loop, "LocalWorkers", Interrupted.__mro__[1])
+    done = train(store, TrainConfig(), resume="mjolnir-o", inputs=inputs, progress=False)
+    assert done.status == "finished" and done.episodes >= 16 and done.artifact.ref == "runs/mjolnir-o/v1"
+
+
+def test_a_refusal_while_the_pool_is_built_marks_the_run_crashed(tmp_path, monkeypatch):
+    """An error before the loop (the Ray cluster too small, say) leaves the run marked crashed, not running."""
+    import kgtool.train.loop as loop
+    from kgtool.train.runs import train
+
+    def refuse(*a, **kw):
+        raise KgtoolError("the Ray cluster has 1 CPUs, 2 rollout workers need 2")
+
+    monkeypatch.setattr(loop, "LocalWorkers", refuse)
+    store = ArtifactStore(tmp_path / "out")
+    with pytest.raises(KgtoolError, match="the Ray cluster has 1 CPUs"):
+        train(store, _cfg(episodes=16, val_episodes_per_room=0), inputs=tw.tiny_inputs(), progress=False)
+    state = json.loads((store.root / "runs" / "mjolnir-o" / ".inprogress" / "state.json").read_text())
+    assert state["status"] == "crashed"
+
+
 _KILL_SCRIPT = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
