@@ -12,8 +12,9 @@ Budgets (``--budget``):
 
 - ``tiny``: for CI and smoke tests, about 2 minutes on 2 cores, most of it generating the built-in scenes
   (48 training episodes per model, 5 evaluation episodes per room);
-- ``small`` (default): about 15 minutes in total on 2 cores (15,000 training episodes per model at the
-  short-budget learning rate 2e-3, 100 evaluation episodes per room);
+- ``small`` (default): about 15 minutes in total on 2 cores (MJOLNIR-o alone, 70,000 training episodes at
+  the trainer's defaults, 250 evaluation episodes per room);
+- ``repro``: Table 3's four MJOLNIR-o variants, an hour each on every core (about 4 hours);
 - ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three
   evaluation seeds) — days on a workstation;
 - an integer N: N training episodes per model, otherwise ``small``.
@@ -99,7 +100,7 @@ BUDGETS: dict[str, Budget] = {
     "small": Budget("small", train_episodes=70_000, envs_per_worker=None, val_episodes_per_room=100,
                     checkpoint_every=10_000, eval_per_room=250, eval_seeds=1, models=("mjolnir-o",)),
     # Table 3's reproduction: each MJOLNIR-o variant one hour on every core with the trainer's chosen
-    # settings (docs/train.md), 250 test episodes per room; see README for its measured wall time.
+    # settings (docs/train.md), 250 test episodes per room; BENCHMARKS.md has its measured wall time.
     # Validation as in the hour-long run (250 per room every 5 minutes): the rule whose chosen checkpoint's
     # validation interval held its test SR (BENCHMARKS.md, checkpoint choice).
     "repro": Budget("repro", train_episodes=0, envs_per_worker=None, val_episodes_per_room=250,
