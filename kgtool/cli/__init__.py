@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from kgtool import __version__
+from kgtool.errors import one_line
 from kgtool.cli import artifacts, embeddings, evaluate, graph, rewards, runs, scenes, train, vision
 from kgtool.cli import pipeline as pipeline_cli
 
@@ -39,6 +40,26 @@ for module in (artifacts, graph, embeddings, scenes, rewards, train, runs, evalu
     module.register(app)  # the order of `kgtool --help`; vision after scenes (it adds `scenes render`)
 
 
+def _click_error(name: str) -> type:
+    """click's ``ClickException`` or ``UsageError``, as typer raises them (its own copy of click in recent
+    versions, click itself in older ones): found through the public ``typer.BadParameter``."""
+    return next(k for k in typer.BadParameter.__mro__ if k.__name__ == name)
+
+
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point: a usage error (an unknown option, a value that does not parse, a missing
+    argument) is one line, ``error: <what>``, exit 2, instead of click's usage box."""
+    import sys
+
+    click_exception, usage_error = _click_error("ClickException"), _click_error("UsageError")
+    try:
+        code = app(standalone_mode=False)
+    except click_exception as exc:
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see `{ctx.command_path} --help`)" if isinstance(exc, usage_error) and ctx else ""
+        typer.echo(f"error: {one_line(exc.format_message())}{hint}", err=True)
+        sys.exit(exc.exit_code)
+    except typer.Abort:  # end of input at a prompt
+        typer.echo("error: aborted", err=True)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import os
 import re
 import subprocess
 import sys
@@ -86,3 +87,21 @@ def test_every_command_is_a_module_level_function():
 def test_help_does_not_import_torch():
     code = "import sys; from kgtool.cli import app; assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
+
+
+@pytest.mark.parametrize("args, first", [
+    (["scenes", "generate", "--quiet"], "error: No such option: --quiet (Possible options: --out) "
+                                        "(see `kgtool scenes generate --help`)"),
+    (["train", "--lr", "abc"], "error: Invalid value for '--lr': Input should be a valid number"),
+    (["nosuchcmd"], "error: No such command 'nosuchcmd'. (see `kgtool --help`)"),
+    (["train", "--episodes"], "error: Option '--episodes' requires an argument."),
+])
+def test_a_usage_error_is_one_line_and_exit_2(tmp_path, args, first):
+    """What the console script prints (click's usage box before): one line on stderr, nothing on stdout."""
+    code = "import sys; sys.argv[0] = 'kgtool'; from kgtool.cli import main; main()"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run([sys.executable, "-c", code, *args], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 2 and res.stdout == ""
+    assert len(res.stderr.splitlines()) == 1 and res.stderr.startswith(first), res.stderr
+    assert list(tmp_path.iterdir()) == []  # no outputs/ folder begun
