@@ -14,7 +14,8 @@ Budgets (``--budget``):
   (48 training episodes per model, 5 evaluation episodes per room);
 - ``small`` (default): about 15 minutes in total on 2 cores (MJOLNIR-o alone, 70,000 training episodes at
   the trainer's defaults, 250 evaluation episodes per room);
-- ``repro``: Table 3's four MJOLNIR-o variants, an hour each on every core (about 4 hours);
+- ``repro``: Table 3's four MJOLNIR-o variants, an hour each on every core (about 4 hours), each
+  validation also on the training floorplans (the eval report's convergence figure);
 - ``paper``: the paper's protocol (3M training episodes per model, 250 evaluation episodes per room, three
   evaluation seeds) — days on a workstation;
 - an integer N: N training episodes per model, otherwise ``small``.
@@ -78,6 +79,7 @@ class Budget:
     train_minutes: float | None = None  # a wall-clock budget per model instead of train_episodes
     checkpoint_minutes: float | None = None  # minutes between checkpoints (None: the trainer's default)
     models: tuple[str, ...] | None = None  # the models this budget trains when --models is not given
+    train_sr_episodes_per_room: int = 0  # episodes per room on training floorplans at each validation (0: off)
     # visual models only: the features stage (kgtool features build) and the stand-in encoder's pretraining
     feature_resolution: int = 112  # rendered frame side (pixels)
     feature_input_size: int = 112  # encoder input side (224 gives a native 7 x 7 map)
@@ -103,9 +105,10 @@ BUDGETS: dict[str, Budget] = {
     # settings (docs/train.md), 250 test episodes per room; BENCHMARKS.md has its measured wall time.
     # Validation as in the hour-long run (250 per room every 5 minutes): the rule whose chosen checkpoint's
     # validation interval held its test SR (BENCHMARKS.md, checkpoint choice).
+    # It also plays 250 episodes per room on the training floorplans at each validation (the convergence figure).
     "repro": Budget("repro", train_episodes=0, envs_per_worker=None, val_episodes_per_room=250,
                     checkpoint_every=50_000, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
-                    checkpoint_minutes=5.0, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
+                    checkpoint_minutes=5.0, train_sr_episodes_per_room=250, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
                                                     "mjolnir-o" + NO_PARTIAL_REWARD)),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
@@ -267,6 +270,7 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
             episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,
             workers=workers, seed=cfg.seed,
             val_episodes_per_room=budget.val_episodes_per_room,
+            train_sr_episodes_per_room=budget.train_sr_episodes_per_room,
             checkpoint_every=budget.checkpoint_every, graph=str(graph_artifact.path), embeddings=str(e.artifact.path),
             scenes=scenes_ref, **{k: v for k, v in optional.items() if v is not None},
         )

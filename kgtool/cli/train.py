@@ -54,6 +54,11 @@ def train_cmd(
                                                                 f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
     val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                         f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
+    train_sr_episodes: Annotated[Optional[str], typer.Option(
+        "--train-sr-episodes", help="At every validation also N episodes per room type on the training "
+                                    "floorplans (a fixed list), their SR beside the validation SR in "
+                                    "validation.csv and the eval report's convergence figure (default 0: "
+                                    "off).")] = None,
     dropout: Annotated[Optional[float], typer.Option("--dropout", help="Dropout on the LSTM input (default: the "
                                                      "model's own; MJOLNIR-o 0 as its release, the visual models "
                                                      "0.25).")] = None,
@@ -99,7 +104,8 @@ def train_cmd(
         "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "lr_schedule": lr_schedule,
         "envs_per_worker": envs_per_worker, "rollout_steps": rollout_steps, "refill": refill,
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
-        "val_episodes_per_room": val_episodes, "start_method": start_method, "dropout": dropout,
+        "val_episodes_per_room": val_episodes, "train_sr_episodes_per_room": train_sr_episodes,
+        "start_method": start_method, "dropout": dropout,
         "prev_action": prev_action,
     }
     if rooms is not None:

@@ -123,6 +123,11 @@ class TrainConfig:
     """Step limit of a validation episode (living rooms: twice this, as the released evaluation)."""
     val_seed: int = 0
     """Seed of the validation episodes and of the policy's sampling during validation."""
+    train_sr_episodes_per_room: int = 0
+    """At every validation, also this many episodes per room type on the *training* floorplans
+    (``--train-sr-episodes``): a fixed list drawn once, as the validation list is, from a seed derived from
+    ``val_seed`` (kgtool.train.validation.train_sr_seed); the SR beside the validation SR shows whether a model
+    overfits the floorplans it trains on. 0: off."""
     checkpoint_every: int = 50_000
     """Write a checkpoint (and validate) every this many episodes ..."""
     checkpoint_minutes: float = 5.0
@@ -151,6 +156,8 @@ class TrainConfig:
                 raise KgtoolError(f"{name.replace('_', '-')} must be > 0 (got {getattr(self, name)})")
         if self.val_episodes_per_room < 0 or self.val_max_steps <= 0:
             raise KgtoolError("validation episodes must be >= 0 and the validation step limit > 0")
+        object.__setattr__(self, "train_sr_episodes_per_room",
+                           whole_count(option_flag("train_sr_episodes_per_room"), self.train_sr_episodes_per_room))
         if self.lr is None:  # the model's own default (chosen on validation floorplans, BENCHMARKS.md)
             object.__setattr__(self, "lr", default_lr(self.model))
         if not self.lr > 0:
@@ -209,8 +216,20 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
-ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": ()}
+ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": (),
+                                "train_sr_episodes_per_room": 0}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
+
+
+def whole_count(flag: str, value: Any) -> int:
+    """``value`` (an int, or the text the command line gave) as a whole number >= 0, else one KgtoolError."""
+    try:
+        n = int(value) if isinstance(value, (int, str)) and not isinstance(value, bool) else None
+    except ValueError:
+        n = None
+    if n is None or n < 0:
+        raise KgtoolError(f"{flag} must be a whole number >= 0 (got {value!r})")
+    return n
 
 
 def check_holdout_targets(names: Sequence[str], rooms: Sequence[str]) -> tuple[str, ...]:
@@ -268,12 +287,13 @@ def preset_config(preset: str = "kgtool", **fields_given: Any) -> TrainConfig:
 
 RESUME_CHANGEABLE: frozenset[str] = frozenset({
     "episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every", "checkpoint_minutes",
-    "val_episodes_per_room", "start_method",
+    "val_episodes_per_room", "train_sr_episodes_per_room", "start_method",
 })
 """The TrainConfig fields a resumed run may change (budgets, parallelism, learning rate, checkpointing, the
 number of validation episodes); every other field defines the run, and giving it on resume is refused."""
 
-_FLAGS = {"val_episodes_per_room": "--val-episodes", "partial_reward": "--no-partial-reward"}
+_FLAGS = {"val_episodes_per_room": "--val-episodes", "train_sr_episodes_per_room": "--train-sr-episodes",
+          "partial_reward": "--no-partial-reward"}
 
 
 def option_flag(field_name: str) -> str:

@@ -1,7 +1,8 @@
 """A run's learning curve: read from its logs (``episodes.csv``, ``validation.csv``) and drawn as a PNG.
 
-:func:`read_run_curves` is the one reader of those logs; the eval report's learning-curve figure reads runs
-through it too (docs/interfaces.md).
+:func:`read_run_curves` (and :func:`convergence_points`, the training-floorplan validations with their episode
+counts) are the one reader of those logs; the eval report's learning-curve and convergence figures read runs
+through them too (docs/interfaces.md).
 """
 
 from __future__ import annotations
@@ -46,13 +47,19 @@ def read_run_curves(run_dir: Path) -> dict[str, Curve] | None:
     """A run's curves against training episodes, from its logs; None when it has neither log.
 
     ``"val"``: validation SR in % (``validation.csv``: ``episode`` = training episodes so far, ``sr``);
+    ``"train_floorplans"``: the SR in % on training floorplans at each validation (``train_sr``, written with
+    ``kgtool train --train-sr-episodes``); ``"val_cpu"`` / ``"train_floorplans_cpu"``: the same two against the
+    run's CPU seconds so far (``cpu_s``; local backend only);
     ``"train"``: moving mean of the training success in % and ``"reward"``: of the episode reward
     (``episodes.csv``: ``episode``, ``success``, ``reward``; the reward curve only when the column is there).
     """
     out: dict[str, Curve] = {}
-    val = _columns(_read_rows(run_dir / "validation.csv"), "episode", "sr")
-    if val is not None:
-        out["val"] = (val[0].tolist(), (100 * val[1]).tolist())
+    val_rows = _read_rows(run_dir / "validation.csv")
+    for key, x, y in (("val", "episode", "sr"), ("train_floorplans", "episode", "train_sr"),
+                      ("val_cpu", "cpu_s", "sr"), ("train_floorplans_cpu", "cpu_s", "train_sr")):
+        xy = _columns(val_rows, x, y)
+        if xy is not None:
+            out[key] = (xy[0].tolist(), (100 * xy[1]).tolist())
     episodes = _read_rows(run_dir / "episodes.csv")  # read once for both curves: it holds every episode
     train = _columns(episodes, "episode", "success")
     if train is not None:
@@ -63,6 +70,22 @@ def read_run_curves(run_dir: Path) -> dict[str, Curve] | None:
             xr, rm = moving_mean(*rewards)
             out["reward"] = (xr.tolist(), rm.tolist())
     return out or None
+
+
+def convergence_points(run_dir: Path) -> list[dict[str, float]]:
+    """The validations of a run that also measured the SR on training floorplans, sorted by episode: each
+    ``{"episode", "sr", "episodes", "train_sr", "train_episodes"}`` (rates in [0, 1], counts of episodes);
+    ``[]`` for a run without those columns (one from before ``--train-sr-episodes``, or trained without it)."""
+    keys = ("episode", "sr", "episodes", "train_sr", "train_episodes")
+    out = []
+    for r in _read_rows(run_dir / "validation.csv") or []:
+        try:
+            point = {k: float(r[k]) for k in keys if r.get(k) not in (None, "")}
+        except ValueError:
+            continue
+        if len(point) == len(keys) and point["episodes"] > 0 and point["train_episodes"] > 0:
+            out.append(point)
+    return sorted(out, key=lambda p: p["episode"])
 
 
 def learning_curve(run_dir: Path, out: Path, title: str = "") -> Path | None:
@@ -77,6 +100,8 @@ def learning_curve(run_dir: Path, out: Path, title: str = "") -> Path | None:
     a1.plot(xm, sm, label="training (moving mean)", color="tab:blue")
     if "val" in curves:
         a1.plot(*curves["val"], "o-", color="tab:red", label="validation floorplans")
+    if "train_floorplans" in curves:
+        a1.plot(*curves["train_floorplans"], "s--", color="tab:purple", label="training floorplans (fixed list)")
     a1.set_ylabel("success rate (%)")
     a1.legend(loc="best", fontsize=8)
     a1.grid(alpha=0.3)

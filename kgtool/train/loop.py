@@ -28,7 +28,9 @@ from kgtool.train.guards import NonFiniteGuard
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.ray_backend import RayWorkers
-from kgtool.train.run_folder import EPISODE_FIELDS, VAL_FIELDS, read_run_json, session_seeds, truncate_csv, write_run_json
+from kgtool.train.run_folder import (
+    EPISODE_FIELDS, VAL_FIELDS, read_run_json, session_seeds, train_sr_columns, truncate_csv, write_run_json,
+)
 
 
 class _Progress:
@@ -64,8 +66,7 @@ class _Run:
         from kgtool.agents.observation import cosine_matrix  # lazy: torch
         from kgtool.agents.registry import make_model, model_spec  # lazy: torch
         from kgtool.train.a3c import LossConfig, SharedAdam, has_parameters  # lazy: torch
-        from kgtool.train.envs import BatchedEnv  # lazy: torch
-        from kgtool.train.validation import draw_validation_episodes  # lazy: torch
+        from kgtool.train.validation import Validator  # lazy: torch
 
         self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
         self.params = params
@@ -92,9 +93,7 @@ class _Run:
         self.cosine = cosine_matrix(inputs.word_vectors)
         self.reward = RewardConfig(cfg.target_reward, cfg.step_penalty, cfg.partial_scale, partial=cfg.partial_reward)
         self.loss = LossConfig(cfg.gamma, cfg.tau, cfg.entropy_coef, cfg.value_loss_coef)
-        self.val_env = BatchedEnv(inputs.val_worlds, self.cosine, self.reward, inputs.prob_tables)
-        self.val_episodes = draw_validation_episodes(inputs.val_worlds, [r.name for r in inputs.rooms],
-                                                     cfg.val_episodes_per_room, cfg.val_seed, cfg.val_max_steps)
+        self.validator = Validator(inputs, self.cosine, self.reward, cfg)  # validation (and training) floorplans
         self.eval_model = make_model(cfg.model, **self.model_inputs)
         best_path = run_dir / "best.json"
         self.best: dict[str, Any] | None = read_run_json(best_path) if best_path.is_file() else None
@@ -106,7 +105,6 @@ class _Run:
         self.torch = torch
         self.worker_pids: list[int] = []  # the local backend's worker processes (CPU accounting)
         self._worker_cpu: dict[int, float] = {}
-        self.validation_cpu_s = 0.0  # this session's CPU seconds in validation (the main process)
         self._cpu0 = time.process_time()
         self._children0 = children_cpu()
         self._prior_wall = float(state.get("wall_s", 0.0))
@@ -144,16 +142,10 @@ class _Run:
         }
 
     def validate(self) -> dict[str, Any] | None:
-        from kgtool.train.validation import evaluate_policy  # lazy: torch
-
-        if not self.val_episodes:
+        if not self.validator.episodes:
             return None
         self.eval_model.load_state_dict(self.model.state_dict())
-        c0 = time.process_time()
-        res = evaluate_policy(self.eval_model, self.val_env, self.val_episodes, seed=self.cfg.val_seed)
-        self.validation_cpu_s += time.process_time() - c0
-        res.pop("records", None)
-        return res
+        return self.validator.run(self.eval_model)  # its CPU seconds: self.validator.cpu_s
 
     def checkpoint(self, validate: bool = True) -> Path:
         self.guard.check(self.model, self.optimizer, self.episodes)
@@ -181,7 +173,7 @@ class _Run:
                             "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
                             "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best),
                             "frames": self.frames, "wall_s": f"{wall:.1f}",
-                            "cpu_s": "" if cpu is None else f"{cpu:.1f}"})
+                            "cpu_s": "" if cpu is None else f"{cpu:.1f}", **train_sr_columns(val)})
         self._last_saved = (self.episodes, validate)
         protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
         prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
@@ -373,7 +365,7 @@ class _Run:
         cpu_split = {}
         if self.backend == "local":  # where this session's CPU went: the main process (logs, validation), workers
             main_s = time.process_time() - self._cpu0
-            cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validation_cpu_s, 2),
+            cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validator.cpu_s, 2),
                          "workers_cpu_s": round(max(sum(self._worker_cpu.values()), children_cpu() - self._children0), 2)}
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
         write_run_json(self.run_dir / "state.json", self.state)
@@ -401,8 +393,9 @@ class _Run:
             tb.add_scalar("val/sr", v["sr"], self.episodes)
             tb.add_scalar("val/spl", v["spl"], self.episodes)
         lo, hi = wilson_interval(v["sr"], v["episodes"])
+        tr = f"  training floorplans SR {v['train_floorplans']['sr']:.1%}" if v.get("train_floorplans") else ""
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
-                 f"SPL {v['spl']:.1%}  ({path.name})")
+                 f"SPL {v['spl']:.1%}{tr}  ({path.name})")
         fell = collapse_warning(self.best, v, self.episodes)
         if fell:
             prog.log(fell)

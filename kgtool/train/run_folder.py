@@ -19,7 +19,18 @@ INPROGRESS = ".inprogress"
 EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "success", "length",
                   "optimal_length", "spl", "reward", "frames", "wall_s"]
 VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best", "frames", "wall_s",
-              "cpu_s"]
+              "cpu_s", "train_sr", "train_episodes"]
+"""validation.csv's columns; ``train_sr`` / ``train_episodes`` (the SR on training floorplans and its episode
+count, ``--train-sr-episodes``) are empty when the run does not measure it, absent in runs from before it."""
+
+
+def train_sr_columns(val: dict[str, Any]) -> dict[str, str]:
+    """validation.csv's ``train_sr`` and ``train_episodes`` of one validation (empty when it had no
+    training-floorplan list)."""
+    tr = val.get("train_floorplans")
+    if not tr:
+        return {"train_sr": "", "train_episodes": ""}
+    return {"train_sr": f"{tr['sr']:.4f}", "train_episodes": str(int(tr["episodes"]))}
 
 
 def _pid_alive(pid: int) -> bool:

@@ -200,7 +200,7 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
                         f"in {run_dir}")
         return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
                            run.last_validation, messages)
-    random_sr = random_success_rate(inputs.val_worlds, run.val_episodes)
+    random_sr = random_success_rate(inputs.val_worlds, run.validator.episodes)
     weak = not_above_random(run.best, random_sr)
     art = _finalize(store, cfg, run, status, params, inputs, random_sr)
     messages.extend(run.warnings)

@@ -4,10 +4,15 @@ The episodes are drawn once from ``val_seed`` (independent of the training seed)
 floorplans (17-20 of each room type by default; never the test floorplans 21-30). The policy samples its
 actions, as in the released evaluation, from a generator seeded with ``val_seed``, so two validations of the
 same weights give the same numbers.
+
+With ``train_sr_episodes_per_room`` (``--train-sr-episodes``), :class:`Validator` also plays a fixed list on the
+*training* floorplans, drawn and sampled the same way from :func:`train_sr_seed`: its SR beside the validation
+SR is the paper's convergence figure (training and held-out SR rising together, or a model that overfits).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any, Sequence
 
 import numpy as np
@@ -15,6 +20,50 @@ import torch
 
 from kgtool.train.refill import act_episodes
 from kgtool.train.envs import BatchedEnv, EnvWorld, EpisodeSpec, sample_episode
+
+TRAIN_SR_STREAM = 1  # the training-floorplan list's seed stream beside val_seed (see train_sr_seed)
+
+
+def train_sr_seed(val_seed: int) -> int:
+    """The seed of the training-floorplan list and of its policy sampling: derived from ``(val_seed, 1)``, and
+    never ``val_seed`` itself, so the two lists are drawn from different streams."""
+    seed = int(np.random.SeedSequence([int(val_seed), TRAIN_SR_STREAM]).generate_state(1, dtype=np.uint32)[0])
+    return seed + 1 if seed == int(val_seed) else seed
+
+
+class Validator:
+    """The fixed episodes played at every validation: on the validation floorplans and, when
+    ``cfg.train_sr_episodes_per_room`` > 0, on the training floorplans; the CPU seconds they took."""
+
+    def __init__(self, inputs: Any, cosine: torch.Tensor, reward: Any, cfg: Any):
+        rooms = [r.name for r in inputs.rooms]
+        self.seed = int(cfg.val_seed)
+        self.env = BatchedEnv(inputs.val_worlds, cosine, reward, inputs.prob_tables)
+        self.episodes = draw_validation_episodes(inputs.val_worlds, rooms, cfg.val_episodes_per_room, self.seed,
+                                                 cfg.val_max_steps)
+        self.train_seed = train_sr_seed(self.seed)
+        self.train_worlds = list(inputs.train_worlds)
+        self.train_episodes: list[EpisodeSpec] = []
+        self.train_env: BatchedEnv | None = None
+        if cfg.train_sr_episodes_per_room > 0:
+            self.train_env = BatchedEnv(self.train_worlds, cosine, reward, inputs.prob_tables)
+            self.train_episodes = draw_validation_episodes(self.train_worlds, rooms, cfg.train_sr_episodes_per_room,
+                                                           self.train_seed, cfg.val_max_steps)
+        self.cpu_s = 0.0
+
+    def run(self, model: torch.nn.Module) -> dict[str, Any] | None:
+        """:func:`evaluate_policy` on the validation list (None when it is empty), without its records; with a
+        training-floorplan list, its ``{"episodes", "sr", "spl"}`` under ``"train_floorplans"``."""
+        if not self.episodes:
+            return None
+        c0 = time.process_time()
+        res = evaluate_policy(model, self.env, self.episodes, seed=self.seed)
+        res.pop("records", None)
+        if self.train_env is not None and self.train_episodes:
+            tr = evaluate_policy(model, self.train_env, self.train_episodes, seed=self.train_seed)
+            res["train_floorplans"] = {k: tr[k] for k in ("episodes", "sr", "spl")}
+        self.cpu_s += time.process_time() - c0
+        return res
 
 
 def draw_validation_episodes(worlds: Sequence[EnvWorld], rooms: Sequence[str], per_room: int, seed: int,

@@ -35,7 +35,7 @@ def test_the_field_is_kept_in_vocabulary_order_and_earlier_runs_load_as_before()
     assert TrainConfig.from_dict(d).holdout_targets == ("CD", "Mug", "Towel", "Vase")
     plain = TrainConfig().to_dict()
     assert "holdout_targets" not in plain and ADDED_FIELDS["holdout_targets"] == ()
-    assert set(plain) == {f.name for f in fields(TrainConfig)} - {"holdout_targets"}
+    assert set(plain) == {f.name for f in fields(TrainConfig)} - {"holdout_targets", "train_sr_episodes_per_room"}
     assert TrainConfig.from_dict(plain).holdout_targets == ()  # a run recorded before the field
 
 

@@ -25,13 +25,14 @@ from kgtool.train.config import RESUME_CHANGEABLE, TrainConfig, option_flag, ref
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
 CHANGEABLE_FLAGS = ("--episodes, --minutes, --workers, --envs-per-worker, --lr, --lr-schedule, --val-episodes, "
-                    "--checkpoint-every, "
+                    "--train-sr-episodes, --checkpoint-every, "
                     "--checkpoint-minutes, --start-method")
 
 
 def test_changeable_fields_and_their_flags():
     assert RESUME_CHANGEABLE == {"episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every",
-                                 "checkpoint_minutes", "val_episodes_per_room", "start_method"}
+                                 "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
+                                 "start_method"}
     assert option_flag("val_episodes_per_room") == "--val-episodes"
     assert option_flag("partial_reward") == "--no-partial-reward"
     assert option_flag("checkpoint_every") == "--checkpoint-every"
@@ -113,12 +114,13 @@ def test_cli_forwards_every_changeable_option(tmp_path, monkeypatch):
     res = CliRunner().invoke(app, [
         "train", "--resume", "r", "--lr", "5e-4", "--episodes", "10", "--minutes", "2.5", "--workers", "3",
         "--envs-per-worker", "4", "--checkpoint-every", "7", "--checkpoint-minutes", "1.5", "--val-episodes", "3",
-        "--start-method", "spawn", "--quiet", "--out", str(tmp_path / "out")])
+        "--train-sr-episodes", "5", "--start-method", "spawn", "--quiet", "--out", str(tmp_path / "out")])
     assert res.exit_code == 0, res.output
     assert seen["resume"] == "r" and seen["progress"] is False and seen["force"] is False
     assert seen["overrides"] == {"lr": 5e-4, "episodes": 10, "minutes": 2.5, "workers": 3, "envs_per_worker": 4,
                                  "checkpoint_every": 7, "checkpoint_minutes": 1.5, "val_episodes_per_room": 3,
-                                 "start_method": "spawn"}
+                                 "train_sr_episodes_per_room": "5", "start_method": "spawn"}  # its text: the
+    # config reads it (kgtool.train.config.whole_count), the one place it is checked
 
 
 def test_cli_refuses_fixed_options_in_one_line(tmp_path):
