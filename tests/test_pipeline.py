@@ -131,11 +131,14 @@ def test_pipeline_tiny_end_to_end(tmp_path):
 
 
 def test_repro_budget_trains_each_variant_for_an_hour():
-    from kgtool.pipeline import budget_from, split_variant
+    from kgtool.pipeline import BUDGETS, budget_from, split_variant
 
     b = budget_from("repro")
     assert (b.train_minutes, b.eval_per_room, b.val_episodes_per_room) == (60.0, 250, 250)
     assert (b.checkpoint_minutes, b.checkpoint_every) == (5.0, 50_000)
+    assert b.train_sr_episodes_per_room == b.val_episodes_per_room  # the convergence figure, as many as validation
+    assert {k: v.train_sr_episodes_per_room for k, v in BUDGETS.items() if k != "repro"} == {
+        "tiny": 0, "small": 0, "paper": 0}
     assert b.models == ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w", "mjolnir-o:no-pr")
     assert split_variant("mjolnir-o:no-pr") == ("mjolnir-o", False, "mjolnir-o-no-pr")
     assert split_variant("mjolnir-o-w") == ("mjolnir-o-w", True, "mjolnir-o-w")

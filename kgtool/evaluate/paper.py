@@ -64,3 +64,10 @@ ROOM_ORDER: tuple[str, ...] = ("bathroom", "bedroom", "kitchen", "living_room")
 
 #: models that are ablations of MJOLNIR-o (Table 3)
 ABLATIONS: tuple[str, ...] = ("mjolnir-o-no-g", "mjolnir-o-w")
+
+#: the convergence figure (section 4): training-floorplan against test SR during training, by model
+CONVERGENCE: dict[str, str] = {
+    "scene-priors": "about 90 % on training vs 35 % on test floorplans (gap about +55 pp: overfits)",
+    "mjolnir-o": "training and test SR rise together within 5M episodes, then saturate (no overfitting)",
+    "mjolnir-r": "training and test SR rise together within 5M episodes, then saturate (no overfitting)",
+}

@@ -1,5 +1,6 @@
-"""The report's figures: learning curves, SR/SPL bars per room and model, top-down trajectory maps (matplotlib
-through :func:`kgtool.figures.pyplot`, imported on first use)."""
+"""The report's figures: learning curves, convergence (training against validation floorplans), SR/SPL bars
+per room and model, top-down trajectory maps (matplotlib through :func:`kgtool.figures.pyplot`, imported on
+first use)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,57 @@ def plot_learning_curves(curves: dict[str, dict[str, tuple[list[float], list[flo
     ax.set_title("Learning curves (cf. the paper's Figure 3)", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def seed_band(series: Sequence[tuple[Sequence[float], Sequence[float]]]
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Runs' curves (x, y) on one grid: the x values of every run within the range all of them cover, each
+    run interpolated there; ``(x, mean, min, max)`` over the runs; None when they share no range."""
+    series = [(np.asarray(x, float), np.asarray(y, float)) for x, y in series if len(x)]
+    if not series:
+        return None
+    lo, hi = max(x[0] for x, _ in series), min(x[-1] for x, _ in series)
+    grid = np.unique(np.concatenate([x[(x >= lo) & (x <= hi)] for x, _ in series]))
+    if not grid.size:
+        return None
+    ys = np.vstack([np.interp(grid, x, y) for x, y in series])
+    return grid, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0)
+
+
+def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[float]]]]], path: Path) -> Path:
+    """Per model kind, SR on training floorplans (dashed) and on validation floorplans (solid) against training
+    episodes (left) and CPU-seconds (right); ``curves``: {kind: its runs' :func:`kgtool.train.curve.read_run_curves`}.
+    Several runs (seeds) of a kind: their mean line in a band from their minimum to their maximum."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0), dpi=110)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, suffix, xlabel in zip(axes, ("", "_cpu"), ("training episodes", "CPU-seconds (training and validation)")):
+        drawn = False
+        for k, (kind, runs) in enumerate(curves.items()):
+            for key, style, what in (("train_floorplans", "--", "training floorplans"), ("val", "-", "validation")):
+                series = [r[key + suffix] for r in runs if key + suffix in r]
+                band = seed_band(series)
+                if band is None:
+                    continue
+                x, mean, low, high = band
+                ax.plot(x, mean, style, marker="o", markersize=2.5, color=colors[k % len(colors)],
+                        label=f"{kind}, {what}" + (f" (mean of {len(series)})" if len(series) > 1 else ""))
+                if len(series) > 1:
+                    ax.fill_between(x, low, high, color=colors[k % len(colors)], alpha=0.15, linewidth=0)
+                drawn = True
+        if not drawn:
+            ax.text(0.5, 0.5, "no CPU-seconds recorded (Ray backend)" if suffix else "no curves", ha="center",
+                    va="center", transform=ax.transAxes, fontsize=8)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("SR (%)")
+        ax.grid(alpha=0.3)
+        if drawn:
+            ax.legend(fontsize=7)
+    fig.suptitle("Convergence: SR on training and on validation floorplans (bands: min-max over seeds)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

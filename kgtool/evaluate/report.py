@@ -8,15 +8,15 @@ Files written into the eval artifact:
 
 - ``report.md`` / ``report.html``;
 - ``results.json``: configuration, models, artifacts used, Table 1 numbers (flat), every aggregate with
-  intervals and seed spread, per stopping rule;
+  intervals and seed spread, per stopping rule; ``convergence``: per model kind, the training-floorplan gap;
 - ``episodes.csv``: one row per (stopping rule, model, seed, episode);
 - ``failures.csv``: per (stopping rule, model, seed, episode) its outcome, first sight of the target, parents
   seen and actions (``kgtool.evaluate.failures``, the report's "Where episodes fail" section);
 - ``trajectories.json``: the visited state keys of every episode of the first stopping rule and seed;
 - ``savn_results.json``: per stopping rule and model, the means in the layout of SAVN / MJOLNIR's released
   evaluation (``GreaterThan/1/success``...), for scripts written for their outputs;
-- ``figures/*.png``: learning curves, SR/SPL bars per room and model, top-down trajectory maps, the action
-  mix over episode time.
+- ``figures/*.png``: learning curves, convergence (SR on training against validation floorplans, when the
+  runs measured it), SR/SPL bars per room and model, top-down trajectory maps, the action mix over time.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import numpy as np
 
 from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
+from kgtool.evaluate.convergence import convergence_section
 from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, paired_difference
 from kgtool.evaluate.models import holdout_of
 from kgtool.evaluate.order import order_blocks, variant_key
@@ -89,6 +90,8 @@ def write_report(
         stop_blocks, rows = order_blocks(models, [t.result for t in traces[stop]], stop, cfg.bootstrap, cfg.seed)
         blocks += stop_blocks
         order_rows += [{"stop": stop, **r} for r in rows]
+    conv_blocks, convergence = convergence_section(models, figs, figures)  # kgtool.evaluate.convergence
+    blocks += conv_blocks
     blocks += _per_target(agg, traces[main_stop], room_order, main_stop, cfg.seeds)
     blocks += _endings(cfg.stop, aggs)
 
@@ -124,6 +127,7 @@ def write_report(
         "paired": paired_rows,
         "versus_random": random_rows,
         "table3_order": order_rows,
+        "convergence": convergence,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
         "failures": fails,
         "figures": figures,

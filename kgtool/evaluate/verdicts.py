@@ -7,7 +7,9 @@ over the runs of a model (its training seeds) and the evaluation seeds, a minus 
 such file pooled, with a percentile bootstrap 95 % interval over episodes. Verdict: ``holds`` (interval above
 0), ``reversed`` (below 0), ``not shown: interval crosses 0``. A figure set against the paper's (Table 2)
 reads ``matches`` when the paper's value lies inside the interval, else ``below the paper`` or ``above the
-paper``. A row whose models are in no results file given is ``not measured`` with the reason.
+paper``. A row whose models are in no results file given is ``not measured`` with the reason. The convergence
+row reads the files' ``convergence`` entries (kgtool.evaluate.convergence): each model's runs (once each)
+pooled into a gap with its Newcombe interval, Scene Priors' gap minus MJOLNIR-o's by MOVER.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from kgtool.errors import KgtoolError
 from kgtool.evaluate import paper
+from kgtool.evaluate.convergence import difference_interval, pooled_gap
 from kgtool.evaluate.metrics import bootstrap_ci
 from kgtool.evaluate.order import NO_PARTIAL_REWARD
 
@@ -216,11 +219,7 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     for b in ("mjolnir-o-no-g", "mjolnir-o-w", "mjolnir-o" + NO_PARTIAL_REWARD):
         text = f"{o} vs {t3[b]} ({o - t3[b]:+.1f} pp)" if b in t3 else "claimed (section 5); no figure typed in"
         rows.append(_order_row(files, "mjolnir-o", b, text, how="(--no-partial-reward for the last)"))
-    rows.append(Row("convergence: training and validation SR rise together (MJOLNIR); Scene Priors overfits",
-                    "not measured: no results file holds SR on training floorplans against training episodes",
-                    "Scene Priors about 90 % train vs 35 % test; MJOLNIR's gap small", "not measured",
-                    "kgtool episodes --floorplans <training floorplans> --name trainfps; kgtool eval --episodes "
-                    "trainfps --run ... (per checkpoint)"))
+    rows.append(convergence_row(files))
     env_paper = paper.TABLE3[("sampled+env", "mjolnir-o")][0][0]
     rows.append(_stop_row(files, env_paper, o))
     rows.append(_order_row(files, "mjolnir-o", "savn",
@@ -232,6 +231,41 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
                                how="(runs trained with --holdout-targets; kgtool episodes --targets)"))
     rows.append(_alfred_row(files, o))
     return rows
+
+
+def convergence_runs(files: Sequence[dict[str, Any]], kind: str) -> list[dict[str, Any]]:
+    """The runs of ``kind`` in the files' ``convergence`` entries (kgtool.evaluate.convergence), each run once
+    (a run evaluated in several files: its latest validation)."""
+    by_run: dict[str, dict[str, Any]] = {}
+    for f in files:
+        entry = (f.get("convergence") or {}).get(kind)
+        for r in (entry or {}).get("runs", []) if isinstance(entry, dict) else []:
+            key = str(r.get("run") or r.get("label"))
+            if key not in by_run or r["episode"] > by_run[key]["episode"]:
+                by_run[key] = r
+    return list(by_run.values())
+
+
+def convergence_row(files: Sequence[dict[str, Any]]) -> Row:
+    """The convergence claim: Scene Priors' gap (SR on training minus validation floorplans) above
+    MJOLNIR-o's, judged on the interval of the difference of the two gaps (MOVER of their Newcombe intervals)."""
+    claim = "convergence: training and validation SR rise together (MJOLNIR); Scene Priors overfits"
+    paper_text = "Scene Priors about 90 % train vs 35 % test; MJOLNIR's gap small"
+    kinds = ("mjolnir-o", "scene-priors")
+    command = ("kgtool train --model {m} --train-sr-episodes 250 --seed S --minutes M --name {m}-sS, for "
+               "mjolnir-o and scene-priors; then kgtool eval --run ... --run ...")
+    runs = {k: convergence_runs(files, k) for k in kinds}
+    missing = [k for k in kinds if not runs[k]]
+    if missing:
+        return Row(claim, f"not measured: no results file has SR on training floorplans for {' or '.join(missing)} "
+                          "(runs trained with --train-sr-episodes N)", paper_text, "not measured", command)
+    gaps = {k: pooled_gap(runs[k]) for k in kinds}
+    o, sp = ((g["gap"], *g["gap_ci95"]) for g in (gaps["mjolnir-o"], gaps["scene-priors"]))
+    m, lo, hi = difference_interval(sp, o)
+    figure = (f"gap (training − validation floorplans SR): MJOLNIR-o {_pct(*o, True)} pp ({len(runs['mjolnir-o'])} "
+              f"run(s)), Scene Priors {_pct(*sp, True)} pp ({len(runs['scene-priors'])} run(s)); Scene Priors − "
+              f"MJOLNIR-o {_pct(m, lo, hi, True)} pp")
+    return Row(claim, figure, paper_text, order_verdict(lo, hi), _eval_command(files, kinds) or command)
 
 
 def _stop_row(files, env_paper: float, sampled_paper: float) -> Row:

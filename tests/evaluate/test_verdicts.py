@@ -114,3 +114,56 @@ def test_script_writes_the_page_from_results_files(tmp_path, files):
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert bad.stderr.startswith(f"error: {tmp_path / 'no.json'}: cannot read eval results")
     assert not (tmp_path / "x.md").exists()
+
+
+# ----------------------------------------------------------------------------------------------- convergence
+CONVERGENCE_CLAIM = "convergence: training and validation SR rise together (MJOLNIR); Scene Priors overfits"
+
+
+def _conv(kind, *runs):
+    """A results file whose ``convergence`` entry of ``kind`` holds ``runs`` (run, train k/n, validation k/n)."""
+    return {"models": [{"label": r, "model": kind, "variant": kind} for r, *_ in runs],
+            "config": {"runs": [r for r, *_ in runs], "stop": ["sampled"], "seeds": 1}, "episodes": "episodes/default/v1",
+            "episode_rows": [],
+            "convergence": {kind: {"runs": [{"run": r, "label": r, "episode": 100, "train_successes": kt,
+                                             "train_episodes": nt, "val_successes": kv, "val_episodes": nv,
+                                             "gap": kt / nt - kv / nv} for r, kt, nt, kv, nv in runs]}}}
+
+
+def _convergence_row(files):
+    return {r.claim: r for r in build_rows(files)}[CONVERGENCE_CLAIM]
+
+
+def test_convergence_row_holds_when_scene_priors_gap_is_the_larger():
+    row = _convergence_row([_conv("mjolnir-o", ("o-s0", 10, 20, 9, 20), ("o-s1", 10, 20, 10, 20)),
+                            _conv("scene-priors", ("sp", 45, 50, 10, 50))])
+    # Wilson 95 %: 20/40 [.3520, .6480], 19/40 [.3294, .6250], 45/50 [.7864, .9565], 10/50 [.1124, .3304].
+    # MJOLNIR-o pooled 20/40 - 19/40 = .025 - sqrt(.148^2 + .150^2) = -.1857, .025 + sqrt(.148^2 + .1456^2) = .2327;
+    # Scene Priors .9 - .2 = .7 - sqrt(.1136^2 + .1304^2) = .5271, .7 + sqrt(.0565^2 + .0876^2) = .8042;
+    # Scene Priors - MJOLNIR-o = .675 - sqrt(.1729^2 + .2077^2) = .4048, .675 + sqrt(.1042^2 + .2107^2) = .9101
+    assert row.verdict == "holds"
+    assert row.figure == ("gap (training − validation floorplans SR): MJOLNIR-o +2.5 [-18.6, +23.3] pp (2 run(s)), "
+                          "Scene Priors +70.0 [+52.7, +80.4] pp (1 run(s)); Scene Priors − MJOLNIR-o "
+                          "+67.5 [+40.5, +91.0] pp")
+    assert row.paper == "Scene Priors about 90 % train vs 35 % test; MJOLNIR's gap small"
+
+
+def test_convergence_row_reversed_not_shown_and_not_measured():
+    rev = _convergence_row([_conv("mjolnir-o", ("o", 45, 50, 10, 50)), _conv("scene-priors", ("sp", 20, 40, 19, 40))])
+    assert rev.verdict == "reversed" and rev.figure.endswith("Scene Priors − MJOLNIR-o -67.5 [-91.0, -40.5] pp")
+    # 34/40 - 13/40 = +52.5 [+31.6, +67.2] against 45/50 - 18/50 = +54.0 [+36.1, +67.1]: +1.5 [-21.7, +26.2]
+    tie = _convergence_row([_conv("mjolnir-o", ("o", 34, 40, 13, 40)), _conv("scene-priors", ("sp", 45, 50, 18, 50))])
+    assert tie.verdict == "not shown: interval crosses 0" and tie.figure.endswith("+1.5 [-21.7, +26.2] pp")
+    missing = _convergence_row([_conv("mjolnir-o", ("o", 34, 40, 13, 40))])
+    assert (missing.figure, missing.verdict) == ("not measured: no results file has SR on training floorplans for "
+                                                 "scene-priors (runs trained with --train-sr-episodes N)", "not measured")
+    none = _convergence_row([{"models": [], "config": {}, "episode_rows": []}])
+    assert none.figure.endswith("for mjolnir-o or scene-priors (runs trained with --train-sr-episodes N)")
+    assert "--train-sr-episodes" in none.command
+
+
+def test_convergence_row_counts_a_run_evaluated_twice_once():
+    twice = [_conv("mjolnir-o", ("o", 34, 40, 13, 40)), _conv("mjolnir-o", ("o", 34, 40, 13, 40)),
+             _conv("scene-priors", ("sp", 45, 50, 18, 50))]
+    assert _convergence_row(twice).figure == _convergence_row(twice[1:]).figure
+    assert "MJOLNIR-o +52.5 [+31.6, +67.2] pp (1 run(s))" in _convergence_row(twice).figure
