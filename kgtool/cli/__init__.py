@@ -6,6 +6,8 @@ heavy libraries (torch, matplotlib) are imported inside the commands that need t
 
 from __future__ import annotations
 
+import sys
+
 import typer
 
 from kgtool import __version__
@@ -49,8 +51,6 @@ def _click_error(name: str) -> type:
 def main() -> None:
     """Console-script entry point: a usage error (an unknown option, a value that does not parse, a missing
     argument) is one line, ``error: <what>``, exit 2, instead of click's usage box."""
-    import sys
-
     click_exception, usage_error = _click_error("ClickException"), _click_error("UsageError")
     try:
         code = app(standalone_mode=False)

@@ -54,7 +54,7 @@ def train_cmd(
                                                                 f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
     val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                         f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
-    train_sr_episodes: Annotated[Optional[str], typer.Option(
+    train_sr_episodes: Annotated[Optional[int], typer.Option(
         "--train-sr-episodes", help="At every validation also N episodes per room type on the training "
                                     "floorplans (a fixed list), their SR beside the validation SR in "
                                     "validation.csv and the eval report's convergence figure (default 0: "

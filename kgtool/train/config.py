@@ -222,14 +222,10 @@ ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "hol
 
 
 def whole_count(flag: str, value: Any) -> int:
-    """``value`` (an int, or the text the command line gave) as a whole number >= 0, else one KgtoolError."""
-    try:
-        n = int(value) if isinstance(value, (int, str)) and not isinstance(value, bool) else None
-    except ValueError:
-        n = None
-    if n is None or n < 0:
+    """``value`` as a whole number >= 0, else one KgtoolError naming ``flag``."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
         raise KgtoolError(f"{flag} must be a whole number >= 0 (got {value!r})")
-    return n
+    return value
 
 
 def check_holdout_targets(names: Sequence[str], rooms: Sequence[str]) -> tuple[str, ...]:

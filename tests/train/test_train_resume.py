@@ -119,8 +119,7 @@ def test_cli_forwards_every_changeable_option(tmp_path, monkeypatch):
     assert seen["resume"] == "r" and seen["progress"] is False and seen["force"] is False
     assert seen["overrides"] == {"lr": 5e-4, "episodes": 10, "minutes": 2.5, "workers": 3, "envs_per_worker": 4,
                                  "checkpoint_every": 7, "checkpoint_minutes": 1.5, "val_episodes_per_room": 3,
-                                 "train_sr_episodes_per_room": "5", "start_method": "spawn"}  # its text: the
-    # config reads it (kgtool.train.config.whole_count), the one place it is checked
+                                 "train_sr_episodes_per_room": 5, "start_method": "spawn"}
 
 
 def test_cli_refuses_fixed_options_in_one_line(tmp_path):

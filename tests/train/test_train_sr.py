@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -19,6 +23,8 @@ from kgtool.train.config import PRESETS, TrainConfig, preset_config
 from kgtool.train.curve import convergence_points, read_run_curves
 from kgtool.train.run_folder import VAL_FIELDS
 from kgtool.train.validation import draw_validation_episodes, train_sr_seed
+
+REPO = Path(__file__).resolve().parents[2]
 
 torch.set_num_threads(1)
 
@@ -118,7 +124,7 @@ def test_resume_turns_it_on_and_the_old_rows_stay_empty(tmp_path):
     store = ArtifactStore(tmp_path / "out")
     train(store, _cfg(episodes=24, name="r"), inputs=tw.tiny_inputs(), progress=False)
     again = train(store, TrainConfig(), resume="r", inputs=tw.tiny_inputs(), progress=False,
-                  overrides={"episodes": 48, "train_sr_episodes_per_room": "3"})
+                  overrides={"episodes": 48, "train_sr_episodes_per_room": 3})
     rows = _rows(again.artifact.path / "validation.csv")
     assert rows[0]["train_episodes"] == "" and rows[-1]["train_episodes"] == "3"
     assert json.loads((again.artifact.path / "config.json").read_text())["train_sr_episodes_per_room"] == 3
@@ -129,21 +135,32 @@ def test_the_seed_of_the_training_floorplan_list_is_never_the_validation_seed():
     assert train_sr_seed(3) == train_sr_seed(3) != train_sr_seed(4)
 
 
-@pytest.mark.parametrize("value", [-1, 1.5, "1.5", "-2", "abc", "", True, None])
+@pytest.mark.parametrize("value", [-1, 1.5, "1.5", "2", "abc", True, None])
 def test_bad_values_are_one_error(value):
     with pytest.raises(KgtoolError) as info:
         _cfg(train_sr_episodes_per_room=value)
     assert str(info.value) == f"--train-sr-episodes must be a whole number >= 0 (got {value!r})"
-    assert _cfg(train_sr_episodes_per_room=" 7").train_sr_episodes_per_room == 7
+    assert _cfg(train_sr_episodes_per_room=7).train_sr_episodes_per_room == 7
 
 
-@pytest.mark.parametrize("value", ["-1", "1.5", "abc", "2e3", ""])
-def test_cli_bad_values_are_one_line_exit_2_nothing_written(tmp_path, value):
+def test_cli_a_negative_count_is_one_line_exit_2_nothing_written(tmp_path):
     out = tmp_path / "out"
     tw.tiny_store(out)
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
-    res = CliRunner().invoke(app, ["train", "--train-sr-episodes", value, "--episodes", "8", "--quiet",
+    res = CliRunner().invoke(app, ["train", "--train-sr-episodes", "-1", "--episodes", "8", "--quiet",
                                    "--out", str(out)])
     assert res.exit_code == 2
-    assert res.output.splitlines() == [f"error: --train-sr-episodes must be a whole number >= 0 (got {value!r})"]
+    assert res.output.splitlines() == ["error: --train-sr-episodes must be a whole number >= 0 (got -1)"]
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before and not (out / "runs").exists()
+
+
+@pytest.mark.parametrize("value", ["1.5", "abc", "2e3", ""])
+def test_cli_a_count_that_does_not_parse_is_one_line_exit_2(tmp_path, value):
+    """Through the console script, as a user types it (typer's own int check, made one line by kgtool.cli.main)."""
+    code = "import sys; sys.argv[0] = 'kgtool'; from kgtool.cli import main; main()"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run([sys.executable, "-c", code, "train", "--train-sr-episodes", value, "--episodes", "8"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and res.stdout == "" and list(tmp_path.iterdir()) == []
+    assert res.stderr.splitlines() == ["error: Invalid value for '--train-sr-episodes': Input should be a valid "
+                                       "integer, unable to parse string as an integer (see `kgtool train --help`)"]
