@@ -69,10 +69,19 @@ def heatmap(
     else:
         im = ax.imshow(matrix, cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto", interpolation="nearest")
     fontsize = 8 if max(n_rows, n_cols) <= 20 else 4
-    ax.set_xticks(range(n_cols))
-    ax.set_xticklabels(col_labels, rotation=90, fontsize=fontsize)
-    ax.set_yticks(range(n_rows))
-    ax.set_yticklabels(row_labels, fontsize=fontsize)
+    if mesh:  # labels as plain texts: matplotlib's Tick objects cost half the drawing time at 101 x 101
+        ax.set_xticks([])
+        ax.set_yticks([])
+        below, left = ax.get_xaxis_transform(), ax.get_yaxis_transform()
+        for j, label in enumerate(col_labels):
+            ax.text(j, -0.004, str(label), rotation=90, fontsize=fontsize, ha="center", va="top", transform=below)
+        for i, label in enumerate(row_labels):
+            ax.text(-0.004, i, str(label), fontsize=fontsize, ha="right", va="center", transform=left)
+    else:
+        ax.set_xticks(range(n_cols))
+        ax.set_xticklabels(col_labels, rotation=90, fontsize=fontsize)
+        ax.set_yticks(range(n_rows))
+        ax.set_yticklabels(row_labels, fontsize=fontsize)
     if annotate:
         finite = matrix[np.isfinite(matrix)]
         mid = (finite.max() + finite.min()) / 2 if finite.size else 0.0

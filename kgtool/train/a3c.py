@@ -21,6 +21,7 @@ from torch import nn
 
 from kgtool.agents.registry import make_model
 from kgtool.train.envs import BatchedEnv, TaskSampler
+from kgtool.train.guards import SKIPS_IN_A_ROW, NonFiniteWeights, clip_finite_gradient
 from kgtool.train.loss import LossConfig, a3c_loss
 from kgtool.train.optim import SharedAdam
 from kgtool.train.refill import RefillStepper, can_refill
@@ -98,10 +99,20 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
         def sync() -> None:
             local.load_state_dict(shared_model.state_dict())
 
+        named_params = list(local.named_parameters())
+        skips = [0]  # updates skipped in a row
+
         def update(loss: torch.Tensor) -> None:
             local.zero_grad(set_to_none=True)
             loss.backward()
-            nn.utils.clip_grad_norm_(local_params, spec.grad_clip)
+            bad = clip_finite_gradient(named_params, spec.grad_clip, loss)
+            if bad is not None:  # never applied: the shared weights stay finite
+                skips[0] += 1
+                queue.put(("skipped", rank, bad, 0, 0.0))
+                if skips[0] >= SKIPS_IN_A_ROW:
+                    raise NonFiniteWeights(f"training diverged: {skips[0]} updates in a row had a {bad}")
+                return
+            skips[0] = 0
             for lp, sp in zip(local_params, shared_params):
                 sp.grad = None if lp.grad is None else lp.grad
             if lr is not None:

@@ -4,6 +4,9 @@
   parameter server's weights pulled before each checkpoint on Ray) and raises :class:`NonFiniteWeights` at the
   first NaN or infinity, before a checkpoint is written: a non-finite loss or gradient reaches the weights with
   the update it feeds, so this one check covers all three, and no checkpoint ever holds a non-finite number.
+* :func:`clip_finite_gradient` is a worker's gradient clipping: an update whose gradient is not finite is skipped
+  and reported (counted in the manifest as ``skipped_updates``), never applied; :data:`SKIPS_IN_A_ROW` of them in a
+  row stop the run.
 * :func:`random_success_rate` is the exact expected success rate of the paper's Random baseline (each of the six
   actions with probability 1/6, Done included) on a list of episodes: a dynamic programme over the steps left,
   once per validation list, a fraction of a second. :func:`not_above_random` is the warning a run ends with when
@@ -25,6 +28,35 @@ from kgtool.errors import KgtoolError
 
 class NonFiniteWeights(KgtoolError):
     """The run's weights (or optimiser state) hold a NaN or an infinity."""
+
+
+SKIPS_IN_A_ROW = 20
+"""A worker whose last this many updates all had a non-finite gradient stops the run (it diverged)."""
+
+
+def clip_finite_gradient(named: Sequence[tuple[str, Any]], max_norm: float, loss: Any) -> str | None:
+    """Clip the gradients of ``named`` (name, parameter) to a total norm of ``max_norm``, as
+    ``torch.nn.utils.clip_grad_norm_`` does; when that norm is not finite, leave them and return what was wrong
+    (the parameters whose gradient holds a NaN or an infinity, and the loss), so the caller skips the update
+    instead of writing NaN into the shared weights (clipping by a non-finite norm turns every gradient into NaN
+    or zero)."""
+    import torch  # lazy: torch
+
+    grads = [(n, p.grad) for n, p in named if p.grad is not None]
+    if not grads:
+        return None
+    norms = torch.stack([torch.linalg.vector_norm(g.detach()) for _, g in grads])
+    total = torch.linalg.vector_norm(norms)
+    if bool(torch.isfinite(total)):
+        coef = float(max_norm) / (float(total) + 1e-6)
+        if coef < 1.0:
+            for _, g in grads:
+                g.detach().mul_(coef)
+        return None
+    bad = [f"{n} ({'NaN' if bool(torch.isnan(g).any()) else 'inf'})" for (n, g), v in zip(grads, norms)
+           if not bool(torch.isfinite(v))]
+    value = float(loss.detach()) if torch.is_tensor(loss) else float("nan")
+    return f"non-finite gradient in {', '.join(bad) or 'the total norm'} (loss {value:.6g})"
 
 
 def first_nonfinite(model: Any, optimizer: Any = None) -> str | None:

@@ -24,7 +24,7 @@ from kgtool.rewards.shaping import RewardConfig
 from kgtool.train.accounting import children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
 from kgtool.train.config import TrainConfig, lr_scale
-from kgtool.train.guards import NonFiniteGuard
+from kgtool.train.guards import NonFiniteGuard, NonFiniteWeights
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.ray_backend import RayWorkers
@@ -277,6 +277,8 @@ class _Run:
                             pool.stop()
                         elif kind == "log":
                             prog.log(body)
+                        elif kind == "skipped":  # a worker's update with a non-finite gradient, not applied
+                            self._note_skipped(prog, rank, body)
                         elif kind == "scalars":
                             if tb is not None:
                                 for tag, value in body.items():
@@ -350,9 +352,14 @@ class _Run:
         if total_cpu is not None:
             self.state["cpu_s"] = total_cpu
         if errors:
-            self.checkpoint(validate=False)
-            self.state["status"] = "crashed"
+            self.checkpoint(validate=False)  # finite: a worker never applies a non-finite gradient
+            diverged = [e.split("NonFiniteWeights: ", 1)[1] for e in errors if "NonFiniteWeights: " in e]
+            self.state["status"] = "diverged" if diverged else "crashed"
             write_run_json(self.run_dir / "state.json", self.state)
+            if diverged:
+                raise NonFiniteWeights(f"{diverged[0]} at episode {self.episodes:,}; the run stopped with a last "
+                                       f"finite checkpoint; try a smaller --lr, then `kgtool train --resume "
+                                       f"{self.cfg.run_name}` continues from it")
             raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
         if self._last_saved != (self.episodes, True):
             path = self.checkpoint()
@@ -370,6 +377,12 @@ class _Run:
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
         write_run_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
+
+    def _note_skipped(self, prog: Any, rank: int, what: str) -> None:
+        """Count a skipped update in the run's state; say the first and every hundredth."""
+        n = self.state["skipped_updates"] = int(self.state.get("skipped_updates", 0)) + 1
+        if n == 1 or n % 100 == 0:
+            prog.log(f"warning: worker {rank} skipped an update at episode {self.episodes:,} ({n} so far): {what}")
 
     def _budget_progress(self, wall_s: float) -> float:
         """How much of the run's budget is spent (0-1): its wall clock with --minutes, else its episodes."""

@@ -252,6 +252,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
             "wall_s": round(float(run.state.get("wall_s", 0.0)), 2),
             "cpu_s": round(float(run.state["cpu_s"]), 1) if run.state.get("cpu_s") is not None else None,
             "sessions": run.state.get("sessions", []),
+            "skipped_updates": int(run.state.get("skipped_updates", 0)),  # non-finite gradients, never applied
             "best": run.best, "validation": run.last_validation, "selection_split": "val",
             "resumed_from": run.state.get("resumed_from"), "holdout_targets": list(cfg.holdout_targets),
             # Random's exact expected SR on the validation episodes; False: the best checkpoint is not above it
@@ -341,6 +342,8 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
     state = {"name": name, "sessions": list(prior.get("sessions", [])), "wall_s": prior.get("wall_s", 0.0)}
     if prior.get("cpu_s") is not None:  # the new version's CPU seconds go on from the old one's, as its wall does
         state["cpu_s"] = prior["cpu_s"]
+    if prior.get("skipped_updates"):
+        state["skipped_updates"] = prior["skipped_updates"]
     for u in prior.get("upstream", []):
         state.setdefault("upstream", []).append(u)
     return cfg, inprog, state, ckpt, art.ref

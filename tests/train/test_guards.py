@@ -137,3 +137,74 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
     assert r.status == "finished" and r.episodes == 48
     assert [s["start_episode"] for s in r.artifact.manifest["sessions"]] == [0, 8]
     assert r.artifact.ref == "runs/nan/v1"
+
+
+def test_clip_finite_gradient_by_hand():
+    """Clipping as clip_grad_norm_ does (norm 5 -> 1: a factor 1 / (5 + 1e-6)); a non-finite gradient is named,
+    with the loss, and left as it was (the caller skips the update)."""
+    from kgtool.train.guards import clip_finite_gradient
+
+    a, b = torch.nn.Parameter(torch.zeros(2)), torch.nn.Parameter(torch.zeros(1))
+    a.grad, b.grad = torch.tensor([3.0, 4.0]), torch.tensor([0.0])
+    assert clip_finite_gradient([("a", a), ("b", b)], 1.0, torch.tensor(2.0)) is None
+    assert a.grad.tolist() == pytest.approx([3 / (5 + 1e-6), 4 / (5 + 1e-6)], rel=1e-6) and b.grad.tolist() == [0.0]
+    a.grad = torch.tensor([0.3, 0.4])
+    assert clip_finite_gradient([("a", a), ("b", b)], 1.0, torch.tensor(2.0)) is None
+    assert a.grad.tolist() == pytest.approx([0.3, 0.4], rel=1e-7)  # under the limit: unchanged
+    a.grad, b.grad = torch.tensor([math.inf, 1.0]), torch.tensor([math.nan])
+    assert clip_finite_gradient([("a", a), ("b", b)], 1.0, torch.tensor(2.0)) == \
+        "non-finite gradient in a (inf), b (NaN) (loss 2)"
+    assert a.grad[1].item() == 1.0 and math.isinf(a.grad[0].item())
+
+
+def _poison_gradients(monkeypatch, first: int | None):
+    """Workers (forked) put a NaN into their first gradient before clipping: in the first ``first`` updates of each
+    worker, or in every update (None)."""
+    import kgtool.train.a3c as a3c
+
+    real = a3c.clip_finite_gradient
+    calls = {"n": 0}
+
+    def poisoned(named, max_norm, loss):
+        calls["n"] += 1
+        if first is None or calls["n"] <= first:
+            grad = next(p.grad for _, p in named if p.grad is not None)
+            grad.view(-1)[0] = math.nan
+        return real(named, max_norm, loss)
+
+    monkeypatch.setattr(a3c, "clip_finite_gradient", poisoned)
+
+
+def test_updates_with_a_non_finite_gradient_are_skipped_counted_and_never_applied(tmp_path, monkeypatch):
+    store = tw.tiny_store(tmp_path / "out")
+    _poison_gradients(monkeypatch, first=3)
+    r = runs_mod.train(store, TrainConfig(model="mjolnir-o", episodes=48, workers=1, hidden_size=16, envs_per_worker=8,
+                                          checkpoint_every=24, val_episodes_per_room=2, val_max_steps=6),
+                       progress=False)
+    assert r.status == "finished" and r.episodes == 48
+    assert r.artifact.manifest["skipped_updates"] == 3
+    data = load_checkpoint(max(list_checkpoints(r.artifact.path / "checkpoints"))[1])
+    assert first_nonfinite(SimpleNamespace(state_dict=lambda: data["model_state"]),
+                           SimpleNamespace(state_dict=lambda: data["optimizer_state"])) is None
+
+
+def test_a_worker_whose_gradients_stay_non_finite_stops_the_run_in_one_line(tmp_path, monkeypatch):
+    from kgtool.train.guards import SKIPS_IN_A_ROW
+
+    out = tmp_path / "out"
+    tw.tiny_store(out)
+    _poison_gradients(monkeypatch, first=None)
+    res = CliRunner().invoke(app, ["train", "--name", "nan", "--episodes", "400", "--workers", "1", "--envs-per-worker",
+                                   "8", "--val-episodes", "2", "--out", str(out), "--quiet"])
+    assert res.exit_code == 2, res.output
+    [line] = res.output.splitlines()
+    assert line.startswith(f"error: training diverged: {SKIPS_IN_A_ROW} updates in a row had a non-finite gradient "
+                           "in ") and line.endswith("; the run stopped with a last finite checkpoint; try a smaller "
+                                                    "--lr, then `kgtool train --resume nan` continues from it"), line
+    folder = out / "runs" / "nan" / ".inprogress"
+    state = json.loads((folder / "state.json").read_text())
+    assert state["status"] == "diverged" and state["skipped_updates"] == SKIPS_IN_A_ROW
+    for _, path in list_checkpoints(folder / "checkpoints"):
+        data = load_checkpoint(path)
+        assert first_nonfinite(SimpleNamespace(state_dict=lambda d=data: d["model_state"]),
+                               SimpleNamespace(state_dict=lambda d=data: d["optimizer_state"])) is None, path

@@ -24,7 +24,8 @@ def test_smoke_training_beats_random(tmp_path):
 
     inputs = tw.tiny_inputs(targets=("Mug",))
     cfg = TrainConfig(model="mjolnir-o", episodes=1200, workers=1, seed=0, hidden_size=32, envs_per_worker=4,
-                      lr=5e-3, checkpoint_every=400, val_episodes_per_room=40, val_max_steps=30)
+                      lr=5e-3, lr_schedule="constant", checkpoint_every=400, val_episodes_per_room=40,
+                      val_max_steps=30)  # constant: the linear schedule follows the main process's clock
     store = ArtifactStore(tmp_path / "out")
     result = train(store, cfg, inputs=inputs, progress=False)
     assert result.status == "finished" and result.episodes == 1200

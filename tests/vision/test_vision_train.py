@@ -49,7 +49,7 @@ def test_smoke_training_and_loading(visual_store, name):
     from kgtool.train.runs import train
     from kgtool.vision.observe import VisualObservationBuilder
 
-    r = train(visual_store, _cfg(name), inputs=tw.tiny_inputs(), progress=False)
+    r = train(visual_store, _cfg(name, keep_checkpoints=10), inputs=tw.tiny_inputs(), progress=False)
     assert r.status == "finished" and r.episodes == 16, r.messages
     m = r.artifact.manifest
     assert "features/tiny/v1" in {f"{u['stage']}/{u['name']}/v{u['version']}" for u in m["upstream"]}
@@ -65,8 +65,10 @@ def test_smoke_training_and_loading(visual_store, name):
     # the weights moved away from their initialisation during training
     from kgtool.train.checkpoints import list_checkpoints
 
-    kept = [path for episodes, path in list_checkpoints(r.artifact.path / "checkpoints") if 0 < episodes < 16]
-    assert kept  # the interval's checkpoint (refilled rows report a rollout's episodes at once: at 8 or a few after)
+    # against the checkpoint written before the workers started (a checkpoint at 8 episodes may already hold
+    # every update when the main process reads the workers' messages late)
+    kept = dict(list_checkpoints(r.artifact.path / "checkpoints"))
+    assert 0 in kept and max(kept) == 16
     first = load_trained_agent(visual_store, name, kept[0].name)
     moved = [(a - b).abs().max().item() for a, b in zip(agent.model.state_dict().values(),
                                                           first.model.state_dict().values()) if a.is_floating_point()]
