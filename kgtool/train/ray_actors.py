@@ -131,12 +131,14 @@ class RolloutWorker:
         """Run ``n`` episodes with A3C updates through ``ps``; (records, steps, wall s, transfer stats)."""
         import ray  # lazy: ray
         import torch  # lazy: torch
-        from torch import nn  # lazy: torch
 
         from kgtool.train.a3c import run_batch  # lazy: torch
+        from kgtool.train.guards import clip_finite_gradient  # lazy: torch
         from kgtool.train.refill import RefillStepper, can_refill, run_episodes  # lazy: torch
 
-        st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
+        st = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0,
+              "skipped_updates": 0}
+        named = list(self.local.named_parameters())
 
         def sync() -> None:
             t = time.perf_counter()
@@ -151,7 +153,9 @@ class RolloutWorker:
         def update(loss: torch.Tensor) -> None:
             self.local.zero_grad(set_to_none=True)
             loss.backward()
-            nn.utils.clip_grad_norm_(self.params, self.spec.grad_clip)
+            if clip_finite_gradient(named, self.spec.grad_clip, loss) is not None:
+                st["skipped_updates"] += 1  # never pushed: the parameter server's weights stay finite
+                return
             grads = [None if p.grad is None else p.grad.numpy() for p in self.params]
             if self.push_delay_s:
                 time.sleep(self.push_delay_s)

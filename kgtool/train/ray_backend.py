@@ -81,7 +81,8 @@ class RayWorkers:
         self.worker_failures = 0
         self.ps_restarts = 0
         self.restored_from: list[str | None] = []  # checkpoint each recreated parameter server started from
-        self.totals = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0}
+        self.totals = {"updates": 0, "pulls": 0, "pull_s": 0.0, "push_s": 0.0, "pull_bytes": 0, "push_bytes": 0,
+                       "skipped_updates": 0}
         self.ps_stats: dict[str, Any] = {}  # the current parameter server's stats() at the last report
         self._prior = {"applied": 0, "dropped": 0}  # counts of parameter servers lost earlier
         self._stats_t = time.monotonic()
@@ -296,6 +297,7 @@ class RayWorkers:
             "pull_ms": round(1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]), 3),
             "push_ms": round(1000.0 * self.totals["push_s"] / u, 3),
             "bytes_per_update": int((self.totals["pull_bytes"] + self.totals["push_bytes"]) / u),
+            "skipped_updates": int(self.totals["skipped_updates"]),  # non-finite gradients, never pushed
         }}
 
     def close(self) -> None:
