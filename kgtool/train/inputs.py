@@ -188,3 +188,20 @@ def hold_out_targets(inputs: TrainingInputs, held_out: Sequence[str]) -> Trainin
         raise KgtoolError(f"--holdout-targets: no training floorplan has a reachable target left once "
                           f"{', '.join(held_out)} are held out")
     return replace(inputs, train_worlds=train_worlds, val_worlds=keep(inputs.val_worlds))
+
+
+def missing_targets_note(inputs: TrainingInputs) -> str | None:
+    """One line naming the rooms' targets (of the vocabulary) that no training floorplan shows from a reachable
+    state (a scene set without some of the paper's types: ALFRED's kitchens have no toaster): no episode trains
+    on them. None when every target of every trained room is there."""
+    index = {t: i for i, t in enumerate(inputs.types)}
+    parts = []
+    for room in inputs.rooms:
+        present = set().union(*(w.goal for w in inputs.train_worlds if w.room == room.name))
+        missing = [t for t in room.targets if t in index and index[t] not in present]
+        if missing:
+            parts.append(f"{', '.join(missing)} ({room.name})")
+    if not parts:
+        return None
+    where = inputs.scenes_ref or "the scene set"
+    return f"note: the training floorplans of {where} never show {'; '.join(parts)}: no episode trains on them"

@@ -126,3 +126,12 @@ def test_resume_refuses_the_option(tmp_path):
     assert res.exit_code == 2
     assert res.output.strip().startswith("error: mjolnir-o: --holdout-targets cannot be given with --resume")
     assert not (tmp_path / "runs").exists()
+
+
+def test_targets_no_training_floorplan_shows_are_named_in_one_line():
+    from kgtool.train.inputs import missing_targets_note
+
+    # the kitchen's paper targets in the tiny vocabulary: Toaster, Bread, Mug; the worlds' goals: Mug, Toaster
+    assert missing_targets_note(tw.tiny_inputs()) == \
+        "note: the training floorplans of the scene set never show Bread (kitchen): no episode trains on them"
+    assert missing_targets_note(tw.tiny_inputs(targets=("Mug", "Toaster", "Bread"))) is None
