@@ -191,9 +191,27 @@ def _paper_diff(a: str, b: str) -> str:
     return f"{pa[0]} vs {pb[0]} ({pa[0] - pb[0]:+.1f} pp)"
 
 
+def on_alfred(result: dict[str, Any]) -> bool:
+    """True for a results file evaluated on ALFRED's layouts (its own rows; the others never pool it)."""
+    return str(result.get("scenes", "")).startswith("scenes/alfred")
+
+
 def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     """Every row of the page, in order: Table 1's order, Table 2's figures, Table 3's order, convergence,
-    sampled+env, held-out targets, ALFRED."""
+    sampled+env, held-out targets, ALFRED (the rows before ALFRED's are built from the other files)."""
+    alfred = [f for f in files if on_alfred(f)]
+    rows = build_builtin_rows([f for f in files if not on_alfred(f)])
+    rows.append(_alfred_row(alfred, paper.TABLE3[("sampled", "mjolnir-o")][0][0]))
+    no_g = paper.TABLE3[("sampled", "mjolnir-o-no-g")][0][0]
+    rows.append(_order_row(alfred, "mjolnir-o", "mjolnir-o-no-g",
+                           f"{paper.TABLE3[('sampled', 'mjolnir-o')][0][0]} vs {no_g} (on AI2-THOR)",
+                           claim="ALFRED's layouts: MJOLNIR-o > no-g (SR L>=1, sampled)",
+                           how="(--scenes alfred)"))
+    return rows
+
+
+def build_builtin_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
+    """The rows of the paper's claims on one scene set (every row but ALFRED's)."""
     rows: list[Row] = []
     order = ("mjolnir-o", "mjolnir-r", "savn", "scene-priors", "baseline")
     for a, b in zip(order, order[1:]):
@@ -229,7 +247,6 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
         rows.append(_order_row(files, "mjolnir-o", b, "— (beyond the paper)", held_out_only=True,
                                claim=f"held-out targets: MJOLNIR-o > {NAMES[b]} (SR L>=1)",
                                how="(runs trained with --holdout-targets; kgtool episodes --targets)"))
-    rows.append(_alfred_row(files, o))
     return rows
 
 
@@ -282,7 +299,7 @@ def _stop_row(files, env_paper: float, sampled_paper: float) -> Row:
 
 def _alfred_row(files, paper_value: float) -> Row:
     claim = "MJOLNIR-o on real iTHOR layouts (ALFRED test floorplans), SR L>=1"
-    is_alfred = (lambda f: str(f.get("scenes", "")).startswith("scenes/alfred"))
+    is_alfred = on_alfred
     v = pooled_value(files, "mjolnir-o", where=is_alfred)
     if v is None:
         return Row(claim, "not measured: no results file evaluates mjolnir-o on scenes/alfred", f"{paper_value}",

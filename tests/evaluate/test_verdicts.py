@@ -167,3 +167,18 @@ def test_convergence_row_counts_a_run_evaluated_twice_once():
              _conv("scene-priors", ("sp", 45, 50, 18, 50))]
     assert _convergence_row(twice).figure == _convergence_row(twice[1:]).figure
     assert "MJOLNIR-o +52.5 [+31.6, +67.2] pp (1 run(s))" in _convergence_row(twice).figure
+
+
+def test_alfred_results_have_their_own_rows_and_never_pool_into_the_others(files):
+    """An ALFRED results file fills the ALFRED rows only; Table 1's MJOLNIR-o figure stays the built-in files'."""
+    alfred = _results([("ao", "mjolnir-o"), ("ag", "mjolnir-o-no-g")], {"ao": [0, 0, 0, 0], "ag": [1, 1, 1, 1]},
+                      scenes="scenes/alfred/v1", episodes="episodes/alfred-test/v1")
+    rows = {r.claim: r for r in build_rows([*files, alfred])}
+    without = {r.claim: r for r in build_rows(files)}
+    assert rows["MJOLNIR-o SR L>=1 (Tables 1-2)"].figure == without["MJOLNIR-o SR L>=1 (Tables 1-2)"].figure
+    assert rows["MJOLNIR-o SR L>=1 (Tables 1-2)"].figure.startswith("68.8 [")  # (1 + 1 + 1 + 0.5 + 1 + 0 + 1 + 0) / 8
+    al = rows["MJOLNIR-o on real iTHOR layouts (ALFRED test floorplans), SR L>=1"]
+    assert al.figure.startswith("0.0 [") and "(4 episodes, 1 run(s))" in al.figure
+    order = rows["ALFRED's layouts: MJOLNIR-o > no-g (SR L>=1, sampled)"]
+    assert order.verdict == "reversed" and order.figure.startswith("-100.0 [")
+    assert rows["MJOLNIR-o > no-g (SR L>=1, sampled)"].verdict == "not measured"
