@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from kgtool.artifacts import ArtifactStore
-from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.rewards.shaping import RewardConfig
 from kgtool.train.accounting import children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
@@ -27,30 +26,11 @@ from kgtool.train.config import TrainConfig, lr_scale
 from kgtool.train.guards import NonFiniteGuard, NonFiniteWeights
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
+from kgtool.train.progress import TrainProgress
 from kgtool.train.ray_backend import RayWorkers
 from kgtool.train.run_folder import (
     EPISODE_FIELDS, VAL_FIELDS, read_run_json, session_seeds, train_sr_columns, truncate_csv, write_run_json,
 )
-
-
-class _Progress:
-    def __init__(self, enabled: bool, total: int | None, minutes: float | None, start: int):
-        self.enabled = enabled
-        self.by_time = total is None
-        self.total = float(minutes * 60) if self.by_time else float(total)
-        self._p = ProgressDisplay(enabled).__enter__()  # a bar on a terminal, one summary line a minute in a log
-        self._p.interval_s = 60.0
-        self._task = self._p.task("train", self.total, completed=0 if self.by_time else start,
-                                  unit="s" if self.by_time else "episodes", detail="starting")
-
-    def update(self, text: str, episodes: int, elapsed: float) -> None:
-        self._p.update(self._task, detail=text, completed=min(self.total, elapsed if self.by_time else episodes))
-
-    def log(self, text: str) -> None:
-        self._p.log(text)
-
-    def stop(self) -> None:
-        self._p.__exit__(None, None, None)
 
 
 class _Run:
@@ -232,7 +212,7 @@ class _Run:
 
     def _loop(self, pool: Any, budget: int | None) -> tuple[str, int, float]:
         cfg = self.cfg
-        prog = _Progress(self.progress, budget, cfg.minutes, self.episodes)
+        prog = TrainProgress(self.progress, budget, cfg.minutes, self.episodes)
         csv_path = self.run_dir / "episodes.csv"
         new_file = not csv_path.is_file()
         fh = open(csv_path, "a", newline="", encoding="utf-8")
