@@ -59,17 +59,30 @@ def clip_finite_gradient(named: Sequence[tuple[str, Any]], max_norm: float, loss
     return f"non-finite gradient in {', '.join(bad) or 'the total norm'} (loss {value:.6g})"
 
 
+def is_finite(t: Any) -> bool:
+    """True when the tensor holds no NaN and no infinity, also while another process writes it.
+
+    ``torch.isfinite`` of a tensor that a worker is updating in shared memory can say False of values that are
+    finite before and after the write (benchmarks/racy_isfinite.py: 205 of 1,525 looks in 10 s, a copy taken at once
+    always finite): each element seems to be read twice, and the two reads differ. A copy reads each element
+    once, so a False is checked again on a copy.
+    """
+    import torch  # lazy: torch
+
+    return bool(torch.isfinite(t).all()) or bool(torch.isfinite(t.clone()).all())
+
+
 def first_nonfinite(model: Any, optimizer: Any = None) -> str | None:
     """The name of the first tensor of the model's state (then the optimiser's) holding a NaN or an infinity."""
     import torch  # lazy: torch
 
     for name, t in model.state_dict().items():
-        if torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all()):
+        if torch.is_tensor(t) and t.is_floating_point() and not is_finite(t):
             return f"weight {name}"
     if optimizer is not None:
         for i, st in enumerate(optimizer.state_dict().get("state", {}).values()):
             for key, t in st.items():
-                if torch.is_tensor(t) and t.is_floating_point() and not bool(torch.isfinite(t).all()):
+                if torch.is_tensor(t) and t.is_floating_point() and not is_finite(t):
                     return f"Adam's {key} of parameter {i}"
     return None
 

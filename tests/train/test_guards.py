@@ -208,3 +208,26 @@ def test_a_worker_whose_gradients_stay_non_finite_stops_the_run_in_one_line(tmp_
         data = load_checkpoint(path)
         assert first_nonfinite(SimpleNamespace(state_dict=lambda d=data: d["model_state"]),
                                SimpleNamespace(state_dict=lambda d=data: d["optimizer_state"])) is None, path
+
+
+def test_a_racy_false_from_isfinite_is_checked_again_on_a_copy(monkeypatch):
+    """isfinite of a tensor another process writes can say False of finite values (benchmarks/racy_isfinite.py);
+    the guard then looks at a copy: finite values pass, a real NaN is still found."""
+    from kgtool.train.guards import is_finite
+
+    real = torch.isfinite
+    first = {"live": True}
+
+    def racy(t):  # the first look at each tensor misreads, as a read during a write may
+        if first["live"]:
+            first["live"] = False
+            return torch.zeros_like(t, dtype=torch.bool)
+        return real(t)
+
+    monkeypatch.setattr(torch, "isfinite", racy)
+    assert is_finite(torch.ones(3))
+    first["live"] = True
+    assert not is_finite(torch.tensor([1.0, math.nan]))
+    model = SimpleNamespace(state_dict=lambda: {"w": torch.ones(2)})
+    first["live"] = True
+    assert first_nonfinite(model) is None
