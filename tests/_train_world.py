@@ -95,3 +95,14 @@ def tiny_store(root):
         (w / "M.csv").write_text("\n".join(lines) + "\n")
         np.save(w / "M.npy", values)
     return store
+
+
+def tiny_config(**kw):
+    """A TrainConfig of a few seconds on the tiny inputs (one worker, 48 episodes); ``kw`` overrides fields."""
+    from kgtool.train.config import TrainConfig
+
+    base = dict(model="mjolnir-o", episodes=48, workers=1, hidden_size=16, envs_per_worker=8, checkpoint_every=24,
+                val_episodes_per_room=4, val_max_steps=10, lr=1e-3, keep_checkpoints=2)
+    base.update(kw)
+    return TrainConfig(**base)
+

@@ -201,10 +201,9 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     sampled+env, held-out targets, ALFRED (the rows before ALFRED's are built from the other files)."""
     alfred = [f for f in files if on_alfred(f)]
     rows = build_builtin_rows([f for f in files if not on_alfred(f)])
-    rows.append(_alfred_row(alfred, paper.TABLE3[("sampled", "mjolnir-o")][0][0]))
-    no_g = paper.TABLE3[("sampled", "mjolnir-o-no-g")][0][0]
-    rows.append(_order_row(alfred, "mjolnir-o", "mjolnir-o-no-g",
-                           f"{paper.TABLE3[('sampled', 'mjolnir-o')][0][0]} vs {no_g} (on AI2-THOR)",
+    o, no_g = (paper.TABLE3[("sampled", k)][0][0] for k in ("mjolnir-o", "mjolnir-o-no-g"))
+    rows.append(_alfred_row(alfred, o))
+    rows.append(_order_row(alfred, "mjolnir-o", "mjolnir-o-no-g", f"{o} vs {no_g} (on AI2-THOR)",
                            claim="ALFRED's layouts: MJOLNIR-o > no-g (SR L>=1, sampled)",
                            how="(--scenes alfred)"))
     return rows
@@ -298,9 +297,9 @@ def _stop_row(files, env_paper: float, sampled_paper: float) -> Row:
 
 
 def _alfred_row(files, paper_value: float) -> Row:
+    """MJOLNIR-o's SR on ALFRED's layouts from ``files``, the results files evaluated there (``on_alfred``)."""
     claim = "MJOLNIR-o on real iTHOR layouts (ALFRED test floorplans), SR L>=1"
-    is_alfred = on_alfred
-    v = pooled_value(files, "mjolnir-o", where=is_alfred)
+    v = pooled_value(files, "mjolnir-o")
     if v is None:
         return Row(claim, "not measured: no results file evaluates mjolnir-o on scenes/alfred", f"{paper_value}",
                    "not measured", "kgtool scenes import --from alfred; kgtool train --scenes alfred ...; "
@@ -308,7 +307,7 @@ def _alfred_row(files, paper_value: float) -> Row:
     m, lo, hi, n, runs = v
     return Row(claim, f"{_pct(m, lo, hi)} ({n} episodes, {runs} run(s))", f"{paper_value}",
                figure_verdict(100 * lo, 100 * hi, paper_value),
-               _eval_command([f for f in files if is_alfred(f)], ("mjolnir-o",)))
+               _eval_command(files, ("mjolnir-o",)))
 
 
 def render_page(rows: Sequence[Row], sources: Sequence[str]) -> str:

@@ -130,11 +130,7 @@ def test_checkpoints_atomic_prune_corrupt(tmp_path):
 
 
 # ----------------------------------------------------------------------------------------------- runs
-def _cfg(**kw):
-    base = dict(model="mjolnir-o", episodes=48, workers=1, hidden_size=16, envs_per_worker=8, checkpoint_every=24,
-                val_episodes_per_room=4, val_max_steps=10, lr=1e-3, keep_checkpoints=2)
-    base.update(kw)
-    return TrainConfig(**base)
+_cfg = tw.tiny_config
 
 
 def test_train_run_artifact_reuse_and_load(tmp_path):

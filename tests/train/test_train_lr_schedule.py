@@ -19,10 +19,8 @@ torch.set_num_threads(1)
 
 
 def _cfg(**kw):
-    base = dict(model="mjolnir-o", episodes=16, workers=1, hidden_size=16, envs_per_worker=8, checkpoint_every=8,
-                val_episodes_per_room=1, val_max_steps=5, lr=1e-3, keep_checkpoints=9)
-    base.update(kw)
-    return TrainConfig(**base)
+    return tw.tiny_config(**{"episodes": 16, "checkpoint_every": 8, "val_episodes_per_room": 1, "val_max_steps": 5,
+                             "keep_checkpoints": 9, **kw})
 
 
 def test_scale_along_the_budget():
