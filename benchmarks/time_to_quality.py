@@ -27,6 +27,8 @@ from pathlib import Path
 
 
 def _parse_value(text: str):
+    if "," in text:  # a tuple field, e.g. holdout_targets=Mug,CD,Towel,Vase
+        return tuple(t.strip() for t in text.split(",") if t.strip())
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"
