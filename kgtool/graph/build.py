@@ -27,7 +27,8 @@ from kgtool.graph.counting import PredicateCanon, count_objects, count_relations
 from kgtool.graph.imported import import_adjacency
 from kgtool.graph.inputs import check_file, resolve_inputs
 from kgtool.graph.names import NameMapper, load_overrides
-from kgtool.graph.outputs import assemble, write_outputs
+from kgtool.figures import BackgroundHeatmap
+from kgtool.graph.outputs import assemble, heatmap_style, write_outputs
 from kgtool.graph.result import GraphResult
 from kgtool.graph.words import normalise
 from kgtool.vocab import load_vocabulary
@@ -95,35 +96,37 @@ def build_graph(
     build.params = params  # the manifest shows the full config; the fingerprint stays as computed
 
     mapper = NameMapper(vocab.types, obj_aliases, overrides, fuzzy=cfg.fuzzy, head_nouns=cfg.head_nouns)
-    with ProgressDisplay(progress) as bar:
-        task = bar.bytes_task(f"reading {inputs.relationships.name}")
-        counts = count_relationships(inputs.relationships, mapper, canon, predicate_filter, on_progress=task)
-        if inputs.objects is not None:
-            task = bar.bytes_task(f"reading {inputs.objects.name}")
-            counts.object_occurrences, _ = count_objects(inputs.objects, on_progress=task)
+    # the heatmap's process imports matplotlib and lays out the figure on another core while VG is counted
+    with BackgroundHeatmap((len(vocab), len(vocab)), vocab.types, vocab.types, **heatmap_style()) as painter:
+        with ProgressDisplay(progress) as bar:
+            task = bar.bytes_task(f"reading {inputs.relationships.name}")
+            counts = count_relationships(inputs.relationships, mapper, canon, predicate_filter, on_progress=task)
+            if inputs.objects is not None:
+                task = bar.bytes_task(f"reading {inputs.objects.name}")
+                counts.object_occurrences, _ = count_objects(inputs.objects, on_progress=task)
 
-    result = assemble(counts, vocab, mapper, cfg)
-    comparison = compare_adjacency(result["adjacency"], reference, vocab.types) if reference is not None else None
-    stats = result["stats"]
-    stats["inputs"] = {
-        "source": inputs.source,
-        "relationships": str(inputs.relationships),
-        "objects": str(inputs.objects) if inputs.objects else None,
-        "object_aliases": str(inputs.object_aliases) if inputs.object_aliases else None,
-        "object_alias_groups": len(obj_aliases),
-        "predicate_aliases": str(inputs.predicate_aliases) if inputs.predicate_aliases else None,
-        "predicate_alias_groups": len(pred_aliases),
-        "mapping_overrides": str(cfg.mapping_overrides) if cfg.mapping_overrides else None,
-        "demo": inputs.is_demo,
-    }
-    if comparison is not None:
-        stats["reference"] = {"path": str(cfg.reference), **{k: v for k, v in comparison.items()
-                                                             if k != "rows_differing_most"}}
-    with build as workdir:
-        write_outputs(workdir, result, vocab, cfg, comparison)
-        build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops", "relationships")}
-        if inputs.is_demo:
-            build.extra["demo"] = "built from kgtool's bundled synthetic demo corpus, not from Visual Genome"
+        result = assemble(counts, vocab, mapper, cfg)
+        comparison = compare_adjacency(result["adjacency"], reference, vocab.types) if reference is not None else None
+        stats = result["stats"]
+        stats["inputs"] = {
+            "source": inputs.source,
+            "relationships": str(inputs.relationships),
+            "objects": str(inputs.objects) if inputs.objects else None,
+            "object_aliases": str(inputs.object_aliases) if inputs.object_aliases else None,
+            "object_alias_groups": len(obj_aliases),
+            "predicate_aliases": str(inputs.predicate_aliases) if inputs.predicate_aliases else None,
+            "predicate_alias_groups": len(pred_aliases),
+            "mapping_overrides": str(cfg.mapping_overrides) if cfg.mapping_overrides else None,
+            "demo": inputs.is_demo,
+        }
+        if comparison is not None:
+            stats["reference"] = {"path": str(cfg.reference), **{k: v for k, v in comparison.items()
+                                                                 if k != "rows_differing_most"}}
+        with build as workdir:
+            write_outputs(workdir, result, vocab, cfg, comparison, painter)
+            build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops", "relationships")}
+            if inputs.is_demo:
+                build.extra["demo"] = "built from kgtool's bundled synthetic demo corpus, not from Visual Genome"
     assert build.artifact is not None
     return GraphResult(build.artifact, False, stats, inputs, comparison)
 

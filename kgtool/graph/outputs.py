@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgtool.figures import heatmap
+from kgtool.figures import BackgroundHeatmap, heatmap
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.counting import Counts
 from kgtool.graph.names import NameMapper
@@ -139,10 +139,26 @@ def write_matrices(workdir: Path, adjacency: np.ndarray, weighted: np.ndarray, t
             w.writerow([t, *adjacency[i].tolist()])
 
 
-def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConfig, comparison: dict | None) -> None:
-    """Every file of the version folder."""
+def heatmap_style() -> dict:
+    """The adjacency heatmap's frame (``kgtool.figures.HeatmapFrame``'s options but the labels)."""
+    return dict(annotate=False, cmap="Greys", vmin=0, vmax=1, colorbar_label="edge",
+                title="knowledge graph: edges")
+
+
+def heatmap_title(stats: dict, cfg: GraphConfig) -> str:
+    """The adjacency heatmap's title (one line, as the frame's)."""
+    return f"knowledge graph: {stats['edges']} edges (count >= {cfg.threshold}); row = subject, column = object"
+
+
+def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConfig, comparison: dict | None,
+                  painter: BackgroundHeatmap | None = None) -> None:
+    """Every file of the version folder; ``painter``, started with :func:`heatmap_style`, draws the heatmap
+    in a second process while the other files are written (without it, it is drawn here)."""
     types = vocab.types
     adjacency, weighted, counts = result["adjacency"], result["weighted"], result["counts"]
+    png, title = workdir / "adjacency.png", heatmap_title(result["stats"], cfg)
+    if painter is not None:
+        painter.save(adjacency, png, title)
     write_matrices(workdir, adjacency, weighted, types)
     triples = sorted(counts.triples.items(), key=lambda kv: (-kv[1], kv[0][0], counts.predicates[kv[0][1]], kv[0][2]))
     with open(workdir / "edges.csv", "w", newline="", encoding="utf-8") as fh:
@@ -167,9 +183,10 @@ def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConf
     if comparison is not None:
         (workdir / "reference.json").write_text(
             json.dumps({"reference": str(cfg.reference), **comparison}, indent=2) + "\n", encoding="utf-8")
-    heatmap(adjacency, types, types, workdir / "adjacency.png",
-            title=f"knowledge graph: {stats['edges']} edges (count >= {cfg.threshold}); row = subject, column = object",
-            annotate=False, cmap="Greys", vmin=0, vmax=1, colorbar_label="edge")
+    if painter is not None:
+        painter.wait()
+    else:
+        heatmap(adjacency, types, types, png, **{**heatmap_style(), "title": title})
 
 
 def _write_graphml(path: Path, adjacency, weighted, counts: Counts, types, symmetric: bool) -> None:
