@@ -231,6 +231,7 @@ class _Run:
         lr_t = t0 - 1.0  # the schedule moves the learning rate once a second
         self._budget_wall_s = prior_wall + cfg.minutes * 60 if cfg.minutes is not None else None
         errors: list[str] = []
+        diverged: list[str] = []  # NonFiniteWeights of the workers (their own message kind)
         interrupted = False
         self._session_t0 = t0
         try:
@@ -251,6 +252,9 @@ class _Run:
                         kind, rank, body, steps, _dt = msg
                         if kind == "error":
                             errors.append(f"worker {rank}: {body}")
+                            pool.stop()
+                        elif kind == "diverged":
+                            diverged.append(body)
                             pool.stop()
                         elif kind == "fatal":  # the pool's own words, e.g. a worker process that died
                             errors.append(body)
@@ -331,9 +335,8 @@ class _Run:
         self.state["wall_s"] = prior_wall + wall
         if total_cpu is not None:
             self.state["cpu_s"] = total_cpu
-        if errors:
+        if errors or diverged:
             self.checkpoint(validate=False)  # finite: a worker never applies a non-finite gradient
-            diverged = [e.split("NonFiniteWeights: ", 1)[1] for e in errors if "NonFiniteWeights: " in e]
             self.state["status"] = "diverged" if diverged else "crashed"
             write_run_json(self.run_dir / "state.json", self.state)
             if diverged:

@@ -35,6 +35,7 @@ from typing import Any
 
 from kgtool.errors import KgtoolError
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
+from kgtool.train.guards import NonFiniteWeights
 from kgtool.train.ray_actors import ParameterServer, RolloutWorker
 from kgtool.train.ray_connect import NAMESPACE, RayOptions, connect, first_line, release, require_ray
 
@@ -184,8 +185,11 @@ class RayWorkers:
                 return
             self.idle.add(k)
             self._stop = True
-            text = first_line(cause) if isinstance(cause, BaseException) else first_line(exc)
-            self.out.append(("error", k, text, 0, 0.0))
+            if isinstance(cause, NonFiniteWeights):  # the main process stops the run as diverged
+                self.out.append(("diverged", k, str(cause), 0, 0.0))
+            else:
+                text = first_line(cause) if isinstance(cause, BaseException) else first_line(exc)
+                self.out.append(("error", k, text, 0, 0.0))
             return
         except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)
             self.claimed -= n
