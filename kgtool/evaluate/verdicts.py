@@ -209,8 +209,17 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     return rows
 
 
+def on_target_subset(result: dict[str, Any]) -> bool:
+    """True for a results file whose episodes were drawn for some targets only (``kgtool episodes --targets``):
+    it fills the held-out-target rows, never the paper's, whose episodes cover every target."""
+    return bool(result.get("episode_targets"))
+
+
 def build_builtin_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
-    """The rows of the paper's claims on one scene set (every row but ALFRED's)."""
+    """The rows of the paper's claims on one scene set (every row but ALFRED's); the held-out-target rows from
+    the files ``on_target_subset``, the others from the rest."""
+    subset = [f for f in files if on_target_subset(f)]
+    files = [f for f in files if not on_target_subset(f)]
     rows: list[Row] = []
     order = ("mjolnir-o", "mjolnir-r", "savn", "scene-priors", "baseline")
     for a, b in zip(order, order[1:]):
@@ -243,7 +252,7 @@ def build_builtin_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
                            f"{env_paper} vs {paper.TABLE3[('sampled+env', 'savn')][0][0]}", stop="sampled+env",
                            how="--stop sampled+env"))
     for b in ("mjolnir-o-no-g", "mjolnir-o-w"):
-        rows.append(_order_row(files, "mjolnir-o", b, "— (beyond the paper)", held_out_only=True,
+        rows.append(_order_row(subset, "mjolnir-o", b, "— (beyond the paper)", held_out_only=True,
                                claim=f"held-out targets: MJOLNIR-o > {NAMES[b]} (SR L>=1)",
                                how="(runs trained with --holdout-targets; kgtool episodes --targets)"))
     return rows

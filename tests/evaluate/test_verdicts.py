@@ -182,3 +182,20 @@ def test_alfred_results_have_their_own_rows_and_never_pool_into_the_others(files
     order = rows["ALFRED's layouts: MJOLNIR-o > no-g (SR L>=1, sampled)"]
     assert order.verdict == "reversed" and order.figure.startswith("-100.0 [")
     assert rows["MJOLNIR-o > no-g (SR L>=1, sampled)"].verdict == "not measured"
+
+
+def test_a_file_of_some_targets_fills_the_held_out_rows_only(files):
+    """Episodes drawn with --targets are not the paper's test set: Tables 1-3 stay the other files' figures."""
+    ho = _results([("ho", "mjolnir-o"), ("hg", "mjolnir-o-no-g"), ("full", "mjolnir-o")],
+                  {"ho": [0, 0, 1, 1], "hg": [0, 0, 0, 1], "full": [0, 0, 0, 0]}, episode_targets=["Mug"])
+    for m in ho["models"]:
+        m["evaluated_held_out"] = [] if m["label"] == "full" else ["Mug"]
+    rows = {r.claim: r for r in build_rows([*files, ho])}
+    without = {r.claim: r for r in build_rows(files)}
+    for claim in ("MJOLNIR-o SR L>=1 (Tables 1-2)", "MJOLNIR-o > no-g (SR L>=1, sampled)",
+                  "MJOLNIR-o > MJOLNIR-r (SR L>=1, sampled)"):
+        assert rows[claim].figure == without[claim].figure
+    assert rows["MJOLNIR-o > no-g (SR L>=1, sampled)"].verdict == "not measured"
+    held = rows["held-out targets: MJOLNIR-o > no-g (SR L>=1)"]
+    assert held.figure.startswith("+25.0 [") and "(4 episodes, 1 file(s))" in held.figure  # (0+0+1+0) / 4
+    assert without["held-out targets: MJOLNIR-o > no-g (SR L>=1)"].verdict == "not measured"
