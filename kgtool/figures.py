@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -139,6 +140,12 @@ class HeatmapFrame:
         return path
 
 
+def background_drawing_available() -> bool:
+    """Whether :class:`BackgroundHeatmap` draws in a second process here: Linux's fork (elsewhere forking a
+    process that has loaded GUI or system frameworks is not safe, and spawning one costs more than it saves)."""
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
 class BackgroundHeatmap:
     """One heatmap drawn by a second process, so that its cost overlaps the caller's work.
 
@@ -153,7 +160,7 @@ class BackgroundHeatmap:
         self._frame_args = (tuple(shape), list(row_labels), list(col_labels), frame_options)
         self._job: tuple[np.ndarray, Path, str | None] | None = None
         self._proc = self._conn = None
-        if "fork" in multiprocessing.get_all_start_methods():
+        if background_drawing_available():
             ctx = multiprocessing.get_context("fork")
             self._conn, child = ctx.Pipe()
             self._proc = ctx.Process(target=_draw_when_told, args=(child, self._frame_args), daemon=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import signal
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from kgtool.figures import BackgroundHeatmap, HeatmapFrame, heatmap
+from kgtool.figures import BackgroundHeatmap, HeatmapFrame, background_drawing_available, heatmap
 
 ROWS = ["Apple", "Bowl", "Cup"]
 COLS = ["Sink", "Stove", "Fridge", "Table"]
@@ -43,7 +42,7 @@ def test_a_frame_refuses_a_matrix_of_another_shape(tmp_path):
         frame.save(np.zeros((4, 3)), tmp_path / "x.png")
 
 
-@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="needs the fork start method")
+@pytest.mark.skipif(not background_drawing_available(), reason="draws in a second process on Linux only")
 def test_the_background_heatmap_is_drawn_by_another_process_and_matches(tmp_path):
     heatmap(_matrix(), ROWS, COLS, tmp_path / "direct.png", title="2 edges", **FIXED)
     with BackgroundHeatmap((3, 4), ROWS, COLS, title="placeholder", **FIXED) as painter:
@@ -81,3 +80,15 @@ def test_closing_without_a_job_stops_the_process():
     if pid is not None:
         with pytest.raises(ProcessLookupError):  # gone, and reaped
             os.kill(pid, 0)
+
+
+def test_without_a_second_process_the_heatmap_is_drawn_here(tmp_path, monkeypatch):
+    import kgtool.figures as figures
+
+    monkeypatch.setattr(figures, "background_drawing_available", lambda: False)
+    with BackgroundHeatmap((3, 4), ROWS, COLS, title="t", **FIXED) as painter:
+        assert painter.pid is None
+        painter.save(_matrix(), tmp_path / "here.png", title="t")
+        assert painter.wait() == tmp_path / "here.png"
+    heatmap(_matrix(), ROWS, COLS, tmp_path / "direct.png", title="t", **FIXED)
+    assert np.array_equal(imread(tmp_path / "direct.png"), imread(tmp_path / "here.png"))
