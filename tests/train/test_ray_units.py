@@ -131,3 +131,47 @@ def test_cli_subprocess_without_ray(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("error: --backend ray needs Ray, which is not installed")
     assert "Traceback" not in proc.stderr
+
+
+class _FakeRay:
+    """Just what ``RayWorkers._collect`` touches: ``exceptions`` and a ``get`` that raises the task's error."""
+
+    class exceptions:  # noqa: N801 - mirrors ray.exceptions
+        class RayActorError(Exception):
+            pass
+
+        class RayTaskError(Exception):
+            def __init__(self, cause):
+                super().__init__(str(cause))
+                self.cause = cause
+
+    def __init__(self, cause: BaseException):
+        self.cause = cause
+
+    def get(self, ref):
+        raise self.exceptions.RayTaskError(self.cause)
+
+
+def _collecting(cause: BaseException):
+    from collections import deque
+
+    from kgtool.train.ray_backend import RayWorkers
+
+    pool = object.__new__(RayWorkers)  # no cluster: only the state _collect reads and writes
+    pool.ray, pool.pending, pool.idle, pool.out, pool._stop = _FakeRay(cause), {"ref": (1, 8, 0)}, set(), deque(), False
+    pool._collect("ref")
+    return pool
+
+
+def test_a_workers_divergence_reaches_the_main_process_as_its_own_message():
+    from kgtool.train.guards import NonFiniteWeights
+
+    pool = _collecting(NonFiniteWeights("training diverged: 20 updates in a row had a non-finite gradient"))
+    assert list(pool.out) == [("diverged", 1, "training diverged: 20 updates in a row had a non-finite gradient",
+                               0, 0.0)]
+    assert pool._stop and pool.idle == {1}
+
+
+def test_a_workers_other_error_stays_an_error_of_one_line():
+    pool = _collecting(ValueError("bad value\nsecond line"))
+    assert list(pool.out) == [("error", 1, "ValueError: bad value", 0, 0.0)]
