@@ -190,6 +190,17 @@ def hold_out_targets(inputs: TrainingInputs, held_out: Sequence[str]) -> Trainin
     return replace(inputs, train_worlds=train_worlds, val_worlds=keep(inputs.val_worlds))
 
 
+def inputs_line(inputs: TrainingInputs) -> str:
+    """One line naming the graph, word vectors (with their width) and scenes a run trains on: ``--graph`` and
+    ``--embeddings`` default to the store's latest, which need not be what ``kgtool pipeline`` built."""
+    refs = {a.stage: a.ref for a in inputs.upstream if a.stage in ("graph", "embeddings", "scenes")}
+    parts = [f"graph {refs.get('graph', 'given')}",
+             f"word vectors {refs.get('embeddings', 'given')} ({inputs.word_vectors.shape[1]}-d)"]
+    if "scenes" in refs or inputs.scenes_ref:
+        parts.append(f"scenes {refs.get('scenes', inputs.scenes_ref)}")
+    return "inputs: " + ", ".join(parts)
+
+
 def missing_targets_note(inputs: TrainingInputs) -> str | None:
     """One line naming the rooms' targets (of the vocabulary) that no training floorplan shows from a reachable
     state (a scene set without some of the paper's types: ALFRED's kitchens have no toaster): no episode trains

@@ -135,3 +135,15 @@ def test_targets_no_training_floorplan_shows_are_named_in_one_line():
     assert missing_targets_note(tw.tiny_inputs()) == \
         "note: the training floorplans of the scene set never show Bread (kitchen): no episode trains on them"
     assert missing_targets_note(tw.tiny_inputs(targets=("Mug", "Toaster", "Bread"))) is None
+
+
+def test_the_inputs_line_names_graph_vectors_with_their_width_and_scenes(tmp_path):
+    from kgtool.artifacts import Artifact
+    from kgtool.train.inputs import inputs_line
+
+    inputs = tw.tiny_inputs()
+    assert inputs_line(inputs) == f"inputs: graph given, word vectors given ({inputs.word_vectors.shape[1]}-d)"
+    inputs.upstream = [Artifact("graph", "release", 1, tmp_path), Artifact("embeddings", "glove300", 2, tmp_path),
+                       Artifact("m", "kitchen", 1, tmp_path), Artifact("scenes", "builtin", 1, tmp_path)]
+    assert inputs_line(inputs) == (f"inputs: graph graph/release/v1, word vectors embeddings/glove300/v2 "
+                                   f"({inputs.word_vectors.shape[1]}-d), scenes scenes/builtin/v1")
