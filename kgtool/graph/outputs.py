@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgtool.figures import BackgroundHeatmap, heatmap
+from kgtool.figures import BackgroundHeatmap
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.counting import Counts
 from kgtool.graph.names import NameMapper
@@ -151,14 +151,12 @@ def heatmap_title(stats: dict, cfg: GraphConfig) -> str:
 
 
 def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConfig, comparison: dict | None,
-                  painter: BackgroundHeatmap | None = None) -> None:
+                  painter: BackgroundHeatmap) -> None:
     """Every file of the version folder; ``painter``, started with :func:`heatmap_style`, draws the heatmap
-    in a second process while the other files are written (without it, it is drawn here)."""
+    (in a second process where it can) while the other files are written."""
     types = vocab.types
     adjacency, weighted, counts = result["adjacency"], result["weighted"], result["counts"]
-    png, title = workdir / "adjacency.png", heatmap_title(result["stats"], cfg)
-    if painter is not None:
-        painter.save(adjacency, png, title)
+    painter.save(adjacency, workdir / "adjacency.png", heatmap_title(result["stats"], cfg))
     write_matrices(workdir, adjacency, weighted, types)
     triples = sorted(counts.triples.items(), key=lambda kv: (-kv[1], kv[0][0], counts.predicates[kv[0][1]], kv[0][2]))
     with open(workdir / "edges.csv", "w", newline="", encoding="utf-8") as fh:
@@ -183,10 +181,7 @@ def write_outputs(workdir: Path, result: dict, vocab: Vocabulary, cfg: GraphConf
     if comparison is not None:
         (workdir / "reference.json").write_text(
             json.dumps({"reference": str(cfg.reference), **comparison}, indent=2) + "\n", encoding="utf-8")
-    if painter is not None:
-        painter.wait()
-    else:
-        heatmap(adjacency, types, types, png, **{**heatmap_style(), "title": title})
+    painter.wait()
 
 
 def _write_graphml(path: Path, adjacency, weighted, counts: Counts, types, symmetric: bool) -> None:

@@ -154,9 +154,9 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
     if progress:
         say(inputs_line(inputs))
-    missing = missing_targets_note(inputs)
-    if missing and progress:
-        say(missing)
+        missing = missing_targets_note(inputs)
+        if missing:
+            say(missing)
     inputs = hold_out_targets(inputs, cfg.holdout_targets)  # no episode of theirs, in training or validation
     if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
         from kgtool.vision.visual_inputs import attach_visual_inputs  # lazy: torch
