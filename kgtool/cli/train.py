@@ -65,6 +65,10 @@ def train_cmd(
     prev_action: Annotated[Optional[str], typer.Option("--prev-action", help="MJOLNIR-o's previous-action input: "
                                                        f"index or probs (the release's; default "
                                                        f"{TrainConfig.prev_action}).")] = None,
+    vectors: Annotated[Optional[str], typer.Option("--vectors", help="How the word vectors are prepared: raw "
+                                                   "(as exported, the paper's), center, standardize, or pca:K "
+                                                   "(K principal directions; a 300-d table at a 50-d cost) "
+                                                   f"(default {TrainConfig.vectors}).")] = None,
     start_method: Annotated[Optional[str], typer.Option("--start-method", help="Worker start method: fork or spawn (default "
                                                          f"{TrainConfig.start_method}).")] = None,
     rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on, of "
@@ -106,7 +110,7 @@ def train_cmd(
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
         "val_episodes_per_room": val_episodes, "train_sr_episodes_per_room": train_sr_episodes,
         "start_method": start_method, "dropout": dropout,
-        "prev_action": prev_action,
+        "prev_action": prev_action, "vectors": vectors,
     }
     if rooms is not None:
         given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Mapping, Sequence
 
 from kgtool.cores import available_cores
+from kgtool.embeddings.transform import parse_vector_mode
 from kgtool.errors import KgtoolError
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, room_by_name
 
@@ -140,6 +141,11 @@ class TrainConfig:
     """Graph artifact reference (None: latest)."""
     embeddings: str | None = None
     """Embeddings artifact reference (None: latest)."""
+    vectors: str = "center"
+    """How the word vectors are prepared before the model and the environment see them
+    (kgtool.embeddings.transform): raw (as exported; the paper's), center (minus their mean over the node
+    types), standardize, or pca:K (centred and projected on K principal directions). Default center, chosen on
+    the validation floorplans (BENCHMARKS.md, "which property of the vectors")."""
     scenes: str | None = None
     """Scenes artifact reference (None: latest)."""
 
@@ -173,6 +179,7 @@ class TrainConfig:
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
         object.__setattr__(self, "holdout_targets", check_holdout_targets(self.holdout_targets, self.rooms))
+        object.__setattr__(self, "vectors", parse_vector_mode(self.vectors))
 
     @property
     def run_name(self) -> str:
@@ -217,7 +224,7 @@ class TrainConfig:
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
 ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": (),
-                                "train_sr_episodes_per_room": 0}
+                                "train_sr_episodes_per_room": 0, "vectors": "raw"}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
 
 
@@ -265,7 +272,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
     "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
               "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50,
-              "lr_schedule": "constant"},
+              "lr_schedule": "constant", "vectors": "raw"},
 }
 """Named settings ``kgtool train --preset`` starts from (options given beside it win). ``kgtool``: the
 defaults above, chosen on the validation floorplans for a budget of CPU-hours (BENCHMARKS.md, "time to

@@ -14,6 +14,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.embeddings.transform import prepare_vectors
 from kgtool.errors import KgtoolError
 from kgtool.rewards.matrix import load_partial_reward_matrix
 from kgtool.scenes.store import load_scene_set
@@ -43,6 +44,7 @@ class TrainingInputs:
     upstream: list[Artifact] = field(default_factory=list)
     scenes_ref: str | None = None
     extra_model_inputs: dict[str, Any] = field(default_factory=dict)  # visual models: e.g. the encoder's class head
+    vectors: str = "raw"  # how word_vectors were prepared from the embeddings artifact (with_vectors)
 
     def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float | None,
                      prev_action: str = "index") -> dict[str, Any]:
@@ -190,12 +192,23 @@ def hold_out_targets(inputs: TrainingInputs, held_out: Sequence[str]) -> Trainin
     return replace(inputs, train_worlds=train_worlds, val_worlds=keep(inputs.val_worlds))
 
 
+def with_vectors(inputs: TrainingInputs, mode: str) -> TrainingInputs:
+    """``inputs`` whose word vectors (as read from the embeddings artifact) are prepared by ``mode``
+    (kgtool.embeddings.transform); the model, its checkpoints and the environment's cosines all get these."""
+    if inputs.vectors != "raw":
+        raise KgtoolError(f"the word vectors are already prepared ({inputs.vectors}); give the inputs as read")
+    if mode == "raw":
+        return inputs
+    return replace(inputs, word_vectors=prepare_vectors(inputs.word_vectors, mode), vectors=mode)
+
+
 def inputs_line(inputs: TrainingInputs) -> str:
     """One line naming the graph, word vectors (with their width) and scenes a run trains on: ``--graph`` and
     ``--embeddings`` default to the store's latest, which need not be what ``kgtool pipeline`` built."""
     refs = {a.stage: a.ref for a in inputs.upstream if a.stage in ("graph", "embeddings", "scenes")}
     parts = [f"graph {refs.get('graph', 'given')}",
-             f"word vectors {refs.get('embeddings', 'given')} ({inputs.word_vectors.shape[1]}-d)"]
+             f"word vectors {refs.get('embeddings', 'given')} ({inputs.word_vectors.shape[1]}-d"
+             + ("" if inputs.vectors == "raw" else f", {inputs.vectors}") + ")"]
     if "scenes" in refs or inputs.scenes_ref:
         parts.append(f"scenes {refs.get('scenes', inputs.scenes_ref)}")
     return "inputs: " + ", ".join(parts)

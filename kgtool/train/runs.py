@@ -41,7 +41,7 @@ from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
 from kgtool.train.guards import NonFiniteWeights, not_above_random, random_success_rate
 from kgtool.train.inputs import (TrainingInputs, hold_out_targets, inputs_line, missing_targets_note,
-                                 resolve_inputs)
+                                 resolve_inputs, with_vectors)
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.writer import RunWriter
@@ -152,6 +152,7 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
         inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph), embeddings=refs.get("embeddings", cfg.embeddings),
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
+    inputs = with_vectors(inputs, cfg.vectors)
     if progress:
         say(inputs_line(inputs))
         missing = missing_targets_note(inputs)
