@@ -15,6 +15,8 @@ pooled into a gap with its Newcombe interval, Scene Priors' gap minus MJOLNIR-o'
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,21 +48,34 @@ class Row:
     command: str
 
 
+def _read_text(path: Path) -> str:
+    """A text file, or a gzip-compressed one (``.gz``: how the repository's results/ keeps them)."""
+    if path.suffix == ".gz":
+        with gzip.open(path, "rt", encoding="utf-8", newline="") as fh:
+            return fh.read()
+    return path.read_text(encoding="utf-8")
+
+
 def load_results(path: Path | str) -> dict[str, Any]:
-    """A ``results.json`` with the rows of the ``episodes.csv`` beside it under ``"episode_rows"``."""
+    """A ``results.json`` (or ``results.json.gz``) with the rows of the ``episodes.csv`` (or ``.csv.gz``) beside
+    it under ``"episode_rows"``."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        data = json.loads(_read_text(path))
+    except (OSError, UnicodeDecodeError, EOFError, json.JSONDecodeError) as exc:
         raise KgtoolError(f"{path}: cannot read eval results ({exc})") from None
-    rows_path = path.parent / "episodes.csv"
-    if not isinstance(data, dict) or "models" not in data or not rows_path.is_file():
+    rows_path = next((p for p in (path.parent / "episodes.csv", path.parent / "episodes.csv.gz") if p.is_file()),
+                     None)
+    if not isinstance(data, dict) or "models" not in data or rows_path is None:
         raise KgtoolError(f"{path}: not the results.json of a kgtool eval artifact (with episodes.csv beside it)")
-    with open(rows_path, newline="", encoding="utf-8") as fh:
+    try:
+        reader = csv.DictReader(io.StringIO(_read_text(rows_path), newline=""))
         data["episode_rows"] = [{"stop": r["stop"], "model": r["model"], "seed": int(r["seed"]),
                                  "episode_id": r["episode_id"], "target": r["target"],
                                  "optimal_length": int(r["optimal_length"]), "success": r["success"] == "True",
-                                 "spl": float(r["spl"])} for r in csv.DictReader(fh)]
+                                 "spl": float(r["spl"])} for r in reader]
+    except (OSError, UnicodeDecodeError, EOFError, KeyError, TypeError, ValueError) as exc:
+        raise KgtoolError(f"{rows_path}: cannot read the episode rows ({exc})") from None
     data["source"] = str(path)
     return data
 

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from kgtool.evaluate.verdicts import build_rows, figure_verdict, order_verdict, pooled_difference, render_page
+from kgtool.errors import KgtoolError
+from kgtool.evaluate.verdicts import (build_rows, figure_verdict, load_results, order_verdict, pooled_difference,
+                                        render_page)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -114,6 +116,39 @@ def test_script_writes_the_page_from_results_files(tmp_path, files):
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert bad.stderr.startswith(f"error: {tmp_path / 'no.json'}: cannot read eval results")
     assert not (tmp_path / "x.md").exists()
+
+
+def test_kept_results_rebuild_the_same_page(tmp_path, files):
+    folder = tmp_path / "eval" / "v1"
+    folder.mkdir(parents=True)
+    data = dict(files[0])
+    rows = data.pop("episode_rows")
+    (folder / "results.json").write_text(json.dumps(data))
+    (folder / "manifest.json").write_text('{"stage": "eval"}')
+    with open(folder / "episodes.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=["stop", "model", "seed", "episode_id", "target", "optimal_length",
+                                           "success", "spl"])
+        w.writeheader()
+        w.writerows(rows)
+    keep = [sys.executable, "benchmarks/keep_results.py", str(folder), "--name", "t1", "--into", str(tmp_path / "kept")]
+    proc = subprocess.run(keep, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    kept = tmp_path / "kept" / "t1"
+    assert sorted(p.name for p in kept.iterdir()) == ["episodes.csv.gz", "manifest.json", "results.json.gz"]
+    first = (kept / "results.json.gz").read_bytes()
+    assert subprocess.run(keep, cwd=REPO, capture_output=True, timeout=120).returncode == 0
+    assert (kept / "results.json.gz").read_bytes() == first  # no timestamp in the gzip header
+    assert sorted(p.name for p in (tmp_path / "kept").iterdir()) == ["t1"]  # no temporary folder left
+    loaded = load_results(kept / "results.json.gz")
+    assert loaded["episode_rows"] == rows
+    assert build_rows([loaded]) == build_rows([{**data, "episode_rows": rows}])
+    bad = subprocess.run([sys.executable, "benchmarks/keep_results.py", str(tmp_path), "--name", "x", "--into",
+                          str(tmp_path / "kept")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and bad.stderr.strip() == (f"error: {tmp_path}: not a kgtool eval artifact (no "
+                                                          f"results.json, episodes.csv, manifest.json)")
+    (kept / "episodes.csv.gz").write_bytes(b"not gzip")
+    with pytest.raises(KgtoolError, match="episodes.csv.gz: cannot read the episode rows"):
+        load_results(kept / "results.json.gz")
 
 
 # ----------------------------------------------------------------------------------------------- convergence

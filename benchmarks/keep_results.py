@@ -1,0 +1,60 @@
+"""Keep an eval artifact's results in the repository, so that docs/reproduction.md can be rebuilt anywhere.
+
+    python benchmarks/keep_results.py outputs/eval/table1/v1 --name table1-900s      # -> results/table1-900s/
+
+Writes ``results.json.gz`` and ``episodes.csv.gz`` (gzip without a timestamp: the same eval gives the same
+bytes) and the artifact's ``manifest.json`` (commit, parameters, upstream runs) into ``--into``/NAME, through a
+temporary folder renamed into place, so a kept folder is never half written. ``benchmarks/reproduction_page.py
+--results results/NAME/results.json.gz`` reads them as it reads an eval artifact.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+FILES = ("results.json", "episodes.csv")
+
+
+def keep(eval_dir: Path, name: str, into: Path) -> Path:
+    """Copy ``eval_dir``'s results (compressed) and manifest into ``into / name``; returns that folder."""
+    missing = [f for f in (*FILES, "manifest.json") if not (eval_dir / f).is_file()]
+    if missing:
+        raise SystemExit(f"error: {eval_dir}: not a kgtool eval artifact (no {', '.join(missing)})")
+    if not name or "/" in name or name.startswith("."):
+        raise SystemExit(f"error: --name must be a plain folder name, not {name!r}")
+    into.mkdir(parents=True, exist_ok=True)
+    target = into / name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=into))
+    try:
+        for f in FILES:
+            with open(eval_dir / f, "rb") as src, open(tmp / f"{f}.gz", "wb") as raw:
+                with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as out:
+                    shutil.copyfileobj(src, out)
+        shutil.copyfile(eval_dir / "manifest.json", tmp / "manifest.json")
+        if target.exists():
+            shutil.rmtree(target)
+        tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("eval_dir", type=Path, help="an eval artifact version, e.g. outputs/eval/table1/v1")
+    ap.add_argument("--name", required=True, help="folder name under --into")
+    ap.add_argument("--into", type=Path, default=Path("results"))
+    args = ap.parse_args(argv)
+    target = keep(args.eval_dir, args.name, args.into)
+    print(f"kept {args.eval_dir} as {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
