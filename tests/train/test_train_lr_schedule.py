@@ -36,7 +36,7 @@ def test_bad_schedule_is_one_line():
 def test_the_new_field_leaves_earlier_runs_parameters_unchanged():
     """At the value that behaves as before it existed the field is not in the parameters, so a run recorded
     before it keeps its fingerprint; a run recorded without it reads back as constant."""
-    d = TrainConfig(lr_schedule="constant", refill=False).to_dict()
+    d = TrainConfig(lr_schedule="constant", refill=False, vectors="raw").to_dict()
     assert "lr_schedule" not in d
     assert set(d) == {f.name for f in fields(TrainConfig)} - set(ADDED_FIELDS)
     linear = TrainConfig().to_dict()  # the default since the refilled rows' trials
