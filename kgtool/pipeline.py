@@ -95,10 +95,10 @@ BUDGETS: dict[str, Budget] = {
                    pretrain_steps=10, pretrain_frames=256, pretrain_input_size=32),
     # A short budget makes a few thousand Adam steps, too few at the paper's 1e-4 (see BENCHMARKS.md,
     # training: 1e-3 showed no change in 2,400 episodes, 2e-3 learned); the paper preset keeps 1e-4.
-    # The main job: MJOLNIR-o alone at the trainer's defaults, 70,000 episodes (40,000 gave 55.5 % test SR in
-    # 690 CPU-s; the time-to-quality trials reached 64-68 % at 44,000-49,000 episodes of a longer linear decay;
-    # BENCHMARKS.md "main job"), its checkpoint chosen on 400 validation episodes, 1,000 test episodes; the
-    # ablations at an equal budget do not fit in its 15 minutes (--budget repro).
+    # The main job: MJOLNIR-o alone at the trainer's defaults, 70,000 episodes (with the centred vectors 81.4 %
+    # test SR in 12 minutes on a fresh clone; 40,000 gave 75-77 %; BENCHMARKS.md "main job"), its checkpoint
+    # chosen on 400 validation episodes, 1,000 test episodes; the ablations at an equal budget do not fit in
+    # its 15 minutes (--budget repro).
     "small": Budget("small", train_episodes=70_000, envs_per_worker=None, val_episodes_per_room=100,
                     checkpoint_every=10_000, eval_per_room=250, eval_seeds=1, models=("mjolnir-o",)),
     # Table 3's reproduction: each MJOLNIR-o variant one hour on every core with the trainer's chosen
