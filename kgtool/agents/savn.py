@@ -134,6 +134,7 @@ class SavnModel(nn.Module):
     """SAVN's base A3C model with its learned loss and the in-episode adaptation (see the module docstring)."""
 
     model_name = "savn"
+    rows_start_together = True  # a batch's rows adapt together every k steps (kgtool.train.refill.act_episodes)
 
     def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25, hidden_size: int = 512,
                  k: int = K_STEPS, gradient_limit: int = GRADIENT_LIMIT, inner_lr: float = INNER_LR):

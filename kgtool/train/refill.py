@@ -170,8 +170,11 @@ def act_episodes(model: nn.Module, env, episodes: Sequence, rows: int, generator
     """Run ``episodes`` without learning through ``rows`` refilled rows; one record each, in their order.
 
     The validation's stepper: the same per-step policy as :func:`kgtool.train.rollout.run_batch` (sampled
-    actions from ``generator``), with no row left idle while episodes remain.
+    actions from ``generator``), with no row left idle while episodes remain. A model whose rows must all be
+    at the same step of their episodes (``rows_start_together``: SAVN, which adapts every k steps) gets whole
+    batches instead: the next ``rows`` episodes start together once every row's episode has ended.
     """
+    together = bool(getattr(model, "rows_start_together", False))
     env.open(min(rows, len(episodes)) if episodes else 0)
     state = model.initial_state(env.n)
     owner = np.full(env.n, -1, dtype=np.int64)  # which episode each row is running
@@ -180,6 +183,8 @@ def act_episodes(model: nn.Module, env, episodes: Sequence, rows: int, generator
     with torch.no_grad(), rollout_cache(model):
         while True:
             free = np.flatnonzero(~env.active)
+            if together and len(free) < env.n:
+                free = free[:0]
             if len(free) and nxt < len(episodes):
                 started = free[: len(episodes) - nxt]
                 env.start(started, episodes[nxt: nxt + len(started)])

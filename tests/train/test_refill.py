@@ -251,6 +251,46 @@ def test_validation_runs_every_episode_once_in_order_and_reproducibly():
     assert model.training  # evaluate_policy restores the mode; act_episodes leaves it alone
 
 
+class _TogetherProbe(MjolnirO):
+    """MJOLNIR-o that asks for rows started together and records, per forward, each row's step in its episode."""
+
+    rows_start_together = True
+
+    def __init__(self):
+        torch.manual_seed(0)
+        super().__init__(tw.adjacency(), tw.word_vectors(), hidden_size=16, dropout=0.0, prev_action="probs")
+        self.seen: list[list[int]] = []
+
+    def initial_state(self, batch):
+        return (*super().initial_state(batch), torch.zeros(batch))
+
+    def forward(self, obs, state=None):
+        steps = state[-1]
+        self.seen.append(steps.int().tolist())
+        logits, value, new = super().forward(obs, state[:-1])
+        return logits, value, (*new, steps + 1)
+
+
+def test_a_model_whose_rows_start_together_gets_whole_batches():
+    """SAVN adapts every k steps of a batch at once: validation must never start a row mid-batch for it."""
+    from kgtool.agents.savn import SavnModel
+    from kgtool.train.refill import act_episodes
+
+    assert SavnModel.rows_start_together
+    _, env = _env()
+    episodes = _episodes(7, max_steps=6, seed=4)
+    model = _TogetherProbe()
+    records = act_episodes(model, env, episodes, 3, torch.Generator().manual_seed(2))
+    assert [(r["start"], r["target"]) for r in records] == [(e.start, e.target) for e in episodes]
+    assert all(len(set(steps)) == 1 for steps in model.seen)  # every forward: its rows at one step
+    starts = [i for i, steps in enumerate(model.seen) if steps[0] == 0]
+    assert [len(model.seen[i]) for i in starts] == [3, 3, 1]  # batches of 3, 3 and the last 1
+    plain = _TogetherProbe()
+    plain.rows_start_together = False  # the refilled stepper starts a row as soon as its episode ends
+    act_episodes(plain, env, episodes, 3, torch.Generator().manual_seed(2))
+    assert any(len(set(steps)) > 1 for steps in plain.seen)
+
+
 def test_the_paper_preset_trains_whole_episodes_one_per_worker(tmp_path):
     from kgtool.artifacts import ArtifactStore
     from kgtool.train.config import preset_config
