@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import csv
 import gzip
-import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import IO, Any, Callable, Sequence
 
 import numpy as np
 
@@ -48,12 +47,12 @@ class Row:
     command: str
 
 
-def _read_text(path: Path) -> str:
-    """A text file, or a gzip-compressed one (``.gz``: how the repository's results/ keeps them)."""
+def _open_text(path: Path) -> IO[str]:
+    """A text file opened for reading, or a gzip-compressed one (``.gz``: how the repository's results/ keeps
+    them)."""
     if path.suffix == ".gz":
-        with gzip.open(path, "rt", encoding="utf-8", newline="") as fh:
-            return fh.read()
-    return path.read_text(encoding="utf-8")
+        return gzip.open(path, "rt", encoding="utf-8", newline="")
+    return open(path, encoding="utf-8", newline="")
 
 
 def load_results(path: Path | str) -> dict[str, Any]:
@@ -61,7 +60,8 @@ def load_results(path: Path | str) -> dict[str, Any]:
     it under ``"episode_rows"``."""
     path = Path(path)
     try:
-        data = json.loads(_read_text(path))
+        with _open_text(path) as fh:
+            data = json.load(fh)
     except (OSError, UnicodeDecodeError, EOFError, json.JSONDecodeError) as exc:
         raise KgtoolError(f"{path}: cannot read eval results ({exc})") from None
     rows_path = next((p for p in (path.parent / "episodes.csv", path.parent / "episodes.csv.gz") if p.is_file()),
@@ -69,11 +69,11 @@ def load_results(path: Path | str) -> dict[str, Any]:
     if not isinstance(data, dict) or "models" not in data or rows_path is None:
         raise KgtoolError(f"{path}: not the results.json of a kgtool eval artifact (with episodes.csv beside it)")
     try:
-        reader = csv.DictReader(io.StringIO(_read_text(rows_path), newline=""))
-        data["episode_rows"] = [{"stop": r["stop"], "model": r["model"], "seed": int(r["seed"]),
-                                 "episode_id": r["episode_id"], "target": r["target"],
-                                 "optimal_length": int(r["optimal_length"]), "success": r["success"] == "True",
-                                 "spl": float(r["spl"])} for r in reader]
+        with _open_text(rows_path) as fh:
+            data["episode_rows"] = [{"stop": r["stop"], "model": r["model"], "seed": int(r["seed"]),
+                                     "episode_id": r["episode_id"], "target": r["target"],
+                                     "optimal_length": int(r["optimal_length"]), "success": r["success"] == "True",
+                                     "spl": float(r["spl"])} for r in csv.DictReader(fh)]
     except (OSError, UnicodeDecodeError, EOFError, KeyError, TypeError, ValueError) as exc:
         raise KgtoolError(f"{rows_path}: cannot read the episode rows ({exc})") from None
     data["source"] = str(path)

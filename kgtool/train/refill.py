@@ -183,9 +183,8 @@ def act_episodes(model: nn.Module, env, episodes: Sequence, rows: int, generator
     with torch.no_grad(), rollout_cache(model):
         while True:
             free = np.flatnonzero(~env.active)
-            if together and len(free) < env.n:
-                free = free[:0]
-            if len(free) and nxt < len(episodes):
+            may_start = len(free) == env.n if together else len(free) > 0
+            if may_start and nxt < len(episodes):
                 started = free[: len(episodes) - nxt]
                 env.start(started, episodes[nxt: nxt + len(started)])
                 owner[started] = np.arange(nxt, nxt + len(started))

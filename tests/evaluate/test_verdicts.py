@@ -91,18 +91,26 @@ def test_held_out_rows_use_only_runs_that_held_the_targets_out():
     assert row.verdict == "holds" and row.figure == "+100.0 [+100.0, +100.0] pp (3 episodes, 1 file(s))"
 
 
-def test_script_writes_the_page_from_results_files(tmp_path, files):
+def _eval_folder(tmp_path, results):
+    """``results`` written as an eval artifact version (results.json, episodes.csv, manifest.json); returns the
+    folder, the results without their rows, and the rows."""
     folder = tmp_path / "eval" / "v1"
     folder.mkdir(parents=True)
-    data = dict(files[0])
+    data = dict(results)
     rows = data.pop("episode_rows")
     (folder / "results.json").write_text(json.dumps(data))
+    (folder / "manifest.json").write_text('{"stage": "eval"}')
     with open(folder / "episodes.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=["stop", "model", "seed", "episode_id", "room", "floorplan", "target",
                                            "optimal_length", "success", "length", "spl"])
         w.writeheader()
         for r in rows:
             w.writerow({**r, "room": "kitchen", "floorplan": 21, "length": 3})
+    return folder, data, rows
+
+
+def test_script_writes_the_page_from_results_files(tmp_path, files):
+    folder, data, rows = _eval_folder(tmp_path, files[0])
     out = tmp_path / "reproduction.md"
     proc = subprocess.run([sys.executable, "benchmarks/reproduction_page.py", "--results", str(folder / "results.json"),
                            "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -119,17 +127,7 @@ def test_script_writes_the_page_from_results_files(tmp_path, files):
 
 
 def test_kept_results_rebuild_the_same_page(tmp_path, files):
-    folder = tmp_path / "eval" / "v1"
-    folder.mkdir(parents=True)
-    data = dict(files[0])
-    rows = data.pop("episode_rows")
-    (folder / "results.json").write_text(json.dumps(data))
-    (folder / "manifest.json").write_text('{"stage": "eval"}')
-    with open(folder / "episodes.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["stop", "model", "seed", "episode_id", "target", "optimal_length",
-                                           "success", "spl"])
-        w.writeheader()
-        w.writerows(rows)
+    folder, data, rows = _eval_folder(tmp_path, files[0])
     keep = [sys.executable, "benchmarks/keep_results.py", str(folder), "--name", "t1", "--into", str(tmp_path / "kept")]
     proc = subprocess.run(keep, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
