@@ -136,17 +136,32 @@ def pooled_difference(files: Sequence[dict[str, Any]], a: str, b: str, stop: str
 def pooled_value(files: Sequence[dict[str, Any]], kind: str, stop: str = "sampled", metric: str = "success",
                  thr: int = 1, where: Callable[[dict[str, Any]], bool] = lambda f: True
                  ) -> tuple[float, float, float, int, int] | None:
-    """(mean, low, high, episodes, runs) of one model's metric over the files that hold it."""
+    """(mean, low, high, episodes, runs) of one model's metric over the files that hold it. A run's checkpoint
+    evaluated on the same episode list in several files (Table 1's MJOLNIR-o beside Table 3's variants, say)
+    counts once: in the first file that holds it."""
     values: list[float] = []
     runs = 0
+    seen: set[tuple[str, str, str]] = set()
     for f in files:
-        labels = _labels(f, kind, False) if where(f) else []
+        labels = []
+        for label in _labels(f, kind, False) if where(f) else []:
+            key = _evaluated_once(f, label)
+            if key not in seen:
+                seen.add(key)
+                labels.append(label)
         if labels:
             values += list(_per_episode(f, labels, stop, metric, thr).values())
             runs += len(labels)
     if not values:
         return None
     return (*_interval(values), len(values), runs)
+
+
+def _evaluated_once(result: dict[str, Any], label: str) -> tuple[str, str, str]:
+    """What makes one evaluation of a model: its run (the label where none is recorded), its checkpoint and the
+    episode list."""
+    model = next((m for m in result.get("models", []) if m.get("label") == label), {})
+    return (str(model.get("run") or label), str(model.get("checkpoint", "")), str(result.get("episodes", "")))
 
 
 def order_verdict(low: float, high: float) -> str:
