@@ -3,8 +3,9 @@
     python benchmarks/keep_results.py outputs/eval/table1/v1 --name table1-900s      # -> results/table1-900s/
 
 Writes ``results.json.gz`` and ``episodes.csv.gz`` (gzip without a timestamp: the same eval gives the same
-bytes) and the artifact's ``manifest.json`` (commit, parameters, upstream runs) into ``--into``/NAME, through a
-temporary folder renamed into place, so a kept folder is never half written. ``benchmarks/reproduction_page.py
+bytes), the artifact's ``manifest.json`` (commit, parameters, upstream runs) and ``runs.json`` (each evaluated
+run's ``kgtool train`` line, from its manifest in the store: kgtool.train.config.train_command) into
+``--into``/NAME, through a temporary folder renamed into place, so a kept folder is never half written. ``benchmarks/reproduction_page.py
 --results results/NAME/results.json.gz`` reads them as it reads an eval artifact.
 """
 
@@ -12,12 +13,34 @@ from __future__ import annotations
 
 import argparse
 import gzip
+import json
 import shutil
 import sys
 import tempfile
 from pathlib import Path
 
+from kgtool.train.config import TrainConfig, train_command
+
 FILES = ("results.json", "episodes.csv")
+
+
+def run_commands(manifest: dict) -> list[dict]:
+    """Each run the eval read (its manifest's upstream ``runs``): label, run and the ``kgtool train`` line
+    that trained it, from the run's own manifest (its parameters and the features it read)."""
+    out = []
+    for up in manifest.get("upstream", []):
+        if up.get("stage") != "runs":
+            continue
+        run_manifest = Path(up["path"]) / "manifest.json"
+        try:
+            run = json.loads(run_manifest.read_text())
+            cfg = TrainConfig.from_dict(run["params"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SystemExit(f"error: {run_manifest}: cannot read the run's parameters ({exc})") from None
+        features = next((u["name"] for u in run.get("upstream", []) if u.get("stage") == "features"), None)
+        out.append({"label": up["name"], "run": f"runs/{up['name']}/v{up['version']}",
+                    "train": train_command(cfg, features)})
+    return out
 
 
 def keep(eval_dir: Path, name: str, into: Path) -> Path:
@@ -36,6 +59,8 @@ def keep(eval_dir: Path, name: str, into: Path) -> Path:
                 with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as out:
                     shutil.copyfileobj(src, out)
         shutil.copyfile(eval_dir / "manifest.json", tmp / "manifest.json")
+        runs = run_commands(json.loads((eval_dir / "manifest.json").read_text()))
+        (tmp / "runs.json").write_text(json.dumps({"runs": runs}, indent=1) + "\n")
         if target.exists():
             shutil.rmtree(target)
         tmp.rename(target)

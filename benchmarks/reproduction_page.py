@@ -29,11 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     except KgtoolError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    page = render_page(build_rows(files), [str(p) for p in args.results], args.note)
+    rows = build_rows(files)
+    page = render_page(rows, [str(p) for p in args.results], args.note, files)
     tmp = args.out.with_name(args.out.name + ".tmp")
     tmp.write_text(page, encoding="utf-8")
     tmp.replace(args.out)  # never a half-written page
-    print(f"wrote {args.out}: {page.count(chr(10)) - 6} rows from {len(files)} results file(s)")
+    print(f"wrote {args.out}: {len(rows)} rows from {len(files)} results file(s)")
     return 0
 
 

@@ -319,3 +319,45 @@ def refuse_fixed_on_resume(ref: str, overrides: Mapping[str, Any], *, features: 
         changeable = ", ".join(option_flag(n) for n in names if n in RESUME_CHANGEABLE)
         raise KgtoolError(f"{ref}: {', '.join(fixed)} cannot be given with --resume (a resumed run keeps "
                           f"its own); changeable on resume: {changeable}")
+
+
+CLI_FIELDS: tuple[str, ...] = (
+    "episodes", "minutes", "name", "graph", "embeddings", "scenes", "lr", "lr_schedule", "envs_per_worker",
+    "rollout_steps", "checkpoint_every", "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
+    "dropout", "prev_action", "vectors", "start_method", "rooms", "holdout_targets", "partial_reward",
+    "train_adjacency")
+"""The TrainConfig fields ``kgtool train`` takes as options (beyond model, seed and workers, always written)."""
+
+
+def _flag_value(value: Any) -> str:
+    if isinstance(value, (tuple, list)):
+        return ",".join(str(v) for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def train_command(cfg: TrainConfig, features: str | None = None) -> str:
+    """The ``kgtool train`` line that trains ``cfg`` again: model, seed and workers always, then each option
+    whose value differs from the preset it starts from (``--preset paper`` where that leaves fewer to write),
+    ``--features`` where given; a field no option sets that still differs is named after it (``# also: ...``)."""
+    def differing(preset: str) -> list[str]:
+        base = preset_config(preset, model=cfg.model)
+        return [f.name for f in fields(cfg) if f.name not in ("model", "seed", "workers")
+                and getattr(cfg, f.name) != getattr(base, f.name)]
+
+    preset = min(PRESETS, key=lambda p: (len(differing(p)), p != "kgtool"))
+    parts = ["kgtool train", *(["--preset", preset] if preset != "kgtool" else []), "--model", cfg.model,
+             "--seed", str(cfg.seed), "--workers", str(cfg.workers)]
+    no_option = []
+    for name in differing(preset):
+        value = getattr(cfg, name)
+        if name == "partial_reward" and value is False:
+            parts.append("--no-partial-reward")
+        elif name == "train_adjacency" and value is True:
+            parts.append("--train-adjacency")
+        elif name in CLI_FIELDS and value is not None and not isinstance(value, bool):
+            parts += [option_flag(name), _flag_value(value)]
+        else:
+            no_option.append(f"{name}={_flag_value(value)}")
+    if features:
+        parts += ["--features", features]
+    return " ".join(parts) + (f"   # also: {', '.join(no_option)}" if no_option else "")

@@ -118,7 +118,14 @@ def test_script_writes_the_page_from_results_files(tmp_path, files):
     page = out.read_text()
     assert "| MJOLNIR-o > MJOLNIR-r (SR L>=1, sampled) | +87.5 [" in page
     assert "| SAVN > Scene Priors (SR L>=1, sampled) | not measured: no results file with scene-priors |" in page
-    assert page == render_page(build_rows([{**data, "episode_rows": rows}]), [str(folder / "results.json")])
+    loaded = {**data, "episode_rows": rows}
+    assert page == render_page(build_rows([loaded]), [str(folder / "results.json")], files=[loaded])
+    # each row's command refers to the section that gives the file's eval line (its runs' train lines unrecorded)
+    assert "| MJOLNIR-o > MJOLNIR-r (SR L>=1, sampled) | +87.5 [" in page and " | holds | [1](#commands) |" in page
+    assert page.endswith(f"## Commands\n\n[1] `{folder / 'results.json'}`:\n\n```bash\n"
+                         "# the runs' train lines are not recorded beside this file\n"
+                         "kgtool eval --run o-s0 --run o-s1 --run r --run savn --episodes episodes/default/v1 "
+                         "--stop sampled --seeds 1\n```\n")
     bad = subprocess.run([sys.executable, "benchmarks/reproduction_page.py", "--results", str(tmp_path / "no.json"),
                           "--out", str(tmp_path / "x.md")], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
@@ -132,7 +139,8 @@ def test_kept_results_rebuild_the_same_page(tmp_path, files):
     proc = subprocess.run(keep, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     kept = tmp_path / "kept" / "t1"
-    assert sorted(p.name for p in kept.iterdir()) == ["episodes.csv.gz", "manifest.json", "results.json.gz"]
+    assert sorted(p.name for p in kept.iterdir()) == ["episodes.csv.gz", "manifest.json", "results.json.gz",
+                                                      "runs.json"]
     first = (kept / "results.json.gz").read_bytes()
     assert subprocess.run(keep, cwd=REPO, capture_output=True, timeout=120).returncode == 0
     assert (kept / "results.json.gz").read_bytes() == first  # no timestamp in the gzip header
@@ -255,3 +263,32 @@ def test_a_run_evaluated_in_two_files_counts_once_in_its_figure():
     rows = {r.claim: r for r in build_rows([one, two, three])}
     assert rows["MJOLNIR-o SR L>=1 (Tables 1-2)"].figure.startswith("75.0 [")
     assert "(8 episodes, 2 run(s))" in rows["MJOLNIR-o SR L>=1 (Tables 1-2)"].figure
+
+
+def test_kept_results_record_each_runs_train_line(tmp_path, files):
+    from kgtool.train.config import TrainConfig
+
+    run = tmp_path / "store" / "runs" / "o-s1" / "v1"
+    run.mkdir(parents=True)
+    params = TrainConfig(model="mjolnir-o", seed=1, workers=2, minutes=7.5, name="o-s1").to_dict()
+    run.joinpath("manifest.json").write_text(json.dumps({"params": params, "upstream": [
+        {"stage": "features", "name": "builtin", "version": 1}]}))
+    folder, _, _ = _eval_folder(tmp_path, files[0])
+    (folder / "manifest.json").write_text(json.dumps({"stage": "eval", "upstream": [
+        {"stage": "episodes", "name": "test", "version": 1, "path": str(tmp_path / "nowhere")},
+        {"stage": "runs", "name": "o-s1", "version": 1, "path": str(run)}]}))
+    keep = [sys.executable, "benchmarks/keep_results.py", str(folder), "--name", "t1", "--into", str(tmp_path / "kept")]
+    assert subprocess.run(keep, cwd=REPO, capture_output=True, timeout=120).returncode == 0
+    assert json.loads((tmp_path / "kept" / "t1" / "runs.json").read_text()) == {"runs": [
+        {"label": "o-s1", "run": "runs/o-s1/v1",
+         "train": "kgtool train --model mjolnir-o --seed 1 --workers 2 --name o-s1 --minutes 7.5 --features builtin"}]}
+    page = render_page([], ["kept"], files=[load_results(tmp_path / "kept" / "t1" / "results.json.gz")])
+    assert "kgtool train --model mjolnir-o --seed 1 --workers 2 --name o-s1 --minutes 7.5 --features builtin\n" \
+           "kgtool eval --run o-s0" in page
+    # a run whose manifest cannot be read: one line, exit 1, the kept folder as it was
+    (run / "manifest.json").write_text("{")
+    bad = subprocess.run(keep, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and bad.stderr.startswith(f"error: {run / 'manifest.json'}: cannot read the run's")
+    assert len(bad.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in (tmp_path / "kept").iterdir()) == ["t1"]
+    assert "--features builtin" in (tmp_path / "kept" / "t1" / "runs.json").read_text()
