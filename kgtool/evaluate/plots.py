@@ -55,23 +55,29 @@ def seed_band(series: Sequence[tuple[Sequence[float], Sequence[float]]]
 def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[float]]]]], path: Path) -> Path:
     """Per model kind, SR on training floorplans (dashed) and on validation floorplans (solid) against training
     episodes (left) and CPU-seconds (right); ``curves``: {kind: its runs' :func:`kgtool.train.curve.read_run_curves`}.
-    Several runs (seeds) of a kind: their mean line in a band from their minimum to their maximum."""
+    Several runs (seeds) of a kind: their mean line in a band from their minimum to their maximum. One legend
+    under both panels (a colour per model, a line style per floorplan set), so it never hides a curve."""
+    from matplotlib.lines import Line2D  # lazy, as pyplot
+
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0), dpi=110)
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.6), dpi=110)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    handles: dict[str, Line2D] = {}
     for ax, suffix, xlabel in zip(axes, ("", "_cpu"), ("training episodes", "CPU-seconds (training and validation)")):
         drawn = False
         for k, (kind, runs) in enumerate(curves.items()):
-            for key, style, what in (("train_floorplans", "--", "training floorplans"), ("val", "-", "validation")):
+            color = colors[k % len(colors)]
+            for key, style in (("train_floorplans", "--"), ("val", "-")):
                 series = [r[key + suffix] for r in runs if key + suffix in r]
                 band = seed_band(series)
                 if band is None:
                     continue
                 x, mean, low, high = band
-                ax.plot(x, mean, style, marker="o", markersize=2.5, color=colors[k % len(colors)],
-                        label=f"{kind}, {what}" + (f" (mean of {len(series)})" if len(series) > 1 else ""))
+                ax.plot(x, mean, style, marker="o", markersize=2.5, color=color)
                 if len(series) > 1:
-                    ax.fill_between(x, low, high, color=colors[k % len(colors)], alpha=0.15, linewidth=0)
+                    ax.fill_between(x, low, high, color=color, alpha=0.15, linewidth=0)
+                seeds = f" ({len(runs)} runs: mean, min-max band)" if len(runs) > 1 else ""
+                handles.setdefault(kind, Line2D([], [], color=color, marker="o", markersize=3, label=kind + seeds))
                 drawn = True
         if not drawn:
             ax.text(0.5, 0.5, "no CPU-seconds recorded (Ray backend)" if suffix else "no curves", ha="center",
@@ -79,10 +85,16 @@ def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[fl
         ax.set_xlabel(xlabel)
         ax.set_ylabel("SR (%)")
         ax.grid(alpha=0.3)
-        if drawn:
-            ax.legend(fontsize=7)
     fig.suptitle("Convergence: SR on training and on validation floorplans (bands: min-max over seeds)", fontsize=10)
-    fig.tight_layout()
+    if handles:
+        styles = [Line2D([], [], color="black", linestyle="--", label="training floorplans"),
+                  Line2D([], [], color="black", linestyle="-", label="validation floorplans")]
+        items = [*handles.values(), *styles]
+        fig.legend(handles=items, loc="lower center", ncol=min(4, len(items)), fontsize=7, frameon=False)
+        rows = -(-len(items) // min(4, len(items)))
+        fig.tight_layout(rect=(0.0, 0.05 * rows + 0.02, 1.0, 1.0))
+    else:
+        fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return path
