@@ -57,7 +57,7 @@ def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[fl
     episodes (left) and CPU-seconds (right); ``curves``: {kind: its runs' :func:`kgtool.train.curve.read_run_curves`}.
     Several runs (seeds) of a kind: their mean line in a band from their minimum to their maximum. One legend
     under both panels (a colour per model, a line style per floorplan set), so it never hides a curve."""
-    from matplotlib.lines import Line2D  # lazy, as pyplot
+    from matplotlib.lines import Line2D  # lazy: matplotlib, loaded only to draw (as pyplot)
 
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.6), dpi=110)
