@@ -5,8 +5,9 @@
 Writes ``results.json.gz`` and ``episodes.csv.gz`` (gzip without a timestamp: the same eval gives the same
 bytes), the artifact's ``manifest.json`` (commit, parameters, upstream runs) and ``runs.json`` (each evaluated
 run's ``kgtool train`` line, from its manifest in the store: kgtool.train.config.train_command) into
-``--into``/NAME, through a temporary folder renamed into place, so a kept folder is never half written. ``benchmarks/reproduction_page.py
---results results/NAME/results.json.gz`` reads them as it reads an eval artifact.
+``--into``/NAME, through a temporary folder renamed into place, so a kept folder is never half written.
+``benchmarks/reproduction_page.py --results results/NAME/results.json.gz`` reads them as it reads an eval
+artifact.
 """
 
 from __future__ import annotations

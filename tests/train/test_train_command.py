@@ -28,7 +28,8 @@ def test_the_model_default_learning_rate_is_not_written_but_another_is():
 def test_a_recorded_run_before_the_vectors_option_reads_as_raw():
     old = TrainConfig(model="mjolnir-o", workers=2).to_dict()
     del old["vectors"]  # recorded before the option: behaves as raw
-    assert train_command(TrainConfig.from_dict(old)) == "kgtool train --model mjolnir-o --seed 0 --workers 2 --vectors raw"
+    assert train_command(TrainConfig.from_dict(old)) == \
+        "kgtool train --model mjolnir-o --seed 0 --workers 2 --vectors raw"
 
 
 def test_the_paper_preset_and_a_field_no_option_sets():
