@@ -76,8 +76,9 @@ def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[fl
                 ax.plot(x, mean, style, marker="o", markersize=2.5, color=color)
                 if len(series) > 1:
                     ax.fill_between(x, low, high, color=color, alpha=0.15, linewidth=0)
-                seeds = f" ({len(runs)} runs: mean, min-max band)" if len(runs) > 1 else ""
-                handles.setdefault(kind, Line2D([], [], color=color, marker="o", markersize=3, label=kind + seeds))
+                if kind not in handles:
+                    seeds = f" ({len(runs)} runs: mean, min-max band)" if len(runs) > 1 else ""
+                    handles[kind] = Line2D([], [], color=color, marker="o", markersize=3, label=kind + seeds)
                 drawn = True
         if not drawn:
             ax.text(0.5, 0.5, "no CPU-seconds recorded (Ray backend)" if suffix else "no curves", ha="center",
@@ -90,8 +91,9 @@ def plot_convergence(curves: dict[str, list[dict[str, tuple[list[float], list[fl
         styles = [Line2D([], [], color="black", linestyle="--", label="training floorplans"),
                   Line2D([], [], color="black", linestyle="-", label="validation floorplans")]
         items = [*handles.values(), *styles]
-        fig.legend(handles=items, loc="lower center", ncol=min(4, len(items)), fontsize=7, frameon=False)
-        rows = -(-len(items) // min(4, len(items)))
+        ncol = min(4, len(items))
+        fig.legend(handles=items, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+        rows = -(-len(items) // ncol)
         fig.tight_layout(rect=(0.0, 0.05 * rows + 0.02, 1.0, 1.0))
     else:
         fig.tight_layout()
