@@ -19,17 +19,14 @@ from pathlib import Path
 
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.verdicts import build_rows, load_results, render_page
+from kgtool.jsonio import read_text
 
 
 def read_notes(path: Path) -> list[str]:
-    """The paragraphs of a note file (blank lines separate them; a paragraph's lines are joined by spaces)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise KgtoolError(f"{path}: cannot read the note file ({exc.__class__.__name__}: "
-                          f"{getattr(exc, 'strerror', None) or exc})") from None
+    """The paragraphs of a note file (blank lines separate them; a paragraph's lines are joined by spaces); a
+    missing file, a folder or non-UTF-8 bytes are one KgtoolError line (kgtool.jsonio.read_text)."""
     paragraphs, current = [], []
-    for line in text.splitlines() + [""]:
+    for line in read_text(path, "note file").splitlines() + [""]:
         if line.strip():
             current.append(line.strip())
         elif current:
