@@ -136,6 +136,7 @@ class PipelineConfig:
     models: tuple[str, ...] | None = None  # models to train and evaluate (registry names, "<model>:no-pr");
     # None: the budget's own list, else DEFAULT_MODELS
     random: bool = True  # evaluate the Random baseline too
+    graph_controls: bool = True  # evaluate each run with a graph again under a rewired and an empty graph
     workers: int = 0  # processes for training and evaluation; 0 = every core
     seed: int = 0  # seed of the scenes, training and episode draw
     stop: tuple[str, ...] = ("sampled", "sampled+env")  # stopping rules evaluated (first: Tables 1-2)
@@ -165,6 +166,7 @@ class PipelineResult:
     report: object = None  # Path of report.md / report.html
     table: dict = field(default_factory=dict)  # Table 1 numbers by model
     eval_artifact: Artifact | None = None
+    graph_controls: dict = field(default_factory=dict)  # results.json's graph_controls (what the graph buys)
 
 
 def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), force: bool = False,
@@ -313,11 +315,13 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
 
     ecfg = EvalConfig(runs=tuple(run_refs), random=cfg.random, episodes=str(ep.artifact.path), scenes=scenes_ref,
                       stop=tuple(cfg.stop), seeds=budget.eval_seeds, seed=cfg.seed, report=cfg.report,
-                      bootstrap=budget.bootstrap, name="pipeline", workers=workers)
+                      bootstrap=budget.bootstrap, name="pipeline", workers=workers,
+                      graph_controls=cfg.graph_controls)
     ev = evaluate(store, ecfg, force=force)
     record("eval", ev.artifact, ev.reused)
     result.report = ev.report
     result.table = ev.table
+    result.graph_controls = ev.graph_controls
     result.eval_artifact = ev.artifact
     return result
 

@@ -31,6 +31,7 @@ from torch.nn import functional as F
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
+from kgtool.agents.graph_activity import ActivityTally
 from kgtool.agents.lstm_sequence import lstm_over_steps
 from kgtool.errors import KgtoolError
 
@@ -38,6 +39,11 @@ ACTION_EMBED = 10
 CONTEXT_DIM = 5
 FEATURE_ALIGN = 8  # node-feature width padded to a multiple of this (MjolnirO.graph_embedding)
 PREV_ACTION_MODES = ("index", "probs")
+GRAPH_UNITS = ("relu", "leaky", "norm")
+"""The unit of every graph stage: the release's ReLU, a leaky ReLU (slope :data:`LEAKY_SLOPE`), or a ReLU of the
+pre-activations standardised over each state's nodes and features (:meth:`MjolnirO.unit`)."""
+NORM_EPS = 1e-5
+LEAKY_SLOPE = 0.01
 
 
 def normalize_adjacency(adjacency: np.ndarray) -> np.ndarray:
@@ -90,6 +96,7 @@ class MjolnirO(nn.Module):
         use_context_layer: bool = True,
         train_adjacency: bool = False,
         prev_action: str = "index",
+        graph_unit: str = "relu",
     ) -> None:
         super().__init__()
         adjacency = np.asarray(adjacency)
@@ -123,6 +130,11 @@ class MjolnirO(nn.Module):
         if prev_action not in PREV_ACTION_MODES:
             raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
         self.prev_action = prev_action
+        if graph_unit not in GRAPH_UNITS:
+            raise KgtoolError(f"graph_unit must be {', '.join(GRAPH_UNITS[:-1])} or {GRAPH_UNITS[-1]}, "
+                              f"not {graph_unit!r}")
+        self.graph_unit = graph_unit
+        self.activity: ActivityTally | None = None  # set by record_graph_activity (validation only)
         if prev_action == "index":
             self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
         else:  # the release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
@@ -185,7 +197,7 @@ class MjolnirO(nn.Module):
         rows and columns to match): the values are the same, and on CPUs whose matrix-product kernels are
         slow for a width like 151 (AMD's Zen cores with MKL: 1.8x) the products run at full speed.
         """
-        if detected.shape[0] > 1:
+        if detected.shape[0] > 1 and self.activity is None:  # recording counts every state, repeats included
             distinct, inverse = torch.unique(detected, dim=0, return_inverse=True)
             if distinct.shape[0] < detected.shape[0]:
                 return self.node_embedding(distinct)[inverse]
@@ -196,9 +208,14 @@ class MjolnirO(nn.Module):
         w1 = F.pad(self.W1.weight, (0, pad, 0, pad)) if pad else self.W1.weight  # (Fp, Fp)
         w2 = F.pad(self.W2.weight, (0, pad)) if pad else self.W2.weight  # (5, Fp)
         row_sum = a.sum(dim=1)  # (V,)
-        h = F.relu(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, Fp)
-        h = F.relu(torch.matmul(a, F.linear(h, w1)))
-        return F.relu(torch.matmul(a, F.linear(h, w2)))  # (B, V, 5)
+        f = self.num_types + self.word_dim  # the real width (the padded columns are always 0)
+        h = self.unit(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None], f)  # (B, V, Fp)
+        self._tally("gcn1", h[..., :f])
+        h = self.unit(torch.matmul(a, F.linear(h, w1)), f)
+        self._tally("gcn2", h[..., :f])
+        h = self.unit(torch.matmul(a, F.linear(h, w2)))  # (B, V, 5)
+        self._tally("gcn3", h)
+        return h
 
     def graph_embedding(self, context: torch.Tensor) -> torch.Tensor:
         """(B, V, 5) context -> (B, 512) graph embedding (or (B, V*5) for no-g)."""
@@ -206,8 +223,33 @@ class MjolnirO(nn.Module):
         if not self.use_context_layer:
             return h.flatten(1)
         x = torch.cat([h, context], dim=-1)  # (B, V, 10)
-        x = F.relu(torch.matmul(self.a_hat, self.W3(x))).squeeze(-1)  # (B, V)
+        x = self.unit(torch.matmul(self.a_hat, self.W3(x))).squeeze(-1)  # (B, V, 1) -> (B, V)
+        self._tally("context", x)
         return self.final_mapping(x)
+
+    def unit(self, x: torch.Tensor, width: int | None = None) -> torch.Tensor:
+        """The graph stages' unit (:data:`GRAPH_UNITS`) on pre-activations ``x`` (B, V, F), of which the first
+        ``width`` columns are real (the rest is zero padding, left zero).
+
+        The release's ReLU, without a bias, can die for good in the narrow stages (5 units, then 1 per node):
+        every pre-activation <= 0, no gradient again (docs/train.md, "is the graph alive"). A leaky ReLU always
+        passes a gradient; ``norm`` standardises each state's pre-activations over its nodes and real columns
+        (mean 0, variance 1) before the ReLU, so that about half of every stage's values stay active."""
+        if self.graph_unit == "leaky":
+            return F.leaky_relu(x, LEAKY_SLOPE)
+        if self.graph_unit == "norm":
+            w = x.shape[-1] if width is None else width
+            real = x[..., :w]
+            dims = tuple(range(1, real.dim()))
+            mean = real.mean(dim=dims, keepdim=True)
+            var = real.var(dim=dims, keepdim=True, unbiased=False)
+            out = F.relu((real - mean) / torch.sqrt(var + NORM_EPS))
+            return F.pad(out, (0, x.shape[-1] - w)) if w < x.shape[-1] else out
+        return F.relu(x)
+
+    def _tally(self, stage: str, values: torch.Tensor) -> None:
+        if self.activity is not None:
+            self.activity.add(stage, values)
 
     def _action_input(self, obs: ObsBatch, prev_probs: torch.Tensor | None) -> torch.Tensor:
         if self.prev_action == "index":
@@ -268,11 +310,11 @@ class MjolnirO(nn.Module):
         for b in range(obs.batch_size):
             ctx = obs.context[b]
             x = torch.cat([ctx[:, 0].unsqueeze(0).expand(self.num_types, -1), self.word_vectors], dim=1)
-            x = F.relu(self.W0(a @ x))
-            x = F.relu(self.W1(a @ x))
-            x = F.relu(self.W2(a @ x))
+            x = self.unit(self.W0(a @ x)[None])[0]
+            x = self.unit(self.W1(a @ x)[None])[0]
+            x = self.unit(self.W2(a @ x)[None])[0]
             if self.use_context_layer:
-                x = F.relu(self.W3(a @ torch.cat([x, ctx], dim=1))).view(1, -1)
+                x = self.unit(self.W3(a @ torch.cat([x, ctx], dim=1))[None]).view(1, -1)
                 graphs.append(self.final_mapping(x))
             else:
                 graphs.append(x.reshape(1, -1))

@@ -46,6 +46,7 @@ class ModelSpec:
     defaults: dict[str, Any] = field(default_factory=dict)
     rollout: str = ""  # "module:function" replacing kgtool.train.rollout.run_batch (models adapting within an episode)
     default_lr: float | None = None  # learning rate `kgtool train` uses when --lr is not given
+    graph_input: str = ""  # the input carrying the model's graph ("adjacency"...; "" none): eval's graph controls
 
     def __call__(self, **inputs: Any) -> nn.Module:
         return self.factory(**{**self.defaults, **inputs})
@@ -56,13 +57,13 @@ MODELS: dict[str, ModelSpec] = {}
 
 def register_model(
     name: str, *, needs_features: bool = False, trainable: bool = True, description: str = "",
-    rollout: str = "", default_lr: float | None = None, **defaults: Any,
+    rollout: str = "", default_lr: float | None = None, graph_input: str = "", **defaults: Any,
 ) -> Callable[[Callable[..., nn.Module]], Callable[..., nn.Module]]:
     """Decorator registering ``factory`` under ``name`` (a later registration of the same name replaces it)."""
 
     def deco(factory: Callable[..., nn.Module]) -> Callable[..., nn.Module]:
         MODELS[name] = ModelSpec(name, factory, needs_features, trainable, description, dict(defaults), rollout,
-                                 default_lr)
+                                 default_lr, graph_input)
         return factory
 
     return deco
@@ -114,25 +115,26 @@ def _make_random(**_: Any) -> nn.Module:
 
 
 def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
-             dropout=0.0, prev_action="index", **_: Any) -> nn.Module:
+             dropout=0.0, prev_action="index", graph_unit="relu", **_: Any) -> nn.Module:
     if adjacency is None or word_vectors is None:
         raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
     return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,
-                    use_context_layer=use_context_layer, train_adjacency=train_adjacency, prev_action=prev_action)
+                    use_context_layer=use_context_layer, train_adjacency=train_adjacency, prev_action=prev_action,
+                    graph_unit=graph_unit)
 
 
-@register_model("mjolnir-o", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")
+@register_model("mjolnir-o", graph_input="adjacency", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")
 def _make_mjolnir_o(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
     return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, **kw)
 
 
-@register_model("mjolnir-o-no-g", description="MJOLNIR-o without the third GCN layer over the context")
+@register_model("mjolnir-o-no-g", graph_input="adjacency", description="MJOLNIR-o without the third GCN layer over the context")
 def _make_mjolnir_o_no_g(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
     kw.pop("use_context_layer", None)
     return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, use_context_layer=False, **kw)
 
 
-@register_model("mjolnir-o-w", description="MJOLNIR-o over the weighted (relationship-count) adjacency")
+@register_model("mjolnir-o-w", graph_input="adjacency_weighted", description="MJOLNIR-o over the weighted (relationship-count) adjacency")
 def _make_mjolnir_o_w(*, adjacency_weighted=None, word_vectors=None, **kw: Any) -> nn.Module:
     kw.pop("adjacency", None)
     return _mjolnir(adjacency=adjacency_weighted, word_vectors=word_vectors, **kw)

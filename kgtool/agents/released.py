@@ -111,7 +111,7 @@ class ReleasedMjolnirR(_ReleasedHead, MjolnirR):
 assert EMBED_DIM == IMAGE_CHANNELS * 49
 
 
-@register_model("mjolnir-r-release", needs_features=True,
+@register_model("mjolnir-r-release", needs_features=True, graph_input="adjacency",
                 description="MJOLNIR-r with the release's forward pass (imported checkpoints)")
 def _make_mjolnir_r_release(*, adjacency=None, word_vectors=None, hidden_size=HIDDEN, train_adjacency=True,
                             **_: Any) -> nn.Module:

@@ -245,7 +245,7 @@ def _make_baseline(*, word_vectors=None, dropout=0.25, hidden_size=HIDDEN, **_: 
     return BaselineModel(torch.as_tensor(np.asarray(word_vectors, dtype=np.float32)), dropout, hidden_size)
 
 
-@register_model("mjolnir-r", needs_features=True, default_lr=5e-4,
+@register_model("mjolnir-r", needs_features=True, graph_input="adjacency", default_lr=5e-4,
                 description="MJOLNIR-r: ResNet-18 features + target + action, with MJOLNIR-o's graph stream")
 def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False, dropout=0.25,
                     hidden_size=HIDDEN, **_: Any) -> nn.Module:
@@ -258,7 +258,7 @@ def _make_mjolnir_r(*, adjacency=None, word_vectors=None, train_adjacency=False,
 # default_lr: at 2e-3 scene-priors did not learn in 20,000 episodes (validation 18 % at best, training success
 # 10-13 % throughout); at 5e-4 its validation SR rose 12 / 21 / 28 / 23 % at 5k-20k episodes (BENCHMARKS.md,
 # "Learning-rate trials").
-@register_model("scene-priors", needs_features=True, default_lr=5e-4,
+@register_model("scene-priors", needs_features=True, graph_input="adjacency", default_lr=5e-4,
                 description="Yang et al. 2018: encoder class scores + word vectors, 3 GCN layers, A3C LSTM")
 def _make_scene_priors(*, adjacency=None, word_vectors=None, class_head=None, dropout=0.25,
                        hidden_size=HIDDEN, precision="float32", **_: Any) -> nn.Module:

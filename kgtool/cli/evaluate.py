@@ -96,6 +96,12 @@ def eval_cmd(
         "--max-steps-living-room", help="Step limit in living rooms.")] = EvalConfig.max_steps_living_room,
     bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = EvalConfig.bootstrap,
     name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = EvalConfig.name,
+    graph_controls: Annotated[bool, typer.Option(
+        "--graph-controls", help="Also evaluate every run that has a graph with it replaced by a degree-preserving "
+                                 "rewiring and by an empty graph, on the same episodes and seeds (the report's "
+                                 "'What the graph buys').")] = EvalConfig.graph_controls,
+    graph_control_seed: Annotated[int, typer.Option(
+        "--graph-control-seed", help="Seed of the rewiring.")] = EvalConfig.graph_control_seed,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
@@ -106,7 +112,8 @@ def eval_cmd(
     cfg = EvalConfig(runs=tuple(run or ()), random=random, checkpoint=checkpoint, episodes=episodes,
                      scenes=scenes, stop=tuple(stop or EvalConfig.stop), seeds=seeds, seed=seed,
                      max_steps=max_steps, max_steps_living_room=max_steps_living_room, report=report,
-                     bootstrap=bootstrap, name=name, workers=workers)
+                     bootstrap=bootstrap, name=name, workers=workers, graph_controls=graph_controls,
+                     graph_control_seed=graph_control_seed)
     res = evaluate(ArtifactStore(out), cfg, force=force)
     for note in res.notes:
         echo(note)
@@ -120,7 +127,21 @@ def eval_cmd(
 
     for line in not_better_lines(res.versus_random):
         echo(line)
+    for line in graph_control_lines(res.graph_controls):
+        echo(line)
     echo(f"report: {res.report}")
+
+
+def graph_control_lines(rows: dict[str, dict]) -> list[str]:
+    """The lines ``kgtool eval --graph-controls`` prints: per run, own graph minus each control (SR L>=1)."""
+    lines = []
+    for label, e in rows.items():
+        parts = [f"{label}: own graph SR {e['own']['SR L>=1']:.1f}"]
+        for control in ("rewired", "empty"):
+            v, lo, hi = e[f"own_minus_{control}"]
+            parts.append(f"minus {control} {v:+.1f} [{lo:+.1f}, {hi:+.1f}]")
+        lines.append("  graph controls: " + ", ".join(parts))
+    return lines
 
 
 def register(app: typer.Typer) -> None:

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
-from kgtool.cli.evaluate import table_lines
+from kgtool.cli.evaluate import graph_control_lines, table_lines
 
 
 @handle_errors
@@ -24,6 +24,9 @@ def pipeline_cmd(
                          "scene-priors, baseline). Visual models (mjolnir-r, savn, baseline, "
                          "scene-priors) add the encoder and features stages, built once for all of them.")] = None,
     random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
+    graph_controls: Annotated[bool, typer.Option(
+        "--graph-controls/--no-graph-controls", help="Evaluate each run with a graph again with it rewired "
+                                                     "and emptied (the report's 'What the graph buys').")] = True,
     workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of scenes, training and the episode draw.")] = 0,
     report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = "md",
@@ -45,7 +48,8 @@ def pipeline_cmd(
     )
 
     chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
-    cfg = PipelineConfig(budget=budget, models=chosen, random=random, workers=workers, seed=seed, report=report,
+    cfg = PipelineConfig(budget=budget, models=chosen, random=random, graph_controls=graph_controls,
+                         workers=workers, seed=seed, report=report,
                          resnet_weights=str(resnet_weights) if resnet_weights is not None else None, graph=graph)
     b = budget_from(budget)
     per_model = (f"{b.train_minutes:g} training minutes" if b.train_minutes else f"{b.train_episodes:,} training "
@@ -55,6 +59,8 @@ def pipeline_cmd(
          f"artifacts under {out}")
     res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
     for line in table_lines(res.table):
+        echo(line)
+    for line in graph_control_lines(res.graph_controls):
         echo(line)
     echo(f"report: {res.report}")
 

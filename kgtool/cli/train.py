@@ -21,6 +21,11 @@ def train_cmd(
     seed: Annotated[Optional[int], typer.Option("--seed", help=f"Master seed (default {TrainConfig.seed}).")] = None,
     name: Annotated[Optional[str], typer.Option("--name", help="Run name (default: the model name).")] = None,
     graph: Annotated[Optional[str], typer.Option("--graph", help="Graph artifact (default: latest).")] = None,
+    graph_control: Annotated[Optional[str], typer.Option(
+        "--graph-control", help="Train on a control graph in place of --graph's: rewired (degree-preserving, "
+                                "seeded by --graph-control-seed) or empty (no edge).")] = None,
+    graph_control_seed: Annotated[Optional[int], typer.Option(
+        "--graph-control-seed", help=f"Seed of the rewiring (default {TrainConfig.graph_control_seed}).")] = None,
     embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
     scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
     features: Annotated[Optional[str], typer.Option(
@@ -65,6 +70,9 @@ def train_cmd(
     prev_action: Annotated[Optional[str], typer.Option("--prev-action", help="MJOLNIR-o's previous-action input: "
                                                        f"index or probs (the release's; default "
                                                        f"{TrainConfig.prev_action}).")] = None,
+    graph_unit: Annotated[Optional[str], typer.Option("--graph-unit", help="The unit of MJOLNIR-o's graph "
+                                                        "stages: relu (the release's) or leaky "
+                                                        f"(default {TrainConfig.graph_unit}).")] = None,
     vectors: Annotated[Optional[str], typer.Option("--vectors", help="How the word vectors are prepared: raw "
                                                    "(as exported, the paper's), center, standardize, or pca:K "
                                                    "(K principal directions; a 300-d table at a 50-d cost) "
@@ -105,12 +113,13 @@ def train_cmd(
     ray_options = backend_options(backend, address, max_staleness)
     given = {
         "model": model, "episodes": episodes, "minutes": minutes, "workers": workers, "seed": seed, "name": name,
-        "graph": graph, "embeddings": embeddings, "scenes": scenes, "lr": lr, "lr_schedule": lr_schedule,
+        "graph": graph, "graph_control": graph_control, "graph_control_seed": graph_control_seed,
+        "embeddings": embeddings, "scenes": scenes, "lr": lr, "lr_schedule": lr_schedule,
         "envs_per_worker": envs_per_worker, "rollout_steps": rollout_steps, "refill": refill,
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
         "val_episodes_per_room": val_episodes, "train_sr_episodes_per_room": train_sr_episodes,
         "start_method": start_method, "dropout": dropout,
-        "prev_action": prev_action, "vectors": vectors,
+        "prev_action": prev_action, "vectors": vectors, "graph_unit": graph_unit,
     }
     if rooms is not None:
         given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())

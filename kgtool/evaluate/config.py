@@ -3,8 +3,8 @@ and validated (the CLI takes its defaults from here)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Sequence
 
 from kgtool.errors import KgtoolError
 
@@ -46,6 +46,8 @@ class EvalConfig:
     trajectory_maps: int = 3  # top-down maps of this many successful and this many failed episodes
     name: str = "default"  # eval artifact name
     workers: int = 0  # processes; 0 = every core available (not part of the fingerprint)
+    graph_controls: bool = False  # also each run with a graph under a rewired and an empty graph
+    graph_control_seed: int = 0  # seed of the degree-preserving rewiring (kgtool.evaluate.graph_controls)
 
     def __post_init__(self) -> None:
         check_report_format(self.report)
@@ -56,6 +58,18 @@ class EvalConfig:
             raise KgtoolError("step limits must be at least 1")
         if self.workers < 0:
             raise KgtoolError(f"--workers must be 0 (all cores) or more, got {self.workers}")
+        if self.graph_control_seed < 0:
+            raise KgtoolError(f"--graph-control-seed must be 0 or more, got {self.graph_control_seed}")
+
+    def fingerprint_params(self) -> dict[str, Any]:
+        """The parameters that define the result: every field but ``workers``; the graph-control fields only
+        when the controls are on, so an evaluation made before they existed keeps its fingerprint."""
+        params = asdict(self)
+        params.pop("workers")
+        if not self.graph_controls:
+            params.pop("graph_controls")
+            params.pop("graph_control_seed")
+        return params
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ from kgtool.evaluate.models import holdout_of
 from kgtool.evaluate.order import order_blocks, variant_key
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
+from kgtool.evaluate.graph_controls import graph_control_blocks
 from kgtool.evaluate.versus_random import versus_random
 from kgtool.train.curve import read_run_curves
 
@@ -54,10 +55,12 @@ def write_report(
     m_artifacts: dict[str, Any],
     rooms: dict[str, Any],
     episode_targets: Sequence[str] | None = None,
+    graph_controls: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write every report file into ``folder``; returns the ``results.json`` content.
 
-    ``episode_targets``: the target types the episode list was drawn for (``kgtool episodes --targets``)."""
+    ``episode_targets``: the target types the episode list was drawn for (``kgtool episodes --targets``);
+    ``graph_controls``: kgtool.evaluate.graph_controls's rows (``--graph-controls``)."""
     folder = Path(folder)
     figs = folder / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -85,6 +88,7 @@ def write_report(
     blocks += paired_blocks
     random_blocks, random_rows = versus_random(traces[main_stop], main_stop, cfg)
     blocks += random_blocks
+    blocks += graph_control_blocks(graph_controls or {}, main_stop, cfg.graph_control_seed)
     order_rows: list[dict[str, Any]] = []
     for stop in cfg.stop:  # Table 3's claims, under each stopping rule
         stop_blocks, rows = order_blocks(models, [t.result for t in traces[stop]], stop, cfg.bootstrap, cfg.seed)
@@ -126,6 +130,7 @@ def write_report(
         "table3": table3_rows,
         "paired": paired_rows,
         "versus_random": random_rows,
+        **({"graph_controls": graph_controls} if graph_controls is not None else {}),
         "table3_order": order_rows,
         "convergence": convergence,
         "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +12,7 @@ from kgtool.console import progress_bar
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.config import EpisodesConfig, EvalConfig
 from kgtool.evaluate.episodes import generate_episodes, load_episodes
+from kgtool.evaluate.graph_controls import control_models, graph_control_rows
 from kgtool.evaluate.models import (
     attach_visual_features, check_inputs, holdout_notes, load_models, reward_tables, scenes_ref_of,
 )
@@ -33,6 +34,7 @@ class EvalResult:
     n_episodes: int = 0
     notes: list[str] = field(default_factory=list)  # e.g. a run that trained on targets the list holds out
     versus_random: list[dict[str, Any]] = field(default_factory=list)  # kgtool.evaluate.versus_random's rows
+    graph_controls: dict[str, Any] = field(default_factory=dict)  # results.json's graph_controls (--graph-controls)
 
 
 def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
@@ -62,8 +64,7 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     for r in room_names:
         room_by_name(r, rooms)
     tables, m_used = reward_tables(store, models, room_names)
-    params = asdict(cfg)
-    params.pop("workers")
+    params = cfg.fingerprint_params()
     params["runs"] = [m.run.ref for m in models if m.run is not None]
     # references as resolved, so that "default", a folder path or None naming the same list reuse one version
     params["episodes"] = ep_artifact.ref
@@ -77,18 +78,29 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     if build.existing is not None and not force:
         done = json.loads(build.existing.file("results.json").read_text())
         return EvalResult(build.existing, True, build.existing.file(report_name), done["table1"], ep_artifact,
-                          len(episodes), notes, done.get("versus_random", []))
+                          len(episodes), notes, done.get("versus_random", []), done.get("graph_controls") or {})
 
     parents = {r: room_by_name(r, rooms).parents for r in room_names}
     total = len(episodes) * len(models) * cfg.seeds * len(cfg.stop)
+    controlled = control_models(models, cfg.graph_control_seed) if cfg.graph_controls else []
+    total += len(episodes) * len(controlled) * cfg.seeds
     with progress_bar(True, "evaluating", total, unit="episodes") as advance:
         traces = run_all(models, episodes, scene_set, cfg, tables, parents, on_chunk=advance)
+        control_traces = []
+        if controlled:  # under the first stopping rule, each with its run's reward tables
+            index = {id(m): i for i, m in enumerate(models)}
+            ctables = {(ci, room): t for ci, (m, _, _) in enumerate(controlled)
+                       for (mi, room), t in tables.items() if mi == index[id(m)]}
+            control_traces = run_all([c for _, _, c in controlled], episodes, scene_set,
+                                     replace(cfg, stop=cfg.stop[:1]), ctables, parents, on_chunk=advance)[cfg.stop[0]]
     with build as workdir:
         summary = write_report(
             workdir, cfg=cfg, models=models, episodes=episodes, traces=traces, scene_set=scene_set,
             episodes_artifact=ep_artifact, m_artifacts=m_used, rooms=rooms, episode_targets=chosen,
+            graph_controls=graph_control_rows([t.result for t in traces[cfg.stop[0]] + control_traces], controlled,
+                                              cfg.bootstrap, cfg.seed) if controlled else None,
         )
         build.extra["summary"] = summary["table1"]
     assert build.artifact is not None
     return EvalResult(build.artifact, False, build.artifact.file(report_name), summary["table1"], ep_artifact,
-                      len(episodes), notes, summary["versus_random"])
+                      len(episodes), notes, summary["versus_random"], summary.get("graph_controls") or {})

@@ -8,6 +8,7 @@ from typing import Any, Mapping, Sequence
 from kgtool.cores import available_cores
 from kgtool.embeddings.transform import parse_vector_mode
 from kgtool.errors import KgtoolError
+from kgtool.graph.controls import CONTROLS as GRAPH_CONTROLS
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, room_by_name
 
 PAPER_EPISODES = 3_000_000
@@ -106,6 +107,9 @@ class TrainConfig:
     """Pay MJOLNIR's partial rewards (False: --no-partial-reward, the plain SAVN reward)."""
     train_adjacency: bool = False
     """Make the normalised adjacency a trainable parameter (what the released code silently did)."""
+    graph_unit: str = "relu"
+    """The unit of MJOLNIR-o's graph stages: relu (the release's) or leaky (a leaky ReLU, slope 0.01, which
+    always passes a gradient); see docs/train.md, "is the graph alive"."""
     target_reward: float = 5.0
     """R_t, paid on Done with the target visible."""
     step_penalty: float = -0.01
@@ -139,6 +143,12 @@ class TrainConfig:
     """torch.multiprocessing start method of the workers: fork or spawn."""
     graph: str | None = None
     """Graph artifact reference (None: latest)."""
+    graph_control: str | None = None
+    """Train on a control graph in place of the artifact's (kgtool.graph.controls): rewired (a
+    degree-preserving rewiring, seeded by ``graph_control_seed``) or empty (no edge); None: the graph itself.
+    Does training with the graph help? Compare with a run on a control (docs/train.md)."""
+    graph_control_seed: int = 0
+    """Seed of the rewiring of ``--graph-control rewired``."""
     embeddings: str | None = None
     """Embeddings artifact reference (None: latest)."""
     vectors: str = "center"
@@ -174,11 +184,21 @@ class TrainConfig:
             raise KgtoolError("no room types to train on")
         if self.prev_action not in ("index", "probs"):
             raise KgtoolError(f"--prev-action must be index or probs, not {self.prev_action!r}")
+        if self.graph_unit != "relu":  # the default needs no torch to check
+            from kgtool.agents.mjolnir import GRAPH_UNITS  # lazy: torch
+
+            if self.graph_unit not in GRAPH_UNITS:
+                raise KgtoolError(f"--graph-unit must be {', '.join(GRAPH_UNITS[:-1])} or {GRAPH_UNITS[-1]}, "
+                                  f"not {self.graph_unit!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise KgtoolError(f"--lr-schedule must be {' or '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
         object.__setattr__(self, "holdout_targets", check_holdout_targets(self.holdout_targets, self.rooms))
+        if self.graph_control is not None and self.graph_control not in GRAPH_CONTROLS:
+            raise KgtoolError(f"--graph-control must be {' or '.join(GRAPH_CONTROLS)}, not {self.graph_control!r}")
+        object.__setattr__(self, "graph_control_seed",
+                           whole_count(option_flag("graph_control_seed"), self.graph_control_seed))
         object.__setattr__(self, "vectors", parse_vector_mode(self.vectors))
 
     @property
@@ -224,7 +244,8 @@ class TrainConfig:
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
 ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": (),
-                                "train_sr_episodes_per_room": 0, "vectors": "raw"}
+                                "train_sr_episodes_per_room": 0, "vectors": "raw", "graph_unit": "relu",
+                                "graph_control": None, "graph_control_seed": 0}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
 
 
@@ -271,6 +292,7 @@ def lr_scale(schedule: str, progress: float) -> float:
 PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
     "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
+              "graph_unit": "relu",
               "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50,
               "lr_schedule": "constant", "vectors": "raw"},
 }
@@ -325,7 +347,7 @@ CLI_FIELDS: tuple[str, ...] = (
     "episodes", "minutes", "name", "graph", "embeddings", "scenes", "lr", "lr_schedule", "envs_per_worker",
     "rollout_steps", "checkpoint_every", "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
     "dropout", "prev_action", "vectors", "start_method", "rooms", "holdout_targets", "partial_reward",
-    "train_adjacency")
+    "train_adjacency", "graph_unit", "graph_control", "graph_control_seed")
 """The TrainConfig fields ``kgtool train`` takes as options (beyond model, seed and workers, always written)."""
 
 

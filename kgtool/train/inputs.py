@@ -16,6 +16,7 @@ import numpy as np
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.embeddings.transform import prepare_vectors
 from kgtool.errors import KgtoolError
+from kgtool.graph.controls import control_adjacency
 from kgtool.rewards.matrix import load_partial_reward_matrix
 from kgtool.scenes.store import load_scene_set
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
@@ -45,15 +46,18 @@ class TrainingInputs:
     scenes_ref: str | None = None
     extra_model_inputs: dict[str, Any] = field(default_factory=dict)  # visual models: e.g. the encoder's class head
     vectors: str = "raw"  # how word_vectors were prepared from the embeddings artifact (with_vectors)
+    graph_control: str = ""  # the control graph replacing the artifact's (with_graph_control), e.g. "empty"
 
     def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float | None,
-                     prev_action: str = "index") -> dict[str, Any]:
-        """The registry factory's keyword arguments (``dropout`` None: the model's own default)."""
+                     prev_action: str = "index", graph_unit: str = "relu") -> dict[str, Any]:
+        """The registry factory's keyword arguments (``dropout`` None: the model's own default;
+        ``graph_unit`` only when not the release's relu, so earlier checkpoints' inputs stay as they were)."""
         return {
             "types": self.types, "adjacency": self.adjacency,
             "adjacency_weighted": self.adjacency_weighted if self.adjacency_weighted is not None else self.adjacency,
             "word_vectors": self.word_vectors, "train_adjacency": train_adjacency, "hidden_size": hidden_size,
             **({} if dropout is None else {"dropout": dropout}), "prev_action": prev_action,
+            **({} if graph_unit == "relu" else {"graph_unit": graph_unit}),
             **self.extra_model_inputs,
         }
 
@@ -202,11 +206,23 @@ def with_vectors(inputs: TrainingInputs, mode: str) -> TrainingInputs:
     return replace(inputs, word_vectors=prepare_vectors(inputs.word_vectors, mode), vectors=mode)
 
 
+def with_graph_control(inputs: TrainingInputs, control: str | None, seed: int) -> TrainingInputs:
+    """``inputs`` whose adjacency (both forms) is replaced by a control graph (kgtool.graph.controls): the
+    nodes, word vectors, worlds and partial rewards stay; ``control`` None leaves them as they are."""
+    if control is None:
+        return inputs
+    weighted = inputs.adjacency_weighted
+    return replace(inputs, adjacency=control_adjacency(inputs.adjacency, control, seed),
+                   adjacency_weighted=None if weighted is None else control_adjacency(weighted, control, seed),
+                   graph_control=f"{control}" + (f", seed {seed}" if control == "rewired" else ""))
+
+
 def inputs_line(inputs: TrainingInputs) -> str:
     """One line naming the graph, word vectors (with their width) and scenes a run trains on: ``--graph`` and
     ``--embeddings`` default to the store's latest, which need not be what ``kgtool pipeline`` built."""
     refs = {a.stage: a.ref for a in inputs.upstream if a.stage in ("graph", "embeddings", "scenes")}
-    parts = [f"graph {refs.get('graph', 'given')}",
+    control = f" ({inputs.graph_control})" if inputs.graph_control else ""
+    parts = [f"graph {refs.get('graph', 'given')}{control}",
              f"word vectors {refs.get('embeddings', 'given')} ({inputs.word_vectors.shape[1]}-d"
              + ("" if inputs.vectors == "raw" else f", {inputs.vectors}") + ")"]
     if "scenes" in refs or inputs.scenes_ref:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from kgtool.agents.graph_activity import dead_stage_warning, smallest_stage
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.rewards.shaping import RewardConfig
@@ -29,7 +30,8 @@ from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.progress import TrainProgress
 from kgtool.train.ray_backend import RayWorkers
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS, VAL_FIELDS, read_run_json, session_seeds, train_sr_columns, truncate_csv, write_run_json,
+    EPISODE_FIELDS, VAL_FIELDS, graph_active_columns, read_run_json, session_seeds, train_sr_columns, truncate_csv,
+    write_run_json,
 )
 
 
@@ -51,7 +53,8 @@ class _Run:
         self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
         self.params = params
         self.spec = model_spec(cfg.model)
-        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout, cfg.prev_action)
+        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout, cfg.prev_action,
+                                                cfg.graph_unit)
         torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
         self.model = make_model(cfg.model, **self.model_inputs)
         self.trainable = has_parameters(self.model)
@@ -153,7 +156,8 @@ class _Run:
                             "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
                             "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best),
                             "frames": self.frames, "wall_s": f"{wall:.1f}",
-                            "cpu_s": "" if cpu is None else f"{cpu:.1f}", **train_sr_columns(val)})
+                            "cpu_s": "" if cpu is None else f"{cpu:.1f}", **train_sr_columns(val),
+                            **graph_active_columns(val)})
         self._last_saved = (self.episodes, validate)
         protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
         prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
@@ -390,12 +394,15 @@ class _Run:
             tb.add_scalar("val/spl", v["spl"], self.episodes)
         lo, hi = wilson_interval(v["sr"], v["episodes"])
         tr = f"  training floorplans SR {v['train_floorplans']['sr']:.1%}" if v.get("train_floorplans") else ""
+        low = smallest_stage(v.get("graph_activity") or {})
+        graph = f"  graph active {low[1]:.1%} ({low[0]})" if low else ""
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
-                 f"SPL {v['spl']:.1%}{tr}  ({path.name})")
-        fell = collapse_warning(self.best, v, self.episodes)
-        if fell:
-            prog.log(fell)
-            self.warnings.append(fell)
+                 f"SPL {v['spl']:.1%}{tr}{graph}  ({path.name})")
+        for warning in (collapse_warning(self.best, v, self.episodes),
+                        dead_stage_warning(v.get("graph_activity") or {}, self.episodes, self.cfg.graph_unit)):
+            if warning:
+                prog.log(warning)
+                self.warnings.append(warning)
 
 
 def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C

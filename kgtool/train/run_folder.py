@@ -18,10 +18,13 @@ STAGE = "runs"
 INPROGRESS = ".inprogress"
 EPISODE_FIELDS = ["episode", "worker", "room", "floorplan", "target", "start", "success", "length",
                   "optimal_length", "spl", "reward", "frames", "wall_s"]
+GRAPH_ACTIVE_FIELDS = ["graph_active", "active_gcn1", "active_gcn2", "active_gcn3", "active_context"]
 VAL_FIELDS = ["episode", "sr", "spl", "length", "reward", "episodes", "checkpoint", "best", "frames", "wall_s",
-              "cpu_s", "train_sr", "train_episodes"]
+              "cpu_s", "train_sr", "train_episodes", *GRAPH_ACTIVE_FIELDS]
 """validation.csv's columns; ``train_sr`` / ``train_episodes`` (the SR on training floorplans and its episode
-count, ``--train-sr-episodes``) are empty when the run does not measure it, absent in runs from before it."""
+count, ``--train-sr-episodes``) are empty when the run does not measure it, absent in runs from before it.
+``graph_active`` is the smallest active fraction (0-1) of the model's graph stages over the validation
+states, ``active_<stage>`` each stage's (kgtool.agents.graph_activity); empty for a model without them."""
 
 
 def train_sr_columns(val: dict[str, Any]) -> dict[str, str]:
@@ -31,6 +34,18 @@ def train_sr_columns(val: dict[str, Any]) -> dict[str, str]:
     if not tr:
         return {"train_sr": "", "train_episodes": ""}
     return {"train_sr": f"{tr['sr']:.4f}", "train_episodes": str(int(tr["episodes"]))}
+
+
+def graph_active_columns(val: dict[str, Any]) -> dict[str, str]:
+    """validation.csv's graph-activity columns of one validation (empty for a model without graph stages)."""
+    fractions = val.get("graph_activity") or {}
+    row = {name: "" for name in GRAPH_ACTIVE_FIELDS}
+    if fractions:
+        row["graph_active"] = f"{min(fractions.values()):.4f}"
+        for stage, frac in fractions.items():
+            if f"active_{stage}" in row:
+                row[f"active_{stage}"] = f"{frac:.4f}"
+    return row
 
 
 def _pid_alive(pid: int) -> bool:

@@ -41,7 +41,7 @@ from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
 from kgtool.train.guards import NonFiniteWeights, not_above_random, random_success_rate
 from kgtool.train.inputs import (TrainingInputs, hold_out_targets, inputs_line, missing_targets_note,
-                                 resolve_inputs, with_vectors)
+                                 resolve_inputs, with_graph_control, with_vectors)
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.writer import RunWriter
@@ -153,6 +153,7 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
                                 scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
     inputs = with_vectors(inputs, cfg.vectors)
+    inputs = with_graph_control(inputs, cfg.graph_control, cfg.graph_control_seed)
     if progress:
         say(inputs_line(inputs))
         missing = missing_targets_note(inputs)

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from kgtool.agents.graph_activity import has_graph_stages, record_graph_activity
 from kgtool.train.refill import act_episodes
 from kgtool.train.envs import BatchedEnv, EnvWorld, EpisodeSpec, sample_episode
 
@@ -53,12 +54,17 @@ class Validator:
 
     def run(self, model: torch.nn.Module) -> dict[str, Any] | None:
         """:func:`evaluate_policy` on the validation list (None when it is empty), without its records; with a
-        training-floorplan list, its ``{"episodes", "sr", "spl"}`` under ``"train_floorplans"``."""
+        training-floorplan list, its ``{"episodes", "sr", "spl"}`` under ``"train_floorplans"``; for a model
+        with graph stages, the active fraction of each over the validation states under ``"graph_activity"``
+        (kgtool.agents.graph_activity)."""
         if not self.episodes:
             return None
         c0 = time.process_time()
-        res = evaluate_policy(model, self.env, self.episodes, seed=self.seed)
+        with record_graph_activity(model) as tally:
+            res = evaluate_policy(model, self.env, self.episodes, seed=self.seed)
         res.pop("records", None)
+        if has_graph_stages(model):
+            res["graph_activity"] = tally.fractions()
         if self.train_env is not None and self.train_episodes:
             tr = evaluate_policy(model, self.train_env, self.train_episodes, seed=self.train_seed)
             res["train_floorplans"] = {k: tr[k] for k in ("episodes", "sr", "spl")}
