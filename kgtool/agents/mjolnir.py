@@ -40,9 +40,11 @@ CONTEXT_DIM = 5
 FEATURE_ALIGN = 8  # node-feature width padded to a multiple of this (MjolnirO.graph_embedding)
 PREV_ACTION_MODES = ("index", "probs")
 GRAPH_UNITS = ("relu", "leaky", "norm")
-"""The unit of every graph stage: the release's ReLU, a leaky ReLU (slope :data:`LEAKY_SLOPE`), or a ReLU of the
-pre-activations standardised over each state's nodes and features (:meth:`MjolnirO.unit`)."""
+"""The unit of the graph stages: the release's ReLU, a leaky ReLU (slope :data:`LEAKY_SLOPE`), or a ReLU of the
+narrow stages' pre-activations standardised over each state's nodes and units (:meth:`MjolnirO.unit`)."""
 NORM_EPS = 1e-5
+GRAPH_INITS = ("default", "zero")
+"""How the graph embedding's last mapping starts: PyTorch's default, or zero (the embedding is 0 at first)."""
 LEAKY_SLOPE = 0.01
 
 
@@ -97,6 +99,7 @@ class MjolnirO(nn.Module):
         train_adjacency: bool = False,
         prev_action: str = "index",
         graph_unit: str = "relu",
+        graph_init: str = "default",
     ) -> None:
         super().__init__()
         adjacency = np.asarray(adjacency)
@@ -121,9 +124,15 @@ class MjolnirO(nn.Module):
         self.W0 = nn.Linear(f, f, bias=False)
         self.W1 = nn.Linear(f, f, bias=False)
         self.W2 = nn.Linear(f, CONTEXT_DIM, bias=False)
+        if graph_init not in GRAPH_INITS:
+            raise KgtoolError(f"graph_init must be {' or '.join(GRAPH_INITS)}, not {graph_init!r}")
+        self.graph_init = graph_init
         if use_context_layer:
             self.W3 = nn.Linear(2 * CONTEXT_DIM, 1, bias=False)
             self.final_mapping = nn.Linear(v, graph_embedding)
+            if graph_init == "zero":  # the graph embedding starts at 0 and grows where it helps the policy
+                nn.init.zeros_(self.final_mapping.weight)
+                nn.init.zeros_(self.final_mapping.bias)
             g = graph_embedding
         else:
             g = v * CONTEXT_DIM
@@ -209,11 +218,11 @@ class MjolnirO(nn.Module):
         w2 = F.pad(self.W2.weight, (0, pad)) if pad else self.W2.weight  # (5, Fp)
         row_sum = a.sum(dim=1)  # (V,)
         f = self.num_types + self.word_dim  # the real width (the padded columns are always 0)
-        h = self.unit(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None], f)  # (B, V, Fp)
+        h = self.unit(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, Fp)
         self._tally("gcn1", h[..., :f])
-        h = self.unit(torch.matmul(a, F.linear(h, w1)), f)
+        h = self.unit(torch.matmul(a, F.linear(h, w1)))
         self._tally("gcn2", h[..., :f])
-        h = self.unit(torch.matmul(a, F.linear(h, w2)))  # (B, V, 5)
+        h = self.unit(torch.matmul(a, F.linear(h, w2)), narrow=True)  # (B, V, 5)
         self._tally("gcn3", h)
         return h
 
@@ -223,28 +232,26 @@ class MjolnirO(nn.Module):
         if not self.use_context_layer:
             return h.flatten(1)
         x = torch.cat([h, context], dim=-1)  # (B, V, 10)
-        x = self.unit(torch.matmul(self.a_hat, self.W3(x))).squeeze(-1)  # (B, V, 1) -> (B, V)
+        x = self.unit(torch.matmul(self.a_hat, self.W3(x)), narrow=True).squeeze(-1)  # (B, V)
         self._tally("context", x)
         return self.final_mapping(x)
 
-    def unit(self, x: torch.Tensor, width: int | None = None) -> torch.Tensor:
-        """The graph stages' unit (:data:`GRAPH_UNITS`) on pre-activations ``x`` (B, V, F), of which the first
-        ``width`` columns are real (the rest is zero padding, left zero).
+    def unit(self, x: torch.Tensor, narrow: bool = False) -> torch.Tensor:
+        """The graph stages' unit (:data:`GRAPH_UNITS`) on pre-activations ``x`` (B, V, F); ``narrow``: one of
+        the stages that can die (H3, 5 units per node, and the context stage, 1).
 
-        The release's ReLU, without a bias, can die for good in the narrow stages (5 units, then 1 per node):
-        every pre-activation <= 0, no gradient again (docs/train.md, "is the graph alive"). A leaky ReLU always
-        passes a gradient; ``norm`` standardises each state's pre-activations over its nodes and real columns
-        (mean 0, variance 1) before the ReLU, so that about half of every stage's values stay active."""
+        The release's ReLU, without a bias, can die for good in the narrow stages: every pre-activation <= 0,
+        no gradient again (docs/train.md, "is the graph alive"). A leaky ReLU always passes a gradient;
+        ``norm`` standardises each state's pre-activations of a narrow stage over its nodes and units (mean 0,
+        variance 1) before the ReLU, so that about half of its values stay active whatever its weights (the
+        wide stages keep the ReLU)."""
         if self.graph_unit == "leaky":
             return F.leaky_relu(x, LEAKY_SLOPE)
-        if self.graph_unit == "norm":
-            w = x.shape[-1] if width is None else width
-            real = x[..., :w]
-            dims = tuple(range(1, real.dim()))
-            mean = real.mean(dim=dims, keepdim=True)
-            var = real.var(dim=dims, keepdim=True, unbiased=False)
-            out = F.relu((real - mean) / torch.sqrt(var + NORM_EPS))
-            return F.pad(out, (0, x.shape[-1] - w)) if w < x.shape[-1] else out
+        if self.graph_unit == "norm" and narrow:
+            dims = tuple(range(1, x.dim()))
+            mean = x.mean(dim=dims, keepdim=True)
+            var = x.var(dim=dims, keepdim=True, unbiased=False)
+            return F.relu((x - mean) / torch.sqrt(var + NORM_EPS))
         return F.relu(x)
 
     def _tally(self, stage: str, values: torch.Tensor) -> None:
@@ -310,11 +317,11 @@ class MjolnirO(nn.Module):
         for b in range(obs.batch_size):
             ctx = obs.context[b]
             x = torch.cat([ctx[:, 0].unsqueeze(0).expand(self.num_types, -1), self.word_vectors], dim=1)
-            x = self.unit(self.W0(a @ x)[None])[0]
-            x = self.unit(self.W1(a @ x)[None])[0]
-            x = self.unit(self.W2(a @ x)[None])[0]
+            x = self.unit(self.W0(a @ x))
+            x = self.unit(self.W1(a @ x))
+            x = self.unit(self.W2(a @ x)[None], narrow=True)[0]
             if self.use_context_layer:
-                x = self.unit(self.W3(a @ torch.cat([x, ctx], dim=1))[None]).view(1, -1)
+                x = self.unit(self.W3(a @ torch.cat([x, ctx], dim=1))[None], narrow=True).view(1, -1)
                 graphs.append(self.final_mapping(x))
             else:
                 graphs.append(x.reshape(1, -1))

@@ -115,12 +115,12 @@ def _make_random(**_: Any) -> nn.Module:
 
 
 def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency=False, hidden_size=512,
-             dropout=0.0, prev_action="index", graph_unit="relu", **_: Any) -> nn.Module:
+             dropout=0.0, prev_action="index", graph_unit="relu", graph_init="default", **_: Any) -> nn.Module:
     if adjacency is None or word_vectors is None:
         raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
     return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,
                     use_context_layer=use_context_layer, train_adjacency=train_adjacency, prev_action=prev_action,
-                    graph_unit=graph_unit)
+                    graph_unit=graph_unit, graph_init=graph_init)
 
 
 @register_model("mjolnir-o", graph_input="adjacency", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")

@@ -47,6 +47,15 @@ def build_graph_cmd(
     adjacency_weighted: Annotated[Optional[Path], typer.Option(
         "--adjacency-weighted", help="With --adjacency: its relationship counts (e.g. MJOLNIR's adjmat_w.npy), "
         "for mjolnir-o-w (default: the binary adjacency).")] = None,
+    from_scenes: Annotated[Optional[str], typer.Option(
+        "--from-scenes", help="Build the graph from a scene set's own layouts (e.g. builtin, alfred): an edge "
+        "joins two types within --radius metres of each other or on one receptacle in at least --threshold "
+        "floorplans of --split.")] = None,
+    split: Annotated[str, typer.Option(
+        "--split", help="With --from-scenes: the floorplans counted: train (default), rl-train, val, test or "
+        "all.")] = GraphConfig.scene_split,
+    radius: Annotated[float, typer.Option(
+        "--radius", help="With --from-scenes: the distance in metres within which two objects are near.")] = GraphConfig.radius,
     data_dir: Annotated[Path, typer.Option(
         "--data-dir", help="Where default inputs are looked for.")] = GraphConfig.data_dir,
     name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = GraphConfig.name,
@@ -70,7 +79,8 @@ def build_graph_cmd(
         predicate_aliases=predicate_aliases, vocab=vocab, mapping_overrides=mapping_overrides,
         predicates=preds, threshold=threshold, symmetric=symmetric, self_loops=not no_self_loops,
         fuzzy=fuzzy, head_nouns=head_nouns, reference=reference, name=name, data_dir=data_dir,
-        adjacency=adjacency, adjacency_weighted=adjacency_weighted,
+        adjacency=adjacency, adjacency_weighted=adjacency_weighted, from_scenes=from_scenes, scene_split=split,
+        radius=radius,
     )
     result = build_graph(
         cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
@@ -82,7 +92,13 @@ def build_graph_cmd(
         echo_reused(a.ref)
     else:
         echo(f"built {a.ref}")
-    if cfg.adjacency is not None:
+    if cfg.from_scenes is not None:
+        inp = s["inputs"]
+        echo(f"  source        scenes {inp['scenes']}: {inp['floorplans']} floorplans ({inp['split']}), related "
+             f"within {inp['radius']:g} m or on one receptacle")
+        echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (in >= {inp['threshold']} floorplans), "
+             f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
+    elif cfg.adjacency is not None:
         echo(f"  source        {cfg.adjacency} (imported as it is)")
         echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges, {s['self_loops']} self-loops, "
              f"{s['isolated_nodes']} isolated")

@@ -73,6 +73,9 @@ def train_cmd(
     graph_unit: Annotated[Optional[str], typer.Option("--graph-unit", help="The unit of MJOLNIR-o's graph "
                                                         "stages: relu (the release's) or leaky "
                                                         f"(default {TrainConfig.graph_unit}).")] = None,
+    graph_init: Annotated[Optional[str], typer.Option("--graph-init", help="How MJOLNIR-o's graph embedding "
+                                                      "starts: default or zero (it adds nothing until training "
+                                                      f"makes it; default {TrainConfig.graph_init}).")] = None,
     vectors: Annotated[Optional[str], typer.Option("--vectors", help="How the word vectors are prepared: raw "
                                                    "(as exported, the paper's), center, standardize, or pca:K "
                                                    "(K principal directions; a 300-d table at a 50-d cost) "
@@ -119,7 +122,7 @@ def train_cmd(
         "checkpoint_every": checkpoint_every, "checkpoint_minutes": checkpoint_minutes,
         "val_episodes_per_room": val_episodes, "train_sr_episodes_per_room": train_sr_episodes,
         "start_method": start_method, "dropout": dropout,
-        "prev_action": prev_action, "vectors": vectors, "graph_unit": graph_unit,
+        "prev_action": prev_action, "vectors": vectors, "graph_unit": graph_unit, "graph_init": graph_init,
     }
     if rooms is not None:
         given["rooms"] = tuple(r.strip() for r in rooms.split(",") if r.strip())

@@ -52,6 +52,10 @@ def build_graph(
     store = store if store is not None else ArtifactStore()
     if cfg.adjacency is not None:  # a released adjacency as it is: no VG counting
         return import_adjacency(cfg, store, force=force)
+    if cfg.from_scenes is not None:  # a scene set's own layouts
+        from kgtool.graph.from_scenes import graph_from_scenes  # lazy: the scene store, only for this source
+
+        return graph_from_scenes(cfg, store, force=force)
     inputs = resolve_inputs(cfg)
     check_file(inputs.relationships, "relationships file")
     check_file(inputs.objects, "objects file")

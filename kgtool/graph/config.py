@@ -45,6 +45,15 @@ class GraphConfig:
     adjacency_weighted: Path | None = None
     """With ``adjacency``: the relationship counts behind it (e.g. MJOLNIR's adjmat_w.npy), what
     mjolnir-o-w reads; default: the binary adjacency."""
+    from_scenes: str | None = None
+    """A scenes artifact (``builtin``, ``alfred``, a version folder) whose layouts become the graph instead of
+    VG relationships (kgtool.graph.from_scenes): an edge joins two types related (near, one on the other, or on
+    one receptacle) in at least ``threshold`` floorplans of ``scene_split``."""
+    scene_split: str = "train"
+    """With ``from_scenes``: the floorplans that count (train: every room's first 20; rl-train, val, test,
+    all)."""
+    radius: float = 1.0
+    """With ``from_scenes``: "near" is a 3-D distance between centres of at most this many metres."""
     name: str = "default"
     """Artifact name: the version lands in <out>/graph/<name>/vN/."""
     data_dir: Path = Path("data/vg")
@@ -53,6 +62,10 @@ class GraphConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.threshold, int) or self.threshold < 1:
             raise KgtoolError(f"--threshold must be an integer >= 1 (got {self.threshold})")
+        if self.from_scenes is not None:
+            self._check_from_scenes()
+        elif (self.scene_split, self.radius) != ("train", 1.0):
+            raise KgtoolError("--split and --radius need --from-scenes (the scene set whose layouts are counted)")
         if self.adjacency_weighted is not None and self.adjacency is None:
             raise KgtoolError("--adjacency-weighted needs --adjacency (the binary graph it belongs to)")
         if self.adjacency is not None:
@@ -67,3 +80,23 @@ class GraphConfig:
             if counting:
                 raise KgtoolError(f"--adjacency is the graph as it is; {', '.join(counting)} (options of counting "
                                   "VG relationships) cannot be given with it")
+
+    def _check_from_scenes(self) -> None:
+        if not self.radius > 0 or self.radius != self.radius or self.radius == float("inf"):
+            raise KgtoolError(f"--radius must be a positive number of metres (got {self.radius})")
+        if self.scene_split not in SCENE_SPLITS:
+            raise KgtoolError(f"--split must be one of {', '.join(SCENE_SPLITS)} (got {self.scene_split!r})")
+        others = [flag for flag, given in (
+            ("--adjacency", self.adjacency is not None), ("--relationships", self.relationships is not None),
+            ("--objects", self.objects is not None), ("--object-aliases", self.object_aliases is not None),
+            ("--predicate-aliases", self.predicate_aliases is not None),
+            ("--mapping-overrides", self.mapping_overrides is not None), ("--predicates", bool(self.predicates)),
+            ("--symmetric", self.symmetric), ("--fuzzy", self.fuzzy), ("--head-nouns", self.head_nouns),
+        ) if given]
+        if others:
+            raise KgtoolError(f"--from-scenes counts a scene set's layouts; {', '.join(others)} (options of "
+                              "another graph source) cannot be given with it")
+
+
+SCENE_SPLITS = ("train", "rl-train", "val", "test", "all")
+"""The floorplan splits ``--from-scenes`` may count (kgtool.vocab.RoomType.split)."""

@@ -65,7 +65,9 @@ def import_adjacency(cfg: GraphConfig, store: ArtifactStore, force: bool = False
         stats["reference"] = {"path": str(cfg.reference),
                               **{k: v for k, v in comparison.items() if k != "rows_differing_most"}}
     with build as workdir:
-        _write(workdir, binary, weighted, vocab, stats, cfg, comparison)
+        write_matrix_graph(workdir, binary, weighted, vocab.types, stats,
+                           f"imported from {Path(cfg.adjacency).name}",
+                           {"reference": str(cfg.reference), **comparison} if comparison is not None else None)
         build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops")}
         build.extra["imported"] = str(cfg.adjacency)
     return GraphResult(build.artifact, False, stats, inputs, comparison)
@@ -78,11 +80,13 @@ def matrix_stats(binary: np.ndarray, weighted: np.ndarray, vocab: Vocabulary) ->
             "weighted_total": int(total) if weighted.dtype.kind in "iu" else float(total), "source": SOURCE}
 
 
-def _write(workdir: Path, binary: np.ndarray, weighted: np.ndarray, vocab: Vocabulary, stats: dict,
-           cfg: GraphConfig, comparison: dict | None) -> None:
+def write_matrix_graph(workdir: Path, binary: np.ndarray, weighted: np.ndarray, types, stats: dict, origin: str,
+                       reference: dict | None = None) -> None:
+    """Every file of a graph version that depends only on its matrices: adjacency.npy, adjacency_weighted.npy,
+    objects.txt, adjacency.csv, edges.csv (by weight), graph.graphml, stats.json, adjacency.png (titled with
+    ``origin``) and, given, reference.json."""
     import networkx as nx  # lazy: only the graph stage's outputs need it
 
-    types = vocab.types
     write_matrices(workdir, binary, weighted, types)
     edges = sorted(((int(i), int(j)) for i, j in zip(*np.nonzero(binary))), key=lambda e: (-weighted[e], e))
     with open(workdir / "edges.csv", "w", newline="", encoding="utf-8") as fh:
@@ -97,10 +101,8 @@ def _write(workdir: Path, binary: np.ndarray, weighted: np.ndarray, vocab: Vocab
         g.add_edge(types[i], types[j], weight=weighted[i, j].item(), predicates="")
     nx.write_graphml(g, workdir / "graph.graphml")
     (workdir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
-    if comparison is not None:
-        (workdir / "reference.json").write_text(
-            json.dumps({"reference": str(cfg.reference), **comparison}, indent=2) + "\n", encoding="utf-8")
+    if reference is not None:
+        (workdir / "reference.json").write_text(json.dumps(reference, indent=2) + "\n", encoding="utf-8")
     heatmap(binary, types, types, workdir / "adjacency.png",
-            title=f"knowledge graph: {stats['edges']} edges, imported from {Path(cfg.adjacency).name}; "
-                  "row = subject, column = object",
+            title=f"knowledge graph: {stats['edges']} edges, {origin}; row = subject, column = object",
             annotate=False, cmap="Greys", vmin=0, vmax=1, colorbar_label="edge")

@@ -143,6 +143,9 @@ class TrainConfig:
     """torch.multiprocessing start method of the workers: fork or spawn."""
     graph: str | None = None
     """Graph artifact reference (None: latest)."""
+    graph_init: str = "default"
+    """How MJOLNIR-o's graph embedding (its Linear(V, 512)) starts: default (PyTorch's) or zero, so that the
+    graph adds nothing to the LSTM's input until the policy's gradient makes it (docs/train.md)."""
     graph_control: str | None = None
     """Train on a control graph in place of the artifact's (kgtool.graph.controls): rewired (a
     degree-preserving rewiring, seeded by ``graph_control_seed``) or empty (no edge); None: the graph itself.
@@ -195,6 +198,8 @@ class TrainConfig:
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
         object.__setattr__(self, "holdout_targets", check_holdout_targets(self.holdout_targets, self.rooms))
+        if self.graph_init not in ("default", "zero"):
+            raise KgtoolError(f"--graph-init must be default or zero, not {self.graph_init!r}")
         if self.graph_control is not None and self.graph_control not in GRAPH_CONTROLS:
             raise KgtoolError(f"--graph-control must be {' or '.join(GRAPH_CONTROLS)}, not {self.graph_control!r}")
         object.__setattr__(self, "graph_control_seed",
@@ -245,7 +250,7 @@ class TrainConfig:
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
 ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": (),
                                 "train_sr_episodes_per_room": 0, "vectors": "raw", "graph_unit": "relu",
-                                "graph_control": None, "graph_control_seed": 0}
+                                "graph_init": "default", "graph_control": None, "graph_control_seed": 0}
 """Fields added after runs were first recorded, with the default that behaves as before they existed."""
 
 
@@ -292,7 +297,7 @@ def lr_scale(schedule: str, progress: float) -> float:
 PRESETS: dict[str, dict[str, Any]] = {
     "kgtool": {},
     "paper": {"lr": 1e-4, "envs_per_worker": 1, "prev_action": "probs", "dropout": 0.0, "train_adjacency": True,
-              "graph_unit": "relu",
+              "graph_unit": "relu", "graph_init": "default",
               "val_episodes_per_room": 25, "checkpoint_every": 5000, "refill": False, "rollout_steps": 50,
               "lr_schedule": "constant", "vectors": "raw"},
 }
@@ -347,7 +352,7 @@ CLI_FIELDS: tuple[str, ...] = (
     "episodes", "minutes", "name", "graph", "embeddings", "scenes", "lr", "lr_schedule", "envs_per_worker",
     "rollout_steps", "checkpoint_every", "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
     "dropout", "prev_action", "vectors", "start_method", "rooms", "holdout_targets", "partial_reward",
-    "train_adjacency", "graph_unit", "graph_control", "graph_control_seed")
+    "train_adjacency", "graph_unit", "graph_init", "graph_control", "graph_control_seed")
 """The TrainConfig fields ``kgtool train`` takes as options (beyond model, seed and workers, always written)."""
 
 

@@ -49,15 +49,18 @@ class TrainingInputs:
     graph_control: str = ""  # the control graph replacing the artifact's (with_graph_control), e.g. "empty"
 
     def model_inputs(self, train_adjacency: bool, hidden_size: int, dropout: float | None,
-                     prev_action: str = "index", graph_unit: str = "relu") -> dict[str, Any]:
+                     prev_action: str = "index", graph_unit: str = "relu", graph_init: str = "default"
+                     ) -> dict[str, Any]:
         """The registry factory's keyword arguments (``dropout`` None: the model's own default;
-        ``graph_unit`` only when not the release's relu, so earlier checkpoints' inputs stay as they were)."""
+        ``graph_unit`` and ``graph_init`` only when not the release's, so earlier checkpoints' inputs stay as they
+        were)."""
         return {
             "types": self.types, "adjacency": self.adjacency,
             "adjacency_weighted": self.adjacency_weighted if self.adjacency_weighted is not None else self.adjacency,
             "word_vectors": self.word_vectors, "train_adjacency": train_adjacency, "hidden_size": hidden_size,
             **({} if dropout is None else {"dropout": dropout}), "prev_action": prev_action,
             **({} if graph_unit == "relu" else {"graph_unit": graph_unit}),
+            **({} if graph_init == "default" else {"graph_init": graph_init}),
             **self.extra_model_inputs,
         }
 

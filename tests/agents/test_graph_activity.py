@@ -15,10 +15,12 @@ from kgtool.errors import KgtoolError
 from kgtool.train.run_folder import graph_active_columns
 
 
-def hand_model(context_weights, graph_unit="relu") -> MjolnirO:
-    """3 nodes, all linked (Â = 1/3 everywhere), positive word vectors and GCN weights of ones: every GCN value
-    is > 0; the context stage's weights are ``context_weights`` (10 values: H3's 5, then the context's 5)."""
-    m = MjolnirO(np.ones((3, 3)), np.ones((3, 2), dtype=np.float32), hidden_size=4, graph_unit=graph_unit)
+def hand_model(context_weights, graph_unit="relu", adjacency=None) -> MjolnirO:
+    """3 nodes, all linked (Â = 1/3 everywhere) unless ``adjacency`` says otherwise, positive word vectors and
+    GCN weights of ones: every GCN value is > 0; the context stage's weights are ``context_weights`` (10
+    values: H3's 5, then the context's 5)."""
+    adjacency = np.ones((3, 3)) if adjacency is None else adjacency
+    m = MjolnirO(adjacency, np.ones((3, 2), dtype=np.float32), hidden_size=4, graph_unit=graph_unit)
     with torch.no_grad():
         for w in (m.W0, m.W1, m.W2):
             w.weight.fill_(1.0)
@@ -78,22 +80,25 @@ def test_the_leaky_unit_passes_negative_values_on():
         hand_model([0.0] * 10, graph_unit="tanh")
 
 
-def test_the_norm_unit_standardises_each_state_over_its_real_columns():
+def test_the_norm_unit_standardises_each_state_of_a_narrow_stage():
     m = hand_model([0.0] * 10, graph_unit="norm")
     x = torch.tensor([[[1.0], [2.0], [3.0]], [[-5.0], [-5.0], [-5.0]]])  # (B=2, V=3, 1)
-    out = m.unit(x)
+    out = m.unit(x, narrow=True)
     # state 0: mean 2, variance 2/3 -> (-1.2247, 0, 1.2247) -> ReLU; state 1: all equal -> 0
     assert out[0, :, 0].tolist() == pytest.approx([0.0, 0.0, (1 / (2 / 3 + 1e-5)) ** 0.5])
     assert out[1].abs().sum() == 0.0
-    padded = torch.tensor([[[1.0, 3.0, 0.0, 0.0]]])  # two real columns, two of padding
-    assert m.unit(padded, width=2).tolist() == pytest.approx([[[0.0, (1 / (1 + 1e-5)) ** 0.5, 0.0, 0.0]]])
-    # all negative before the unit, half active after it: a normalised stage cannot die
-    neg = hand_model([-1.0] * 5 + [0.0] * 5, graph_unit="norm")
-    ctx = two_states()
+    assert torch.equal(m.unit(x), torch.relu(x))  # a wide stage keeps the ReLU
+    # a ring (Â = Aᵀ: node i reads node i - 1) and weights that make every context pre-activation negative,
+    # -1 - 0.1 cos of the node read: -1.09, -1.03, -0.98 (mean -1.0333) in both states; standardised, the
+    # two above the mean are > 0
+    ring = np.roll(np.eye(3), 1, axis=1)
+    ctx = torch.ones(2, 3, 5)
     ctx[..., 4] = torch.tensor([0.3, -0.2, 0.9])
-    with record_graph_activity(neg) as tally:
-        neg(obs(ctx))
-    assert 0.0 < tally.fractions()["context"] < 1.0
+    for unit, active in (("relu", 0.0), ("norm", 2 / 3)):
+        neg = hand_model([0.0] * 5 + [-1.0, 0, 0, 0, -0.1], graph_unit=unit, adjacency=ring)
+        with record_graph_activity(neg) as tally:
+            neg(obs(ctx))
+        assert tally.fractions()["context"] == pytest.approx(active)
 
 
 def test_recording_gives_the_same_outputs_and_counts_repeated_states():

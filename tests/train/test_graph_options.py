@@ -73,14 +73,16 @@ def test_the_options_are_checked_and_left_out_of_earlier_runs_parameters():
     assert preset_config("paper").graph_unit == "relu"  # the release's architecture
     for bad, message in ((dict(graph_unit="tanh"), "--graph-unit must be relu, leaky or norm, not 'tanh'"),
                          (dict(graph_control="full"), "--graph-control must be rewired or empty, not 'full'"),
+                         (dict(graph_init="ones"), "--graph-init must be default or zero, not 'ones'"),
                          (dict(graph_control_seed=-1), "--graph-control-seed must be a whole number >= 0 (got -1)")):
         with pytest.raises(KgtoolError) as exc:
             TrainConfig(**bad)
         assert str(exc.value) == message
     plain = TrainConfig().to_dict()
-    assert not {"graph_unit", "graph_control", "graph_control_seed"} & set(plain)  # fingerprints unchanged
+    assert not {"graph_unit", "graph_init", "graph_control", "graph_control_seed"} & set(plain)  # fingerprints kept
     old = TrainConfig.from_dict(plain)
-    assert (old.graph_unit, old.graph_control, old.graph_control_seed) == ("relu", None, 0)
+    assert (old.graph_unit, old.graph_init, old.graph_control, old.graph_control_seed) == ("relu", "default", None, 0)
+    assert "--graph-init zero" in train_command(TrainConfig(graph_init="zero"))
     cfg = TrainConfig(graph_unit="norm", graph_control="rewired", graph_control_seed=3)
     assert cfg.to_dict()["graph_unit"] == "norm" and cfg.to_dict()["graph_control"] == "rewired"
     assert ("--graph-unit norm" in train_command(cfg) and "--graph-control rewired" in train_command(cfg)
@@ -111,7 +113,28 @@ def test_train_on_an_empty_graph_through_the_cli(tmp_path):
     assert not np.asarray(data["model_inputs"]["adjacency"]).any()
     assert data["model_inputs"]["graph_unit"] == "leaky"
     assert run.manifest["params"]["graph_control"] == "empty"
-    assert "(empty)" in res.output
+    # with no edge every stage is 0: the run says so, one line per validation
+    assert res.output.startswith("warning: graph stage gcn1 is dead at 16 episodes (0.0% of its values active on "
+                                 "the validation states): only its leak passes on")
     bad = runner.invoke(app, ["train", "--out", str(root), "--graph-control", "shuffled", "--name", "x"])
     assert bad.exit_code == 2
     assert bad.output.strip() == "error: --graph-control must be rewired or empty, not 'shuffled'"
+
+
+def test_a_zero_initialised_graph_embedding_adds_nothing_at_first():
+    from kgtool.agents.base import ObsBatch
+    from kgtool.agents.registry import make_model
+
+    inputs = tw.tiny_inputs()
+    kw = inputs.model_inputs(False, 16, None, "probs", "relu", "zero")
+    assert kw["graph_init"] == "zero" and "graph_init" not in inputs.model_inputs(False, 16, None)
+    torch.manual_seed(0)
+    model = make_model("mjolnir-o", **kw)
+    assert not model.final_mapping.weight.any() and not model.final_mapping.bias.any()
+    ctx = torch.rand(3, len(inputs.types), 5)
+    assert not model.graph_embedding(ctx).any()
+    obs = ObsBatch(ctx, torch.zeros(3, dtype=torch.int64), torch.zeros(3, dtype=torch.int64))
+    logits, value, _ = model(obs)
+    logits.sum().add(value.sum()).backward()
+    assert model.final_mapping.weight.grad.abs().sum() > 0  # it grows from the first update
+    assert not model.W3.weight.grad.any()  # and the stages behind it wait for it
