@@ -118,6 +118,11 @@ def test_pipeline_tiny_end_to_end(tmp_path):
         assert (report.parent / link).is_file()
     results = json.loads((report.parent / "results.json").read_text())
     assert set(results["table1"]) == {"mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w", "Random"}
+    # the main job's report shows what the graph buys, for every run with a graph
+    assert set(results["graph_controls"]) == {"mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w"}
+    assert "## What the graph buys (stop: sampled)" in md
+    assert [ln.split(":")[1].strip() for ln in lines if ln.startswith("  graph controls: ")] == [
+        "mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w"]
     manifest = json.loads((report.parent / "manifest.json").read_text())
     assert sum(u["stage"] == "runs" for u in manifest["upstream"]) == 3
 

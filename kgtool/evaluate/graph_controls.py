@@ -30,6 +30,7 @@ from kgtool.evaluate.metrics import paired_difference
 from kgtool.evaluate.models import EvalModel
 from kgtool.graph.controls import CONTROLS, control_adjacency
 
+
 def graph_input_of(model_name: str) -> str | None:
     """The model input that carries the model's graph (the registry's ``graph_input``), or None."""
     from kgtool.agents.registry import model_spec  # lazy: torch
@@ -70,8 +71,7 @@ def control_models(models: Sequence[EvalModel], seed: int) -> list[tuple[EvalMod
     for m in models:
         if m.run is None or m.checkpoint is None:
             continue
-        key = graph_input_of(m.model_name)
-        if key is None:
+        if graph_input_of(m.model_name) is None:
             continue
         data = load_checkpoint(m.checkpoint)
         inputs = data["model_inputs"]

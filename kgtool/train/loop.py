@@ -396,10 +396,14 @@ class _Run:
         tr = f"  training floorplans SR {v['train_floorplans']['sr']:.1%}" if v.get("train_floorplans") else ""
         low = smallest_stage(v.get("graph_activity") or {})
         graph = f"  graph active {low[1]:.1%} ({low[0]})" if low else ""
+        if low and tb is not None:
+            tb.add_scalar("val/graph_active", low[1], self.episodes)
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
                  f"SPL {v['spl']:.1%}{tr}{graph}  ({path.name})")
-        for warning in (collapse_warning(self.best, v, self.episodes),
-                        dead_stage_warning(v.get("graph_activity") or {}, self.episodes, self.cfg.graph_unit)):
+        dead = dead_stage_warning(v.get("graph_activity") or {}, self.episodes, self.cfg.graph_unit)
+        if dead and any(w.startswith("warning: graph stage ") for w in self.warnings):
+            dead = None  # said once per session; validation.csv keeps every figure
+        for warning in (collapse_warning(self.best, v, self.episodes), dead):
             if warning:
                 prog.log(warning)
                 self.warnings.append(warning)

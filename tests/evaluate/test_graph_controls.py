@@ -134,9 +134,16 @@ class GraphGate(torch.nn.Module):
         return logits, torch.zeros(obs.batch_size, 1), state + 1
 
 
-for _name, _ignore in (("test-graph-gate", False), ("test-graph-ignored", True)):
-    register_model(_name, graph_input="adjacency")(
-        lambda *, adjacency=None, _ignore=_ignore, **_: GraphGate(adjacency, _ignore))
+@pytest.fixture
+def gate_models():
+    """The two GraphGate models, registered for the test only (the registry is global)."""
+    names = {"test-graph-gate": False, "test-graph-ignored": True}
+    for name, ignore in names.items():
+        register_model(name, graph_input="adjacency")(
+            lambda *, adjacency=None, _ignore=ignore, **_: GraphGate(adjacency, _ignore))
+    yield
+    for name in names:
+        MODELS.pop(name, None)
 
 
 def gate_model(tmp_path: Path, name: str):
@@ -151,7 +158,7 @@ def gate_model(tmp_path: Path, name: str):
                      run=SimpleNamespace(ref=f"runs/{name}"), checkpoint=path)
 
 
-def test_a_model_that_reads_its_graph_and_one_that_ignores_it(tmp_path):
+def test_a_model_that_reads_its_graph_and_one_that_ignores_it(tmp_path, gate_models):
     sset = FakeSceneSet([corridor_scene(21), corridor_scene(22)])
     eps = [Episode(f"k-{i}", "kitchen", 21 + i % 2, "Mug", START, 3) for i in range(6)]
     models = [gate_model(tmp_path, "test-graph-gate"), gate_model(tmp_path, "test-graph-ignored"),

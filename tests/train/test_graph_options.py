@@ -4,6 +4,7 @@ options that change the graph stages (--graph-unit) or train on a control graph 
 from __future__ import annotations
 
 import csv
+import re
 
 import numpy as np
 import pytest
@@ -61,11 +62,10 @@ def test_a_dead_stage_is_one_warning_line_in_the_log_and_the_result(tmp_path, mo
     from kgtool.train.runs import train
 
     monkeypatch.setattr(graph_activity, "DEAD_FRACTION", 1.01)  # every stage counts as dead
-    lines: list[str] = []
-    r = train(ArtifactStore(tmp_path / "out"), tw.tiny_config(name="dead"), inputs=tw.tiny_inputs(), progress=False,
-              log=lines.append)
+    r = train(ArtifactStore(tmp_path / "out"), tw.tiny_config(name="dead"), inputs=tw.tiny_inputs(), progress=False)
     warnings = [m for m in r.messages if m.startswith("warning: graph stage ")]
-    assert len(warnings) == 2 and all("\n" not in w and "is dead at" in w for w in warnings)  # one per validation
+    assert len(warnings) == 1 and "\n" not in warnings[0]  # at the first of two validations, once
+    assert re.match(r"warning: graph stage (gcn1|gcn2|gcn3|context) is dead at \d+ episodes \(", warnings[0])
 
 
 def test_the_options_are_checked_and_left_out_of_earlier_runs_parameters():

@@ -86,7 +86,8 @@ def test_a_run_not_above_random_ends_with_a_warning_and_its_manifest_says_so(tmp
     assert res.exit_code == 0, res.output
     m = store.versions("runs", "weak")[-1].manifest
     assert m["random_val_sr"] == 1.0 and m["better_than_random"] is False
-    warnings = [line for line in res.output.splitlines() if line.startswith("warning: ")]
+    warnings = [line for line in res.output.splitlines()
+                if line.startswith("warning: ") and not line.startswith("warning: graph stage ")]  # tested elsewhere
     assert warnings == [not_above_random(m["best"], 1.0)]
     monkeypatch.setattr(runs_mod, "random_success_rate", real)
     no_val = CliRunner().invoke(app, [*args, "--force", "--val-episodes", "0", "--name", "noval"])
