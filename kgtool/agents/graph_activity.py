@@ -33,10 +33,17 @@ class ActivityTally:
         self.active: dict[str, int] = {}
         self.total: dict[str, int] = {}
 
-    def add(self, stage: str, values: torch.Tensor) -> None:
-        """Count the values of one forward pass's output of ``stage``."""
-        self.active[stage] = self.active.get(stage, 0) + int((values.detach() > 0).sum())
-        self.total[stage] = self.total.get(stage, 0) + values.numel()
+    def add(self, stage: str, values: torch.Tensor, repeats: torch.Tensor | None = None) -> None:
+        """Count the values of one forward pass's output of ``stage`` (rows first); ``repeats``: how many
+        states each row stands for (a model that computes each distinct state once), else one each."""
+        if repeats is None:
+            active, total = int((values.detach() > 0).sum()), values.numel()
+        else:
+            per_row = (values.detach() > 0).flatten(1).sum(dim=1)
+            active = int((per_row * repeats).sum())
+            total = int(repeats.sum()) * (values.numel() // max(1, values.shape[0]))
+        self.active[stage] = self.active.get(stage, 0) + active
+        self.total[stage] = self.total.get(stage, 0) + total
 
     def fractions(self) -> dict[str, float]:
         """Active fraction per stage seen, in :data:`GRAPH_STAGES` order (others after, sorted)."""
@@ -52,8 +59,7 @@ def has_graph_stages(model: torch.nn.Module) -> bool:
 @contextlib.contextmanager
 def record_graph_activity(model: torch.nn.Module) -> Iterator[ActivityTally]:
     """Count graph-stage activity of every forward pass of ``model`` inside the block (an empty tally for a
-    model without graph stages). Recording computes every state's layers, repeats included, so it is for
-    validation, not training."""
+    model without graph stages); every state counts, repeated ones as often as they come."""
     tally = ActivityTally()
     nets = [m for m in model.modules() if hasattr(m, "activity")]
     for m in nets:

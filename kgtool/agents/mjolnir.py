@@ -196,20 +196,22 @@ class MjolnirO(nn.Module):
             self._cache = None
 
     # ----- forward -----
-    def node_embedding(self, detected: torch.Tensor) -> torch.Tensor:
+    def node_embedding(self, detected: torch.Tensor, repeats: torch.Tensor | None = None) -> torch.Tensor:
         """(B, V) one-hot of the detected types -> H3 (B, V, 5), once per distinct detected set.
 
         The three GCN layers see nothing of a frame but its detected set, and a rollout's frames repeat
         one often (about half of them are repeats: the same view again, or nothing in view); the layers run
         on the distinct rows and the result is gathered back (its gradient summed over the repeats).
+        ``repeats`` (the recursive call's): how many states each distinct row stands for, for the activity
+        tally.
         The node features are carried F wide padded with zero columns to a multiple of 8 (W0 and W1 get zero
         rows and columns to match): the values are the same, and on CPUs whose matrix-product kernels are
         slow for a width like 151 (AMD's Zen cores with MKL: 1.8x) the products run at full speed.
         """
-        if detected.shape[0] > 1 and self.activity is None:  # recording counts every state, repeats included
+        if detected.shape[0] > 1 and repeats is None:
             distinct, inverse = torch.unique(detected, dim=0, return_inverse=True)
-            if distinct.shape[0] < detected.shape[0]:
-                return self.node_embedding(distinct)[inverse]
+            if distinct.shape[0] < detected.shape[0]:  # a recorded tally counts each row as often as it came
+                return self.node_embedding(distinct, torch.bincount(inverse, minlength=len(distinct)))[inverse]
         a = self.a_hat
         static = self._cache if self._cache is not None else self._static_term()  # (V, Fp)
         w0a = self._pad_rows(self.W0.weight[:, : self.num_types])  # (Fp, V)
@@ -219,11 +221,11 @@ class MjolnirO(nn.Module):
         row_sum = a.sum(dim=1)  # (V,)
         f = self.num_types + self.word_dim  # the real width (the padded columns are always 0)
         h = self.unit(row_sum[None, :, None] * (detected @ w0a.T)[:, None, :] + static[None])  # (B, V, Fp)
-        self._tally("gcn1", h[..., :f])
+        self._tally("gcn1", h[..., :f], repeats)
         h = self.unit(torch.matmul(a, F.linear(h, w1)))
-        self._tally("gcn2", h[..., :f])
+        self._tally("gcn2", h[..., :f], repeats)
         h = self.unit(torch.matmul(a, F.linear(h, w2)), narrow=True)  # (B, V, 5)
-        self._tally("gcn3", h)
+        self._tally("gcn3", h, repeats)
         return h
 
     def graph_embedding(self, context: torch.Tensor) -> torch.Tensor:
@@ -254,9 +256,9 @@ class MjolnirO(nn.Module):
             return F.relu((x - mean) / torch.sqrt(var + NORM_EPS))
         return F.relu(x)
 
-    def _tally(self, stage: str, values: torch.Tensor) -> None:
+    def _tally(self, stage: str, values: torch.Tensor, repeats: torch.Tensor | None = None) -> None:
         if self.activity is not None:
-            self.activity.add(stage, values)
+            self.activity.add(stage, values, repeats)
 
     def _action_input(self, obs: ObsBatch, prev_probs: torch.Tensor | None) -> torch.Tensor:
         if self.prev_action == "index":

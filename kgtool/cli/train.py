@@ -71,7 +71,7 @@ def train_cmd(
                                                        f"index or probs (the release's; default "
                                                        f"{TrainConfig.prev_action}).")] = None,
     graph_unit: Annotated[Optional[str], typer.Option("--graph-unit", help="The unit of MJOLNIR-o's graph "
-                                                        "stages: relu (the release's) or leaky "
+                                                        "stages: relu (the release's), leaky or norm "
                                                         f"(default {TrainConfig.graph_unit}).")] = None,
     graph_init: Annotated[Optional[str], typer.Option("--graph-init", help="How MJOLNIR-o's graph embedding "
                                                       "starts: default or zero (it adds nothing until training "

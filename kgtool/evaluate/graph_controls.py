@@ -26,7 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from kgtool.evaluate.blocks import Block
-from kgtool.evaluate.metrics import paired_difference
+from kgtool.evaluate.metrics import episodes_ended_otherwise, paired_difference
 from kgtool.evaluate.models import EvalModel
 from kgtool.graph.controls import CONTROLS, control_adjacency
 
@@ -69,24 +69,18 @@ def control_models(models: Sequence[EvalModel], seed: int) -> list[tuple[EvalMod
 
     out = []
     for m in models:
-        if m.run is None or m.checkpoint is None:
-            continue
-        if graph_input_of(m.model_name) is None:
+        key = graph_input_of(m.model_name) if m.run is not None and m.checkpoint is not None else None
+        if key is None:
             continue
         data = load_checkpoint(m.checkpoint)
-        inputs = data["model_inputs"]
+        graph = data["model_inputs"].get(key)
+        if graph is None:  # a checkpoint without the graph its model reads: nothing to replace
+            continue
         for control in CONTROLS:
-            replacements = {k: control_adjacency(np.asarray(inputs[k]), control, seed)
-                            for k in ("adjacency", "adjacency_weighted") if inputs.get(k) is not None}
-            controlled = replace(m, label=f"{m.label} [{control}]", model=with_graph(data, replacements))
+            replacement = {key: control_adjacency(np.asarray(graph), control, seed)}
+            controlled = replace(m, label=f"{m.label} [{control}]", model=with_graph(data, replacement))
             out.append((m, control, controlled))
     return out
-
-
-def changed_episodes(own: Sequence[Any], other: Sequence[Any]) -> int:
-    """How many (episode, seed) runs of ``own`` end otherwise (success, length or ending) in ``other``."""
-    key = {(r.episode_id, r.seed): (r.success, r.length, r.ended_by) for r in other}
-    return sum(key.get((r.episode_id, r.seed)) != (r.success, r.length, r.ended_by) for r in own)
 
 
 def graph_control_rows(results: Sequence[Any], controlled: Sequence[tuple[EvalModel, str, EvalModel]],
@@ -110,7 +104,7 @@ def graph_control_rows(results: Sequence[Any], controlled: Sequence[tuple[EvalMo
         d = paired_difference(own, other, "success", 1, n_resamples=n_resamples, seed=seed)
         entry[control] = rates(other)
         entry[f"own_minus_{control}"] = [100 * d.value, 100 * d.ci_low, 100 * d.ci_high]
-        entry["episodes_changed"][control] = changed_episodes(own, other)
+        entry["episodes_changed"][control] = episodes_ended_otherwise(own, other)
         entry["runs_compared"] = len(own)
     return out
 

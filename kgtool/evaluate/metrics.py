@@ -234,6 +234,13 @@ def aggregate_to_json(agg: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
+def episodes_ended_otherwise(a: Sequence[EpisodeResult], b: Sequence[EpisodeResult]) -> int:
+    """How many (episode, seed) runs of ``a`` end otherwise in ``b``: another outcome, length or ending, or
+    absent from ``b`` (0: the two models played every episode of ``a`` alike)."""
+    key = {(r.episode_id, r.seed): (r.success, r.length, r.ended_by) for r in b}
+    return sum(key.get((r.episode_id, r.seed)) != (r.success, r.length, r.ended_by) for r in a)
+
+
 def paired_difference(
     a: Sequence[EpisodeResult],
     b: Sequence[EpisodeResult],

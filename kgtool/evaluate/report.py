@@ -33,7 +33,9 @@ import numpy as np
 from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
 from kgtool.evaluate.convergence import convergence_section
-from kgtool.evaluate.metrics import END_KINDS, aggregate, aggregate_to_json, paired_difference
+from kgtool.evaluate.metrics import (
+    END_KINDS, aggregate, aggregate_to_json, episodes_ended_otherwise, paired_difference,
+)
 from kgtool.evaluate.models import holdout_of
 from kgtool.evaluate.order import order_blocks, variant_key
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
@@ -299,9 +301,7 @@ def _paired_differences(agg: dict[str, Any], traces: Sequence[Any], stop: str, c
     ref_label = list(agg)[0]
     identical_pairs = []
     for label in list(agg)[1:]:
-        key = {(r.episode_id, r.seed): (r.success, r.length, r.ended_by) for r in results_by[label]}
-        same = all(key.get((r.episode_id, r.seed)) == (r.success, r.length, r.ended_by)
-                   for r in results_by[ref_label])
+        same = episodes_ended_otherwise(results_by[ref_label], results_by[label]) == 0
         if same:
             identical_pairs.append(label)
         cells = [f"{ref_label} − {label}" + (" (identical episodes)" if same else "")]

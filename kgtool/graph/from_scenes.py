@@ -26,7 +26,7 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.graph.compare import compare_adjacency, load_reference
 from kgtool.graph.config import GraphConfig
-from kgtool.graph.imported import matrix_stats, write_matrix_graph
+from kgtool.graph.imported import matrix_stats, write_matrix_version
 from kgtool.graph.inputs import ResolvedInputs
 from kgtool.graph.result import GraphResult
 from kgtool.scenes.store import load_scene_set
@@ -104,12 +104,7 @@ def graph_from_scenes(cfg: GraphConfig, store: ArtifactStore, force: bool = Fals
     stats["source"] = SOURCE
     stats["inputs"] = {"source": SOURCE, "scenes": params["scenes"], "split": cfg.scene_split,
                        "floorplans": len(floorplans), "radius": cfg.radius, "threshold": cfg.threshold}
-    if comparison is not None:
-        stats["reference"] = {"path": str(cfg.reference),
-                              **{k: v for k, v in comparison.items() if k != "rows_differing_most"}}
-    with build as workdir:
-        write_matrix_graph(workdir, binary, counts, vocab.types, stats,
-                           f"from {len(floorplans)} floorplans of {params['scenes']} ({cfg.scene_split})",
-                           {"reference": str(cfg.reference), **comparison} if comparison is not None else None)
-        build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops")}
+    write_matrix_version(build, binary, counts, vocab.types, stats,
+                         f"from {len(floorplans)} floorplans of {params['scenes']} ({cfg.scene_split})",
+                         cfg.reference, comparison)
     return GraphResult(build.artifact, False, stats, inputs, comparison)

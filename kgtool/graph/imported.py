@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgtool.artifacts import ArtifactStore
+from kgtool.artifacts import ArtifactStore, Build
 from kgtool.errors import KgtoolError
 from kgtool.figures import heatmap
 from kgtool.graph.compare import compare_adjacency, load_matrix, load_reference
@@ -61,15 +61,8 @@ def import_adjacency(cfg: GraphConfig, store: ArtifactStore, force: bool = False
     stats = matrix_stats(binary, weighted, vocab)
     stats["inputs"] = {"source": SOURCE, "adjacency": str(cfg.adjacency),
                        "adjacency_weighted": str(cfg.adjacency_weighted) if cfg.adjacency_weighted else None}
-    if comparison is not None:
-        stats["reference"] = {"path": str(cfg.reference),
-                              **{k: v for k, v in comparison.items() if k != "rows_differing_most"}}
-    with build as workdir:
-        write_matrix_graph(workdir, binary, weighted, vocab.types, stats,
-                           f"imported from {Path(cfg.adjacency).name}",
-                           {"reference": str(cfg.reference), **comparison} if comparison is not None else None)
-        build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops")}
-        build.extra["imported"] = str(cfg.adjacency)
+    write_matrix_version(build, binary, weighted, vocab.types, stats, f"imported from {Path(cfg.adjacency).name}",
+                         cfg.reference, comparison, extra={"imported": str(cfg.adjacency)})
     return GraphResult(build.artifact, False, stats, inputs, comparison)
 
 
@@ -78,6 +71,21 @@ def matrix_stats(binary: np.ndarray, weighted: np.ndarray, vocab: Vocabulary) ->
     total = weighted.sum()
     return {**structure_stats(binary, vocab.types),
             "weighted_total": int(total) if weighted.dtype.kind in "iu" else float(total), "source": SOURCE}
+
+
+def write_matrix_version(build: Build, binary: np.ndarray, weighted: np.ndarray, types, stats: dict, origin: str,
+                         reference: Path | None, comparison: dict | None, extra: dict | None = None) -> None:
+    """Finish a graph version made from its matrices alone (``--adjacency``, ``--from-scenes``): the
+    comparison with ``reference`` (without its per-row detail) into ``stats``, :func:`write_matrix_graph`'s
+    files into ``build``'s folder, and the graph's size (and ``extra``) into its manifest."""
+    if comparison is not None:
+        stats["reference"] = {"path": str(reference),
+                              **{k: v for k, v in comparison.items() if k != "rows_differing_most"}}
+    with build as workdir:
+        write_matrix_graph(workdir, binary, weighted, types, stats, origin,
+                           {"reference": str(reference), **comparison} if comparison is not None else None)
+        build.extra["stats"] = {k: stats[k] for k in ("nodes", "edges", "self_loops")}
+        build.extra.update(extra or {})
 
 
 def write_matrix_graph(workdir: Path, binary: np.ndarray, weighted: np.ndarray, types, stats: dict, origin: str,

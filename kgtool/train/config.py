@@ -187,19 +187,19 @@ class TrainConfig:
             raise KgtoolError("no room types to train on")
         if self.prev_action not in ("index", "probs"):
             raise KgtoolError(f"--prev-action must be index or probs, not {self.prev_action!r}")
-        if self.graph_unit != "relu":  # the default needs no torch to check
-            from kgtool.agents.mjolnir import GRAPH_UNITS  # lazy: torch
+        if (self.graph_unit, self.graph_init) != ("relu", "default"):  # the defaults need no torch to check
+            from kgtool.agents.mjolnir import GRAPH_INITS, GRAPH_UNITS  # lazy: torch
 
             if self.graph_unit not in GRAPH_UNITS:
                 raise KgtoolError(f"--graph-unit must be {', '.join(GRAPH_UNITS[:-1])} or {GRAPH_UNITS[-1]}, "
                                   f"not {self.graph_unit!r}")
+            if self.graph_init not in GRAPH_INITS:
+                raise KgtoolError(f"--graph-init must be {' or '.join(GRAPH_INITS)}, not {self.graph_init!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise KgtoolError(f"--lr-schedule must be {' or '.join(LR_SCHEDULES)}, not {self.lr_schedule!r}")
         if self.dropout is not None and not 0.0 <= self.dropout < 1.0:
             raise KgtoolError(f"--dropout must be in [0, 1) (got {self.dropout})")
         object.__setattr__(self, "holdout_targets", check_holdout_targets(self.holdout_targets, self.rooms))
-        if self.graph_init not in ("default", "zero"):
-            raise KgtoolError(f"--graph-init must be default or zero, not {self.graph_init!r}")
         if self.graph_control is not None and self.graph_control not in GRAPH_CONTROLS:
             raise KgtoolError(f"--graph-control must be {' or '.join(GRAPH_CONTROLS)}, not {self.graph_control!r}")
         object.__setattr__(self, "graph_control_seed",

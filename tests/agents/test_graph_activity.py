@@ -109,6 +109,7 @@ def test_recording_gives_the_same_outputs_and_counts_repeated_states():
         recorded = m(obs(ctx))
     assert torch.equal(plain[0], recorded[0])
     assert tally.total["context"] == 9 and tally.active["context"] == 6  # the repeat counted
+    assert tally.total["gcn1"] == 3 * 3 * 5 and tally.active["gcn1"] == 45  # computed twice, counted three times
 
 
 def test_a_model_without_graph_stages_records_nothing():
