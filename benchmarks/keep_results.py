@@ -2,8 +2,8 @@
 
     python benchmarks/keep_results.py outputs/eval/table1/v1 --name table1-900s      # -> results/table1-900s/
 
-Writes ``results.json.gz`` and ``episodes.csv.gz`` (gzip without a timestamp: the same eval gives the same
-bytes), the artifact's ``manifest.json`` (commit, parameters, upstream runs) and ``runs.json`` (each evaluated
+Writes ``results.json.gz``, ``episodes.csv.gz`` and, where eval wrote one, ``graph_controls.csv.gz`` (gzip
+without a timestamp: the same eval gives the same bytes), the artifact's ``manifest.json`` (commit, parameters, upstream runs) and ``runs.json`` (each evaluated
 run's ``kgtool train`` line, from its manifest in the store: kgtool.train.config.train_command) into
 ``--into``/NAME, through a temporary folder renamed into place, so a kept folder is never half written.
 ``benchmarks/reproduction_page.py --results results/NAME/results.json.gz`` reads them as it reads an eval
@@ -23,6 +23,7 @@ from pathlib import Path
 from kgtool.train.config import TrainConfig, train_command
 
 FILES = ("results.json", "episodes.csv")
+OPTIONAL = ("graph_controls.csv",)  # eval --graph-controls: the runs' episodes with a control graph
 
 
 def run_commands(manifest: dict) -> list[dict]:
@@ -55,7 +56,7 @@ def keep(eval_dir: Path, name: str, into: Path) -> Path:
     target = into / name
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=into))
     try:
-        for f in FILES:
+        for f in FILES + tuple(o for o in OPTIONAL if (eval_dir / o).is_file()):
             with open(eval_dir / f, "rb") as src, open(tmp / f"{f}.gz", "wb") as raw:
                 with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as out:
                     shutil.copyfileobj(src, out)

@@ -18,7 +18,8 @@ import sys
 from pathlib import Path
 
 from kgtool.errors import KgtoolError
-from kgtool.evaluate.verdicts import build_rows, load_results, render_page
+from kgtool.evaluate.pooling import load_results
+from kgtool.evaluate.verdicts import build_rows, render_page
 from kgtool.jsonio import read_text
 
 

@@ -37,6 +37,7 @@ from typing import Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.evaluate.order import NO_PARTIAL_REWARD  # "<model>:no-pr": trained without partial rewards
 
 DEFAULT_MODELS: tuple[str, ...] = ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")
 #: ``--models all``: every trained row of the paper's Table 1 (Random is evaluated beside them by default)
@@ -51,11 +52,10 @@ def expand_models(models) -> tuple[str, ...]:
             if x not in out:
                 out.append(x)
     return tuple(out)
-NO_PARTIAL_REWARD = ":no-pr"  # "<model>:no-pr": that model trained without partial rewards (run <model>-no-pr)
 
 
 def split_variant(entry: str) -> tuple[str, bool, str]:
-    """``"mjolnir-o:no-pr"`` -> (registry model, partial reward?, run name)."""
+    """``"mjolnir-o:no-pr"`` -> (registry model, partial reward?, run name ``mjolnir-o-no-pr``)."""
     if entry.endswith(NO_PARTIAL_REWARD):
         base = entry[: -len(NO_PARTIAL_REWARD)]
         return base, False, f"{base}-no-pr"

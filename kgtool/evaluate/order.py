@@ -9,22 +9,42 @@ from kgtool.evaluate.blocks import Block, fmt
 from kgtool.evaluate.metrics import Metric, paired_difference
 
 NO_PARTIAL_REWARD = ":no-pr"  # a variant key: the model trained without partial rewards
+GRAPH_CONTROL = ":graph-"  # a variant key's suffix: the model trained on a control graph (":graph-rewired")
 
 CLAIMS: tuple[tuple[str, str, bool], ...] = (
     ("mjolnir-o", "mjolnir-o-w", False),  # MJOLNIR-o >= w (64.7 vs 65.3: the paper's own difference is small)
     ("mjolnir-o-w", "mjolnir-o-no-g", True),  # w > no-g
     ("mjolnir-o", "mjolnir-o" + NO_PARTIAL_REWARD, True),  # partial rewards help
+    ("mjolnir-o", "mjolnir-o" + GRAPH_CONTROL + "rewired", True),  # which types are linked matters (issue 35)
+    ("mjolnir-o", "mjolnir-o" + GRAPH_CONTROL + "empty", True),  # the graph helps at all
 )
-"""(a, b, strict): the paper's Table 3 (and section 5's partial-reward ablation) says a >= b, or a > b."""
+"""(a, b, strict): the paper's Table 3 (and section 5's partial-reward ablation) says a >= b, or a > b; the last
+two are kgtool's: MJOLNIR-o trained on its graph against the same model trained on a control graph."""
 
 NAMES = {"mjolnir-o": "MJOLNIR-o", "mjolnir-o-w": "MJOLNIR-o w", "mjolnir-o-no-g": "MJOLNIR-o no-g",
-         "mjolnir-o" + NO_PARTIAL_REWARD: "MJOLNIR-o without partial rewards"}
+         "mjolnir-o" + NO_PARTIAL_REWARD: "MJOLNIR-o without partial rewards",
+         "mjolnir-o" + GRAPH_CONTROL + "rewired": "MJOLNIR-o trained on a rewired graph",
+         "mjolnir-o" + GRAPH_CONTROL + "empty": "MJOLNIR-o trained on an empty graph"}
+
+
+def graph_source(config: dict[str, Any] | None) -> str | None:
+    """The name of the graph a run trained on (``outputs/graph/NAME/vN`` or ``NAME``), None for the default."""
+    ref = str((config or {}).get("graph") or "default").rstrip("/")
+    parts = ref.split("/")
+    name = parts[-2] if len(parts) >= 2 and parts[-1].startswith("v") and parts[-1][1:].isdigit() else parts[-1]
+    return None if name == "default" else name
 
 
 def variant_key(model_name: str, config: dict[str, Any] | None) -> str:
-    """``mjolnir-o`` or, for a run trained with ``partial_reward`` false, ``mjolnir-o:no-pr``."""
-    partial = True if not config else bool(config.get("partial_reward", True))
-    return model_name if partial else model_name + NO_PARTIAL_REWARD
+    """``mjolnir-o``; for a run trained with ``partial_reward`` false, ``mjolnir-o:no-pr``; on a control graph
+    (``train --graph-control``), ``mjolnir-o:graph-rewired`` or ``mjolnir-o:graph-empty``; on a graph other
+    than the default one, ``mjolnir-o@NAME`` (the suffixes in that order where several apply)."""
+    config = config or {}
+    key = model_name if bool(config.get("partial_reward", True)) else model_name + NO_PARTIAL_REWARD
+    control = config.get("graph_control")
+    key = key + GRAPH_CONTROL + str(control) if control else key
+    source = graph_source(config)
+    return f"{key}@{source}" if source else key
 
 
 def verdict(d: Metric, strict: bool) -> str:

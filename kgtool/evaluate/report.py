@@ -10,6 +10,8 @@ Files written into the eval artifact:
 - ``results.json``: configuration, models, artifacts used, Table 1 numbers (flat), every aggregate with
   intervals and seed spread, per stopping rule; ``convergence``: per model kind, the training-floorplan gap;
 - ``episodes.csv``: one row per (stopping rule, model, seed, episode);
+- ``graph_controls.csv`` (``--graph-controls``): the same rows for each run evaluated with a control graph
+  (model ``"<label> [rewired]"``, ``"<label> [empty]"``), under the first stopping rule;
 - ``failures.csv``: per (stopping rule, model, seed, episode) its outcome, first sight of the target, parents
   seen and actions (``kgtool.evaluate.failures``, the report's "Where episodes fail" section);
 - ``trajectories.json``: the visited state keys of every episode of the first stopping rule and seed;
@@ -58,11 +60,13 @@ def write_report(
     rooms: dict[str, Any],
     episode_targets: Sequence[str] | None = None,
     graph_controls: dict[str, Any] | None = None,
+    control_traces: Sequence[Any] = (),
 ) -> dict[str, Any]:
     """Write every report file into ``folder``; returns the ``results.json`` content.
 
     ``episode_targets``: the target types the episode list was drawn for (``kgtool episodes --targets``);
-    ``graph_controls``: kgtool.evaluate.graph_controls's rows (``--graph-controls``)."""
+    ``graph_controls``: kgtool.evaluate.graph_controls's rows (``--graph-controls``), ``control_traces`` the
+    traces they were computed from (written to ``graph_controls.csv``)."""
     folder = Path(folder)
     figs = folder / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -75,7 +79,9 @@ def write_report(
     agg = aggs[main_stop]
     by_label = {m.label: m for m in models}
 
-    _write_episode_rows(folder, cfg.stop, traces)
+    _write_episode_rows(folder / "episodes.csv", cfg.stop, traces)
+    if control_traces:
+        _write_episode_rows(folder / "graph_controls.csv", cfg.stop[:1], {cfg.stop[0]: list(control_traces)})
     worlds = _write_trajectories(folder, traces[main_stop], main_stop, cfg.seed, scene_set)
     figures, traj_model = _plot_figures(figs, cfg, models, agg, room_order, traces[main_stop], worlds, scene_set,
                                         {r: tuple(rooms[r].parents) if r in rooms else () for r in present_rooms})
@@ -124,6 +130,7 @@ def write_report(
         "scenes": scene_set.artifact.ref,
         "models": [{"label": m.label, "model": m.model_name, "run": m.run.ref if m.run else None,
                     "checkpoint": str(m.checkpoint) if m.checkpoint else None, "episodes_trained": m.episodes_trained,
+                    **budget_of(m),
                     "variant": variant_key(m.model_name, m.config if isinstance(m.config, dict) else None),
                     "holdout_targets": list(holdout_of(m)),
                     "evaluated_held_out": [t for t in evaluated if t in holdout_of(m)]}
@@ -152,9 +159,18 @@ def write_report(
 # ----------------------------------------------------------------------------------------------------------
 # the files beside the report
 # ----------------------------------------------------------------------------------------------------------
-def _write_episode_rows(folder: Path, stops: Sequence[str], traces: dict[str, list[Any]]) -> None:
-    """``episodes.csv``: one row per (stopping rule, model, seed, episode)."""
-    with open(folder / "episodes.csv", "w", newline="", encoding="utf-8") as fh:
+def budget_of(model: Any) -> dict[str, Any]:
+    """A trained model's budget as its run recorded it: ``{"budget_episodes": N or None, "budget_minutes": M or
+    None}``; nothing for Random (no run) or a run without a config."""
+    cfg = model.config if isinstance(model.config, dict) else None
+    if model.run is None or cfg is None:
+        return {}
+    return {"budget_episodes": cfg.get("episodes"), "budget_minutes": cfg.get("minutes")}
+
+
+def _write_episode_rows(path: Path, stops: Sequence[str], traces: dict[str, list[Any]]) -> None:
+    """One row per (stopping rule, model, seed, episode) of ``traces``, written to ``path``."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
         fields = ["stop", "model", "seed", "episode_id", "room", "floorplan", "target", "optimal_length", "success",
                   "length", "spl", "reward", "ended_by", "parents_seen"]
         w = csv.DictWriter(fh, fieldnames=fields)

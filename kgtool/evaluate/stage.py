@@ -99,6 +99,7 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
             episodes_artifact=ep_artifact, m_artifacts=m_used, rooms=rooms, episode_targets=chosen,
             graph_controls=graph_control_rows([t.result for t in traces[cfg.stop[0]] + control_traces], controlled,
                                               cfg.bootstrap, cfg.seed) if controlled else None,
+            control_traces=control_traces,
         )
         build.extra["summary"] = summary["table1"]
     assert build.artifact is not None

@@ -3,6 +3,7 @@ differences for a model that reads its graph and one that ignores it, and the CL
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -224,6 +225,13 @@ def test_eval_graph_controls_through_the_cli(store_dir):
     assert "minus rewired" in line and "minus empty" in line
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["params"]["graph_controls"] is True and manifest["params"]["graph_control_seed"] == 5
+    with open(folder / "graph_controls.csv", newline="") as fh:  # the controls' episodes, for the page's pooling
+        rows = list(csv.DictReader(fh))
+    assert sorted({r["model"] for r in rows}) == ["tiny [empty]", "tiny [rewired]"] and len(rows) == 8
+    empty_sr = 100 * sum(r["success"] == "True" for r in rows if r["model"] == "tiny [empty]") / 4
+    assert empty_sr == entry["empty"]["SR L>=1"]
+    tiny = next(m for m in results["models"] if m["label"] == "tiny")
+    assert "budget_episodes" in tiny and "budget_minutes" in tiny  # what the page groups budgets by
 
 
 def test_without_controls_the_fingerprint_is_as_before(store_dir):
@@ -234,6 +242,7 @@ def test_without_controls_the_fingerprint_is_as_before(store_dir):
     params = json.loads((folder / "manifest.json").read_text())["params"]
     assert "graph_controls" not in params and "graph_control_seed" not in params
     assert "graph_controls" not in json.loads((folder / "results.json").read_text())
+    assert not (folder / "graph_controls.csv").exists()
     assert "What the graph buys" not in (folder / "report.md").read_text()
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from kgtool.errors import KgtoolError
-from kgtool.evaluate.verdicts import (build_rows, figure_verdict, load_results, order_verdict, pooled_difference,
-                                        render_page)
+from kgtool.evaluate.pooling import figure_verdict, load_results, order_verdict, pooled_difference
+from kgtool.evaluate.verdicts import build_rows, render_page
 
 REPO = Path(__file__).resolve().parents[2]
 
