@@ -1,10 +1,12 @@
 """Shared test fixtures: the path to the real reference data (``KGTOOL_SHARED``, by default ``../shared``),
 skipping cleanly with what is missing when it is absent (docs/contributing.md); the longer timeout of slow tests;
-Ctrl-C that works when the suite runs with SIGINT ignored; processes that end with their test."""
+Ctrl-C that works when the suite runs with SIGINT ignored; processes that end with their test; every test starts
+from the same random state."""
 
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import warnings
@@ -48,6 +50,20 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("slow") is not None and item.get_closest_marker("timeout") is None:
             item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
+
+
+@pytest.fixture(autouse=True)
+def seeded():
+    """Python's, NumPy's global and torch's random generators seeded before every test: a test that draws
+    without its own seed draws the same values in every run and in any order of the suite."""
+    import numpy as np
+
+    random.seed(0)
+    np.random.seed(0)
+    import torch  # every test session imports it anyway (kgtool's models)
+
+    torch.manual_seed(0)
+    yield
 
 
 @pytest.fixture

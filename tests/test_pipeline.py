@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import time
 from pathlib import Path
 
 import pytest
@@ -126,13 +125,13 @@ def test_pipeline_tiny_end_to_end(tmp_path):
     manifest = json.loads((report.parent / "manifest.json").read_text())
     assert sum(u["stage"] == "runs" for u in manifest["upstream"]) == 3
 
-    # a second run reuses every stage and is fast
-    t = time.perf_counter()
+    # a second run reuses every stage: nothing is built or trained again, no version is added
+    versions = sorted(str(p.relative_to(out)) for p in out.glob("*/*/v*"))
     again = runner.invoke(app, args)
     assert again.exit_code == 0, again.output
     reused = [ln for ln in again.output.splitlines() if re.match(r"^\w+ +\S+/\S+/v\d+ +reused", ln)]
     assert len(reused) == 12
-    assert time.perf_counter() - t < 60
+    assert sorted(str(p.relative_to(out)) for p in out.glob("*/*/v*")) == versions
 
 
 def test_repro_budget_trains_each_variant_for_an_hour():

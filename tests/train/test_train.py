@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -31,6 +30,7 @@ from kgtool.train.config import TrainConfig
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
 TESTS = Path(__file__).resolve().parents[1]
+KILL_DELAY_S = 0.9  # where in the checkpoint interval the kill lands: fixed, so that a failure replays
 
 
 # ----------------------------------------------------------------------------------------------- the loss
@@ -346,7 +346,7 @@ def test_resume_after_sigkill_continues_episode_count(tmp_path, processes):
             time.sleep(0.2)
         else:
             pytest.fail("no checkpoint within 60 s")
-        time.sleep(random.Random(int(time.time())).uniform(0.0, 2.0))  # a random moment of the next interval
+        time.sleep(KILL_DELAY_S)  # a moment inside the next checkpoint interval
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the training process and its worker, as a crash would
         proc.wait()
