@@ -13,6 +13,7 @@ import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 from kgtool.errors import KgtoolError
 from kgtool.jsonio import read_text, rule_lines
@@ -173,6 +174,24 @@ DEFAULT_ROOMS: dict[str, RoomType] = {
         ),
     )
 }
+
+
+TARGET_SPLITS: dict[str, tuple[str, ...]] = {
+    "ssnet-18-4": ("Toaster", "Laptop", "Pillow", "ToiletPaper"),
+    "ssnet-14-8": ("Apple", "Toaster", "Television", "Laptop", "AlarmClock", "Pillow", "ToiletPaper", "Mirror"),
+}
+"""Named zero-shot splits of the 22 targets: the unseen types of SSNet's 18/4 and 14/8 splits (ICRA 2023; CIRN,
+TDANet and AION reuse them). ``--holdout-targets`` and ``episodes --targets`` accept a name in place of types."""
+
+
+def expand_target_splits(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` with each split name of :data:`TARGET_SPLITS` replaced by its types (each type once, in order)."""
+    out: list[str] = []
+    for name in names:
+        for t in TARGET_SPLITS.get(name, (name,)):
+            if t not in out:
+                out.append(t)
+    return tuple(out)
 
 
 def room_by_name(name: str, rooms: dict[str, RoomType] | None = None) -> RoomType:

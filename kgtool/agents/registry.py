@@ -31,6 +31,7 @@ from torch import nn
 
 from kgtool.agents.base import RandomAgent
 from kgtool.agents.mjolnir import MjolnirO
+from kgtool.agents.zeroshot import MjolnirZS
 from kgtool.errors import KgtoolError
 
 
@@ -138,3 +139,15 @@ def _make_mjolnir_o_no_g(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.
 def _make_mjolnir_o_w(*, adjacency_weighted=None, word_vectors=None, **kw: Any) -> nn.Module:
     kw.pop("adjacency", None)
     return _mjolnir(adjacency=adjacency_weighted, word_vectors=word_vectors, **kw)
+
+
+@register_model("mjolnir-zs", graph_input="adjacency",
+                description="kgtool's zero-shot model: shared per-node layers over the graph, attention keyed by the target")
+def _make_mjolnir_zs(*, adjacency=None, word_vectors=None, train_adjacency=False, hidden_size=512, dropout=0.0,
+                     prev_action="index", graph_unit="relu", graph_init="default", **_: Any) -> nn.Module:
+    if adjacency is None or word_vectors is None:
+        raise KgtoolError("mjolnir-zs needs the graph adjacency and the word vectors")
+    if train_adjacency or graph_unit != "relu" or graph_init != "default":
+        raise KgtoolError("mjolnir-zs has no trainable adjacency, graph unit or graph initialisation to choose "
+                          "(--train-adjacency, --graph-unit and --graph-init are MJOLNIR-o's)")
+    return MjolnirZS(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout, prev_action=prev_action)

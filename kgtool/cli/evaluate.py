@@ -36,7 +36,8 @@ def episodes_cmd(
         "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
     targets: Annotated[Optional[str], typer.Option(
         "--targets", help="Comma-separated target types: only episodes of these (e.g. the --holdout-targets of "
-                          "a run); rooms with none of them are skipped. Default: every target.")] = None,
+                          "a run), or a named split's held-out types (ssnet-18-4, ssnet-14-8); rooms with none of them are "
+                          "skipped. Default: every target.")] = None,
     savn: Annotated[Optional[list[Path]], typer.Option(
         "--savn", exists=True, dir_okay=False, readable=True,
         help="Read SAVN episode lists (<room>_test.json) or MJOLNIR's (test_val_split/<room>_test.pkl, "

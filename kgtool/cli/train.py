@@ -87,7 +87,8 @@ def train_cmd(
                                                  "skipped).")] = None,
     holdout_targets: Annotated[Optional[str], typer.Option("--holdout-targets", help="Comma-separated target "
                                                            "types no training or validation episode has, e.g. "
-                                                           "Mug,CD,Towel,Vase (they stay in the graph and the "
+                                                           "Mug,CD,Towel,Vase, or a named split: ssnet-18-4, "
+                                                           "ssnet-14-8 (they stay in the graph and the "
                                                            "vocabulary; evaluate on them with kgtool episodes "
                                                            "--targets).")] = None,
     backend: Annotated[str, typer.Option("--backend", help="local (worker processes on this machine) or ray "

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Sequence
 
 from kgtool.errors import KgtoolError
+from kgtool.vocab import expand_target_splits
 
 STOP_RULES: tuple[str, ...] = ("sampled", "sampled+env")
 REPORT_FORMATS: tuple[str, ...] = ("md", "html")
@@ -80,6 +81,11 @@ class EpisodesConfig:
     seed: int = 0  # seed of the draw (floorplan, target, start state)
     rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")  # room types, in this order
     floorplans: tuple[int, ...] | None = None  # floorplans to draw from; None = each room's test split (21-30)
-    targets: tuple[str, ...] | None = None  # only episodes of these target types (rooms with none are skipped)
+    targets: tuple[str, ...] | None = None  # only episodes of these target types (rooms with none are skipped);
+    # a split name (kgtool.vocab.TARGET_SPLITS, e.g. ssnet-18-4) stands for its held-out types
     name: str = "default"  # artifact name
     scenes: str | None = None  # scenes artifact reference; None = the latest scenes artifact
+
+    def __post_init__(self) -> None:
+        if self.targets is not None:
+            object.__setattr__(self, "targets", expand_target_splits(self.targets))

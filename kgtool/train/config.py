@@ -9,7 +9,7 @@ from kgtool.cores import available_cores
 from kgtool.embeddings.transform import parse_vector_mode
 from kgtool.errors import KgtoolError
 from kgtool.graph.controls import CONTROLS as GRAPH_CONTROLS
-from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, room_by_name
+from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, expand_target_splits, room_by_name
 
 PAPER_EPISODES = 3_000_000
 
@@ -263,7 +263,9 @@ def whole_count(flag: str, value: Any) -> int:
 
 def check_holdout_targets(names: Sequence[str], rooms: Sequence[str]) -> tuple[str, ...]:
     """The held-out target types in vocabulary order, or one KgtoolError: a type outside the vocabulary, a
-    type that is no room's target, or every target of a trained room (of ``rooms``) held out."""
+    type that is no room's target, or every target of a trained room (of ``rooms``) held out. A split name
+    (kgtool.vocab.TARGET_SPLITS: ``ssnet-18-4``, ``ssnet-14-8``) stands for its types."""
+    names = expand_target_splits(names)
     if not names:
         return ()
     flag = "--holdout-targets"

@@ -1,0 +1,161 @@
+"""mjolnir-zs: a navigation model for target types it never trained on (kgtool's model beyond the paper).
+
+MJOLNIR-o reads its inputs type by type: the context matrix is flattened into the LSTM and the graph's last
+stage is mapped by a ``Linear(V -> 512)``, so every weight that reads a row is tied to that row's type and
+nothing learnt about finding a Toaster is used for a CD. Here no layer is indexed by type position. Each node
+i gets the same computation, with weights shared by every node:
+
+* its context row (visible, box x, y, area, cosine of its word vector with the target's);
+* its graph relation to the target ``t``: ``Â[i, t]``, ``Â[t, i]``, ``Â²[i, t]``, ``Â²[t, i]`` (scaled by V
+  so that they are of order 1) and whether i is linked to t in one hop or two;
+* its graph embedding: two graph convolutions over ``[visible_i, W_word · wordvec_i]`` with shared weights,
+  so that a node knows which of its neighbours are in view.
+
+These are mixed per node, then pooled over the nodes by attention keyed by the target's word vector (4 heads)
+and by a max over nodes; the LSTM (hidden 512) reads the pooled vectors and the previous action. Permuting
+the node order together with the target permutes nothing in the output (tested). A held-out target's episode
+therefore runs only on weights trained on other targets: what carries it is its word vector, its cosine to
+what is in view and its place in the graph.
+
+The recurrent head (previous action, dropout on the LSTM input, actor, critic, the batched learning pass) is
+MJOLNIR-o's, so the trainer, the evaluator and resume treat it as they treat MJOLNIR-o.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from kgtool.actions import NUM_ACTIONS
+from kgtool.agents.base import ObsBatch
+from kgtool.agents.lstm_sequence import lstm_over_steps
+from kgtool.agents.mjolnir import ACTION_EMBED, CONTEXT_DIM, PREV_ACTION_MODES, init_policy_head, normalize_adjacency
+from kgtool.errors import KgtoolError
+
+NODE_SIZE = 64
+"""Width of the per-node features after the shared layers."""
+HEADS = 4
+"""Attention heads of the pooling over nodes."""
+RELATION_DIM = 6
+
+
+class MjolnirZS(nn.Module):
+    """The zero-shot model: shared per-node layers, attention over the nodes keyed by the target, an LSTM."""
+
+    def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
+                 node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index") -> None:
+        super().__init__()
+        adjacency = np.asarray(adjacency, dtype=np.float64)
+        word_vectors = np.asarray(word_vectors, dtype=np.float32)
+        v = adjacency.shape[0]
+        if word_vectors.ndim != 2 or word_vectors.shape[0] != v:
+            raise KgtoolError(f"word vectors have shape {word_vectors.shape}, expected ({v}, D) for a {v}-node graph")
+        if node_size % HEADS:
+            raise KgtoolError(f"node_size must be a multiple of {HEADS}, got {node_size}")
+        if prev_action not in PREV_ACTION_MODES:
+            raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
+        self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
+        self.prev_action = prev_action
+        a_hat = torch.from_numpy(normalize_adjacency(adjacency))
+        linked = torch.from_numpy((adjacency > 0).astype(np.float32))
+        self.register_buffer("a_hat", a_hat)
+        self.register_buffer("a_hat2", a_hat @ a_hat)
+        self.register_buffer("linked", linked)  # i -> j in one hop (either direction is read below)
+        self.register_buffer("linked2", ((linked @ linked) > 0).float())
+        self.register_buffer("word_vectors", torch.from_numpy(word_vectors))
+        self.word = nn.Linear(self.word_dim, node_size)
+        self.gcn1 = nn.Linear(node_size + 1, node_size)
+        self.gcn2 = nn.Linear(node_size, node_size)
+        self.node = nn.Linear(CONTEXT_DIM + RELATION_DIM + node_size, node_size)
+        self.query = nn.Linear(self.word_dim, node_size)
+        self.key = nn.Linear(node_size, node_size)
+        self.value = nn.Linear(node_size, node_size)
+        if prev_action == "index":
+            self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
+        else:  # as MJOLNIR-o's release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
+            self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
+        self.dropout_p = float(dropout)
+        self.dropout = nn.Dropout(dropout)
+        self.lstm = nn.LSTMCell(ACTION_EMBED + 2 * node_size, hidden_size)
+        self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
+        self.critic = nn.Linear(hidden_size, 1)
+        init_policy_head(self.lstm, self.actor, self.critic)
+
+    # ----- recurrent state -----
+    def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
+        """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
+        z = torch.zeros(batch, self.hidden_size)
+        if self.prev_action == "probs":
+            return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
+        return z, z.clone()
+
+    @property
+    def lstm_input_size(self) -> int:
+        return self.lstm.input_size
+
+    # ----- the per-node layers -----
+    def relations(self, target: torch.Tensor) -> torch.Tensor:
+        """(B,) target indices -> (B, V, 6): each node's relation to its state's target in the graph."""
+        v = float(self.num_types)
+        cols = [self.a_hat[:, target].T * v, self.a_hat[target, :] * v, self.a_hat2[:, target].T * v,
+                self.a_hat2[target, :] * v, torch.maximum(self.linked[:, target].T, self.linked[target, :]),
+                torch.maximum(self.linked2[:, target].T, self.linked2[target, :])]
+        return torch.stack(cols, dim=-1)
+
+    def node_features(self, context: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(B, V, 5) context and (B,) targets -> (B, V, node_size), the same layers at every node."""
+        words = self.word(self.word_vectors)  # (V, n)
+        x = torch.cat([context[..., :1], words.expand(context.shape[0], -1, -1)], dim=-1)  # (B, V, n + 1)
+        h = F.relu(self.gcn1(torch.matmul(self.a_hat, x)))
+        h = F.relu(self.gcn2(torch.matmul(self.a_hat, h)))
+        return F.relu(self.node(torch.cat([context, self.relations(target), h], dim=-1)))
+
+    def pooled(self, obs: ObsBatch) -> torch.Tensor:
+        """(B, 2 * node_size): attention over the nodes keyed by the target's word vector, and a max over them."""
+        nodes = self.node_features(obs.context, obs.target)  # (B, V, n)
+        b, v, n = nodes.shape
+        d = n // HEADS
+        q = self.query(self.word_vectors[obs.target]).view(b, HEADS, 1, d)
+        k = self.key(nodes).view(b, v, HEADS, d).transpose(1, 2)  # (B, H, V, d)
+        val = self.value(nodes).view(b, v, HEADS, d).transpose(1, 2)
+        weights = torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)  # (B, H, 1, V)
+        attended = torch.matmul(weights, val).reshape(b, n)
+        return torch.cat([attended, nodes.max(dim=1).values], dim=-1)
+
+    # ----- the recurrent head (as MJOLNIR-o's) -----
+    def _lstm_input(self, obs: ObsBatch, pooled: torch.Tensor, prev_probs: torch.Tensor | None) -> torch.Tensor:
+        if self.prev_action == "index":
+            action = self.embed_action(obs.prev_action)
+        else:
+            action = F.relu(self.embed_action(prev_probs))
+        joint = torch.cat([action, pooled], dim=1)
+        if not self.training:
+            return joint
+        if obs.dropout_mask is not None:  # the trainer's own mask, so that its learning pass reuses it
+            return joint * obs.dropout_mask
+        return self.dropout(joint)
+
+    def forward(self, obs: ObsBatch, state=None):
+        if state is None:
+            state = self.initial_state(obs.batch_size)
+        prev_probs = state[2] if self.prev_action == "probs" else None
+        h, c = self.lstm(self._lstm_input(obs, self.pooled(obs), prev_probs), (state[0], state[1]))
+        logits = self.actor(h)
+        if self.prev_action == "probs":
+            return logits, self.critic(h), (h, c, F.softmax(logits, dim=1).detach())
+        return logits, self.critic(h), (h, c)
+
+    def sequence_extra(self, state) -> torch.Tensor | None:
+        """What the learning pass needs from the acting pass's recurrent state at a step (previous probs)."""
+        return state[2] if self.prev_action == "probs" else None
+
+    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None,
+                         keep: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (N, 6) and values (N,) of a whole rollout in one pass (as :meth:`MjolnirO.forward_sequence`)."""
+        x = self._lstm_input(obs, self.pooled(obs), extra)
+        h = lstm_over_steps(self.lstm, x, valid, state0, keep)
+        return self.actor(h), self.critic(h).squeeze(1)
