@@ -80,7 +80,7 @@ def load_results(path: Path | str) -> dict[str, Any]:
                           if p.is_file()), None)
     if controls_path is not None:  # eval --graph-controls: each run's episodes with a control graph
         data["control_rows"] = read_episode_rows(controls_path)
-    runs_path = path.parent / "runs.json"  # benchmarks/keep_results.py: each run's kgtool train line
+    runs_path = path.parent / "runs.json"  # tools/keep_results.py: each run's kgtool train line
     if runs_path.is_file():
         try:
             data["train_commands"] = [r["train"] for r in json.loads(runs_path.read_text())["runs"]]

@@ -1,6 +1,6 @@
 """Build docs/reproduction.md, the page of verdicts on the paper's claims, from eval results files.
 
-    python benchmarks/reproduction_page.py --results outputs/eval/main/v1/results.json \
+    python tools/reproduction_page.py --results outputs/eval/main/v1/results.json \
         [--results results/FOLDER/results.json.gz ...] [--note-file FILE ...] [--note TEXT ...] \
         --out docs/reproduction.md
 
@@ -38,7 +38,7 @@ def read_notes(path: Path) -> list[str]:
 
 def command_line(args: argparse.Namespace) -> str:
     """The command that writes this page again, with the options as given."""
-    parts = ["python", "benchmarks/reproduction_page.py"]
+    parts = ["python", "tools/reproduction_page.py"]
     parts += [a for p in args.results for a in ("--results", str(p))]
     parts += [a for p in args.note_file for a in ("--note-file", str(p))]
     parts += [a for n in args.note for a in ("--note", n)]
