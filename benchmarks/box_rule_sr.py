@@ -71,7 +71,11 @@ def main() -> None:
             if r["stop"] == "sampled" and r["model"] in rows:
                 rows[r["model"]][r["episode_id"]] = r
     ids = sorted(set(rows[names[0]]) & set(rows[names[1]]))
-    get = lambda n, k: np.array([float(rows[n][i][k] in ("1", "True", "true")) if k == "success" else float(rows[n][i][k]) for i in ids])
+
+    def get(n, k):
+        return np.array([float(rows[n][i][k] in ("1", "True", "true")) if k == "success" else float(rows[n][i][k])
+                         for i in ids])
+
     rng = np.random.default_rng(0)
     print(f"# {ckpt} ({data['episodes']} episodes trained), {len(ids)} episodes of {args.episodes}; "
           f"load average {load0:.2f} -> {os.getloadavg()[0]:.2f}")

@@ -88,10 +88,9 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from kgtool.artifacts import ArtifactStore
-    from kgtool.evaluate.config import EpisodesConfig
-    from kgtool.evaluate.episodes import generate_episodes
     from kgtool.cores import available_cores
-    from kgtool.evaluate.config import EvalConfig
+    from kgtool.evaluate.config import EpisodesConfig, EvalConfig
+    from kgtool.evaluate.episodes import generate_episodes
     from kgtool.evaluate.models import load_models
     from kgtool.evaluate.runner import run_all
     from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set

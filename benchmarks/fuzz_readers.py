@@ -23,10 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-import hypothesis  # noqa: E402
-from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
+import hypothesis
+from hypothesis import HealthCheck, Phase, given, settings
 
-import _fuzz_targets as ft  # noqa: E402
+import _fuzz_targets as ft
 
 
 def run_target(target: ft.Target, cases: int, seed: int | None) -> dict:
@@ -45,7 +45,7 @@ def run_target(target: ft.Target, cases: int, seed: int | None) -> dict:
             root.mkdir()
             try:
                 outcomes[ft.check_case(target, root, case)] += 1
-            except Exception as exc:  # noqa: BLE001 - a finding: collect it, keep fuzzing
+            except Exception as exc:  # a finding: collect it, keep fuzzing
                 tb = traceback.extract_tb(exc.__traceback__)
                 where = next((f"{Path(f.filename).name}:{f.lineno}" for f in reversed(tb)
                               if "/kgtool/" in f.filename), "?")

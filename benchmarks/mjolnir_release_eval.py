@@ -125,10 +125,11 @@ def main() -> None:
     args = ap.parse_args()
     if (args.run is None) == (args.checkpoint is None):
         raise SystemExit("give --run or --checkpoint")
+    import torch
+
     from kgtool.artifacts import ArtifactStore
     from kgtool.train.checkpoints import load_trained_agent
     from kgtool.train.release_import import release_state_dict
-    import torch
 
     store = ArtifactStore(args.out)
     export = store.resolve(args.export, "mjolnir").path

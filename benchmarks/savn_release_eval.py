@@ -32,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the
 
 def _models(tmp: Path):
     from _released import D, V, glove_text, released_state_dict, save
-
     from kgtool.artifacts import ArtifactStore
     from kgtool.train.checkpoints import load_trained_agent
     from kgtool.train.release_import import ImportConfig, import_release

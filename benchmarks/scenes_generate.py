@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--baseline-floorplans", default="1,201,301,401")
     ap.add_argument("--skip-full", action="store_true", help="only the baseline comparison")
     args = ap.parse_args()
-    import torch  # noqa: F401  (not used; keeps thread settings comparable with the rest of kgtool)
+    import torch  # keeps thread settings comparable with the rest of kgtool
 
     torch.set_num_threads(1)
     from kgtool.scenes.generator import GeneratorConfig, generate_scene, generate_scenes

@@ -30,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-import _stress as ss  # noqa: E402
+import _stress as ss
 
 
 def main() -> int:
@@ -92,7 +92,7 @@ def main() -> int:
                 if with_race:
                     notes.append("train-race " + ss.race_train(work / "train-race", race_span, rng, r % 2 == 0))
                 status = "ok"
-            except Exception as exc:  # noqa: BLE001 - count it and go on: the totals are the result
+            except Exception as exc:  # count it and go on: the totals are the result
                 failures += 1
                 status = f"FAILED: {type(exc).__name__}: {str(exc)[:300]}"
                 traceback.print_exc()

@@ -58,7 +58,7 @@ def main() -> None:
     for r in rooms:
         try:
             tables[r] = load_partial_reward_matrix(store, r).prob_table(types)
-        except Exception:  # noqa: BLE001 - rewards only shape the reported reward, not SR/SPL
+        except Exception:  # rewards only shape the reported reward, not SR/SPL
             pass
     out = {"run": agent.run.ref, "checkpoint": agent.checkpoint_path.name, "episodes_trained": agent.episodes_trained,
            "per_room": args.per_room, "seed": args.seed, "splits": {}}

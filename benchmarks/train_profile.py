@@ -86,9 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     from kgtool.agents.observation import cosine_matrix
     from kgtool.artifacts import ArtifactStore
     from kgtool.rewards.shaping import RewardConfig
+    from kgtool.train import rollout
     from kgtool.train.a3c import LossConfig, SharedAdam, WorkerSpec, worker_parts
     from kgtool.train.config import TrainConfig
-    from kgtool.train import rollout
 
     try:
         from kgtool.train import refill

@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kgtool.graph.demo import SceneSampler  # noqa: E402
+from kgtool.graph.demo import SceneSampler
 
 SYLLABLES = ("ba", "ko", "ri", "tan", "mel", "so", "dra", "pi", "lu", "ven", "cor", "na", "te", "gul", "fi", "zo",
              "ar", "ent", "ol", "us", "mi", "qua", "ste", "ro")

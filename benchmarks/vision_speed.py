@@ -80,7 +80,7 @@ def _render_job(args):
 
     worlds = _worlds(fps)
     frames, secs, cpu = 0, 0.0, 0.0
-    for fp, world in worlds.items():
+    for world in worlds.values():
         r = Renderer.for_world(world, resolution)
         states = _sample(world, n)
         t0, c0 = time.perf_counter(), time.process_time()

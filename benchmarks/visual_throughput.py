@@ -120,7 +120,8 @@ def main() -> None:
     trainers = {}
     for n in names:  # "scene-priors:bfloat16" = that model with that precision; ":reference" its plain GCN
         model, *opts = n.split(":")
-        extra = {"precision": o for o in opts if o != "reference"}
+        precisions = [o for o in opts if o != "reference"]
+        extra = {"precision": precisions[-1]} if precisions else {}  # the last one named wins
         trainers[n] = t = Trainer(model, visual if model_spec(model).needs_features else base, args.seed, args.envs,
                                   args.lr, **extra)
         if "reference" in opts:

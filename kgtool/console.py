@@ -91,7 +91,13 @@ class ProgressDisplay:
         if self.enabled and self.stream.isatty():
             from rich.console import Console  # lazy: rich
             from rich.progress import (  # lazy: rich
-                BarColumn, DownloadColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn,
+                BarColumn,
+                DownloadColumn,
+                MofNCompleteColumn,
+                Progress,
+                ProgressColumn,
+                TextColumn,
+                TimeElapsedColumn,
                 TransferSpeedColumn,
             )
 

@@ -228,7 +228,7 @@ def _draw_when_told(conn, frame_args) -> None:
         conn.send(("ok", ""))
     except EOFError:  # the caller went away without a job
         pass
-    except Exception as exc:  # noqa: BLE001 - handed to the caller, which raises it
+    except Exception as exc:  # handed to the caller, which raises it
         conn.send(("error", exc))
     finally:
         conn.close()

@@ -78,7 +78,7 @@ def read_npy(path: Path | str, what: str = "array"):
             return np.load(path, allow_pickle=False)
     except MemoryError:
         raise KgtoolError(f"{path}: not a readable .npy {what} (its header asks for more memory than there is)") from None
-    except Exception as exc:  # noqa: BLE001 - numpy's header parser raises ValueError, EOFError, SyntaxError,
+    except Exception as exc:  # numpy's header parser raises ValueError, EOFError, SyntaxError,
         # tokenize errors and more on a damaged file; all of them mean the same thing to the user
         first = (str(exc).splitlines() or [""])[0][:120]
         raise KgtoolError(f"{path}: not a readable .npy {what} ({type(exc).__name__}: {first})") from None

@@ -3,6 +3,7 @@ and a UTF-16 file is one error line that says so."""
 
 from __future__ import annotations
 
+import functools
 import gzip
 import json
 import zipfile
@@ -95,9 +96,9 @@ def test_episode_lists_and_results(tmp_path):
 
 
 def test_importers(tmp_path):
+    from _scene_fakes import make_alfred
     from kgtool.scenes.import_alfred import import_alfred
     from kgtool.scenes.import_thor import import_thor_metadata
-    from _scene_fakes import make_alfred
 
     meta = json.dumps([{"objectType": "Toilet", "objectId": "Toilet|+00.50|+00.00|+00.50",
                         "position": {"x": 0.5, "y": 0.0, "z": 0.5}}], indent=1)
@@ -149,10 +150,13 @@ def test_vg_reader_exact_and_fast_path(tmp_path):
     ids = _same(tmp_path, "relationships.json", text, lambda p: [r["image_id"] for r in iter_records(p)])
     assert ids == [1, 2]
     types = ("Mug", "TableTop", "Sink")
+
+    def images(p, fast):
+        return b.count_relationships(p, NameMapper(types), b.PredicateCanon(load_aliases(None)), None,
+                                     fast=fast).images
+
     for fast in (False, True):
-        counts = _same(tmp_path / f"f{fast}", "relationships.json", text,
-                       lambda p: b.count_relationships(p, NameMapper(types), b.PredicateCanon(load_aliases(None)), None,
-                                                       fast=fast).images)
+        counts = _same(tmp_path / f"f{fast}", "relationships.json", text, functools.partial(images, fast=fast))
         assert counts == 2
 
 

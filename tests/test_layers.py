@@ -131,7 +131,7 @@ def test_every_function_level_import_says_why_it_is_lazy():
     """Imports belong at the top of a module; one inside a function is marked ``# lazy: <reason>`` (a heavy
     library it keeps unloaded, or the CLI's start-up), docs/contributing.md."""
     unmarked = []
-    for name, path in sorted(_modules().items()):
+    for _name, path in sorted(_modules().items()):
         source = path.read_text(encoding="utf-8")
         lines = source.splitlines()
         for fn in ast.walk(ast.parse(source)):

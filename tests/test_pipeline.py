@@ -60,12 +60,11 @@ def test_visual_models_add_the_encoder_and_features_stages(tmp_path):
     every floorplan, at the budget's sizes; a second call reuses both; a checkpoint replaces the encoder."""
     import torch
 
+    import _train_world as tw
     from _vision_fakes import fake_torchvision_state
     from kgtool.artifacts import ArtifactStore
     from kgtool.pipeline import _visual_stages
     from kgtool.scenes.store import write_scene_set
-
-    import _train_world as tw
 
     store = ArtifactStore(tmp_path / "out")
     with store.begin("scenes", "tiny", params={"tiny": 1}) as work:

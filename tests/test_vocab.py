@@ -2,13 +2,17 @@ import json
 
 import pytest
 
+from conftest import shared_path
 from kgtool.errors import KgtoolError
 from kgtool.vocab import (
-    DEFAULT_ROOMS, DEFAULT_VOCABULARY, floorplan_number, load_rooms, load_vocabulary, room_by_name,
+    DEFAULT_ROOMS,
+    DEFAULT_VOCABULARY,
+    floorplan_number,
+    load_rooms,
+    load_vocabulary,
+    room_by_name,
     room_of_floorplan,
 )
-
-from conftest import shared_path
 
 
 def test_default_vocabulary_is_mjolnir_order():

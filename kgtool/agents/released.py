@@ -33,8 +33,18 @@ from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.mjolnir import ACTION_EMBED
 from kgtool.agents.registry import register_model
-from kgtool.agents.visual import (EMBED_DIM, HIDDEN, IMAGE_CHANNELS, TARGET_DIM, BaselineModel, GraphStream,
-                                  MjolnirR, VisualEmbedding, _check_features, _need)
+from kgtool.agents.visual import (
+    EMBED_DIM,
+    HIDDEN,
+    IMAGE_CHANNELS,
+    TARGET_DIM,
+    BaselineModel,
+    GraphStream,
+    MjolnirR,
+    VisualEmbedding,
+    _check_features,
+    _need,
+)
 
 
 def _with_probs(state: Any, batch: int, hidden: int):

@@ -11,9 +11,9 @@ import sys
 import typer
 
 from kgtool import __version__
-from kgtool.errors import one_line
 from kgtool.cli import artifacts, embeddings, evaluate, graph, rewards, runs, scenes, train, vision
 from kgtool.cli import pipeline as pipeline_cli
+from kgtool.errors import one_line
 
 app = typer.Typer(
     name="kgtool",

@@ -52,7 +52,7 @@ def handle_errors(func: F) -> F:
             fail("interrupted; no partial artifact was kept", 130)
         except typer.Exit:
             raise
-        except Exception as exc:  # noqa: BLE001 - last line of defence against tracebacks
+        except Exception as exc:  # last line of defence against tracebacks
             if os.environ.get("KGTOOL_DEBUG"):
                 traceback.print_exc(file=sys.stderr)
             fail(f"internal error: {type(exc).__name__}: {exc} (set KGTOOL_DEBUG=1 for the traceback)", 1)

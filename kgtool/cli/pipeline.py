@@ -44,7 +44,11 @@ def pipeline_cmd(
     """Every stage in order on the embedded defaults (graph -> embeddings -> scenes -> M -> train -> eval)."""
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.pipeline import (  # lazy: CLI start-up
-        DEFAULT_MODELS, PipelineConfig, budget_from, expand_models, run_pipeline,
+        DEFAULT_MODELS,
+        PipelineConfig,
+        budget_from,
+        expand_models,
+        run_pipeline,
     )
 
     chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None

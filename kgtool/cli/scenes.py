@@ -280,7 +280,6 @@ def stats_cmd(
     from kgtool.errors import KgtoolError  # lazy: CLI start-up
     from kgtool.scenes.stats import format_stats_table, scene_set_stats  # lazy: CLI start-up
     from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
-
     from kgtool.vocab import DEFAULT_ROOMS, room_by_name  # lazy: CLI start-up
 
     rooms = {room_by_name(room).name: room_by_name(room)} if room else DEFAULT_ROOMS

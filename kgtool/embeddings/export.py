@@ -22,7 +22,14 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import byte_progress
 from kgtool.embeddings.config import ExportConfig
 from kgtool.embeddings.lookup import (
-    MISSING, RULE_ORDER, Candidate, candidates_for, describe_tried, load_aliases, resolve, tokens_needed,
+    MISSING,
+    RULE_ORDER,
+    Candidate,
+    candidates_for,
+    describe_tried,
+    load_aliases,
+    resolve,
+    tokens_needed,
 )
 from kgtool.embeddings.offline import locate_offline, lookup_offline
 from kgtool.embeddings.reader import scan_glove

@@ -79,7 +79,7 @@ def lookup_offline(src: OfflineSource, tokens: set[str]) -> tuple[dict[str, tupl
         with warnings.catch_warnings():  # fastparquet's deprecation notices about pandas options
             warnings.simplefilter("ignore")
             words = fastparquet.ParquetFile(str(src.index)).to_pandas()
-    except Exception as exc:  # noqa: BLE001 - any parquet failure is a broken install
+    except Exception as exc:  # any parquet failure is a broken install
         raise KgtoolError(f"{src.index}: cannot read the packaged word index ({exc})") from None
     if words.shape[1] != 1:
         raise KgtoolError(f"{src.index}: expected one column of words, found {list(words.columns)}")

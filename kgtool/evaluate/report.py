@@ -35,14 +35,18 @@ import numpy as np
 from kgtool.evaluate import failures, paper
 from kgtool.evaluate.blocks import Block, fmt, pair, paper_pair, render_html, render_markdown, room_title
 from kgtool.evaluate.convergence import convergence_section
+from kgtool.evaluate.graph_controls import graph_control_blocks
 from kgtool.evaluate.metrics import (
-    END_KINDS, aggregate, aggregate_to_json, episodes_ended_otherwise, paired_difference,
+    END_KINDS,
+    aggregate,
+    aggregate_to_json,
+    episodes_ended_otherwise,
+    paired_difference,
 )
 from kgtool.evaluate.models import holdout_of
 from kgtool.evaluate.order import order_blocks, variant_key
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
-from kgtool.evaluate.graph_controls import graph_control_blocks
 from kgtool.evaluate.versus_random import versus_random
 from kgtool.train.curve import read_run_curves
 

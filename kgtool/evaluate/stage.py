@@ -14,7 +14,12 @@ from kgtool.evaluate.config import EpisodesConfig, EvalConfig
 from kgtool.evaluate.episodes import generate_episodes, load_episodes
 from kgtool.evaluate.graph_controls import control_models, graph_control_rows
 from kgtool.evaluate.models import (
-    attach_visual_features, check_inputs, holdout_notes, load_models, reward_tables, scenes_ref_of,
+    attach_visual_features,
+    check_inputs,
+    holdout_notes,
+    load_models,
+    reward_tables,
+    scenes_ref_of,
 )
 from kgtool.evaluate.report import write_report
 from kgtool.evaluate.runner import run_all

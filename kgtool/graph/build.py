@@ -20,6 +20,7 @@ from pathlib import Path
 from kgtool.artifacts import ArtifactStore
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
+from kgtool.figures import BackgroundHeatmap
 from kgtool.graph.aliases import load_aliases
 from kgtool.graph.compare import compare_adjacency, load_reference
 from kgtool.graph.config import GraphConfig
@@ -27,7 +28,6 @@ from kgtool.graph.counting import PredicateCanon, count_objects, count_relations
 from kgtool.graph.imported import import_adjacency
 from kgtool.graph.inputs import check_file, resolve_inputs
 from kgtool.graph.names import NameMapper, load_overrides
-from kgtool.figures import BackgroundHeatmap
 from kgtool.graph.outputs import assemble, heatmap_style, write_outputs
 from kgtool.graph.result import GraphResult
 from kgtool.graph.words import normalise

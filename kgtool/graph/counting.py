@@ -154,7 +154,7 @@ def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts
                 for text in texts:
                     try:
                         rels = decode(text).relationships
-                    except Exception:  # noqa: BLE001 - any surprise: the exact reader re-reads and explains
+                    except Exception:  # any surprise: the exact reader re-reads and explains
                         raise _FastPathFailed from None
                     n_images += 1
                     try:
@@ -201,7 +201,7 @@ def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts
                                 key = (pid * v + si) * v + oi
                                 triples[key] = tri_get(key, 0) + 1
                                 n_matched += 1
-                    except Exception:  # noqa: BLE001
+                    except Exception:
                         raise _FastPathFailed from None
                     n_rel += len(rels)
             except FastPathUnavailable:

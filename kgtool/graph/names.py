@@ -29,6 +29,7 @@ import functools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+
 from kgtool.errors import KgtoolError
 from kgtool.graph.aliases import EMPTY, AliasTable
 from kgtool.graph.words import normalise

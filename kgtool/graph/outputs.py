@@ -35,7 +35,7 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
     rows: dict[tuple[int, str, str], list] = {}
     unmatched: dict[str, int] = {}
     synset_hits: dict[str, int] = {}
-    for (raw, syn), n in counts.synset_occurrences.items():
+    for (raw, _syn), n in counts.synset_occurrences.items():
         synset_hits[raw] = synset_hits.get(raw, 0) + n
     for raw, n in counts.name_occurrences.items():
         m = counts.name_matches.get(raw)

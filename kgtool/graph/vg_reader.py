@@ -46,7 +46,7 @@ class ByteSource:
         for c in self.closers:
             try:
                 c.close()
-            except Exception:  # noqa: BLE001 - closing is best effort
+            except Exception:  # closing is best effort
                 pass
 
 

@@ -16,6 +16,7 @@ from kgtool.scenes.import_thor import import_thor_metadata
 from kgtool.scenes.model import Scene
 from kgtool.scenes.typemap import TypeMapper
 
+
 def detect_format(path: Path) -> str:
     """The format of a real scene source on disk (``--scenes-format auto``)."""
     if path.is_dir():

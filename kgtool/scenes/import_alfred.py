@@ -109,7 +109,7 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
                 if t is not None:
                     out_id = "|".join(parts[:4]) if (j == 0 and t == src_type) else make_object_id(t, center)
                     objects.append(SceneObject(out_id, t, center, size_of(t, sizes)))
-        for otype, xyz, tf, i in poses_by_fp.get(fp, []):
+        for otype, xyz, _tf, _i in poses_by_fp.get(fp, []):
             positioned.add(otype)
             t = mapper(otype, room)
             if t is None:

@@ -21,6 +21,9 @@ from kgtool.errors import KgtoolError
 from kgtool.scenes.model import AGENT_Y, Scene, SceneObject
 from kgtool.vocab import room_of_floorplan
 
+# AGENT_Y is re-exported: the importers take it from here with the rest
+__all__ = ["AGENT_Y", "FALLBACK_SIZE", "checked_scene", "dedupe", "finite", "json_object", "room_name", "size_of"]
+
 FALLBACK_SIZE = (0.3, 0.3, 0.3)
 
 

@@ -3,7 +3,12 @@
 ``from kgtool.scenes.model import Scene``."""
 
 from kgtool.sim.scene import (
-    AGENT_Y, GRID_SIZE, Scene, SceneObject, make_object_id, parse_object_id,
+    AGENT_Y,
+    GRID_SIZE,
+    Scene,
+    SceneObject,
+    make_object_id,
+    parse_object_id,
 )
 
 __all__ = ["AGENT_Y", "GRID_SIZE", "Scene", "SceneObject", "make_object_id", "parse_object_id"]

@@ -13,7 +13,6 @@ from kgtool.scenes.formats import detect_format, read_scenes
 from kgtool.scenes.model import Scene
 from kgtool.scenes.store import ensure_builtin_scenes, load_scene_set
 
-
 SCENE_FORMATS = ("auto", "artifact", *FORMATS)  # --scenes-format: a scene artifact, or a real format
 
 

@@ -35,8 +35,14 @@ from kgtool.scenes.sizes import load_size_table
 from kgtool.scenes.stats import scene_set_stats
 from kgtool.scenes.typemap import TypeMapper, load_type_map
 from kgtool.sim.world import SimConfig, World, parse_state_key
-from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, format_ranges, room_by_name
-from kgtool.vocab import parse_floorplan_list  # noqa: F401  (part of this module's interface)
+from kgtool.vocab import (
+    DEFAULT_ROOMS,
+    RoomType,
+    floorplan_number,
+    format_ranges,
+    parse_floorplan_list,  # noqa: F401  (part of this module's interface)
+    room_by_name,
+)
 
 STAGE = "scenes"
 INDEX = "index.json"

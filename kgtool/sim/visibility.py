@@ -80,7 +80,7 @@ def compute_visibility(world: Any) -> None:
     )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
     bases_t = np.ascontiguousarray(bases.transpose(0, 2, 1))
     h_min, h_max = min(cfg.horizons), max(cfg.horizons)
-    O = world.n_orientations
+    n_orient = world.n_orientations  # O in the shapes below
     cy = world.camera_y
     dist = cam.horizontal_distance_to_boxes(world.cell_xz, box_min, box_max) if n_obj else np.zeros((len(world.cell_xz), 0))
     occ_dist = cam.horizontal_distance_to_boxes(world.cell_xz, occ_min, occ_max) if len(occ_min) else None
@@ -125,13 +125,13 @@ def compute_visibility(world: Any) -> None:
         rel = q - origin
         cam_pts = np.matmul(rel[None], bases_t)  # (O, P, 3)
         inview = cam.in_frustum(cam_pts, camera)  # (O, P)
-        vis = np.zeros((O, len(cand)), dtype=bool)
+        vis = np.zeros((n_orient, len(cand)), dtype=bool)
         oi, pi = np.nonzero(inview)
         vis[oi, local[pi]] = True
         vo, vc = np.nonzero(vis)
         if vo.size == 0:
             continue
-        out_state.append(k * O + vo)
+        out_state.append(k * n_orient + vo)
         out_obj.append(cand[vc])
 
     if out_state:
@@ -140,12 +140,12 @@ def compute_visibility(world: Any) -> None:
         order = np.lexsort((ob, st))
         st, ob = st[order], ob[order]
         # boxes of all visible (state, object) pairs at once: corners in each state's camera frame
-        cell = st // O
+        cell = st // n_orient
         origins = np.stack([world.cell_xz[cell, 0], np.full(len(st), cy), world.cell_xz[cell, 1]], axis=1)
         bx = np.empty((len(st), 4), dtype=np.float32)
         for a in range(0, len(st), 65536):  # bounded memory for very large scenes
             b = slice(a, a + 65536)
-            cc = np.matmul(corners[ob[b]] - origins[b, None, :], bases_t[st[b] % O])  # (n, 8, 3)
+            cc = np.matmul(corners[ob[b]] - origins[b, None, :], bases_t[st[b] % n_orient])  # (n, 8, 3)
             bx[b] = cam.project_box_corners(cc, camera)[0]
     else:
         st, ob, bx = np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 4), np.float32)

@@ -54,7 +54,7 @@ class AI2ThorSource:
             return Controller(**kwargs)
         except ValueError as exc:  # AI2-THOR's answer to a scene its build does not have
             raise KgtoolError(f"AI2-THOR: {' '.join(str(exc).split())[:300]}") from None
-        except Exception as exc:  # noqa: BLE001 - Unity failed to start: one line with AI2-THOR's reason
+        except Exception as exc:  # Unity failed to start: one line with AI2-THOR's reason
             raise KgtoolError(f"AI2-THOR did not start ({type(exc).__name__}: {' '.join(str(exc).split())[:240]}); "
                               f"a machine without a display needs --platform cloud or an X server "
                               f"(docs/scenes.md)") from None

@@ -60,7 +60,7 @@ def _call(controller, floorplan: int, where: str, **kwargs):
         return controller.step(**kwargs)
     except KgtoolError:
         raise
-    except Exception as exc:  # noqa: BLE001 - any controller failure is reported with the state it hit
+    except Exception as exc:  # any controller failure is reported with the state it hit
         raise ControllerFailure(floorplan, where, exc) from exc
 
 

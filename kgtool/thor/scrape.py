@@ -166,7 +166,7 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
             except ValueError as exc:
                 raise KgtoolError(f"the controller does not know scene FloorPlan{fp} ({' '.join(str(exc).split())[:160]})"
                                   ) from None
-            except Exception as exc:  # noqa: BLE001 - a crash while loading counts as a failure mid-floorplan
+            except Exception as exc:  # a crash while loading counts as a failure mid-floorplan
                 raise _failure(fp, work, len(done), ControllerFailure(fp, "reset", exc)) from None
             partial = work / f".FloorPlan{fp}.partial"
             shutil.rmtree(partial, ignore_errors=True)
@@ -199,7 +199,7 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
     finally:
         try:
             controller.stop()
-        except Exception:  # noqa: BLE001 - stopping a crashed Unity may fail too; the result stands
+        except Exception:  # stopping a crashed Unity may fail too; the result stands
             pass
     return done
 
@@ -214,7 +214,7 @@ def _failure(fp: int, work: Path, n_done: int, f: ControllerFailure) -> KgtoolEr
 def _scenes_in_build(controller) -> set[str]:
     try:
         names = getattr(controller, "scenes_in_build", None)
-    except Exception:  # noqa: BLE001 - old builds have no GetScenesInBuild: skip the early check
+    except Exception:  # old builds have no GetScenesInBuild: skip the early check
         return set()
     return set(names or ())
 

@@ -138,7 +138,7 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
             queue.put(("episodes", rank, records, steps, time.perf_counter() - t0))
     except NonFiniteWeights as exc:  # the main process stops the run as diverged
         queue.put(("diverged", rank, str(exc), 0, 0.0))
-    except BaseException as exc:  # noqa: BLE001 - reported to the main process, which fails with one line
+    except BaseException as exc:  # reported to the main process, which fails with one line
         queue.put(("error", rank, f"{type(exc).__name__}: {exc}", 0, 0.0))
     finally:
         queue.put(("exit", rank, None, 0, 0.0))

@@ -109,7 +109,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         if any(k in text.lower() for k in ("weights only load failed", "unsupported global", "unsupported operand")):
             raise KgtoolError(_refusal(path, text)) from None
         raise KgtoolError(f"{path}: corrupt checkpoint (UnpicklingError: {text.splitlines()[0][:120]})") from None
-    except Exception as exc:  # noqa: BLE001 - a damaged file makes torch's zip and weights-only readers raise
+    except Exception as exc:  # a damaged file makes torch's zip and weights-only readers raise
         # RuntimeError, EOFError, BadZipFile, struct.error, ValueError, ...; nothing of the file has run
         first = (str(exc).splitlines() or [""])[0][:120]
         raise KgtoolError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {first})") from None

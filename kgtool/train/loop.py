@@ -30,7 +30,13 @@ from kgtool.train.local_pool import LocalWorkers
 from kgtool.train.progress import TrainProgress
 from kgtool.train.ray_backend import RayWorkers
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS, VAL_FIELDS, graph_active_columns, read_run_json, session_seeds, train_sr_columns, truncate_csv,
+    EPISODE_FIELDS,
+    VAL_FIELDS,
+    graph_active_columns,
+    read_run_json,
+    session_seeds,
+    train_sr_columns,
+    truncate_csv,
     write_run_json,
 )
 

@@ -188,5 +188,5 @@ def _reconstructed() -> bool:
         with warnings.catch_warnings():  # deprecated in recent Ray, still the way to ask
             warnings.simplefilter("ignore")
             return bool(ray.get_runtime_context().was_current_actor_reconstructed)
-    except Exception:  # noqa: BLE001 - not in an actor, or an older API
+    except Exception:  # not in an actor, or an older API
         return False

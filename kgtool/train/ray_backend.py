@@ -215,7 +215,7 @@ class RayWorkers:
         except (ex.RayActorError, ex.GetTimeoutError):
             try:
                 self.ray.kill(self.workers[k], no_restart=True)
-            except Exception:  # noqa: BLE001 - already gone
+            except Exception:  # already gone
                 pass
             self.generation[k] += 1
             self.workers[k] = self._new_worker(k)
@@ -313,7 +313,7 @@ class RayWorkers:
             for ref in list(self.pending):  # left only when the loop ended on an exception: dropped
                 try:
                     self.ray.cancel(ref, force=False)
-                except Exception:  # noqa: BLE001 - finished or gone meanwhile
+                except Exception:  # finished or gone meanwhile
                     pass
             self.pending.clear()
             if not self._final:
@@ -334,6 +334,6 @@ class RayWorkers:
                 continue
             try:
                 self.ray.kill(actor, no_restart=True)
-            except Exception:  # noqa: BLE001 - already gone
+            except Exception:  # already gone
                 pass
         release()

@@ -96,7 +96,7 @@ def connect(options: RayOptions, workers: int) -> bool:
         cpus = options.num_cpus or max(int(np.ceil(workers * options.worker_cpus)), os.cpu_count() or 1)
         try:
             ray.init(num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", **common)
-        except Exception as exc:  # noqa: BLE001 - Ray raises many kinds here; all mean "no local instance"
+        except Exception as exc:  # Ray raises many kinds here; all mean "no local instance"
             raise KgtoolError(f"cannot start a local Ray instance ({first_line(exc)})") from None
         _OWNED = True
         return True
@@ -110,7 +110,7 @@ def connect(options: RayOptions, workers: int) -> bool:
                               "start one with `ray start --head` (see docs/ray.md)") from None
     try:
         ray.init(address=options.address, **common)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         raise KgtoolError(f"--address {options.address}: cannot connect to a Ray cluster ({first_line(exc)}); "
                           "start one with `ray start --head` (see docs/ray.md)") from None
     _OWNED = True

@@ -133,6 +133,6 @@ def read_state_dict_like(path: Path):
     try:
         with torch.serialization.safe_globals(safe_globals()):
             obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any failure of a foreign file is one line
+    except Exception as exc:  # any failure of a foreign file is one line
         raise KgtoolError(f"{path}: cannot read as a tensor file ({type(exc).__name__}); convert it to .npy") from None
     return obj.numpy() if hasattr(obj, "numpy") else obj

@@ -145,6 +145,13 @@ def cat_obs(steps: list[ObsBatch]) -> ObsBatch:
                     dropout_mask=None if masks[0] is None else torch.cat(masks))
 
 
+def _grid(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """The (T, n) grid of the per-step values ``x`` (the valid cells in step order), zero elsewhere."""
+    out = x.new_zeros(valid.shape)
+    out[valid] = x
+    return out
+
+
 def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator: torch.Generator,
                         loss_cfg: LossConfig, rollout_steps: int, update: Callable[[torch.Tensor], None],
                         before_rollout: Callable[[], None] | None) -> tuple[list[dict[str, Any]], int]:
@@ -208,12 +215,7 @@ def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator:
         act = torch.cat(actions)
         logp = logp_all.gather(1, act[:, None]).squeeze(1)
         ent = -(logp_all * logp_all.exp()).sum(1)
-
-        def grid(x: torch.Tensor) -> torch.Tensor:
-            out = x.new_zeros(T, n)
-            out[valid] = x
-            return out
-
-        loss, _ = a3c_loss(grid(values), grid(logp), grid(ent), grid(torch.cat(rewards)), valid, bootstrap, loss_cfg)
+        loss, _ = a3c_loss(_grid(values, valid), _grid(logp, valid), _grid(ent, valid),
+                           _grid(torch.cat(rewards), valid), valid, bootstrap, loss_cfg)
         update(loss)
     return env.results(), steps_taken

@@ -40,15 +40,31 @@ from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_chec
 from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
 from kgtool.train.curve import learning_curve
 from kgtool.train.guards import NonFiniteWeights, not_above_random, random_success_rate
-from kgtool.train.inputs import (TrainingInputs, hold_out_targets, inputs_line, missing_targets_note,
-                                 resolve_inputs, with_graph_control, with_vectors)
+from kgtool.train.inputs import (
+    TrainingInputs,
+    hold_out_targets,
+    inputs_line,
+    missing_targets_note,
+    resolve_inputs,
+    with_graph_control,
+    with_vectors,
+)
 from kgtool.train.loop import _Run
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
-from kgtool.train.writer import RunWriter
 from kgtool.train.run_folder import (
-    EPISODE_FIELDS, INPROGRESS, STAGE, VAL_FIELDS, _check_not_running, _inprogress_dir, read_run_json, truncate_csv,
-    _upstream_refs, write_run_json, link_or_copy_run,
+    EPISODE_FIELDS,
+    INPROGRESS,
+    STAGE,
+    VAL_FIELDS,
+    _check_not_running,
+    _inprogress_dir,
+    _upstream_refs,
+    link_or_copy_run,
+    read_run_json,
+    truncate_csv,
+    write_run_json,
 )
+from kgtool.train.writer import RunWriter
 
 __all__ = ["EPISODE_FIELDS", "INPROGRESS", "STAGE", "TrainResult", "VAL_FIELDS", "collapse_warning",
            "learning_curve", "process_cpu_seconds", "train", "wilson_interval"]
@@ -250,7 +266,7 @@ def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, pa
     try:
         learning_curve(run_dir, run_dir / "learning_curve.png",
                        f"{cfg.model} ({run.episodes:,} episodes, best on validation floorplans)")
-    except Exception as exc:  # noqa: BLE001 - a plotting problem must not lose a trained run
+    except Exception as exc:  # a plotting problem must not lose a trained run
         (run_dir / "learning_curve.error.txt").write_text(f"{type(exc).__name__}: {exc}\n")
     build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
     with build as workdir:

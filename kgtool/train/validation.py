@@ -19,8 +19,8 @@ import numpy as np
 import torch
 
 from kgtool.agents.graph_activity import has_graph_stages, record_graph_activity
-from kgtool.train.refill import act_episodes
 from kgtool.train.envs import BatchedEnv, EnvWorld, EpisodeSpec, sample_episode
+from kgtool.train.refill import act_episodes
 
 TRAIN_SR_STREAM = 1  # the training-floorplan list's seed stream beside val_seed (see train_sr_seed)
 

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, fit_dataset_shape, open_feature_file, check_keys
+from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, check_keys, fit_dataset_shape, open_feature_file
 
 CACHE_DIR = ".cache"
 

@@ -166,7 +166,7 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
         task = prog.task("pretraining the encoder", cfg.steps)
         x_all = torch.from_numpy(frames)
         y_all = torch.from_numpy(labels)
-        for step in range(cfg.steps):
+        for _step in range(cfg.steps):
             idx = torch.from_numpy(rng.integers(0, len(frames), size=cfg.batch_size))
             logits = model(normalise(x_all[idx]))
             loss = F.binary_cross_entropy_with_logits(logits, y_all[idx])
@@ -205,8 +205,8 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
         (work / "encoder.json").write_text(json.dumps(encoder_info, indent=2) + "\n", encoding="utf-8")
         with open(work / "loss.csv", "w", encoding="utf-8") as fh:
             fh.write("step,loss\n")
-            for i, l in enumerate(losses, 1):
-                fh.write(f"{i},{l:.6f}\n")
+            for i, value in enumerate(losses, 1):
+                fh.write(f"{i},{value:.6f}\n")
         _loss_plot(losses, work / "loss.png", stats)
         build.extra["stats"] = stats
         build.extra["encoder"] = {k: v for k, v in encoder_info.items() if k != "classes"}

@@ -186,7 +186,7 @@ def load_resnet18_state_dict(path: Path | str) -> ResNet18:
         raise KgtoolError(f"{path}: ResNet-18 checkpoint not found")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - pickle, zip and format errors all mean "not a checkpoint"
+    except Exception as exc:  # pickle, zip and format errors all mean "not a checkpoint"
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise KgtoolError(f"{path}: not a readable torch checkpoint ({msg[:160]})") from None
     state = check_resnet18_state_dict(obj, str(path))

@@ -8,7 +8,12 @@ from pathlib import Path
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.scenes.store import load_scene_set
 from kgtool.vision.feature_set import (
-    FEATURES_STAGE, FeatureSet, check_scene_set, has_features_for, load_features, open_savn_features,
+    FEATURES_STAGE,
+    FeatureSet,
+    check_scene_set,
+    has_features_for,
+    load_features,
+    open_savn_features,
 )
 from kgtool.vision.observe import VisualObservationBuilder
 

@@ -8,7 +8,11 @@ import torch
 
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.graph_activity import (
-    ActivityTally, dead_stage_warning, has_graph_stages, record_graph_activity, smallest_stage,
+    ActivityTally,
+    dead_stage_warning,
+    has_graph_stages,
+    record_graph_activity,
+    smallest_stage,
 )
 from kgtool.agents.mjolnir import MjolnirO
 from kgtool.errors import KgtoolError

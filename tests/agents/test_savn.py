@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.func import functional_call
 
-import _train_world as tw  # noqa: E402
+import _train_world as tw
 from _vision_fakes import build_tiny_features
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.savn import D0, DELTAS, LearnedLoss, SavnModel
@@ -125,7 +125,7 @@ def test_meta_gradient_reaches_the_loss_network_and_adaptation_stops_at_the_limi
     state = None
     total = 0.0
     snapshots = []
-    for t in range(3 * model.k):
+    for _t in range(3 * model.k):
         logits, value, state = model(_obs(torch.randn(2, 512, 7, 7, generator=g)), state)
         total = total + torch.log_softmax(logits, 1)[:, 0].sum() + value.sum()
         snapshots.append([d.detach().clone() for d in state[D0:]])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from kgtool.agents.fastops import deferred_linear, lstm_cell, lowp_linear
+from kgtool.agents.fastops import deferred_linear, lowp_linear, lstm_cell
 from kgtool.errors import KgtoolError
 
 torch.set_num_threads(1)

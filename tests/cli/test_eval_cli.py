@@ -10,7 +10,6 @@ import pytest
 from typer.testing import CliRunner
 
 from eval_helpers import make_run
-
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 

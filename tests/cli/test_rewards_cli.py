@@ -13,9 +13,9 @@ import pytest
 from typer.testing import CliRunner
 
 import kgtool.scenes.sources as sources_mod
+from _scene_fakes import hand_scenes, obj, scene
 from kgtool.cli import app
 from kgtool.scenes.sources import SceneSource
-from _scene_fakes import hand_scenes, obj, scene
 
 REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from kgtool.artifacts import ArtifactStore
+from kgtool.embeddings import reader as reader_mod
 from kgtool.embeddings.config import ExportConfig
 from kgtool.embeddings.export import cosine_matrix, export_embeddings, load_embeddings
-from kgtool.embeddings import reader as reader_mod
 from kgtool.embeddings.lookup import candidates_for, load_aliases, resolve, split_compound
 from kgtool.embeddings.reader import scan_glove
 from kgtool.errors import KgtoolError

@@ -8,12 +8,17 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from eval_helpers import DONE, MA, FakeSceneSet, corridor_scene, scripted
 
+from eval_helpers import DONE, MA, FakeSceneSet, corridor_scene, scripted
 from kgtool.evaluate.blocks import render_markdown
 from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.convergence import (
-    HOW_TO, convergence_section, difference_interval, model_convergence, newcombe_interval, run_point,
+    HOW_TO,
+    convergence_section,
+    difference_interval,
+    model_convergence,
+    newcombe_interval,
+    run_point,
 )
 from kgtool.evaluate.episodes import Episode
 from kgtool.evaluate.plots import seed_band

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import json
 
-from conftest import shared_path
 from typer.testing import CliRunner
 
+from conftest import shared_path
 from kgtool.cli import app
 
 runner = CliRunner()

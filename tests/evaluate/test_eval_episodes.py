@@ -5,13 +5,19 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from conftest import shared_path
 from eval_helpers import FakeSceneSet, corridor_scene
-
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.episodes import (
-    Episode, EpisodesConfig, StateLookup, draw_episodes, episodes_from_records, read_episodes_file,
-    read_savn_episodes, write_episodes,
+    Episode,
+    EpisodesConfig,
+    StateLookup,
+    draw_episodes,
+    episodes_from_records,
+    read_episodes_file,
+    read_savn_episodes,
+    write_episodes,
 )
 
 

@@ -7,8 +7,8 @@ import json
 from types import SimpleNamespace
 
 import pytest
-from eval_helpers import DONE, LD, LU, MA, RL, RR, FakeSceneSet, corridor_scene, scripted
 
+from eval_helpers import DONE, LD, LU, MA, RL, RR, FakeSceneSet, corridor_scene, scripted
 from kgtool.evaluate import failures as F
 from kgtool.evaluate.episodes import Episode
 from kgtool.evaluate.runner import run_episodes

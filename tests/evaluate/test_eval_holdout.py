@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from eval_helpers import FakeSceneSet, corridor_scene, make_run
 from typer.testing import CliRunner
 
+from eval_helpers import FakeSceneSet, corridor_scene, make_run
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.errors import KgtoolError

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from kgtool.evaluate.metrics import (
-    END_DONE, END_DONE_EARLY, END_LIMIT, EpisodeResult, aggregate, aggregate_to_json, bootstrap_ci, rate, spl,
+    END_DONE,
+    END_DONE_EARLY,
+    END_LIMIT,
+    EpisodeResult,
+    aggregate,
+    aggregate_to_json,
+    bootstrap_ci,
+    rate,
+    spl,
     summarize,
 )
 
@@ -92,7 +100,6 @@ def test_bootstrap_reproducible_with_seed():
     values = np.r_[np.ones(300), np.zeros(700)]
     a = bootstrap_ci(values, seed=7)
     b = bootstrap_ci(values, seed=7)
-    c = bootstrap_ci(values, seed=8)
     assert a == b
     assert a[0] < 0.3 < a[1]
     spls = np.random.default_rng(0).random(200)  # continuous values: another seed moves the ends

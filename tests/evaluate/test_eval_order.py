@@ -77,7 +77,6 @@ def test_the_report_judges_table3_order(tmp_path):
     from pathlib import Path
 
     from eval_helpers import DONE, MA, RL, FakeSceneSet, corridor_scene, scripted
-
     from kgtool.evaluate.config import EvalConfig
     from kgtool.evaluate.episodes import Episode
     from kgtool.evaluate.report import write_report

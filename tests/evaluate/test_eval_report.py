@@ -10,14 +10,14 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from eval_helpers import DONE, MA, RL, TYPES, FakeSceneSet, corridor_scene, scripted
 
-from kgtool.evaluate.episodes import Episode
+from eval_helpers import DONE, MA, RL, TYPES, FakeSceneSet, corridor_scene, scripted
 from kgtool.evaluate.blocks import fmt, render_html, render_markdown
-from kgtool.evaluate.report import write_report
-from kgtool.evaluate.metrics import rate
 from kgtool.evaluate.config import EvalConfig
+from kgtool.evaluate.episodes import Episode
+from kgtool.evaluate.metrics import rate
 from kgtool.evaluate.models import EvalModel
+from kgtool.evaluate.report import write_report
 from kgtool.evaluate.runner import run_all
 from kgtool.train.curve import read_run_curves
 from kgtool.vocab import DEFAULT_ROOMS

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from eval_helpers import DONE, MA, RL, RR, TYPES, FakeSceneSet, corridor_scene, scripted
 
+from eval_helpers import DONE, MA, RL, RR, TYPES, FakeSceneSet, corridor_scene, scripted
+from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.episodes import Episode
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, END_ENV, END_LIMIT
-from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.runner import run_all, run_episodes
 
 START = "0.00|0.00|0|0"

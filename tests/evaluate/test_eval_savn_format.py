@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from conftest import shared_path
 
+from conftest import shared_path
 from kgtool.errors import KgtoolError
 from kgtool.evaluate import paper
 from kgtool.evaluate.metrics import END_DONE, END_DONE_EARLY, END_LIMIT, EpisodeResult

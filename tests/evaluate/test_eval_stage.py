@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from eval_helpers import make_run
 from typer.testing import CliRunner
 
+from eval_helpers import make_run
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.evaluate.episodes import Episode, write_episodes

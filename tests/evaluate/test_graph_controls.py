@@ -11,19 +11,19 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from eval_helpers import DONE, MA, TYPES, FakeSceneSet, corridor_scene, make_run, scripted
 from typer.testing import CliRunner
 
-from kgtool.agents.mjolnir import MjolnirO, normalize_adjacency
+from eval_helpers import DONE, MA, TYPES, FakeSceneSet, corridor_scene, make_run, scripted
+from kgtool.agents.mjolnir import normalize_adjacency
 from kgtool.agents.registry import MODELS, register_model
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.evaluate.config import EvalConfig
 from kgtool.evaluate.episodes import Episode
-from kgtool.evaluate.models import EvalModel
 from kgtool.evaluate.graph_controls import control_models, graph_control_blocks, graph_control_rows, with_graph
-from kgtool.graph.controls import control_adjacency, rewire_degree_preserving
+from kgtool.evaluate.models import EvalModel
 from kgtool.evaluate.runner import run_all
+from kgtool.graph.controls import control_adjacency, rewire_degree_preserving
 from kgtool.train.checkpoints import load_checkpoint, save_checkpoint
 from kgtool.vocab import MJOLNIR_OBJECT_TYPES
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from eval_helpers import DONE, MA, RL, RR, TYPES, corridor_scene, scripted
 
+from eval_helpers import DONE, MA, RL, RR, TYPES, corridor_scene, scripted
 from kgtool.evaluate.episodes import Episode, StateLookup
 from kgtool.evaluate.runner import run_episodes
 from kgtool.rewards.shaping import RewardConfig

@@ -12,8 +12,8 @@ from conftest import shared_path
 from kgtool.errors import KgtoolError
 from kgtool.rewards.compare import (
     PAPER_M,
-    comparison_markdown,
     compare_matrix,
+    comparison_markdown,
     load_reference,
     paper_reference,
     write_comparison,

@@ -16,8 +16,8 @@ from kgtool.rewards.config import MConfig
 from kgtool.rewards.counting import count_near
 from kgtool.rewards.matrix import PartialRewardMatrix, load_partial_reward_matrix, matrix_from_c2p, read_matrix_csv
 from kgtool.rewards.stage import build_partial_reward_matrices, build_partial_reward_matrix
+from kgtool.scenes.model import Scene
 from kgtool.scenes.sources import SceneSource
-from kgtool.scenes.model import Scene, SceneObject, make_object_id
 
 TARGETS = ("Mug", "Apple", "Bread")
 PARENTS = ("Sink", "CounterTop", "Fridge")

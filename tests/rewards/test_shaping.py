@@ -130,7 +130,7 @@ def test_batch_matches_episode_tracker_on_random_episodes():
     for cfg in (RewardConfig(), RewardConfig(done_partial="visible", penalty_always=True),
                 RewardConfig(seen_marks="visible")):
         s = Scripted(cfg)
-        for step in range(300):
+        for _step in range(300):
             names = [t for t in TYPES if rng.random() < 0.3]
             done = rng.random() < 0.1
             s.step(*names, done=done, target=bool(rng.random() < 0.5))

@@ -132,7 +132,8 @@ def test_savn_round_trip(tmp_path):
         np.testing.assert_array_equal(w1.distance_to(t), w0.distance_to(t))
     # the graph restricts moves: drop one MoveAhead link and that move fails after import
     s = next(i for i in range(w0.n_states) if w0.transitions[i, 0] != i)
-    graph["links"] = [l for l in graph["links"] if not (l["source"] == w0.states[s] and l["action"] == "MoveAhead")]
+    graph["links"] = [link for link in graph["links"]
+                      if not (link["source"] == w0.states[s] and link["action"] == "MoveAhead")]
     (folder / "graph.json").write_text(json.dumps(graph))
     [scene2] = import_savn(folder)
     assert World(scene2).transitions[s, 0] == s
@@ -352,8 +353,8 @@ def test_savn_without_boxes_projects_them(tmp_path):
 
 
 def test_savn_other_horizons(tmp_path):
-    from kgtool.scenes.savn import write_savn_scene
     from kgtool.scenes.generator import generate_scene
+    from kgtool.scenes.savn import write_savn_scene
     from kgtool.sim.world import SimConfig
 
     cfg = SimConfig(horizons=(-30, 0, 30, 60))

@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from _released import MUG_A, MUG_B, S0, S45, TOASTER, release_folder
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.scenes.import_savn import import_savn
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.world import World
-
-from _released import MUG_A, MUG_B, S0, S45, TOASTER, release_folder
 
 runner = CliRunner()
 def test_type_keyed_boxes_and_both_box_rules(tmp_path):

@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from eval_helpers import FakeSceneSet
 from typer.testing import CliRunner
 
+from eval_helpers import FakeSceneSet
 from kgtool.cli import app
 from kgtool.scenes import generator
 from kgtool.scenes.model import Scene, SceneObject

@@ -11,7 +11,7 @@ from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene, SceneObject, make_object_id
 from kgtool.scenes.store import SceneSet
 from kgtool.sim.env import BatchNav, EnvConfig, NavEnv
-from kgtool.sim.world import SimConfig, World
+from kgtool.sim.world import SimConfig
 from kgtool.vocab import DEFAULT_VOCABULARY
 
 CY = SimConfig().camera_height
@@ -43,7 +43,7 @@ def test_gymnasium_api_and_episode():
     _, r, term, _, info = env.step(DONE)
     assert term and not info["success"] and r == pytest.approx(-0.01)
     env.reset(options={"target": "Toaster", "start": "0.00|0.00|180|0"})
-    for k in range(10):
+    for _k in range(10):
         _, _, term, trunc, info = env.step(1)
     assert trunc and not term and info["success"] is False
 

@@ -15,6 +15,7 @@ import torch
 from typer.testing import CliRunner
 
 from _released import D, V, glove_text, released_state_dict, save
+from _vision_fakes import fake_torchvision_state
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.errors import KgtoolError
@@ -22,7 +23,6 @@ from kgtool.scenes.store import ensure_builtin_scenes
 from kgtool.thor.features import encode_floorplan
 from kgtool.vision.features import encode_frames
 from kgtool.vision.resnet import load_resnet18_state_dict
-from _vision_fakes import fake_torchvision_state
 
 runner = CliRunner()
 

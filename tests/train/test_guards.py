@@ -14,7 +14,6 @@ from typer.testing import CliRunner
 
 import _train_world as tw
 import kgtool.train.runs as runs_mod
-from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.train.checkpoints import list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig

@@ -3,8 +3,8 @@ across backends, a killed worker actor does not stop training, the staleness cou
 
 from __future__ import annotations
 
-import json
 import _thread
+import json
 import subprocess
 import sys
 import threading
@@ -226,7 +226,6 @@ def test_savn_adapts_inside_the_rollout_workers_and_its_meta_gradient_reaches_th
     and pushes the second-order meta-gradient; the parameter server's loss network moves, which only a gradient
     through an inner step can do (the learned loss enters nothing else), and both workers' updates are applied."""
     from _vision_fakes import build_tiny_features as _features
-
     from kgtool.agents.savn import K_STEPS
     from kgtool.train.runs import train
 

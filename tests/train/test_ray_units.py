@@ -136,7 +136,7 @@ def test_cli_subprocess_without_ray(tmp_path):
 class _FakeRay:
     """Just what ``RayWorkers._collect`` touches: ``exceptions`` and a ``get`` that raises the task's error."""
 
-    class exceptions:  # noqa: N801 - mirrors ray.exceptions
+    class exceptions:  # mirrors ray.exceptions
         class RayActorError(Exception):
             pass
 

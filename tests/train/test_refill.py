@@ -24,9 +24,9 @@ torch.set_num_threads(1)
 
 def test_lstm_sequence_with_resets_equals_a_loop_that_zeroes_the_state():
     torch.manual_seed(0)
-    T, B, I, H = 6, 3, 5, 4
-    cell = torch.nn.LSTMCell(I, H).double()
-    x = torch.randn(T, B, I, dtype=torch.double, requires_grad=True)
+    T, B, D, H = 6, 3, 5, 4
+    cell = torch.nn.LSTMCell(D, H).double()
+    x = torch.randn(T, B, D, dtype=torch.double, requires_grad=True)
     h0 = torch.randn(B, H, dtype=torch.double, requires_grad=True)
     c0 = torch.randn(B, H, dtype=torch.double, requires_grad=True)
     keep = torch.ones(T, B, dtype=torch.double)
@@ -147,6 +147,9 @@ def _reference_gradients(model, env, episodes, rows, rollout_steps, seed):
             state = scatter_state(state, torch.from_numpy(started), model.initial_state(len(started)))
         return state
 
+    def full(idx, x):
+        return torch.zeros(rows).index_copy(0, idx, x)
+
     while True:
         state = refill(state)
         if not env.active.any():
@@ -165,11 +168,10 @@ def _reference_gradients(model, env, episodes, rows, rollout_steps, seed):
                 action = torch.multinomial(F.softmax(logits, dim=1), 1, generator=gen).squeeze(1)
             reward, ended = env.step(rows_now, action.numpy())
             logp_all = F.log_softmax(logits, dim=1)
-            full = lambda x: torch.zeros(rows).index_copy(0, idx, x)  # noqa: E731
-            cols["v"].append(full(value.squeeze(1)))
-            cols["logp"].append(full(logp_all.gather(1, action[:, None]).squeeze(1)))
-            cols["ent"].append(full(-(logp_all * logp_all.exp()).sum(1)))
-            cols["r"].append(full(torch.from_numpy(reward.astype(np.float32))))
+            cols["v"].append(full(idx, value.squeeze(1)))
+            cols["logp"].append(full(idx, logp_all.gather(1, action[:, None]).squeeze(1)))
+            cols["ent"].append(full(idx, -(logp_all * logp_all.exp()).sum(1)))
+            cols["r"].append(full(idx, torch.from_numpy(reward.astype(np.float32))))
             mask = torch.zeros(rows, dtype=torch.bool)
             mask[idx] = True
             cols["valid"].append(mask)

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from test_runs_import import release_step
 from typer.testing import CliRunner
 
-from _released import H, S0, V, release_folder, released_state_dict, save
+from _released import S0, H, V, release_folder, released_state_dict, save
 from kgtool.artifacts import ArtifactStore
 from kgtool.cli import app
 from kgtool.scenes.import_savn import import_savn
 from kgtool.sim.world import World
 from kgtool.train.checkpoints import load_trained_agent
 from kgtool.vocab import DEFAULT_VOCABULARY
-from test_runs_import import release_step
 
 runner = CliRunner()
 

@@ -23,7 +23,11 @@ from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.train.a3c import LossConfig, SharedAdam, a3c_loss
 from kgtool.train.checkpoints import (
-    list_checkpoints, load_checkpoint, load_trained_agent, prune_checkpoints, save_checkpoint,
+    list_checkpoints,
+    load_checkpoint,
+    load_trained_agent,
+    prune_checkpoints,
+    save_checkpoint,
 )
 from kgtool.train.config import TrainConfig
 

@@ -21,9 +21,9 @@ torch.set_num_threads(1)
 
 def test_lstm_sequence_equals_a_loop_over_lstmcell_values_and_gradients():
     torch.manual_seed(0)
-    T, B, I, H = 5, 3, 7, 4
-    cell = torch.nn.LSTMCell(I, H).double()
-    x = torch.randn(T, B, I, dtype=torch.double, requires_grad=True)
+    T, B, D, H = 5, 3, 7, 4
+    cell = torch.nn.LSTMCell(D, H).double()
+    x = torch.randn(T, B, D, dtype=torch.double, requires_grad=True)
     h0 = torch.randn(B, H, dtype=torch.double, requires_grad=True)
     c0 = torch.randn(B, H, dtype=torch.double, requires_grad=True)
     w_out = torch.randn(T, B, H, dtype=torch.double)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from _vision_fakes import fake_torchvision_state, torchvision_resnet18_layout
 
+from _vision_fakes import fake_torchvision_state, torchvision_resnet18_layout
 from kgtool.agents.base import ObsBatch
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import Scene, SceneObject, make_object_id

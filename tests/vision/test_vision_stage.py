@@ -75,7 +75,7 @@ def test_pretraining_lowers_the_loss(toy_store):
 
     cfg = PretrainConfig(steps=12, batch_size=8, input_size=32, frames=32, val_frames=0, lr=3e-3)
     res = pretrain_encoder(toy_store, cfg, name="longer", show_progress=False)
-    losses = [float(l.split(",")[1]) for l in (res.artifact.path / "loss.csv").read_text().splitlines()[1:]]
+    losses = [float(row.split(",")[1]) for row in (res.artifact.path / "loss.csv").read_text().splitlines()[1:]]
     assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:3])
 
 

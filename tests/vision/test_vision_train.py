@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+import _train_world as tw  # tests/ is on sys.path under pytest's rootdir conftest
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
-
-import _train_world as tw  # noqa: E402  (tests/ is on sys.path under pytest's rootdir conftest)
 
 torch.set_num_threads(1)
 
