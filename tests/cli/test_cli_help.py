@@ -17,7 +17,8 @@ from kgtool.cli import app
 REPO = Path(__file__).resolve().parents[2]
 COMMANDS = ["", "build-graph", "export-glove", "build-m", "train", "episodes", "eval", "pipeline", "render",
             "artifacts", "artifacts list", "artifacts show", "artifacts verify", "artifacts gc", "scenes",
-            "scenes generate", "scenes import", "scenes scrape", "scenes export", "scenes stats", "scenes show", "scenes render", "features", "features build",
+            "scenes generate", "scenes import", "scenes scrape", "scenes export", "scenes stats", "scenes show",
+            "scenes render", "features", "features build",
             "features pretrain", "features check", "runs", "runs import"]
 
 
@@ -43,14 +44,14 @@ def test_value_options_keep_their_type():
 def test_train_help_lists_every_registered_model_and_room():
     from kgtool.agents.registry import model_names
 
-    text = " ".join(_help("train").split())
+    text = " ".join(_help("train").replace("│", " ").split())  # a wrapped help line: its frame removed
     names = model_names()
     assert {"mjolnir-o", "mjolnir-r", "baseline", "scene-priors", "savn", "random"} <= set(names)
     assert f"Registered model: {', '.join(names)} (default mjolnir-o)." in text
     assert "kitchen, living_room, bedroom, bathroom" in text
     assert ("Learning rate (default: the model's own, chosen on validation floorplans, else 0.003; the paper's "
             "1e-4 is --preset paper).") in text
-    pipeline = " ".join(_help("pipeline").split())
+    pipeline = " ".join(_help("pipeline").replace("│", " ").split())
     from kgtool.pipeline import BUDGETS
 
     assert {"tiny", "small", "paper"} <= set(BUDGETS)
