@@ -88,7 +88,8 @@ def main() -> int:
         print(f"unknown readers: {', '.join(unknown)}; known: {', '.join(targets)}", file=sys.stderr)
         return 2
     print(f"load average before: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
-    print(f"{'reader':22s} {'cases':>7s} {'results':>8s} {'errors':>7s} {'findings':>8s} {'wall s':>7s} {'ms/case':>7s}")
+    print(f"{'reader':22s} {'cases':>7s} {'results':>8s} {'errors':>7s} {'findings':>8s} {'wall s':>7s} "
+          f"{'ms/case':>7s}")
     total_findings = 0
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed

@@ -53,7 +53,8 @@ def patched_copy(release: Path, dest: Path) -> list[str]:
     changed = []
     for py in sorted(dest.rglob("*.py")):
         text = py.read_text(encoding="utf-8")
-        new = _TORCHVISION.sub(lambda m: f"{m[1]}try:\n{m[1]}    {m[2]}\n{m[1]}except ImportError:\n{m[1]}    pass", text)
+        new = _TORCHVISION.sub(lambda m: f"{m[1]}try:\n{m[1]}    {m[2]}\n{m[1]}except ImportError:\n{m[1]}    pass",
+                               text)
         new = re.sub(r"node_link_graph\(\s*graph_json\s*\)", 'node_link_graph(graph_json, edges="links")', new)
         if new != text:
             py.write_text(new, encoding="utf-8")
@@ -173,11 +174,13 @@ def main() -> None:
             eid = f"{room}_test-{i:04d}"
             o = opt.get(eid, 0)
             rel[eid] = (e["success"], o / e["length"] if e["success"] and e["length"] else 0.0)
-        print(f"# release {room}: {len(eps)} episodes in its log; its {room}.json: success {summary.get('success'):.4f}, "
+        print(f"# release {room}: {len(eps)} episodes in its log; its {room}.json: success "
+              f"{summary.get('success'):.4f}, "
               f"spl {summary.get('spl'):.4f}; from the log: success "
               f"{np.mean([e['success'] for e in eps]):.4f}")
     print(f"# {platform.node()}, torch {torch.__version__}, Python {platform.python_version()}; release patched in "
-          f"{len(changed)} files ({', '.join(changed)}); load average before {load0[0]:.2f}, after {os.getloadavg()[0]:.2f}")
+          f"{len(changed)} files ({', '.join(changed)}); load average before {load0[0]:.2f}, after "
+          f"{os.getloadavg()[0]:.2f}")
     print(f"# release evaluation {rel_seconds:.0f} s, kgtool evaluation {kg_seconds:.0f} s (both at nice 19)")
     rows = {label: kgtool_rows(eval_path, label) for label in runs}
     ids = sorted(set(rel) & set(rows[f"{tag}-imported"]))
@@ -192,7 +195,8 @@ def main() -> None:
     print("|---|---|---|")
     for name, (sr, spl) in table.items():
         a, b = ci(sr), ci(spl)
-        print(f"| {name} | {100 * a[0]:.1f} [{100 * a[1]:.1f}, {100 * a[2]:.1f}] | {100 * b[0]:.1f} [{100 * b[1]:.1f}, {100 * b[2]:.1f}] |")
+        print(f"| {name} | {100 * a[0]:.1f} [{100 * a[1]:.1f}, {100 * a[2]:.1f}] | {100 * b[0]:.1f} "
+              f"[{100 * b[1]:.1f}, {100 * b[2]:.1f}] |")
     base_sr, base_spl = table["release main.py --eval"]
     print("\n| paired difference (minus the release) | SR points [95 %] | SPL points [95 %] |")
     print("|---|---|---|")
@@ -200,7 +204,8 @@ def main() -> None:
         if name.startswith("release"):
             continue
         a, b = ci(sr - base_sr, seed=1), ci(spl - base_spl, seed=2)
-        print(f"| {name} | {100 * a[0]:+.1f} [{100 * a[1]:+.1f}, {100 * a[2]:+.1f}] | {100 * b[0]:+.1f} [{100 * b[1]:+.1f}, {100 * b[2]:+.1f}] |")
+        print(f"| {name} | {100 * a[0]:+.1f} [{100 * a[1]:+.1f}, {100 * a[2]:+.1f}] | {100 * b[0]:+.1f} "
+              f"[{100 * b[1]:+.1f}, {100 * b[2]:+.1f}] |")
     print(f"\n# work folder: {work}")
 
 

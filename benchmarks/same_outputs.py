@@ -41,7 +41,8 @@ def main() -> int:
                 same += 1
             else:
                 differ += 1
-                print(f"differs: {ref}/{f} ({'missing in after' if f not in b[ref] else 'missing in before' if f not in a[ref] else 'hash'})")
+                why = "missing in after" if f not in b[ref] else "missing in before" if f not in a[ref] else "hash"
+                print(f"differs: {ref}/{f} ({why})")
     only = sorted(set(a) ^ set(b))
     if only:
         print(f"versions in one store only: {', '.join(only)}")

@@ -42,7 +42,8 @@ def _models(tmp: Path):
     a3c = save(released_state_dict("nonadaptive-a3c"), tmp / "a3c.dat")
     out = {}
     for label, path, cfg in (("savn", savn, ImportConfig(format="savn")),
-                             ("savn (gradient limit 0)", savn, ImportConfig(format="savn", name="s0", gradient_limit=0)),
+                             ("savn (gradient limit 0)", savn,
+                              ImportConfig(format="savn", name="s0", gradient_limit=0)),
                              ("nonadaptive-a3c", a3c, ImportConfig(format="nonadaptive-a3c"))):
         res = import_release(store, cfg, path, glove=glove)
         out[label] = load_trained_agent(store, res.artifact.name).model

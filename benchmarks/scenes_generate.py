@@ -37,7 +37,8 @@ def naive_visibility(world):
     for j, o in enumerate(objs):
         if o.type in CLOSED_CONTAINERS:
             for i in range(len(objs)):
-                if i != j and objs[i].type not in CLOSED_CONTAINERS and np.all((centers[i] >= lo[j]) & (centers[i] <= hi[j])) \
+                if i != j and objs[i].type not in CLOSED_CONTAINERS \
+                        and np.all((centers[i] >= lo[j]) & (centers[i] <= hi[j])) \
                         and sizes[i].prod() < sizes[j].prod():
                     hidden.add((i, j))
     out = []
@@ -71,7 +72,8 @@ def main() -> None:
     from kgtool.scenes.generator import GeneratorConfig, generate_scene, generate_scenes
     from kgtool.sim.world import World
 
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
+          f"{platform.python_version()}")
     plans = [int(x) for x in args.baseline_floorplans.split(",")]
     scenes = [generate_scene(fp, args.seed) for fp in plans]
     t_fast = t_naive = 0.0

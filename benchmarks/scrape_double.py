@@ -49,7 +49,8 @@ def main() -> None:
     print(f"floorplans {args.floorplans}: {states} states; state metadata {'on' if args.state_metadata else 'off'}")
     print(f"export --format savn: {t_exp:.2f} s wall, {c_exp:.2f} s CPU")
     print(f"scrape (double, + scene artifact): {t_scr:.2f} s wall, {c_scr:.2f} s CPU, "
-          f"{states / max(c_scr, 1e-9):.0f} states per CPU-second; CPU ratio {c_scr / max(c_exp, 1e-9):.1f}x the export")
+          f"{states / max(c_scr, 1e-9):.0f} states per CPU-second; "
+          f"CPU ratio {c_scr / max(c_exp, 1e-9):.1f}x the export")
 
 
 if __name__ == "__main__":

@@ -39,7 +39,8 @@ def main() -> None:
     ss = load_scene_set(store, args.scenes)
     worlds = [ss.world(fp) for fp in ss.floorplans()]
     targets = sorted({t for r in DEFAULT_ROOMS.values() for t in r.targets})
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
+          f"{platform.python_version()}")
     print(f"scenes {ss.artifact.ref}: {len(worlds)} worlds, {sum(w.n_states for w in worlds)} states")
     rng = np.random.default_rng(0)
 

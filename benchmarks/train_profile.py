@@ -9,7 +9,8 @@ over one batch) and the core's measured single-thread matrix-product rate for th
 512 x 512 square product, so that each part reads as arithmetic (near the core's rate) or overhead.
 
     python benchmarks/train_profile.py --store outputs --seconds 30
-    python benchmarks/train_profile.py --store outputs --seconds 30 --checkpoint outputs/runs/mjolnir-o/v1/checkpoints/X.pt
+    python benchmarks/train_profile.py --store outputs --seconds 30 \\
+        --checkpoint outputs/runs/mjolnir-o/v1/checkpoints/X.pt
 
 Run it with another tree first on ``PYTHONPATH`` (a worktree of an older commit) for the profile before a
 change. ``--checkpoint`` profiles a trained policy (its episodes are longer than a fresh one's, so the share of the
@@ -153,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     loss_fn = rollout.a3c_loss
     rollout.a3c_loss = timers.wrap("loss", loss_fn)
 
-    use_refill = refill is not None and getattr(cfg, "refill", False) and refill.can_refill(local, cfg.sequence_learning)
+    use_refill = refill is not None and getattr(cfg, "refill", False) and refill.can_refill(local,
+                                                                                            cfg.sequence_learning)
     if use_refill:
         refill.a3c_loss = timers.wrap("loss", refill.a3c_loss)
         stepper = refill.RefillStepper(local, env, cfg.envs_per_worker, generator=gen, loss_cfg=spec.loss,

@@ -92,7 +92,8 @@ def trainer_run(inputs, backend: str, workers: int, seconds: float, envs: int, r
     from kgtool.train.runs import train
 
     cfg = TrainConfig(model="mjolnir-o", minutes=seconds / 60, workers=workers, envs_per_worker=envs,
-                      val_episodes_per_room=0, checkpoint_every=10**9, checkpoint_minutes=10**6, name=f"bench-{backend}")
+                      val_episodes_per_room=0, checkpoint_every=10**9, checkpoint_minutes=10**6,
+                      name=f"bench-{backend}")
     t0 = time.perf_counter()
     with CpuMeter() as meter:
         r = train(ArtifactStore(root / backend), cfg, inputs=inputs, progress=False, backend=backend)
@@ -272,7 +273,8 @@ def main() -> None:
         for backend in ("local", "ray"):
             runs[backend] = trainer_run(inputs, backend, args.workers, args.seconds, args.envs, Path(tmp))
             r = runs[backend]
-            print(f"{backend:5s}: {r['episodes']} episodes in {r['wall_s']:.1f} s; steady state {r['episodes_per_s']:.2f} "
+            print(f"{backend:5s}: {r['episodes']} episodes in {r['wall_s']:.1f} s; steady state "
+                  f"{r['episodes_per_s']:.2f} "
                   f"ep/s, {r['frames_per_s']:.0f} frames/s; first episode after {r['first_episode_s']:.1f} s; "
                   f"{r['episodes_per_s_with_start']:.2f} ep/s counting the start (whole call {r['total_s']:.1f} s); "
                   f"CPU {r['cpu_s']:.1f} s = {r['cpu_ms_per_episode']:.1f} ms per episode", flush=True)

@@ -1,8 +1,8 @@
 """Training throughput of MJOLNIR-o: the batched trainer vs a straightforward per-step implementation.
 
 Both run the same model (same weights at the start), the same A3C loss and the same shared Adam on the same
-training floorplans, in one process with one BLAS thread, for the same wall-clock time each, alternating in ``--rounds`` slices so
-that a change of machine load hits both:
+training floorplans, in one process with one BLAS thread, for the same wall-clock time each, alternating in
+``--rounds`` slices so that a change of machine load hits both:
 
 * baseline: one episode at a time; each step builds the context matrix from the world's visible objects,
   runs ``MjolnirO.forward_reference`` (node features built and multiplied in full), computes the step's
@@ -121,7 +121,8 @@ class BatchedTrainer:
 
         self.model, self.envs = model, envs
         self.opt = SharedAdam(model.parameters(), lr=1e-4)
-        self.env = BatchedEnv(inputs.train_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(), inputs.prob_tables)
+        self.env = BatchedEnv(inputs.train_worlds, cosine_matrix(inputs.word_vectors), RewardConfig(),
+                              inputs.prob_tables)
         self.sampler = TaskSampler(inputs.train_worlds, [r.name for r in inputs.rooms], 30, np.random.default_rng(seed))
         self.gen = torch.Generator().manual_seed(seed)
 
@@ -215,13 +216,15 @@ def main() -> None:
     print(f"batched ({args.envs} episodes):     {ours['steps_per_s']:.1f} steps/s, {ours['episodes_per_s']:.2f} ep/s")
     print(f"speed-up: {ours['steps_per_s'] / base['steps_per_s']:.2f}x steps/s, "
           f"{ours['episodes_per_s'] / base['episodes_per_s']:.2f}x episodes/s")
-    result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
+    result = {"machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                          "python": sys.version.split()[0],
                           "torch": torch.__version__}, "seconds": args.seconds, "envs": args.envs,
               "baseline": base, "batched": ours}
     if not args.no_scaling:
         scale = [scaling_run(store, inputs, w, args.seconds, args.envs) for w in (1, 2)]
         for s in scale:
-            print(f"trainer, {s['workers']} worker(s): {s['episodes_per_s']:.2f} ep/s, {s['frames_per_s']:.1f} frames/s")
+            print(f"trainer, {s['workers']} worker(s): {s['episodes_per_s']:.2f} ep/s, "
+                  f"{s['frames_per_s']:.1f} frames/s")
         print(f"scaling 1 -> 2 workers: {scale[1]['episodes_per_s'] / scale[0]['episodes_per_s']:.2f}x")
         result["scaling"] = scale
     if args.json:

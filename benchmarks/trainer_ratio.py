@@ -4,7 +4,8 @@ Each round trains MJOLNIR-o with each tree's own defaults for ``--minutes`` (``k
 --workers W``, validation included: the trainer's checkpoints and its final validation count), one tree
 after the other, and reads frames and CPU seconds (the main process and its workers) from the finished
 run: its manifest, or its last validation.csv row where that is later (it is taken after the final
-validation, which the manifests of older trees leave out). The trees alternate so that a change of machine load hits both; the ratio is of the sums.
+validation, which the manifests of older trees leave out). The trees alternate so that a change of machine
+load hits both; the ratio is of the sums.
 
     git worktree add /tmp/kgtool-old cc7152f
     python benchmarks/trainer_ratio.py --old /tmp/kgtool-old --new . --store outputs --minutes 2.5 --rounds 2
@@ -57,12 +58,14 @@ def main(argv: list[str] | None = None) -> int:
     totals = {"old": [0, 0.0], "new": [0, 0.0]}
     print(f"{os.cpu_count()} cpus; {args.rounds} rounds of {args.minutes:g} min per tree")
     for rnd in range(args.rounds):
-        for tag, tree in (("old", args.old), ("new", args.new)) if rnd % 2 == 0 else (("new", args.new), ("old", args.old)):
+        order = (("old", args.old), ("new", args.new)) if rnd % 2 == 0 else (("new", args.new), ("old", args.old))
+        for tag, tree in order:
             r = train_once(tree, args.store, f"ratio-{tag}-{rnd}", args.minutes, args.workers, args.train_arg)
             totals[tag][0] += r["frames"]
             totals[tag][1] += r["cpu_s"]
             sr = "-" if r["best_sr"] is None else f"{100 * r['best_sr']:.1f}"
-            print(f"round {rnd} {tag} ({r['commit']}): {r['frames']:,} frames, {r['episodes']:,} episodes in {r['cpu_s']:.0f} CPU-s "
+            print(f"round {rnd} {tag} ({r['commit']}): {r['frames']:,} frames, {r['episodes']:,} episodes in "
+                  f"{r['cpu_s']:.0f} CPU-s "
                   f"({r['frames'] / r['cpu_s']:.0f} frames/CPU-s), wall {r['wall_s']:.0f} s, best val SR {sr} %, "
                   f"load {r['load'][0]:.2f} -> {r['load'][1]:.2f}", flush=True)
     old = totals["old"][0] / totals["old"][1]

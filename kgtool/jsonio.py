@@ -77,7 +77,8 @@ def read_npy(path: Path | str, what: str = "array"):
             warnings.simplefilter("ignore")  # numpy's "created on Python 2" notice on odd headers
             return np.load(path, allow_pickle=False)
     except MemoryError:
-        raise KgtoolError(f"{path}: not a readable .npy {what} (its header asks for more memory than there is)") from None
+        raise KgtoolError(f"{path}: not a readable .npy {what} "
+                          "(its header asks for more memory than there is)") from None
     except Exception as exc:  # numpy's header parser raises ValueError, EOFError, SyntaxError,
         # tokenize errors and more on a damaged file; all of them mean the same thing to the user
         first = (str(exc).splitlines() or [""])[0][:120]

@@ -108,7 +108,8 @@ BUDGETS: dict[str, Budget] = {
     # It also plays 250 episodes per room on the training floorplans at each validation (the convergence figure).
     "repro": Budget("repro", train_episodes=0, envs_per_worker=None, val_episodes_per_room=250,
                     checkpoint_every=50_000, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
-                    checkpoint_minutes=5.0, train_sr_episodes_per_room=250, models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
+                    checkpoint_minutes=5.0, train_sr_episodes_per_room=250,
+                    models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
                                                     "mjolnir-o" + NO_PARTIAL_REWARD)),
     "paper": Budget("paper", train_episodes=3_000_000, envs_per_worker=8, val_episodes_per_room=25,
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
@@ -338,7 +339,8 @@ def _visual_stages(store: ArtifactStore, budget: Budget, scenes_ref: str, weight
                               input_size=budget.pretrain_input_size)
         enc = pretrain_encoder(store, pcfg, scenes_ref, force=force, threads=workers, show_progress=progress)
         mean_ap = enc.stats.get("val_mean_average_precision")
-        record("encoder", enc.artifact, enc.reused, "(stand-in)" if mean_ap is None else f"(held-out mAP {mean_ap:.3f})")
+        record("encoder", enc.artifact, enc.reused,
+               "(stand-in)" if mean_ap is None else f"(held-out mAP {mean_ap:.3f})")
         encoder_ref = str(enc.artifact.path)
     fcfg = FeaturesConfig(resolution=budget.feature_resolution, input_size=budget.feature_input_size,
                           dtype=budget.feature_dtype)

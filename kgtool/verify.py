@@ -147,7 +147,8 @@ def _session_findings(sessions: list, ref: str, trained: int | None) -> list[Fin
         elif isinstance(prev.get("end_episode"), int):
             ok, after = start == prev["end_episode"], f"session {i - 1}, which ended at episode {prev['end_episode']}"
         else:  # killed: no end recorded; the next session restarts from a checkpoint the killed one wrote
-            ok, after = start >= prev["start_episode"], f"session {i - 1}, which started at episode {prev['start_episode']}"
+            ok, after = (start >= prev["start_episode"],
+                         f"session {i - 1}, which started at episode {prev['start_episode']}")
         if not ok:
             return [Finding("inconsistent", ref, MANIFEST, f"sessions[{i}] starts at episode {start}, after {after}: "
                             "the run's history is not contiguous")]

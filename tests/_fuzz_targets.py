@@ -295,7 +295,8 @@ def _alfred_folder() -> dict[str, bytes]:
     traj = {"scene": {"floor_plan": "FloorPlan1", "scene_num": 1, "init_action": {"x": 0, "y": 0.9, "z": 0},
                       "object_poses": [{"objectName": "Mug_1a2b", "position": {"x": 0.0, "y": 0.9, "z": 0.9},
                                         "rotation": {"x": 0, "y": 0, "z": 0}}]}}
-    return {"layouts/FloorPlan1-layout.npy": _npy(grid), "layouts/FloorPlan1-objects.json": _j(["Cabinet", "Mug", "Sink"]),
+    return {"layouts/FloorPlan1-layout.npy": _npy(grid),
+            "layouts/FloorPlan1-objects.json": _j(["Cabinet", "Mug", "Sink"]),
             "layouts/FloorPlan1-openable.json": _j(op), "trajectories/FloorPlan1-traj_data.json": _j(traj)}
 
 
@@ -399,7 +400,8 @@ def targets() -> dict[str, Target]:
         Target("glove-zip", {"glove.zip": GLOVE}, _glove, wrap=_zip),
         Target("vocabulary-txt", {"vocab.txt": b"# types\nMug\nSink  # trailing\n\nToaster\n"},
                _call("kgtool.vocab", "load_vocabulary")),
-        Target("vocabulary-json", {"vocab.json": _j(["Mug", "Sink", "Toaster"])}, _call("kgtool.vocab", "load_vocabulary")),
+        Target("vocabulary-json", {"vocab.json": _j(["Mug", "Sink", "Toaster"])},
+               _call("kgtool.vocab", "load_vocabulary")),
         Target("rooms-json", {"rooms.json": _j({"kitchen": {"floorplans": [1, 2, 3, 4, 5], "train": [1, 2, 3],
                                                             "val": [3], "test": [4, 5], "targets": ["Mug"],
                                                             "parents": ["Sink"]}})},
@@ -420,7 +422,8 @@ def targets() -> dict[str, Target]:
         Target("graph-reference-npy", {"ref.npy": _npy(np.eye(3, dtype=np.int64))}, _graph_ref),
         Target("alfred", _alfred_folder(), _call("kgtool.scenes.import_alfred", "import_alfred"), folder=True),
         Target("thor-metadata", {"FloorPlan402-objects.json": _j([
-            {"objectType": "Toilet", "objectId": "Toilet|+00.50|+00.00|+00.50", "position": {"x": 0.5, "y": 0.0, "z": 0.5}},
+            {"objectType": "Toilet", "objectId": "Toilet|+00.50|+00.00|+00.50",
+             "position": {"x": 0.5, "y": 0.0, "z": 0.5}},
             {"objectType": "Floor", "objectId": "Floor|+00.00|+00.00|+00.00", "position": {"x": 0, "y": 0, "z": 0},
              "axisAlignedBoundingBox": {"center": {"x": 0, "y": -0.05, "z": 0}, "size": {"x": 3, "y": 0.1, "z": 3}}}])},
                _call("kgtool.scenes.import_thor", "import_thor_metadata")),
@@ -433,7 +436,8 @@ def targets() -> dict[str, Target]:
                                                        "start": "0.00|0.00|0|0", "optimal_length": 3,
                                                        "target_ids": ["Mug|1|2|3"]}])},
                _call("kgtool.evaluate.episodes", "read_episodes_file")),
-        Target("savn-results", {"final_result.txt": b'"model_5000000_.dat"\n"test_val"\n{"success": 0.5, "spl": 0.25}\n'},
+        Target("savn-results",
+               {"final_result.txt": b'"model_5000000_.dat"\n"test_val"\n{"success": 0.5, "spl": 0.25}\n'},
                _call("kgtool.evaluate.savn_format", "read_savn_results")),
         Target("checkpoint", {"checkpoint-ep000000005.pt": _checkpoint_bytes()}, _checkpoint),
         Target("features-hdf5", {"resnet18_featuremap.hdf5": _hdf5_bytes()}, _features),

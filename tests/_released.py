@@ -63,7 +63,8 @@ def lstm_step(sd, x, h, c):
 
 def release_visual(sd, feature, target_vec, probs):
     """SAVN BaseModel's embedding for one frame (its ``params`` branch; no dropout in evaluation): (1, 3136)."""
-    glove = F.relu(target_vec[None] @ sd["embed_glove.weight"].T + sd["embed_glove.bias"]).view(1, 64, 1, 1).repeat(1, 1, 7, 7)
+    glove = F.relu(target_vec[None] @ sd["embed_glove.weight"].T
+                   + sd["embed_glove.bias"]).view(1, 64, 1, 1).repeat(1, 1, 7, 7)
     act = F.relu(probs @ sd["embed_action.weight"].T + sd["embed_action.bias"]).view(1, 10, 1, 1).repeat(1, 1, 7, 7)
     img = F.relu(F.conv2d(feature[None], sd["conv1.weight"], sd["conv1.bias"]))
     x = F.relu(F.conv2d(torch.cat([img, glove, act], dim=1), sd["pointwise.weight"], sd["pointwise.bias"]))

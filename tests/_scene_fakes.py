@@ -50,11 +50,13 @@ def make_alfred(root: Path, fp: int = 1, layout=None, openable=None, poses=None)
     (root / "trajectories").mkdir(exist_ok=True)
     grid = np.array([[x * 0.25, z * 0.25] for x in range(-2, 3) for z in range(-2, 3)]) if layout is None else layout
     np.save(root / "layouts" / f"FloorPlan{fp}-layout.npy", grid)
-    (root / "layouts" / f"FloorPlan{fp}-objects.json").write_text(json.dumps(["Cabinet", "Mug", "Toaster", "SideTable"]))
+    (root / "layouts" / f"FloorPlan{fp}-objects.json").write_text(json.dumps(["Cabinet", "Mug", "Toaster",
+                                                                              "SideTable"]))
     op = {"Cabinet|+01.00|+00.50|+00.00": [0.5, 0.0, 90, 30], "SideTable|-01.00|+00.30|+00.00": [-0.5, 0, 270, 0],
           "Sink|+00.00|+00.90|+01.00|SinkBasin": [0, 0.5, 0, 30]} if openable is None else openable
     (root / "layouts" / f"FloorPlan{fp}-openable.json").write_text(json.dumps(op))
-    ps = [{"objectName": "Mug_1a2b", "position": {"x": 0.0, "y": 0.9, "z": 0.9}, "rotation": {"x": 0, "y": 0, "z": 0}}] \
+    ps = [{"objectName": "Mug_1a2b", "position": {"x": 0.0, "y": 0.9, "z": 0.9},
+           "rotation": {"x": 0, "y": 0, "z": 0}}] \
         if poses is None else poses
     traj = {"scene": {"floor_plan": f"FloorPlan{fp}", "scene_num": fp, "object_poses": ps,
                       "init_action": {"x": 0, "y": 0.9009995, "z": 0}}}

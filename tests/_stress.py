@@ -259,9 +259,10 @@ def _episode_numbers(csv_path: Path) -> list[int]:
 
 
 def kill_and_resume_train(out: Path, span_s: float, rng: random.Random) -> tuple[float, int | None]:
-    """SIGKILL a --force training run (and its workers) at a random moment of its training; the store verifies; the unfinished
-    run lost at most one checkpoint interval (+ one rollout's episodes in flight); ``--resume`` finishes it with every episode
-    counted once. Returns (the moment, the episodes lost; None when the kill left no unfinished run)."""
+    """SIGKILL a --force training run (and its workers) at a random moment of its training; the store verifies; the
+    unfinished run lost at most one checkpoint interval (+ one rollout's episodes in flight); ``--resume`` finishes it
+    with every episode counted once. Returns (the moment, the episodes lost; None when the kill left no unfinished
+    run)."""
     at = rng.uniform(0.0, span_s)
     store = ArtifactStore(out)
     before = {a.version for a in store.versions("runs", "killme")}
@@ -329,4 +330,5 @@ def race_train(out: Path, span_s: float, rng: random.Random, with_force: bool) -
     assert _episode_numbers(newest.path / "episodes.csv") == list(range(1, TRAIN_EPISODES + 1))
     check_store(out)
     won = "the fresh --force" if winner is procs[1] and with_force else "a --resume"
-    return f"killed at {at:.1f} s; {'resume vs --force' if with_force else 'resume vs resume'}: {won} trained, the other refused"
+    return (f"killed at {at:.1f} s; {'resume vs --force' if with_force else 'resume vs resume'}: {won} trained, "
+            "the other refused")

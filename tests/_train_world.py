@@ -91,7 +91,8 @@ def tiny_store(root):
         parents = ["CounterTop", "Sink"]
         targets = ["Mug", "Toaster"]
         values = np.array([[0.6, 0.4], [1.0, 0.0]])
-        lines = ["," + ",".join(parents)] + [t + "," + ",".join(f"{v:g}" for v in row) for t, row in zip(targets, values)]
+        lines = ["," + ",".join(parents)] + [t + "," + ",".join(f"{v:g}" for v in row) for t,
+                                             row in zip(targets, values)]
         (w / "M.csv").write_text("\n".join(lines) + "\n")
         np.save(w / "M.npy", values)
     return store

@@ -57,7 +57,8 @@ def test_truncated_npy_is_one_line(tmp_path):
     for cut in (8, 20, 60):
         p = tmp_path / f"ref{cut}.npy"
         p.write_bytes(bio.getvalue()[:cut])
-        _one_line(functools.partial(load_reference, p, ("A", "B", "C")), f"{p}: not a readable .npy reference adjacency")
+        _one_line(functools.partial(load_reference, p, ("A", "B", "C")),
+                  f"{p}: not a readable .npy reference adjacency")
 
 
 def _alfred(tmp_path: Path, edit) -> Path:

@@ -11,7 +11,8 @@ ROOT = Path(__file__).resolve().parent.parent / "kgtool"
 # bottom to top, as README.md's Architecture draws it; a package imports only from its own row or below (and
 # never from a package that imports it back)
 LAYERS = [
-    {"errors", "jsonio", "vocab", "actions", "console", "cores", "figures", "builds", "hashes", "artifacts", "verify", "kgtool"},
+    {"errors", "jsonio", "vocab", "actions", "console", "cores", "figures", "builds", "hashes", "artifacts", "verify",
+     "kgtool"},
     {"sim"},
     {"scenes"},
     {"graph", "embeddings", "rewards", "agents"},

@@ -34,7 +34,8 @@ def test_budgets():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--budget", "huge"], "error: unknown budget 'huge'; use tiny, small, repro, paper or a number of training episodes"),
+    (["--budget", "huge"],
+     "error: unknown budget 'huge'; use tiny, small, repro, paper or a number of training episodes"),
     (["--models", "nope"], "error: unknown model 'nope'"),
     (["--models", "mjolnir-o", "--resnet-weights", "{ckpt}"],
      "error: --resnet-weights is for visual models (mjolnir-r, baseline, scene-priors); none is chosen"),
@@ -51,7 +52,8 @@ def test_bad_options(tmp_path, args, message):
     args = [a.replace("{ckpt}", str(ckpt)) for a in args]
     res = runner.invoke(app, ["pipeline", "--out", str(out), *args])
     assert res.exit_code == 2, res.output
-    assert res.output.strip().splitlines()[-1].startswith(message.replace("{ckpt}", str(ckpt)).replace("{out}", str(out)))
+    assert res.output.strip().splitlines()[-1].startswith(
+        message.replace("{ckpt}", str(ckpt)).replace("{out}", str(out)))
     assert not out.exists()  # validated before any stage ran
 
 

@@ -222,7 +222,8 @@ def test_verify_reports_missing_changed_unexpected_and_corrupt(tmp_path):
     (v4 / "manifest.json").write_text(json.dumps(m))
     res = runner.invoke(app, ["artifacts", "verify", "eval/x", "--out", str(out)])
     assert res.exit_code == 1 and res.output.splitlines()[0] == (
-        "CORRUPT     eval/x/v1  manifest.json  (output entry '../../../../etc/passwd' is not a file inside the version)")
+        "CORRUPT     eval/x/v1  manifest.json  "
+        "(output entry '../../../../etc/passwd' is not a file inside the version)")
 
 
 def test_verify_lists_unfinished_runs_and_subprocess_exit_code(tmp_path):

@@ -124,25 +124,29 @@ def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency
                     graph_unit=graph_unit, graph_init=graph_init)
 
 
-@register_model("mjolnir-o", graph_input="adjacency", description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")
+@register_model("mjolnir-o", graph_input="adjacency",
+                description="MJOLNIR-o: context matrix + Contextualized Graph Network, A3C")
 def _make_mjolnir_o(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
     return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, **kw)
 
 
-@register_model("mjolnir-o-no-g", graph_input="adjacency", description="MJOLNIR-o without the third GCN layer over the context")
+@register_model("mjolnir-o-no-g", graph_input="adjacency",
+                description="MJOLNIR-o without the third GCN layer over the context")
 def _make_mjolnir_o_no_g(*, adjacency=None, word_vectors=None, **kw: Any) -> nn.Module:
     kw.pop("use_context_layer", None)
     return _mjolnir(adjacency=adjacency, word_vectors=word_vectors, use_context_layer=False, **kw)
 
 
-@register_model("mjolnir-o-w", graph_input="adjacency_weighted", description="MJOLNIR-o over the weighted (relationship-count) adjacency")
+@register_model("mjolnir-o-w", graph_input="adjacency_weighted",
+                description="MJOLNIR-o over the weighted (relationship-count) adjacency")
 def _make_mjolnir_o_w(*, adjacency_weighted=None, word_vectors=None, **kw: Any) -> nn.Module:
     kw.pop("adjacency", None)
     return _mjolnir(adjacency=adjacency_weighted, word_vectors=word_vectors, **kw)
 
 
 @register_model("mjolnir-zs", graph_input="adjacency",
-                description="kgtool's zero-shot model: shared per-node layers over the graph, attention keyed by the target")
+                description="kgtool's zero-shot model: shared per-node layers over the graph, attention keyed by "
+                            "the target")
 def _make_mjolnir_zs(*, adjacency=None, word_vectors=None, train_adjacency=False, hidden_size=512, dropout=0.0,
                      prev_action="index", graph_unit="relu", graph_init="default", **_: Any) -> nn.Module:
     if adjacency is None or word_vectors is None:

@@ -100,7 +100,8 @@ def verify_artifacts(
         if r not in bad:
             echo(f"ok          {r}  ({n} files)")
     for f in report.findings:
-        echo(f"{f.kind.upper():11s} {f.ref}" + (f"  {f.file}" if f.file else "") + (f"  ({f.detail})" if f.detail else ""))
+        echo(f"{f.kind.upper():11s} {f.ref}" + (f"  {f.file}" if f.file else "")
+             + (f"  ({f.detail})" if f.detail else ""))
     for b in report.builds:
         label = {"stale": "stale build", "live": "building", "unknown": "build?"}[b.state]
         hint = "; kgtool artifacts gc removes it" if b.state == "stale" else ""
@@ -111,7 +112,8 @@ def verify_artifacts(
     checked = {r for r, _ in report.checked}
     not_versions = len(bad - checked)  # vN folders without a manifest
     echo(f"{len(checked)} versions checked, {len(bad & checked)} with mismatches"
-         + (f"; {not_versions} version folder{'s' if not_versions != 1 else ''} without a manifest" if not_versions else "")
+         + (f"; {not_versions} version folder{'s' if not_versions != 1 else ''} without a manifest"
+            if not_versions else "")
          + (f"; {stale} stale build folder{'s' if stale != 1 else ''}" if stale else ""))
     if not report.ok:
         raise typer.Exit(1)

@@ -20,19 +20,24 @@ def export_glove_cmd(
         "--glove", help="GloVe text file: .txt, .txt.gz, or the .zip as distributed (e.g. glove.840B.300d.zip)."
         " Default: the embedded offline source (packaged glove.6B 50-d vectors).")] = ExportConfig.glove,
     vocab: Annotated[Optional[Path], typer.Option(
-        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's 101 types.")] = ExportConfig.vocab,
+        "--vocab", help="Vocabulary file (.txt one type a line, or .json list); default MJOLNIR's "
+                        "101 types.")] = ExportConfig.vocab,
     words: Annotated[Optional[str], typer.Option(
         "--words", help="Extra types appended to the vocabulary, comma-separated (e.g. 'TVStand,Bottle').")] = None,
     aliases: Annotated[Optional[Path], typer.Option(
-        "--aliases", help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = ExportConfig.aliases,
+        "--aliases",
+        help="Overrides, one 'Type -> word word...' per line (e.g. 'TableTop -> table top').")] = ExportConfig.aliases,
     dim: Annotated[Optional[int], typer.Option(
         "--dim", help="Expected number of values per line; default: detected from the file.")] = ExportConfig.dim,
     member: Annotated[Optional[str], typer.Option(
-        "--member", help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = ExportConfig.member,
+        "--member",
+        help="The text member to read from a .zip holding several (e.g. glove.6B.300d.txt).")] = ExportConfig.member,
     allow_missing: Annotated[bool, typer.Option(
-        "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, instead of an error.")] = ExportConfig.allow_missing,
+        "--allow-missing", help="Zero vector (rule 'missing') for types with no vector, "
+                                "instead of an error.")] = ExportConfig.allow_missing,
     name: Annotated[Optional[str], typer.Option(
-        "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, else 'offline'.")] = ExportConfig.name,
+        "--name", help="Artifact name (embeddings/<name>/vN); default 'glove' with --glove, "
+                       "else 'offline'.")] = ExportConfig.name,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,

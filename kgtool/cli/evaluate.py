@@ -26,7 +26,8 @@ def table_lines(table: dict[str, dict[str, float]]) -> list[str]:
 
 @handle_errors
 def episodes_cmd(
-    per_room: Annotated[int, typer.Option("--per-room", help="Episodes per room type (paper: 250).")] = EpisodesConfig.per_room,
+    per_room: Annotated[int, typer.Option(
+        "--per-room", help="Episodes per room type (paper: 250).")] = EpisodesConfig.per_room,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the draw.")] = EpisodesConfig.seed,
     rooms: Annotated[str, typer.Option(
         "--rooms", help="Comma-separated room types ({rooms}), in this order.")] = ",".join(EpisodesConfig.rooms),
@@ -36,8 +37,8 @@ def episodes_cmd(
         "--scenes", help="Scenes artifact (e.g. builtin, alfred/v2, a version folder). Default: the latest.")] = None,
     targets: Annotated[Optional[str], typer.Option(
         "--targets", help="Comma-separated target types: only episodes of these (e.g. the --holdout-targets of "
-                          "a run), or a named split's held-out types (ssnet-18-4, ssnet-14-8); rooms with none of them are "
-                          "skipped. Default: every target.")] = None,
+                          "a run), or a named split's held-out types (ssnet-18-4, ssnet-14-8); rooms with none of "
+                          "them are skipped. Default: every target.")] = None,
     savn: Annotated[Optional[list[Path]], typer.Option(
         "--savn", exists=True, dir_okay=False, readable=True,
         help="Read SAVN episode lists (<room>_test.json) or MJOLNIR's (test_val_split/<room>_test.pkl, "
@@ -81,7 +82,8 @@ def eval_cmd(
     checkpoint: Annotated[str, typer.Option(
         "--checkpoint", help="best (chosen on validation), last, or a checkpoint file.")] = EvalConfig.checkpoint,
     episodes: Annotated[Optional[str], typer.Option(
-        "--episodes", help="Episode list artifact (default: episodes/default, drawn when missing).")] = EvalConfig.episodes,
+        "--episodes",
+        help="Episode list artifact (default: episodes/default, drawn when missing).")] = EvalConfig.episodes,
     scenes: Annotated[Optional[str], typer.Option(
         "--scenes", help="Scenes artifact (default: the one the episode list was drawn from).")] = EvalConfig.scenes,
     stop: Annotated[Optional[list[str]], typer.Option(
@@ -95,7 +97,8 @@ def eval_cmd(
     max_steps: Annotated[int, typer.Option("--max-steps", help="Step limit of an episode.")] = EvalConfig.max_steps,
     max_steps_living_room: Annotated[int, typer.Option(
         "--max-steps-living-room", help="Step limit in living rooms.")] = EvalConfig.max_steps_living_room,
-    bootstrap: Annotated[int, typer.Option("--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = EvalConfig.bootstrap,
+    bootstrap: Annotated[int, typer.Option(
+        "--bootstrap", help="Bootstrap resamples of the 95 % intervals.")] = EvalConfig.bootstrap,
     name: Annotated[str, typer.Option("--name", help="Eval artifact name.")] = EvalConfig.name,
     graph_controls: Annotated[bool, typer.Option(
         "--graph-controls", help="Also evaluate every run that has a graph with it replaced by a degree-preserving "

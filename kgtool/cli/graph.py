@@ -31,7 +31,8 @@ def build_graph_cmd(
     predicates: Annotated[Optional[str], typer.Option(
         "--predicates", help="Only count these canonical predicates, comma-separated (e.g. 'on,near').")] = None,
     threshold: Annotated[int, typer.Option(
-        "--threshold", help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = GraphConfig.threshold,
+        "--threshold",
+        help="Edge where the count summed over predicates is >= this (MJOLNIR: 5).")] = GraphConfig.threshold,
     symmetric: Annotated[bool, typer.Option(
         "--symmetric", help="Add a->b and b->a counts before thresholding (undirected graph).")] = False,
     no_self_loops: Annotated[bool, typer.Option("--no-self-loops", help="Zero the diagonal.")] = False,
@@ -55,7 +56,8 @@ def build_graph_cmd(
         "--split", help="With --from-scenes: the floorplans counted: train (default), rl-train, val, test or "
         "all.")] = GraphConfig.scene_split,
     radius: Annotated[float, typer.Option(
-        "--radius", help="With --from-scenes: the distance in metres within which two objects are near.")] = GraphConfig.radius,
+        "--radius",
+        help="With --from-scenes: the distance in metres within which two objects are near.")] = GraphConfig.radius,
     data_dir: Annotated[Path, typer.Option(
         "--data-dir", help="Where default inputs are looked for.")] = GraphConfig.data_dir,
     name: Annotated[str, typer.Option("--name", help="Artifact name (graph/<name>/vN).")] = GraphConfig.name,

@@ -19,15 +19,16 @@ def pipeline_cmd(
                          "model), or a number of training episodes per model.")] = "small",
     models: Annotated[Optional[str], typer.Option(
         "--models", help="Comma-separated models to train and evaluate, of {models}. Default: mjolnir-o and its "
-                         "ablations mjolnir-o-no-g, mjolnir-o-w (repro: also mjolnir-o:no-pr, MJOLNIR-o without partial "
-                         "rewards). all: every trained row of Table 1 (mjolnir-o, mjolnir-r, savn, "
+                         "ablations mjolnir-o-no-g, mjolnir-o-w (repro: also mjolnir-o:no-pr, MJOLNIR-o without "
+                         "partial rewards). all: every trained row of Table 1 (mjolnir-o, mjolnir-r, savn, "
                          "scene-priors, baseline). Visual models (mjolnir-r, savn, baseline, "
                          "scene-priors) add the encoder and features stages, built once for all of them.")] = None,
     random: Annotated[bool, typer.Option("--random/--no-random", help="Evaluate the Random baseline.")] = True,
     graph_controls: Annotated[bool, typer.Option(
         "--graph-controls/--no-graph-controls", help="Evaluate each run with a graph again with it rewired "
                                                      "and emptied (the report's 'What the graph buys').")] = True,
-    workers: Annotated[int, typer.Option("--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
+    workers: Annotated[int, typer.Option(
+        "--workers", help="Processes for training and evaluation; 0 = every core.")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of scenes, training and the episode draw.")] = 0,
     report: Annotated[str, typer.Option("--report", help="Report format: {reports}.")] = "md",
     resnet_weights: Annotated[Optional[Path], typer.Option(
@@ -59,8 +60,8 @@ def pipeline_cmd(
     per_model = (f"{b.train_minutes:g} training minutes" if b.train_minutes else f"{b.train_episodes:,} training "
                  "episodes")
     echo(f"pipeline, budget {b.name}: {per_model} per model "
-         f"({', '.join(expand_models(chosen or b.models or DEFAULT_MODELS))}), {b.eval_per_room} evaluation episodes per room; "
-         f"artifacts under {out}")
+         f"({', '.join(expand_models(chosen or b.models or DEFAULT_MODELS))}), {b.eval_per_room} evaluation episodes "
+         f"per room; artifacts under {out}")
     res = run_pipeline(ArtifactStore(out), cfg, force=force, log=echo)
     for line in table_lines(res.table):
         echo(line)

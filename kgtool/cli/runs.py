@@ -16,12 +16,15 @@ runs_app = typer.Typer(help="Training runs from elsewhere: the released MJOLNIR 
 @runs_app.command("import")
 @handle_errors
 def import_cmd(
-    checkpoint: Annotated[Path, typer.Argument(help="The released file, e.g. pretrained_models/mjolnir_o_pretrain.dat.")],
-    format_: Annotated[str, typer.Option("--format", help="mjolnir-o, mjolnir-r, savn (SAVN, adapting at test time) or nonadaptive-a3c "
-                                                      "(SAVN's nonadaptivea3c_pretrained.dat).")],
+    checkpoint: Annotated[Path, typer.Argument(
+        help="The released file, e.g. pretrained_models/mjolnir_o_pretrain.dat.")],
+    format_: Annotated[str, typer.Option(
+        "--format", help="mjolnir-o, mjolnir-r, savn (SAVN, adapting at test time) or nonadaptive-a3c "
+                         "(SAVN's nonadaptivea3c_pretrained.dat).")],
     glove: Annotated[Optional[Path], typer.Option(
         help="Per-type word vectors: the release's thor_glove/glove_map300d.hdf5 or 'Type v1 ... v300' text. "
-             "Required for the SAVN formats; for MJOLNIR it is checked against the checkpoint's own table.", dir_okay=False)] = None,
+             "Required for the SAVN formats; for MJOLNIR it is checked against the checkpoint's own table.",
+             dir_okay=False)] = None,
     objects: Annotated[Optional[Path], typer.Option(
         help="Node order, one type per line (the release's data/gcn/objects.txt; default: kgtool's vocabulary, "
              "which is MJOLNIR's 101 types in its order).", dir_okay=False)] = None,
@@ -33,7 +36,8 @@ def import_cmd(
     inner_lr: Annotated[Optional[float], typer.Option(
         help="savn: the test-time SGD step size on the learned loss (default: the release's 1e-4).")] = None,
     gradient_limit: Annotated[Optional[int], typer.Option(
-        help="savn: inner steps per episode, one every k = 6 actions (default: the release's 4; 0: never adapt).")] = None,
+        help="savn: inner steps per episode, one every k = 6 actions (default: the release's 4; 0: never "
+             "adapt).")] = None,
     box_rule: Annotated[Optional[str], typer.Option(
         help="mjolnir-o/-r: several visible instances of a type as the release sums them up ('release': mean of "
              "the box centres, area of the enclosing box; the default) or as kgtool's models do ('largest').")] = None,
@@ -52,7 +56,8 @@ def import_cmd(
     if res.reused:
         echo_reused(res.artifact.ref)
     else:
-        echo(f"wrote {res.artifact.ref}: {format_} checkpoint {checkpoint} as model {res.model_name} -> {res.artifact.path}")
+        echo(f"wrote {res.artifact.ref}: {format_} checkpoint {checkpoint} as model {res.model_name} -> "
+             f"{res.artifact.path}")
     for note in res.notes:
         echo(f"  note: {note}")
     echo(f"  evaluate it: kgtool eval --run {res.artifact.name}")

@@ -80,13 +80,15 @@ def import_cmd(
     floorplan: Annotated[Optional[int], typer.Option(
         help="thor-metadata: the floorplan of a single-scene dump.")] = ImportConfig.floorplan,
     layouts: Annotated[Optional[Path], typer.Option(
-        help="thor-metadata: an ALFRED layouts folder giving the reachable grids.", exists=True, file_okay=False)] = None,
+        help="thor-metadata: an ALFRED layouts folder giving the reachable grids.", exists=True,
+        file_okay=False)] = None,
     type_map: Annotated[Optional[Path], typer.Option(
-        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True, dir_okay=False)] = None,
+        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True,
+        dir_okay=False)] = None,
     sizes: Annotated[Optional[Path], typer.Option(
         help="JSON {Type: \\[x, y, z]} overriding the default object sizes.", exists=True, dir_okay=False)] = None,
-    precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
-                                             help="Store the simulator arrays in the artifact.")] = ImportConfig.precompute,
+    precompute: Annotated[bool, typer.Option(
+        "--precompute/--no-precompute", help="Store the simulator arrays in the artifact.")] = ImportConfig.precompute,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
 ) -> None:
@@ -124,14 +126,16 @@ def scrape_cmd(
     name: Annotated[str, typer.Option(help="Name of the two artifacts, savn/<name> and scenes/<name>.")] = "thor",
     grid_size: Annotated[float, typer.Option(help="AI2-THOR gridSize, metres between positions.")] = 0.25,
     fov: Annotated[float, typer.Option(help="Field of view, degrees (MJOLNIR: 100; AI2-THOR's default: 90).")] = 100.0,
-    visibility_distance: Annotated[float, typer.Option(help="AI2-THOR visibilityDistance, metres (the paper's 1.5).")] = 1.5,
+    visibility_distance: Annotated[float, typer.Option(
+        help="AI2-THOR visibilityDistance, metres (the paper's 1.5).")] = 1.5,
     rotation_step: Annotated[int, typer.Option(help="Degrees between recorded headings: 45 (MJOLNIR) or 90.")] = 45,
     horizons: Annotated[str, typer.Option(help="Camera pitches recorded, degrees, positive looks down.")] = "0,30",
     image_size: Annotated[int, typer.Option(help="Square frame side in pixels (boxes are given in it).")] = 300,
     state_metadata: Annotated[bool, typer.Option(
         "--state-metadata/--no-state-metadata",
         help="Write SAVN's raw per-state event.metadata (state_metadata.json, tens of kB per state).")] = True,
-    images: Annotated[bool, typer.Option("--images/--no-images", help="Write images.hdf5, one frame per state.")] = False,
+    images: Annotated[bool, typer.Option(
+        "--images/--no-images", help="Write images.hdf5, one frame per state.")] = False,
     resnet_weights: Annotated[Optional[Path], typer.Option(
         help="A torchvision-format ResNet-18 checkpoint (ImageNet: resnet18-f37072fd.pth): encode every frame into "
              "resnet18_featuremap.hdf5, the maps the released SAVN / MJOLNIR-r checkpoints read.",
@@ -142,9 +146,11 @@ def scrape_cmd(
         help="x11 (an X server: $DISPLAY or --x-display) or cloud (AI2-THOR's headless CloudRendering).")] = "x11",
     x_display: Annotated[Optional[str], typer.Option(help="X display for --platform x11, e.g. ':0'.")] = None,
     double: Annotated[Optional[str], typer.Option(
-        help="Drive kgtool's simulator double over this scenes artifact instead of AI2-THOR (dry runs, tests).")] = None,
+        help="Drive kgtool's simulator double over this scenes artifact instead of AI2-THOR (dry runs, "
+             "tests).")] = None,
     type_map: Annotated[Optional[Path], typer.Option(
-        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True, dir_okay=False)] = None,
+        help="JSON {SourceType: VocabType or null} overriding the type-name table.", exists=True,
+        dir_okay=False)] = None,
     precompute: Annotated[bool, typer.Option("--precompute/--no-precompute",
                                              help="Store the simulator arrays in the scenes artifact.")] = True,
     out: OutOption = DEFAULT_OUT,
@@ -202,19 +208,24 @@ def scrape_cmd(
 @scenes_app.command("export")
 @handle_errors
 def export_cmd(
-    format_: Annotated[str, typer.Option("--format", help="Export format: savn (the offline scene folders) or mjolnir "
-                                                      "(the released MJOLNIR's whole data/ and test_val_split/).")] = "savn",
+    format_: Annotated[str, typer.Option(
+        "--format", help="Export format: savn (the offline scene folders) or mjolnir "
+                         "(the released MJOLNIR's whole data/ and test_val_split/).")] = "savn",
     scenes: Annotated[Optional[str], typer.Option(help="Scenes artifact (default: the latest).")] = None,
     floorplans: Annotated[Optional[str], typer.Option(help="Only these floorplans, e.g. '1-5,201'.")] = None,
-    graph: Annotated[Optional[str], typer.Option(help="mjolnir: graph artifact (gcn/adjmat.dat, objects.txt; default: the latest).")] = None,
+    graph: Annotated[Optional[str], typer.Option(
+        help="mjolnir: graph artifact (gcn/adjmat.dat, objects.txt; default: the latest).")] = None,
     embeddings: Annotated[Optional[str], typer.Option(
-        help="mjolnir: embeddings artifact (thor_glove/glove_thorv1_300.hdf5; the release needs 300-d; default: the latest).")] = None,
+        help="mjolnir: embeddings artifact (thor_glove/glove_thorv1_300.hdf5; the release needs 300-d; default: the "
+             "latest).")] = None,
     features: Annotated[Optional[str], typer.Option(
-        help="mjolnir: features artifact for resnet18_featuremap.hdf5 (default: the scene set's latest, if any).")] = None,
+        help="mjolnir: features artifact for resnet18_featuremap.hdf5 (default: the scene set's latest, if "
+             "any).")] = None,
     episodes: Annotated[Optional[str], typer.Option(
         help="mjolnir: episode list written as test_val_split/<room>_test.pkl (default: episodes/default).")] = None,
     val_episodes: Annotated[Optional[str], typer.Option(
-        "--val-episodes", help="mjolnir: episode list written as test_val_split/<room>_val.pkl (default: none).")] = None,
+        "--val-episodes",
+        help="mjolnir: episode list written as test_val_split/<room>_val.pkl (default: none).")] = None,
     name: Annotated[Optional[str], typer.Option(help="Name of the export artifact (default: the scene set's).")] = None,
     out: OutOption = DEFAULT_OUT,
     force: ForceOption = False,
@@ -270,7 +281,8 @@ def stats_cmd(
     visibility: Annotated[bool, typer.Option("--visibility/--no-visibility",
                                              help="Include the target visibility (share of states seeing each "
                                                   "target; loads every World).")] = True,
-    room: Annotated[Optional[str], typer.Option(help="Only this room type (kitchen, living_room, bedroom, bathroom).")] = None,
+    room: Annotated[Optional[str], typer.Option(
+        help="Only this room type (kitchen, living_room, bedroom, bathroom).")] = None,
     out: OutOption = DEFAULT_OUT,
 ) -> None:
     """Per room type, side by side: reachable cells, object types, presence of targets and parents, the share
@@ -286,7 +298,8 @@ def stats_cmd(
     store = _store(out)
     refs = list(scenes or []) or store.names("scenes")
     if not refs:
-        raise KgtoolError(f"no scenes artifact under {out}; run `kgtool scenes generate` or `kgtool scenes import` first")
+        raise KgtoolError(f"no scenes artifact under {out}; run `kgtool scenes generate` or `kgtool scenes import` "
+                          "first")
     named = {}
     for ref in refs:
         ss = load_scene_set(store, ref)
@@ -303,7 +316,8 @@ def stats_cmd(
 def show_cmd(
     floorplan: Annotated[str, typer.Argument(help="FloorPlanN (or N).")],
     png: Annotated[Path, typer.Option("--png", help="Where to write the map.", dir_okay=False)],
-    pose: Annotated[Optional[str], typer.Option(help="An agent state key x|z|rotation|horizon to draw, or 'random'.")] = None,
+    pose: Annotated[Optional[str], typer.Option(
+        help="An agent state key x|z|rotation|horizon to draw, or 'random'.")] = None,
     scenes: Annotated[Optional[str], typer.Option(help="Scenes artifact (default: the latest).")] = None,
     out: OutOption = DEFAULT_OUT,
 ) -> None:

@@ -26,7 +26,8 @@ def train_cmd(
                                 "seeded by --graph-control-seed) or empty (no edge).")] = None,
     graph_control_seed: Annotated[Optional[int], typer.Option(
         "--graph-control-seed", help=f"Seed of the rewiring (default {TrainConfig.graph_control_seed}).")] = None,
-    embeddings: Annotated[Optional[str], typer.Option("--embeddings", help="Embeddings artifact (default: latest).")] = None,
+    embeddings: Annotated[Optional[str], typer.Option(
+        "--embeddings", help="Embeddings artifact (default: latest).")] = None,
     scenes: Annotated[Optional[str], typer.Option("--scenes", help="Scene set artifact (default: latest).")] = None,
     features: Annotated[Optional[str], typer.Option(
         "--features", help="Visual models: the features artifact to read (default: the latest of the scene "
@@ -55,8 +56,9 @@ def train_cmd(
     checkpoint_every: Annotated[Optional[int], typer.Option("--checkpoint-every", help="Episodes between "
                                                             "checkpoints + validation (default "
                                                             f"{TrainConfig.checkpoint_every}).")] = None,
-    checkpoint_minutes: Annotated[Optional[float], typer.Option("--checkpoint-minutes", help="... or minutes "
-                                                                f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
+    checkpoint_minutes: Annotated[Optional[float], typer.Option(
+        "--checkpoint-minutes", help="... or minutes "
+                                     f"(default {TrainConfig.checkpoint_minutes:g}).")] = None,
     val_episodes: Annotated[Optional[int], typer.Option("--val-episodes", help="Validation episodes per room "
                                                         f"type (default {TrainConfig.val_episodes_per_room}).")] = None,
     train_sr_episodes: Annotated[Optional[int], typer.Option(
@@ -80,8 +82,9 @@ def train_cmd(
                                                    "(as exported, the paper's), center, standardize, or pca:K "
                                                    "(K principal directions; a 300-d table at a 50-d cost) "
                                                    f"(default {TrainConfig.vectors}).")] = None,
-    start_method: Annotated[Optional[str], typer.Option("--start-method", help="Worker start method: fork or spawn (default "
-                                                         f"{TrainConfig.start_method}).")] = None,
+    start_method: Annotated[Optional[str], typer.Option(
+        "--start-method", help="Worker start method: fork or spawn (default "
+                               f"{TrainConfig.start_method}).")] = None,
     rooms: Annotated[Optional[str], typer.Option("--rooms", help="Comma-separated room types to train on, of "
                                                  "{rooms} (default: all; rooms the scene set lacks are "
                                                  "skipped).")] = None,

@@ -86,8 +86,10 @@ def render_cmd(
     floorplan: FloorplanOption = None,
     resolution: ResolutionOption = 300,
     horizons: HorizonsOption = "0,30",
-    view: Annotated[Optional[str], typer.Option("--view", help="One state key x|z|rotation|horizon (with --png).")] = None,
-    png: Annotated[Optional[Path], typer.Option("--png", help="Write that state's frame to this PNG.", dir_okay=False)] = None,
+    view: Annotated[Optional[str], typer.Option(
+        "--view", help="One state key x|z|rotation|horizon (with --png).")] = None,
+    png: Annotated[Optional[Path], typer.Option(
+        "--png", help="Write that state's frame to this PNG.", dir_okay=False)] = None,
     scenes: ScenesOption = None,
     name: NameOption = None,
     out: OutOption = DEFAULT_OUT,
@@ -112,16 +114,23 @@ def register(app: typer.Typer) -> None:
 def features_build(
     floorplan: FloorplanOption = None,
     resolution: ResolutionOption = 300,
-    input_size: Annotated[int, typer.Option("--input-size", help="Encoder input side (frames are resized); 224 gives a native 7x7 map.")] = 224,
+    input_size: Annotated[int, typer.Option(
+        "--input-size", help="Encoder input side (frames are resized); 224 gives a native 7x7 map.")] = 224,
     horizons: HorizonsOption = "0,30",
-    resnet_weights: Annotated[Optional[Path], typer.Option("--resnet-weights", help="torchvision-format ResNet-18 checkpoint (e.g. ImageNet) on disk.", exists=True, dir_okay=False, readable=True)] = None,
-    encoder: Annotated[Optional[str], typer.Option("--encoder", help="An encoders artifact ref (default: the stand-in, pretrained when absent).")] = None,
+    resnet_weights: Annotated[Optional[Path], typer.Option(
+        "--resnet-weights", help="torchvision-format ResNet-18 checkpoint (e.g. ImageNet) on disk.", exists=True,
+        dir_okay=False, readable=True)] = None,
+    encoder: Annotated[Optional[str], typer.Option(
+        "--encoder", help="An encoders artifact ref (default: the stand-in, pretrained when absent).")] = None,
     dtype: Annotated[str, typer.Option("--dtype", help="float32 (SAVN) or float16 (half the disk).")] = "float32",
     batch_size: Annotated[int, typer.Option("--batch-size", help="Frames per encoder batch.")] = 32,
     threads: Annotated[int, typer.Option("--threads", help="torch threads per process.")] = 1,
     workers: Annotated[int, typer.Option("--workers", help="Processes (each takes whole floorplans).")] = 1,
     device: Annotated[str, typer.Option("--device", help="torch device for the encoder (cpu, cuda).")] = "cpu",
-    pretrain_steps: Annotated[Optional[int], typer.Option("--pretrain-steps", help="Pretrain a new stand-in encoder with this many steps (default: reuse the latest one trained on this scene set, or pretrain with the defaults).")] = None,
+    pretrain_steps: Annotated[Optional[int], typer.Option(
+        "--pretrain-steps",
+        help="Pretrain a new stand-in encoder with this many steps (default: reuse the latest one trained on this "
+             "scene set, or pretrain with the defaults).")] = None,
     scenes: ScenesOption = None,
     name: NameOption = None,
     out: OutOption = DEFAULT_OUT,
@@ -161,13 +170,16 @@ def features_pretrain(
     steps: Annotated[int, typer.Option("--steps", help="Optimiser steps.")] = 300,
     batch_size: Annotated[int, typer.Option("--batch-size", help="Frames per step.")] = 32,
     input_size: Annotated[int, typer.Option("--input-size", help="Frame side for pretraining (pixels).")] = 96,
-    frames: Annotated[int, typer.Option("--frames", help="Training frames sampled from the training floorplans.")] = 4096,
+    frames: Annotated[int, typer.Option(
+        "--frames", help="Training frames sampled from the training floorplans.")] = 4096,
     val_frames: Annotated[int, typer.Option("--val-frames", help="Held-out frames (validation floorplans).")] = 512,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
     horizons: HorizonsOption = "0,30",
     seed: Annotated[int, typer.Option("--seed")] = 0,
     threads: Annotated[int, typer.Option("--threads", help="torch threads.")] = 1,
-    vocab: Annotated[Optional[Path], typer.Option("--vocab", help="Vocabulary file (class list); default MJOLNIR's 101 types.", exists=True, dir_okay=False)] = None,
+    vocab: Annotated[Optional[Path], typer.Option(
+        "--vocab", help="Vocabulary file (class list); default MJOLNIR's 101 types.", exists=True,
+        dir_okay=False)] = None,
     scenes: ScenesOption = None,
     name: Annotated[str, typer.Option("--name", help="Artifact name.")] = "builtin-multilabel",
     out: OutOption = DEFAULT_OUT,
@@ -194,7 +206,8 @@ def features_pretrain(
 @features_app.command("check")
 @handle_errors
 def features_check(
-    path: Annotated[Path, typer.Argument(help="A resnet18_featuremap.hdf5 (or its scene folder), e.g. SAVN's offline data.", exists=True)],
+    path: Annotated[Path, typer.Argument(
+        help="A resnet18_featuremap.hdf5 (or its scene folder), e.g. SAVN's offline data.", exists=True)],
     floorplan: Annotated[str, typer.Option("--floorplan", "-f", help="The floorplan it belongs to.")],
     horizons: HorizonsOption = "0,30",
     scenes: ScenesOption = None,

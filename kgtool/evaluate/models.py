@@ -51,8 +51,10 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
             builder = ObservationBuilder(agent.types, np.zeros((len(agent.types), 1), dtype=np.float32))
         models.append(EvalModel(
             label=run.name, model_name=agent.model_name, model=agent.model, builder=builder,
-            types=tuple(agent.types), run=run, checkpoint=Path(agent.checkpoint_path) if agent.checkpoint_path else None,
-            episodes_trained=getattr(agent, "episodes_trained", None), upstream=dict(getattr(agent, "upstream", {}) or {}),
+            types=tuple(agent.types), run=run,
+            checkpoint=Path(agent.checkpoint_path) if agent.checkpoint_path else None,
+            episodes_trained=getattr(agent, "episodes_trained", None),
+            upstream=dict(getattr(agent, "upstream", {}) or {}),
             config=getattr(agent, "config", None),
         ))
     names = [m.label for m in models]

@@ -70,7 +70,8 @@ class _Dtype:
 
     def __init__(self, code: Any = "", *_: Any) -> None:
         code = str(code)
-        if not code or code.lstrip("<>|=")[:1] not in _NUMERIC_KINDS or any(c not in "<>|=fiub0123456789" for c in code):
+        if (not code or code.lstrip("<>|=")[:1] not in _NUMERIC_KINDS
+                or any(c not in "<>|=fiub0123456789" for c in code)):
             raise KgtoolError(f"a numpy dtype {code!r}, not a plain number type")
         self.code, self.order = code, "="
 
@@ -93,7 +94,8 @@ class _ArrayRecord:
                 and isinstance(state[4], (bytes, bytearray))):
             raise KgtoolError("a numpy array whose state is not (version, shape, dtype, fortran, bytes)")
         shape = tuple(int(n) for n in state[1])
-        self.value = np.frombuffer(bytes(state[4]), dtype=state[2].numpy()).reshape(shape, order="F" if state[3] else "C").copy()
+        self.value = np.frombuffer(bytes(state[4]), dtype=state[2].numpy()).reshape(
+            shape, order="F" if state[3] else "C").copy()
 
 
 def _scalar(dtype: Any, raw: Any = b"") -> Any:
@@ -127,7 +129,8 @@ def _copyreg_reconstructor(cls: Any, base: Any = None, state: Any = None) -> Any
 
 _ALLOWED: dict[tuple[str, str], Any] = {("copy_reg", "_reconstructor"): _copyreg_reconstructor,
                                         ("copyreg", "_reconstructor"): _copyreg_reconstructor,
-                                        ("__builtin__", "object"): _Object, ("builtins", "object"): _Object,(STATE_MODULE, STATE_CLASS): StateRecord, ("_codecs", "encode"): _encode}
+                                        ("__builtin__", "object"): _Object, ("builtins", "object"): _Object,
+                                        (STATE_MODULE, STATE_CLASS): StateRecord, ("_codecs", "encode"): _encode}
 for _m in ("numpy.core.multiarray", "numpy._core.multiarray"):
     _ALLOWED[(_m, "_reconstruct")] = _reconstruct
     _ALLOWED[(_m, "scalar")] = _scalar

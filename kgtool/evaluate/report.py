@@ -233,7 +233,8 @@ def _intro_blocks(cfg, episodes: Sequence[Any], room_order: Sequence[str], episo
                   if cfg.seeds > 1 else "one evaluation seed")
     blocks: list[Block] = [("h1", "kgtool evaluation report")]
     blocks.append(("p", (
-        f"{len({e.id for e in episodes})} episodes ({', '.join(f'{sum(e.room == r for e in episodes)} {room_title(r).lower()}' for r in room_order)}) "
+        f"{len({e.id for e in episodes})} episodes "
+        f"({', '.join(f'{sum(e.room == r for e in episodes)} {room_title(r).lower()}' for r in room_order)}) "
         f"from `{episodes_artifact.ref}`, scenes `{scene_set.artifact.ref}`. Stopping rule of Tables 1 and 2: "
         f"**{cfg.stop[0]}**; step limit {cfg.max_steps} ({cfg.max_steps_living_room} in living rooms); the policy "
         f"samples its actions; {seeds_note}. SR and SPL in %, with 95 % bootstrap intervals over episodes "

@@ -1,8 +1,8 @@
 """Name normalisation and the explainable mapping of Visual Genome names onto vocabulary types.
 
-Every VG name goes through :func:`kgtool.graph.words.normalise` (lower case, punctuation and underscores to spaces, apostrophes
-dropped, whitespace collapsed). :class:`NameMapper` then tries, in this order, and records which rule
-matched (rules chain with ``+``, e.g. ``plural+camelcase-split`` for "arm chairs" -> ArmChair):
+Every VG name goes through :func:`kgtool.graph.words.normalise` (lower case, punctuation and underscores to
+spaces, apostrophes dropped, whitespace collapsed). :class:`NameMapper` then tries, in this order, and records
+which rule matched (rules chain with ``+``, e.g. ``plural+camelcase-split`` for "arm chairs" -> ArmChair):
 
 ``override``         the overrides file forces the name onto a type (``Type = name, ...``)
 ``exact``            the name equals the type in lower case ("armchair" -> ArmChair, "cd" -> CD)

@@ -196,7 +196,8 @@ def _write_graphml(path: Path, adjacency, weighted, counts: Counts, types, symme
     for i, j in zip(*np.nonzero(adjacency)):
         if symmetric and j < i:
             continue
-        preds = sorted(by_pair.get((int(i), int(j)), []) + (by_pair.get((int(j), int(i)), []) if symmetric and i != j else []),
+        preds = sorted(by_pair.get((int(i), int(j)), [])
+                       + (by_pair.get((int(j), int(i)), []) if symmetric and i != j else []),
                        key=lambda x: (-x[0], x[1]))
         top = ";".join(f"{p}:{n}" for n, p in preds[:5])
         g.add_edge(types[i], types[j], weight=int(weighted[i, j]), predicates=top)

@@ -201,7 +201,8 @@ def iter_records(
         if first == "":
             raise KgtoolError(f"{path}: empty file (expected a JSON list of image records)")
         if first != "[":
-            what = "a JSON object" if first == "{" else "not JSON" if first not in '"-0123456789tfn' else "a JSON scalar"
+            what = ("a JSON object" if first == "{" else "not JSON" if first not in '"-0123456789tfn'
+                    else "a JSON scalar")
             raise KgtoolError(
                 f"{path}: not Visual Genome's schema: the file is {what}, expected a list of image records"
                 f" [{{\"image_id\": ..., \"{kind}\": [...]}}, ...]"

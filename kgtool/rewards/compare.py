@@ -98,7 +98,8 @@ def load_reference(spec: str | Path, room: str) -> Reference:
         targets, parents, values = read_matrix_csv(path)
         rows = {t: {p: float(v) for p, v in zip(parents, row) if v > 0} for t, row in zip(targets, values)}
     else:
-        raise KgtoolError(f"{path}: unknown reference format {suffix or '(none)'!r}; use .json (c2p_prob layout) or .csv")
+        raise KgtoolError(f"{path}: unknown reference format {suffix or '(none)'!r}; use .json (c2p_prob layout) or "
+                          ".csv")
     return Reference(path.name, room, rows, path)
 
 
@@ -209,7 +210,8 @@ def comparison_markdown(c: Comparison) -> str:
         "",
         f"Mean L1 {_fmt(c.mean_l1)}; most likely parent agrees for {agree} of {comparable} targets.",
         "",
-        "| target | L1 | most likely (M) | most likely (reference) | agree | reference row sum | reference outside M's parents |",
+        "| target | L1 | most likely (M) | most likely (reference) | agree | reference row sum | reference outside "
+        "M's parents |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in c.rows:

@@ -121,7 +121,8 @@ def import_alfred(path: Path | str, mapper: TypeMapper | None = None,
         missing = sorted({str(t) for t in present} - positioned)
         if missing:
             mapped_missing = sorted({mapper.table.get(t, t) or t for t in missing})
-            warnings.append(f"FloorPlan{fp}: {len(missing)} types listed without positions: {', '.join(mapped_missing)}")
+            warnings.append(f"FloorPlan{fp}: {len(missing)} types listed without positions: "
+                            f"{', '.join(mapped_missing)}")
         extras = {"agent_y": agent_y.get(fp, AGENT_Y), "floor_y": round(agent_y.get(fp, AGENT_Y) - AGENT_Y, 4),
                   "source_files": [f.name, objects_file.name, openable_file.name]}
         scenes.append(checked_scene(fp, room, reach, dedupe(objects), "alfred", f, extras))

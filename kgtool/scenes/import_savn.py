@@ -66,7 +66,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         try:
             fp = floorplan_number(fp_text if isinstance(fp_text, int) else str(fp_text))
         except KgtoolError:
-            raise KgtoolError(f"{folder}: cannot tell the floorplan from the folder name (expected FloorPlan<N>)") from None
+            raise KgtoolError(f"{folder}: cannot tell the floorplan from the folder name "
+                              "(expected FloorPlan<N>)") from None
         if floorplans and fp not in floorplans:
             continue
         room = meta.get("room_type")
@@ -118,7 +119,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         if bpath.is_file():
             boxes = read_json(bpath)
             if not isinstance(boxes, dict):
-                raise KgtoolError(f"{bpath}: expected an object {{state key: {{object type or objectId: [x1, y1, x2, y2, ...]}}}}")
+                raise KgtoolError(f"{bpath}: expected an object "
+                                  "{state key: {object type or objectId: [x1, y1, x2, y2, ...]}}")
         objects: list[SceneObject] = []
         id_map: dict[str, str] = {}  # source objectId -> scene objectId
         known = {}
@@ -127,7 +129,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 raise KgtoolError(f"{folder / 'metadata.json'}: objects[{i}] is not an object with an objectId")
             known[o["objectId"]] = o
         # metadata order first (a kgtool export: the original object order), then any other ids
-        all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict) for oid in per
+        all_ids = list(known) + list(vis) + [oid for per in (boxes or {}).values() if isinstance(per, dict)
+                                             for oid in per
                                              if key_kind(str(oid)) == "objectId"]  # the release's type keys are no ids
         source_type: dict[str, str] = {}
         for oid in dict.fromkeys(all_ids):
@@ -136,7 +139,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
             try:
                 src_type, center = parse_object_id(oid)
             except KgtoolError as exc:
-                where = next((f"state {k}: " for k, per in (boxes or {}).items() if isinstance(per, dict) and oid in per),
+                where = next((f"state {k}: " for k,
+                              per in (boxes or {}).items() if isinstance(per, dict) and oid in per),
                              "") if src == bpath else ""
                 raise KgtoolError(f"{src}: {where}{exc}") from None
             if oid in known:

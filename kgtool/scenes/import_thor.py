@@ -50,7 +50,8 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
             try:
                 fp = floorplan_number(key)
             except KgtoolError:
-                raise KgtoolError(f"{path}: key {key!r} is not a floorplan (expected \"6\" or \"FloorPlan6\")") from None
+                raise KgtoolError(f"{path}: key {key!r} is not a floorplan "
+                                  "(expected \"6\" or \"FloorPlan6\")") from None
             if isinstance(objs, dict) and isinstance(objs.get("objects"), list):
                 groups.append((fp, objs["objects"], objs))
             elif isinstance(objs, list):
@@ -83,7 +84,8 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
                     raise KgtoolError(f"{where}: {exc}") from None
             box = json_object(o.get("axisAlignedBoundingBox"), f"{where}: axisAlignedBoundingBox")
             if box.get("center") and box.get("size"):
-                bc, bs = json_object(box["center"], f"{where}: box center"), json_object(box["size"], f"{where}: box size")
+                bc, bs = (json_object(box["center"], f"{where}: box center"),
+                          json_object(box["size"], f"{where}: box size"))
                 c = finite((bc.get("x"), bc.get("y"), bc.get("z")), where)
                 s = finite((bs.get("x"), bs.get("y"), bs.get("z")), where)
             else:
@@ -118,7 +120,8 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
             reach, how = read_npy(lf, "reachable grid"), f"layout {lf}"
         elif isinstance(meta.get("reachablePositions"), list):
             reach = np.array([finite((q.get("x"), q.get("z")), f"{path}: reachablePositions")
-                              for q in (json_object(q, f"{path}: reachablePositions") for q in meta["reachablePositions"])
+                              for q in (json_object(q, f"{path}: reachablePositions")
+                                        for q in meta["reachablePositions"])
                               ]).reshape(-1, 2)
             how = "reachablePositions"
         else:

@@ -72,7 +72,8 @@ class Layout:
                                    "size": [xb - xa, WALL_HEIGHT, zb - za]})
 
     # ---------------------------------------------------------------- objects
-    def add(self, otype: str, center: Sequence[float], size: Sequence[float], receptacle: str | None = None) -> SceneObject:
+    def add(self, otype: str, center: Sequence[float], size: Sequence[float],
+            receptacle: str | None = None) -> SceneObject:
         cx, cy, cz = (float(round(v, 4)) for v in center)
         oid = make_object_id(otype, (cx, cy, cz))
         existing = {o.object_id for o in self.objects}
@@ -162,8 +163,10 @@ class Layout:
         if self.rng.random() < 0.5:
             w, d = d, w
         for _ in range(tries):
-            xa = self.rng.uniform(self.x0 + margin, self.x1 - margin - w) if self.x1 - self.x0 > w + 2 * margin else None
-            za = self.rng.uniform(self.z0 + margin, self.z1 - margin - d) if self.z1 - self.z0 > d + 2 * margin else None
+            xa = (self.rng.uniform(self.x0 + margin, self.x1 - margin - w) if self.x1 - self.x0 > w + 2 * margin
+                  else None)
+            za = (self.rng.uniform(self.z0 + margin, self.z1 - margin - d) if self.z1 - self.z0 > d + 2 * margin
+                  else None)
             if xa is None or za is None:
                 return None
             rect = (xa, xa + w, za, za + d)

@@ -44,7 +44,8 @@ def draw_map(scene: Scene, path: Path, world=None, state: int | None = None, lab
         cx, cy, cz = o.center
         sx, _, sz = o.size
         seen = o.object_id in visible_ids
-        ax.add_patch(Rectangle((cx - sx / 2, cz - sz / 2), sx, sz, facecolor=colour[o.type], alpha=0.9 if seen else 0.45,
+        ax.add_patch(Rectangle((cx - sx / 2, cz - sz / 2), sx, sz, facecolor=colour[o.type],
+                               alpha=0.9 if seen else 0.45,
                                edgecolor="red" if seen else "black", lw=1.6 if seen else 0.4))
         small = sx * sz < 0.05
         if label_small or not small or seen:

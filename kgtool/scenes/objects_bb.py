@@ -70,7 +70,8 @@ def read_boxes(path: Path, boxes: Any, id_map: dict[str, str], source_type: dict
     them); the count of such cases is one warning.
     """
     if not isinstance(boxes, dict):
-        raise KgtoolError(f"{path}: expected an object {{state key: {{object type or objectId: [x1, y1, x2, y2, ...]}}}}")
+        raise KgtoolError(f"{path}: expected an object "
+                          "{state key: {object type or objectId: [x1, y1, x2, y2, ...]}}")
     instances: dict[tuple[str, str], list[str]] = {}
     for oid in id_map:
         for k in visible.get(oid, ()):

@@ -6,7 +6,8 @@ from kgtool.scenes.layout import Layout, Surface
 
 
 def bathroom(L: Layout) -> None:
-    """The bathroom recipe: toilet, bathtub and shower, counter with sink, cabinets and drawers, then the small objects."""
+    """The bathroom recipe: toilet, bathtub and shower, counter with sink, cabinets and drawers, then the small
+    objects."""
     rng = L.rng
     walls = list("NSEW")
     rng.shuffle(walls)
@@ -19,9 +20,11 @@ def bathroom(L: Layout) -> None:
                 t, wall = tub
                 ia, ib = L.inward(wall)
                 if wall in "NS":
-                    L.add("ShowerDoor", (t.center[0], 1.0, t.center[2] + ib * (t.size[2] / 2)), (t.size[0] * 0.6, 1.6, 0.04))
+                    L.add("ShowerDoor", (t.center[0], 1.0, t.center[2] + ib * (t.size[2] / 2)),
+                          (t.size[0] * 0.6, 1.6, 0.04))
                 else:
-                    L.add("ShowerDoor", (t.center[0] + ia * (t.size[0] / 2), 1.0, t.center[2]), (0.04, 1.6, t.size[2] * 0.6))
+                    L.add("ShowerDoor", (t.center[0] + ia * (t.size[0] / 2), 1.0, t.center[2]),
+                          (0.04, 1.6, t.size[2] * 0.6))
     if tub is None:
         # a shower stall in a corner: glass side, glass door
         # reserve the stall's floor (placed like any floor object, then removed: it is space, not an object)
@@ -65,13 +68,17 @@ def bathroom(L: Layout) -> None:
                                        cz - 0.12, cz + 0.12, 0.75))
             # counter space left and right of the sink
             if wall in "NS":
-                for xa, xb in ((ctr.center[0] - ctr.size[0] / 2 + 0.02, cx - 0.26), (cx + 0.26, ctr.center[0] + ctr.size[0] / 2 - 0.02)):
+                for xa, xb in ((ctr.center[0] - ctr.size[0] / 2 + 0.02, cx - 0.26),
+                               (cx + 0.26, ctr.center[0] + ctr.size[0] / 2 - 0.02)):
                     if xb - xa > 0.1:
-                        L.surfaces.append(Surface(ctr.object_id, frozenset({"counter"}), xa, xb, cz - 0.25, cz + 0.25, 0.87))
+                        L.surfaces.append(Surface(ctr.object_id, frozenset({"counter"}), xa, xb, cz - 0.25, cz + 0.25,
+                                                  0.87))
             else:
-                for za, zb in ((ctr.center[2] - ctr.size[2] / 2 + 0.02, cz - 0.26), (cz + 0.26, ctr.center[2] + ctr.size[2] / 2 - 0.02)):
+                for za, zb in ((ctr.center[2] - ctr.size[2] / 2 + 0.02, cz - 0.26),
+                               (cz + 0.26, ctr.center[2] + ctr.size[2] / 2 - 0.02)):
                     if zb - za > 0.1:
-                        L.surfaces.append(Surface(ctr.object_id, frozenset({"counter"}), cx - 0.25, cx + 0.25, za, zb, 0.87))
+                        L.surfaces.append(Surface(ctr.object_id, frozenset({"counter"}), cx - 0.25, cx + 0.25, za, zb,
+                                                  0.87))
             if L.chance(0.5):
                 L.add("Drawer", (cx + (0.3 if wall in "NS" else 0), 0.72, cz + (0 if wall in "NS" else 0.3)),
                       (0.3, 0.12, 0.45) if wall in "NS" else (0.45, 0.12, 0.3))
@@ -95,12 +102,14 @@ def bathroom(L: Layout) -> None:
     # towels
     th = L.mount("TowelHolder", 1.2)
     if th is not None:
-        L.add("Towel", (th.center[0], 0.95, th.center[2]), (th.size[0] * 0.9, 0.55, th.size[2] * 0.6) if th.size[0] > th.size[2]
+        L.add("Towel", (th.center[0], 0.95, th.center[2]),
+              (th.size[0] * 0.9, 0.55, th.size[2] * 0.6) if th.size[0] > th.size[2]
               else (th.size[0] * 0.6, 0.55, th.size[2] * 0.9), th.object_id)
     if L.chance(0.8):
         h2 = L.mount("TowelHolder", 1.1, (0.3, 0.05, 0.1))
         if h2 is not None:
-            L.add("HandTowel", (h2.center[0], 0.9, h2.center[2]), (h2.size[0] * 0.9, 0.35, h2.size[2] * 0.5) if h2.size[0] > h2.size[2]
+            L.add("HandTowel", (h2.center[0], 0.9, h2.center[2]),
+                  (h2.size[0] * 0.9, 0.35, h2.size[2] * 0.5) if h2.size[0] > h2.size[2]
                   else (h2.size[0] * 0.5, 0.35, h2.size[2] * 0.9), h2.object_id)
     if L.chance(0.3):
         s = L.mount("Shelf", 1.2)
@@ -118,7 +127,8 @@ def bathroom(L: Layout) -> None:
         ("SoapBottle", 0.9, ["counter", "bathtub", "toilet", "cabinet_top"]),
         ("SprayBottle", 0.95, ["counter", "toilet", "cabinet_top", "bathtub", "shelf"]),
         ("ToiletPaper", 0.35, ["counter", "toilet", "shelf", "cabinet_top"]),
-        ("Candle", 0.9, ["counter", "bathtub", "toilet", "shelf"]), ("Cloth", 0.9, ["counter", "bathtub", "cabinet_top"]),
+        ("Candle", 0.9, ["counter", "bathtub", "toilet", "shelf"]),
+        ("Cloth", 0.9, ["counter", "bathtub", "cabinet_top"]),
         ("TissueBox", 0.3, ["counter", "toilet", "shelf"]), ("DishSponge", 0.15, ["bathtub", "counter"]),
         ("PaperTowelRoll", 0.1, ["counter"]), ("ToiletPaperRoll", 0.1, ["counter", "shelf"]),
         ("Towel", 0.2, ["counter", "cabinet_top"]),

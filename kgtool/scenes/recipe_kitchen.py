@@ -79,7 +79,8 @@ KITCHEN_FALLBACK = ["counter", "near_stove", "near_sink", "table", "shelf"]
 
 
 def kitchen(L: Layout) -> None:
-    """The kitchen recipe: counter runs with stove and sink, fridge, table and chairs, shelves, then the small objects."""
+    """The kitchen recipe: counter runs with stove and sink, fridge, table and chairs, shelves, then the small
+    objects."""
     rng = L.rng
     walls = list("NSEW")
     rng.shuffle(walls)
@@ -106,7 +107,8 @@ def kitchen(L: Layout) -> None:
             if slen >= 1.2:
                 sstart = a + 0.05 if L.chance(0.5) else b - 0.05 - slen
                 counter_run(L, side, slen, sstart, stove=False, sink=False)
-    fr = (L.against_wall("Fridge", walls=main, along=lo + 0.45, tries=1) if fridge_first else None) or L.against_wall("Fridge")
+    fr = ((L.against_wall("Fridge", walls=main, along=lo + 0.45, tries=1) if fridge_first else None)
+          or L.against_wall("Fridge"))
     if fr is not None:
         f = fr[0]
         L.surface_of(f, {"fridge_in"}, inside=True, y=f.center[1] - 0.3, height_limit=0.35)

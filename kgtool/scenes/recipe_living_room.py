@@ -7,7 +7,8 @@ from kgtool.scenes.layout import Layout
 
 
 def living_room(L: Layout) -> None:
-    """The living-room recipe: sofa, armchair, tables and chairs, television, dressers and shelves, then the small objects."""
+    """The living-room recipe: sofa, armchair, tables and chairs, television, dressers and shelves, then the small
+    objects."""
     rng = L.rng
     sofa = L.against_wall("Sofa")
     tv_wall = None

@@ -99,7 +99,8 @@ def format_stats_table(named: dict[str, dict[str, Any]], rooms: dict[str, RoomTy
         per = [named[n]["rooms"].get(room.name) for n in names]
         if not any(per):
             continue
-        lines.append(f"| {room.name} | floorplans | " + " | ".join(str(p["floorplans"]) if p else "-" for p in per) + " |")
+        lines.append(f"| {room.name} | floorplans | "
+                     + " | ".join(str(p["floorplans"]) if p else "-" for p in per) + " |")
         lines.append(f"| {room.name} | reachable cells, median (range) | "
                      + " | ".join(_fmt(p["reachable_cells"]) if p else "-" for p in per) + " |")
         lines.append(f"| {room.name} | object types per scene | "
@@ -116,7 +117,8 @@ def format_stats_table(named: dict[str, dict[str, Any]], rooms: dict[str, RoomTy
                 lines.append(f"| {room.name} | states seeing {t} (%) | "
                              + " | ".join(_pct(c["mean"]) if c else "-" for c in cells) + " |")
     if distances:
-        lines += ["", "Distance from each target instance to the nearest parent instance (m): median (share <= 1 m)", ""]
+        lines += ["", "Distance from each target instance to the nearest parent instance (m): median (share <= 1 m)",
+                  ""]
         lines += ["| room | target -> parent | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
         for room in rooms.values():
             per = [named[n]["rooms"].get(room.name) for n in names]

@@ -68,8 +68,9 @@ class SceneSet:
             rt = room_by_name(room, self.rooms)
             wanted = set(rt.split(split) if split else rt.floorplans)
             # imported scenes may carry their own room type for floorplans outside the standard numbering
-            plans = [p for p in plans if p in wanted or (split is None and self.scenes[p].room_type == rt.name
-                                                          and p not in {f for r in self.rooms.values() for f in r.floorplans})]
+            plans = [p for p in plans if p in wanted or (
+                split is None and self.scenes[p].room_type == rt.name
+                and p not in {f for r in self.rooms.values() for f in r.floorplans})]
         elif split is not None:
             wanted = {f for r in self.rooms.values() for f in r.split(split)}
             plans = [p for p in plans if p in wanted]

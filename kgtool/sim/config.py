@@ -17,7 +17,8 @@ SIM_VERSION = 1  # bump when the precomputation changes its results (invalidates
 class SimConfig:
     """Parameters of the simulator (camera, visibility, state lattice)."""
 
-    visibility_distance: float = 1.5  # metres, floor-plane distance agent -> nearest point of the box (paper: 1.5; SAVN: 1.0)
+    # metres, floor-plane distance agent -> nearest point of the box (paper: 1.5; SAVN: 1.0)
+    visibility_distance: float = 1.5
     image_size: int = 300  # side of the square image, in pixels, that boxes are given in
     fov: float = 90.0  # vertical (= horizontal) field of view, degrees; AI2-THOR's default fieldOfView
     camera_height: float = 1.5756  # camera above the floor, metres (iTHOR: agent centre 0.901 + camera 0.675)
@@ -77,5 +78,6 @@ def parse_state_key(key: str) -> tuple[float, float, int, int]:
         if not (np.isfinite([x, z, rot, hor]).all() and rot == int(rot) and hor == int(hor)):
             raise ValueError
     except ValueError:
-        raise KgtoolError(f"{key!r} is not a state key (expected x|z|rotation|horizon, e.g. -1.25|1.75|225|0)") from None
+        raise KgtoolError(f"{key!r} is not a state key "
+                          "(expected x|z|rotation|horizon, e.g. -1.25|1.75|225|0)") from None
     return x, z, int(rot) % 360, int(hor)

@@ -111,7 +111,8 @@ class ThorDouble:
         name = self.normalize_scene(scene)
         if name not in self.scenes_in_build:
             raise ValueError(f"Scene '{name}' not contained in build (scene names are case sensitive). "
-                             f"Please choose one of the following scene names: {', '.join(sorted(self.scenes_in_build))}")
+                             "Please choose one of the following scene names: "
+                             f"{', '.join(sorted(self.scenes_in_build))}")
         fp = int(name[len("FloorPlan"):].split("_")[0])
         w = self._worlds.get(fp)
         if w is None:
@@ -165,7 +166,8 @@ class ThorDouble:
         key = format_state_key(round(x / self.grid_size) * self.grid_size, round(z / self.grid_size) * self.grid_size,
                                int(round(r)) % 360, int(round(h)))
         s = w.state_index.get(key)
-        off = abs(x / self.grid_size - round(x / self.grid_size)) > 1e-3 or abs(z / self.grid_size - round(z / self.grid_size)) > 1e-3
+        off = (abs(x / self.grid_size - round(x / self.grid_size)) > 1e-3
+               or abs(z / self.grid_size - round(z / self.grid_size)) > 1e-3)
         if s is None or off:
             return self._event(action, False, error=f"Teleport failed: {key} is not a reachable pose")
         self.state = s

@@ -82,7 +82,8 @@ def compute_visibility(world: Any) -> None:
     h_min, h_max = min(cfg.horizons), max(cfg.horizons)
     n_orient = world.n_orientations  # O in the shapes below
     cy = world.camera_y
-    dist = cam.horizontal_distance_to_boxes(world.cell_xz, box_min, box_max) if n_obj else np.zeros((len(world.cell_xz), 0))
+    dist = (cam.horizontal_distance_to_boxes(world.cell_xz, box_min, box_max) if n_obj
+            else np.zeros((len(world.cell_xz), 0)))
     occ_dist = cam.horizontal_distance_to_boxes(world.cell_xz, occ_min, occ_max) if len(occ_min) else None
 
     out_state: list[np.ndarray] = []

@@ -31,7 +31,8 @@ from kgtool.sim.config import SIM_VERSION, SimConfig, format_state_key, parse_st
 from kgtool.sim.scene import Scene, SceneObject
 from kgtool.sim.visibility import CLOSED_CONTAINERS, SEE_THROUGH, apply_offline, compute_visibility
 
-__all__ = ["CLOSED_CONTAINERS", "SEE_THROUGH", "SIM_VERSION", "SimConfig", "World", "format_state_key", "parse_state_key"]
+__all__ = ["CLOSED_CONTAINERS", "SEE_THROUGH", "SIM_VERSION", "SimConfig", "World", "format_state_key",
+           "parse_state_key"]
 
 #: how several visible instances of one type make the type's [visible, cx, cy, area] (World.type_features)
 BOX_RULES = ("largest", "release")
@@ -100,7 +101,8 @@ class World:
         neighbour = table[ni, nj]  # -1 where unreachable (the table has a border of -1)
 
         trans = np.empty((S, len(ACTIONS)), dtype=np.int32)
-        c, r, h = self.state_cell.astype(np.int64), self.state_rot_index.astype(np.int64), self.state_hor_index.astype(np.int64)
+        c, r, h = (self.state_cell.astype(np.int64), self.state_rot_index.astype(np.int64),
+                   self.state_hor_index.astype(np.int64))
 
         def sid(cc, rr, hh):
             return (cc * n_rot + rr) * n_hor + hh

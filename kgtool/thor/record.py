@@ -33,7 +33,8 @@ class ControllerFailure(Exception):
     """The controller raised while recording a floorplan (wraps the original error, names the state)."""
 
     def __init__(self, floorplan: int, where: str, error: BaseException):
-        super().__init__(f"{where}: {type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}")
+        super().__init__(f"{where}: {type(error).__name__}: "
+                         f"{str(error).strip().splitlines()[0] if str(error).strip() else ''}")
         self.floorplan, self.where, self.error = floorplan, where, error
 
 

@@ -155,7 +155,8 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
     done: list[int] = []
     try:
         known = _scenes_in_build(controller)
-        unknown = [fp for fp in todo if known and f"FloorPlan{fp}_physics" not in known and f"FloorPlan{fp}" not in known]
+        unknown = [fp for fp in todo
+                   if known and f"FloorPlan{fp}_physics" not in known and f"FloorPlan{fp}" not in known]
         if unknown:
             raise KgtoolError(f"the controller does not know scene{'s' if len(unknown) > 1 else ''} "
                               f"{', '.join(f'FloorPlan{fp}' for fp in unknown)} ({len(known)} scenes in its build)")
@@ -164,7 +165,8 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
             try:
                 controller.reset(scene=f"FloorPlan{fp}")
             except ValueError as exc:
-                raise KgtoolError(f"the controller does not know scene FloorPlan{fp} ({' '.join(str(exc).split())[:160]})"
+                raise KgtoolError(f"the controller does not know scene FloorPlan{fp} "
+                                  f"({' '.join(str(exc).split())[:160]})"
                                   ) from None
             except Exception as exc:  # a crash while loading counts as a failure mid-floorplan
                 raise _failure(fp, work, len(done), ControllerFailure(fp, "reset", exc)) from None

@@ -84,7 +84,8 @@ def safe_globals() -> list:
                    (multiarray._reconstruct, "numpy.core.multiarray._reconstruct"),
                    (multiarray.scalar, "numpy.core.multiarray.scalar")]
     for name in ("Float16DType", "Float32DType", "Float64DType", "Int8DType", "Int16DType", "Int32DType",
-                 "Int64DType", "UInt8DType", "UInt16DType", "UInt32DType", "UInt64DType", "BoolDType", "StrDType", "BytesDType"):
+                 "Int64DType", "UInt8DType", "UInt16DType", "UInt32DType", "UInt64DType", "BoolDType", "StrDType",
+                 "BytesDType"):
         found.append(getattr(np.dtypes, name))
     return found
 
@@ -129,7 +130,8 @@ def _refusal(path: Path, message: str) -> str:
                 "does; nothing of it was run")
     m = re.search(r"unsupported operand (\d+)", message, re.IGNORECASE)
     detail = f"pickle operand {m.group(1)}" if m else "objects outside the allow-list"
-    return f"{path}: corrupt checkpoint (not a torch checkpoint kgtool can read safely: {detail}; nothing of it was run)"
+    return (f"{path}: corrupt checkpoint (not a torch checkpoint kgtool can read safely: {detail}; "
+            "nothing of it was run)")
 
 
 def prune_checkpoints(folder: Path, keep_last: int, protect: set[Path] | None = None) -> None:

@@ -36,7 +36,8 @@ class EnvWorld:
     starts: np.ndarray  # int64 candidate start states (horizon 0)
     goal: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> bool (S,)
     distance: dict[int, np.ndarray] = field(default_factory=dict)  # target index -> int32 (S,) nodes, -1 unreachable
-    visual: Any = None  # visual models: the world's ResNet feature maps (kgtool.vision.visual_inputs.attach_visual_inputs)
+    # visual models: the world's ResNet feature maps (kgtool.vision.visual_inputs.attach_visual_inputs)
+    visual: Any = None
 
     @property
     def targets(self) -> list[int]:
@@ -182,7 +183,8 @@ class BatchedEnv:
     def observe(self, rows: np.ndarray) -> ObsBatch:
         """Observation of the given rows (current state, previous action)."""
         worlds = self.worlds
-        feats = torch.stack([worlds[w].features[s] for w, s in zip(self.world[rows].tolist(), self.state[rows].tolist())])
+        feats = torch.stack([worlds[w].features[s] for w,
+                             s in zip(self.world[rows].tolist(), self.state[rows].tolist())])
         tgt = self.target_t[rows]
         obs = ObsBatch(build_context(feats, tgt, self.cosine), tgt, torch.from_numpy(self.prev[rows]))
         if worlds and worlds[0].visual is not None:  # visual models read the feature map of each state

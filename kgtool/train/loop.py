@@ -73,7 +73,8 @@ class _Run:
                 if self.optimizer is not None and checkpoint.get("optimizer_state"):
                     self.optimizer.load_state_dict(checkpoint["optimizer_state"])
             except (RuntimeError, KeyError, ValueError) as exc:
-                raise KgtoolError(f"{checkpoint.get('_path')}: checkpoint does not fit the run's model ({exc})") from None
+                raise KgtoolError(f"{checkpoint.get('_path')}: checkpoint does not fit the run's model "
+                                  f"({exc})") from None
             self.episodes = int(checkpoint["episodes"])
             self.frames = int(checkpoint.get("frames", 0))
         self.model.share_memory()
@@ -177,7 +178,8 @@ class _Run:
         session = len(self.state.setdefault("sessions", []))
         seeds = session_seeds(cfg.seed, session, cfg.workers)
         self.state["sessions"].append({"session": session, "start_episode": self.episodes, "seeds": seeds,
-                                       "workers": cfg.workers, "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                                       "workers": cfg.workers,
+                                       "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                        "pid": os.getpid(), "backend": self.backend})
         self.state["status"], self.state["pid"] = "running", os.getpid()
         write_run_json(self.run_dir / "state.json", self.state)
@@ -294,9 +296,12 @@ class _Run:
                             fh.flush()
                             self.guard.check(self.model, self.optimizer, self.episodes, force=False)
                             if tb is not None and body:
-                                tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])), self.episodes)
-                                tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])), self.episodes)
-                                tb.add_scalar("train/length", float(np.mean([r["length"] for r in body])), self.episodes)
+                                tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])),
+                                              self.episodes)
+                                tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])),
+                                              self.episodes)
+                                tb.add_scalar("train/length", float(np.mean([r["length"] for r in body])),
+                                              self.episodes)
                                 tb.add_scalar("train/success_moving", float(np.mean(recent_s)), self.episodes)
                     if now - rate_t >= 5.0:
                         eps_rate = (self.episodes - rate_ep) / (now - rate_t)
@@ -366,7 +371,8 @@ class _Run:
         if self.backend == "local":  # where this session's CPU went: the main process (logs, validation), workers
             main_s = time.process_time() - self._cpu0
             cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validator.cpu_s, 2),
-                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), children_cpu() - self._children0), 2)}
+                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), children_cpu() - self._children0),
+                                                2)}
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
         write_run_json(self.run_dir / "state.json", self.state)
         return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall

@@ -166,7 +166,8 @@ class RolloutWorker:
             st["updates"] += 1
 
         t0 = time.perf_counter()
-        if self.trainable and getattr(self.spec, "refill", False) and can_refill(self.local, self.spec.sequence_learning):
+        if self.trainable and getattr(self.spec, "refill", False) and can_refill(self.local,
+                                                                                 self.spec.sequence_learning):
             # the task's n episodes through rows that never idle (the same loss as the local workers')
             stepper = RefillStepper(self.local, self.env, min(n, self.spec.envs_per_worker), generator=self.gen,
                                     loss_cfg=self.spec.loss, rollout_steps=self.spec.rollout_steps, update=update,

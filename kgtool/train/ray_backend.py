@@ -295,7 +295,8 @@ class RayWorkers:
         return {"ray": {
             "address": self.options.address or "local", "max_staleness": self.max_staleness,
             "updates_applied": int(s.get("applied", 0)) + self._prior["applied"], "stale_dropped": dropped,
-            "staleness_mean": round(float(s.get("staleness_mean", 0.0)), 3), "staleness_max": int(s.get("staleness_max", 0)),
+            "staleness_mean": round(float(s.get("staleness_mean", 0.0)), 3),
+            "staleness_max": int(s.get("staleness_max", 0)),
             "worker_failures": self.worker_failures, "ps_restarts": self.ps_restarts,
             "ps_restored_from": list(self.restored_from),
             "pull_ms": round(1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]), 3),
@@ -321,8 +322,8 @@ class RayWorkers:
             self.sync()
             r = self.summary()["ray"]
             if self.run.progress:
-                print(f"ray: {r['updates_applied']:,} updates applied, {r['stale_dropped']:,} stale gradient(s) dropped "
-                      f"(> {self.max_staleness} versions), {r['worker_failures']} worker failure(s), "
+                print(f"ray: {r['updates_applied']:,} updates applied, {r['stale_dropped']:,} stale gradient(s) "
+                      f"dropped (> {self.max_staleness} versions), {r['worker_failures']} worker failure(s), "
                       f"{r['ps_restarts']} parameter-server restart(s)", file=sys.stderr)
         finally:
             self._kill_actors()

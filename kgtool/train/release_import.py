@@ -52,7 +52,8 @@ MODEL_OF = {"mjolnir-o": "mjolnir-o", "mjolnir-r": "mjolnir-r-release", "savn": 
             "nonadaptive-a3c": "baseline-release"}
 VISUAL_FORMATS = ("mjolnir-r", "savn", "nonadaptive-a3c")
 # SAVN's learned loss as its forward pass runs it: TemporalBlock.net applies only ll_conv1 of each block
-LL_USED = {"ll_tc.ll_temporal_block0.ll_conv1": "loss_net.ll_conv1", "ll_tc.ll_temporal_block1.ll_conv1": "loss_net.ll_conv2"}
+LL_USED = {"ll_tc.ll_temporal_block0.ll_conv1": "loss_net.ll_conv1",
+           "ll_tc.ll_temporal_block1.ll_conv1": "loss_net.ll_conv2"}
 # saved by the releases but outside their forward passes (SAVN: ll_key, ll_linear and the blocks' ll_conv2 are
 # built and never called)
 UNUSED_PREFIXES = ("action_predict_linear.", "resnet18.", "ll_key.", "ll_linear.", "ll_tc.ll_temporal_block0.ll_conv2.",
@@ -145,8 +146,10 @@ def expected_shapes(fmt: str, v: int, d: int, h: int, k: int = RELEASE_K) -> dic
                    "actor_linear.weight": (6, h), "actor_linear.bias": (6,), "critic_linear.weight": (1, h),
                    "critic_linear.bias": (1,)})
     if fmt == "savn":  # models/tcn.py: TemporalConvNet(k, [10, 1], kernel_size=2)
-        shapes.update({"ll_tc.ll_temporal_block0.ll_conv1.weight": (10, k, 2), "ll_tc.ll_temporal_block0.ll_conv1.bias": (10,),
-                       "ll_tc.ll_temporal_block1.ll_conv1.weight": (1, 10, 2), "ll_tc.ll_temporal_block1.ll_conv1.bias": (1,)})
+        shapes.update({"ll_tc.ll_temporal_block0.ll_conv1.weight": (10, k, 2),
+                       "ll_tc.ll_temporal_block0.ll_conv1.bias": (10,),
+                       "ll_tc.ll_temporal_block1.ll_conv1.weight": (1, 10, 2),
+                       "ll_tc.ll_temporal_block1.ll_conv1.bias": (1,)})
     return shapes
 
 
@@ -167,7 +170,8 @@ def check_state_dict(path: Path, sd: dict[str, Any], fmt: str, v: int, d: int) -
     h = int(hh.shape[1]) if hh is not None and hh.ndim == 2 else 512
     shapes = expected_shapes(fmt, v, d, h, loss_steps(sd))
     missing = [k for k in shapes if k not in sd]
-    wrong = [f"{k} {tuple(sd[k].shape)} (expected {shapes[k]})" for k in shapes if k in sd and tuple(sd[k].shape) != shapes[k]]
+    wrong = [f"{k} {tuple(sd[k].shape)} (expected {shapes[k]})" for k in shapes
+             if k in sd and tuple(sd[k].shape) != shapes[k]]
     unknown = [k for k in sd if k not in shapes and not k.startswith(UNUSED_PREFIXES)]
     problems = []
     if missing:
@@ -244,7 +248,8 @@ def release_state_dict(model_state: dict[str, Any]) -> dict[str, Any]:
         raise KgtoolError("a mjolnir-o trained with --prev-action index: the release feeds the previous action "
                           "probabilities (train with --prev-action probs)")
     v = t["a_hat"].shape[0]
-    w = t["lstm.weight_ih"]  # kgtool columns: [action 10 | context 5V | graph 512] -> release [context | action | graph]
+    # kgtool columns: [action 10 | context 5V | graph 512] -> release [context | action | graph]
+    w = t["lstm.weight_ih"]
     out = {"A": t["a_hat"], "all_glove": t["word_vectors"], "embed_action.weight": t["embed_action.weight"],
            "embed_action.bias": t["embed_action.bias"],
            "lstm.weight_ih": torch.cat([w[:, 10:10 + 5 * v], w[:, :10], w[:, 10 + 5 * v:]], dim=1)}
@@ -307,16 +312,16 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
                 raise KgtoolError(f"{glove}: {ref.shape[1]}-d vectors, the checkpoint's all_glove is {d}-d")
             bad = [types[i] for i in have if not np.allclose(ref[i], wv[i], atol=1e-4)]
             if bad:
-                raise KgtoolError(f"{checkpoint}: all_glove differs from {glove} for {len(bad)} types (first: {bad[0]}); "
-                                  f"the node order (--objects) or the GloVe file is not the release's")
+                raise KgtoolError(f"{checkpoint}: all_glove differs from {glove} for {len(bad)} types (first: "
+                                  f"{bad[0]}); the node order (--objects) or the GloVe file is not the release's")
         adjacency = (sd["A"].to(torch.float32).numpy() != 0).astype(np.float32)
         if graph is not None:
             adjacency = read_adjacency(Path(graph), v)
             from kgtool.agents.mjolnir import normalize_adjacency  # lazy: torch
 
             diff = float(np.abs(normalize_adjacency(adjacency) - sd["A"].to(torch.float32).numpy()).max())
-            notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to {diff:.3g} "
-                         f"(the release trains A); the checkpoint's A is used")
+            notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to "
+                         f"{diff:.3g} (the release trains A); the checkpoint's A is used")
     unused = unused_modules(sd)
     if unused:
         notes.append(f"not used (saved, but outside the released forward pass): {', '.join(unused)}")

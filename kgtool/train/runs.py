@@ -109,7 +109,8 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
 
     ``resume``: a run name (continues its unfinished ``.inprogress`` folder, or else its latest finished
     version into a new version), ``name/vN`` or a version folder. ``overrides``: config fields to change on
-    resume (``kgtool.train.config.RESUME_CHANGEABLE``; any other is refused). ``inputs``: already resolved inputs (tests); default: resolve the artifacts.
+    resume (``kgtool.train.config.RESUME_CHANGEABLE``; any other is refused). ``inputs``: already resolved inputs
+    (tests); default: resolve the artifacts.
     ``backend``: ``local`` (worker processes on this machine) or ``ray`` (a parameter server and rollout
     workers as Ray actors, ``ray_options`` a ``kgtool.train.ray_connect.RayOptions``); same run either way.
     ``features``: visual models only, the features artifact to read (default: the latest of the scene set;
@@ -165,8 +166,10 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
         state = {}
     refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
-        inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph), embeddings=refs.get("embeddings", cfg.embeddings),
-                                scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms, partial_reward=cfg.partial_reward,
+        inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph),
+                                embeddings=refs.get("embeddings", cfg.embeddings),
+                                scenes=refs.get("scenes", cfg.scenes), rooms=cfg.rooms,
+                                partial_reward=cfg.partial_reward,
                                 max_episode_steps=cfg.max_episode_steps, m_refs=refs.get("m") or None)
     inputs = with_vectors(inputs, cfg.vectors)
     inputs = with_graph_control(inputs, cfg.graph_control, cfg.graph_control_seed)

@@ -181,7 +181,8 @@ class SavnFeatureFile:
         out = np.empty((len(idx),) + FEATURE_SHAPE, dtype=np.float32)
         with _h5_errors(self.path):
             for i, s in enumerate(idx.tolist()):
-                out[i] = fit_dataset_shape(self.path, self.states[s], _array(self.path, h5, self.states[s]), FEATURE_SHAPE)
+                out[i] = fit_dataset_shape(self.path, self.states[s], _array(self.path, h5, self.states[s]),
+                                           FEATURE_SHAPE)
         return out
 
     def __getitem__(self, states):

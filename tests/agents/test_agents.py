@@ -54,8 +54,8 @@ def _obs(v, b=3, seed=1):
 def test_fast_forward_equals_reference(name, train_adjacency):
     a, wv = _inputs()
     torch.manual_seed(0)
-    m = make_model(name, adjacency=a, adjacency_weighted=a * np.arange(1, 50).reshape(7, 7), word_vectors=wv, hidden_size=16,
-                   train_adjacency=train_adjacency).eval()
+    m = make_model(name, adjacency=a, adjacency_weighted=a * np.arange(1, 50).reshape(7, 7), word_vectors=wv,
+                   hidden_size=16, train_adjacency=train_adjacency).eval()
     # make the graph stream non-trivial (the default init leaves many ReLUs at zero)
     with torch.no_grad():
         for p in m.parameters():

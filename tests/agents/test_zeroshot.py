@@ -113,7 +113,8 @@ def test_named_splits_stand_for_their_types():
 
     targets = {t for room in DEFAULT_ROOMS.values() for t in room.targets}
     assert len(targets) == 22 and all(set(s) <= targets for s in TARGET_SPLITS.values())
-    assert TrainConfig(holdout_targets=("ssnet-18-4",)).holdout_targets == ("Laptop", "Pillow", "Toaster", "ToiletPaper")
+    assert TrainConfig(holdout_targets=("ssnet-18-4",)).holdout_targets == ("Laptop", "Pillow", "Toaster",
+                                                                            "ToiletPaper")
     assert len(TrainConfig(holdout_targets=("ssnet-14-8", "Mug")).holdout_targets) == 9
     assert EpisodesConfig(targets=("ssnet-14-8",)).targets == TARGET_SPLITS["ssnet-14-8"]
     with pytest.raises(KgtoolError, match="unknown type 'ssnet-9-9'"):

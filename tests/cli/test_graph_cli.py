@@ -129,7 +129,8 @@ def _bad(tmp_path: Path, kind: str) -> tuple[list, str]:
         return ["--relationships", rel], f"{rel}: truncated JSON: the file ends inside image record 1"
     if kind == "record missing keys":
         rel.write_text(json.dumps([{"image_id": 4, "relationships": [{"predicate": "on", "subject": {"name": "a"}}]}]))
-        return ["--relationships", rel], "image record 1 (image id 4), relationship 1 is missing the required key 'object'"
+        return ["--relationships",
+                rel], "image record 1 (image id 4), relationship 1 is missing the required key 'object'"
     if kind == "not VG schema":
         rel.write_text(json.dumps({"relationships": []}))
         return ["--relationships", rel], f"{rel}: not Visual Genome's schema"
@@ -164,8 +165,8 @@ def _bad(tmp_path: Path, kind: str) -> tuple[list, str]:
 
 
 @pytest.mark.parametrize("kind", [
-    "missing file", "folder instead of file", "missing alias file", "truncated JSON", "record missing keys", "not VG schema",
-    "not VG schema (records)", "non-UTF-8", "empty corpus", "bad alias file", "threshold below 1",
+    "missing file", "folder instead of file", "missing alias file", "truncated JSON", "record missing keys",
+    "not VG schema", "not VG schema (records)", "non-UTF-8", "empty corpus", "bad alias file", "threshold below 1",
     "unknown vocabulary format", "bad reference", "bad overrides",
 ])
 def test_bad_input_is_one_line_exit_2_no_version(tmp_path, kind):

@@ -17,7 +17,8 @@ def _row(label, i, success):
 
 def _file(models, outcomes, controls=None, episodes=40000, minutes=None):
     """``models`` [(label, variant)], ``outcomes`` {label: [success...]}, ``controls`` {"<label> [c]": [...]}."""
-    return {"models": [{"label": lab, "model": kind.split(":")[0].split("@")[0], "variant": kind, "run": f"runs/{lab}/v1",
+    return {"models": [{"label": lab, "model": kind.split(":")[0].split("@")[0], "variant": kind,
+                        "run": f"runs/{lab}/v1",
                         "budget_episodes": episodes, "budget_minutes": minutes} for lab, kind in models]
             + [{"label": "Random", "model": "random", "variant": "random", "run": None}],
             "config": {"runs": [lab for lab, _ in models], "stop": ["sampled"], "seeds": 1, "random": True,

@@ -135,7 +135,8 @@ def evaluated(tmp_path_factory):
     sset = FakeSceneSet([corridor_scene(21)])
     eps = [Episode(f"kitchen-{i}", "kitchen", 21, "Mug", "0.00|0.00|0|0", 3) for i in range(2)]
     models = []
-    for label, kind, rows in (("o-s0", "mjolnir-o", RUN_A), ("o-s1", "mjolnir-o", RUN_B), ("sp", "scene-priors", RUN_SP)):
+    for label, kind, rows in (("o-s0", "mjolnir-o", RUN_A), ("o-s1", "mjolnir-o", RUN_B),
+                              ("sp", "scene-priors", RUN_SP)):
         m = scripted([MA, MA, DONE], label=label)
         m.model_name = kind
         m.run = SimpleNamespace(ref=f"runs/{label}/v1", path=_write_log(tmp / label, rows), name=label, version=1)

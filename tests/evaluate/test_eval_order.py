@@ -23,7 +23,8 @@ def test_variant_keys():
     assert variant_key("mjolnir-o-w", None) == "mjolnir-o-w"  # a run without a config: the paper's reward
     assert variant_key("mjolnir-o", {"graph_control": "rewired"}) == "mjolnir-o:graph-rewired"
     assert variant_key("mjolnir-o", {"graph_control": None}) == "mjolnir-o"
-    assert variant_key("mjolnir-o", {"partial_reward": False, "graph_control": "empty"}) == "mjolnir-o:no-pr:graph-empty"
+    assert variant_key("mjolnir-o",
+                       {"partial_reward": False, "graph_control": "empty"}) == "mjolnir-o:no-pr:graph-empty"
     assert variant_key("mjolnir-o", {"graph": "outputs/graph/default/v1"}) == "mjolnir-o"  # the pipeline's record
     assert variant_key("mjolnir-o", {"graph": "outputs/graph/mjolnir/v2"}) == "mjolnir-o@mjolnir"
     assert variant_key("mjolnir-o-w", {"graph": "scenes"}) == "mjolnir-o-w@scenes"

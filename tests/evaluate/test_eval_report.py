@@ -193,5 +193,5 @@ def test_each_model_against_random(report_dir):
     assert "**Not better than Random** on the paired interval: mjolnir-o-no-g." in md
     lo, hi = weak["ci95"]
     assert not_better_lines(results["versus_random"]) == [
-        f"  not better than Random: mjolnir-o-no-g (SR L>=1 {-100 * random_sr + 0.0:+.1f} points against Random on the same "
-        f"episodes, paired 95 % interval [{100 * lo:+.1f}, {100 * hi:+.1f}])"]
+        f"  not better than Random: mjolnir-o-no-g (SR L>=1 {-100 * random_sr + 0.0:+.1f} points against Random on "
+        f"the same episodes, paired 95 % interval [{100 * lo:+.1f}, {100 * hi:+.1f}])"]

@@ -141,7 +141,8 @@ def test_import_savn_lists(store_dir, tmp_path):
     recs = []
     for s in picks:
         x, z, rot, hor = parse_state_key(world.states[s])
-        recs.append({"scene": "FloorPlan21_physics", "goal_object_type": target, "task_data": [f"{target}|+0.00|+0.00|+0.00"],
+        recs.append({"scene": "FloorPlan21_physics", "goal_object_type": target,
+                     "task_data": [f"{target}|+0.00|+0.00|+0.00"],
                      "state": {"x": x, "y": 0.9, "z": z, "rotation": rot, "horizon": hor}})
     path = tmp_path / "kitchen_test.json"
     path.write_text(json.dumps(recs))

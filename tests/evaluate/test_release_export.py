@@ -38,7 +38,8 @@ def two_mug_scene():
 
 def _m(store, room, targets=("Mug", "Toaster"), parents=("CounterTop", "Sink"), values=((0.6, 0.4), (1.0, 0.0))):
     with store.begin("m", room, params={"tiny": room}) as w:
-        lines = ["," + ",".join(parents)] + [t + "," + ",".join(f"{v:g}" for v in row) for t, row in zip(targets, values)]
+        lines = ["," + ",".join(parents)] + [t + "," + ",".join(f"{v:g}" for v in row) for t,
+                                             row in zip(targets, values)]
         (w / "M.csv").write_text("\n".join(lines) + "\n")
         np.save(w / "M.npy", np.array(values))
 
@@ -67,7 +68,8 @@ def store_dir(tmp_path_factory) -> Path:
         _m(store, room)
     ss = load_scene_set(store, "two")
     _features(store, ss)
-    r = runner.invoke(app, ["episodes", "--scenes", "two", "--rooms", "kitchen", "--floorplans", "1,2", "--per-room", "6",
+    r = runner.invoke(app,
+                      ["episodes", "--scenes", "two", "--rooms", "kitchen", "--floorplans", "1,2", "--per-room", "6",
                             "--name", "e", "--out", str(root)])
     assert r.exit_code == 0, r.output
     return root
@@ -154,7 +156,8 @@ RELEASE_STUB = textwrap.dedent('''
         "        self.x, self.y, self.z = round(x, 2), y, round(z, 2)\\n"
         "        self.rotation, self.horizon = round(rotation), round(horizon)\\n"
         "    def __str__(self):\\n"
-        "        return '{:0.2f}|{:0.2f}|{:d}|{:d}'.format(self.x, self.z, round(self.rotation), round(self.horizon))\\n")
+        "        return '{:0.2f}|{:0.2f}|{:d}|{:d}'.format(self.x, self.z, round(self.rotation), "
+        "round(self.horizon))\\n")
     sys.path.insert(0, os.getcwd())
     data = pickle.load(open(sys.argv[1], "rb"))  # episodes/test_val_episode.py: pickle.load(self.file)
     print(json.dumps([{**{k: v for k, v in r.items() if k != "state"}, "state": str(r["state"]),

@@ -24,7 +24,8 @@ def _results(models, outcomes, stop="sampled", scenes="scenes/builtin/v1", lengt
              "optimal_length": length, "success": bool(s), "spl": float(s)}
             for label, seq in outcomes.items() for i, s in enumerate(seq)]
     return {"models": [{"label": lab, "model": kind.split(":")[0], "variant": kind} for lab, kind in models],
-            "config": {"runs": [lab for lab, _ in models], "stop": [stop], "seeds": 1}, "episodes": "episodes/default/v1",
+            "config": {"runs": [lab for lab, _ in models], "stop": [stop], "seeds": 1},
+            "episodes": "episodes/default/v1",
             "scenes": scenes, "episode_rows": rows, **extra}
 
 
@@ -167,7 +168,8 @@ CONVERGENCE_CLAIM = "convergence: training and validation SR rise together (MJOL
 def _conv(kind, *runs):
     """A results file whose ``convergence`` entry of ``kind`` holds ``runs`` (run, train k/n, validation k/n)."""
     return {"models": [{"label": r, "model": kind, "variant": kind} for r, *_ in runs],
-            "config": {"runs": [r for r, *_ in runs], "stop": ["sampled"], "seeds": 1}, "episodes": "episodes/default/v1",
+            "config": {"runs": [r for r, *_ in runs], "stop": ["sampled"], "seeds": 1},
+            "episodes": "episodes/default/v1",
             "episode_rows": [],
             "convergence": {kind: {"runs": [{"run": r, "label": r, "episode": 100, "train_successes": kt,
                                              "train_episodes": nt, "val_successes": kv, "val_episodes": nv,
@@ -200,7 +202,8 @@ def test_convergence_row_reversed_not_shown_and_not_measured():
     assert tie.verdict == "not shown: interval crosses 0" and tie.figure.endswith("+1.5 [-21.7, +26.2] pp")
     missing = _convergence_row([_conv("mjolnir-o", ("o", 34, 40, 13, 40))])
     assert (missing.figure, missing.verdict) == ("not measured: no results file has SR on training floorplans for "
-                                                 "scene-priors (runs trained with --train-sr-episodes N)", "not measured")
+                                                 "scene-priors (runs trained with --train-sr-episodes N)",
+                                                 "not measured")
     none = _convergence_row([{"models": [], "config": {}, "episode_rows": []}])
     assert none.figure.endswith("for mjolnir-o or scene-priors (runs trained with --train-sr-episodes N)")
     assert "--train-sr-episodes" in none.command

@@ -242,12 +242,14 @@ def test_reader_v10_objects_file(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ('[{"image_id": 1, "relationships": []}, {"image_id": 2, "relat', "truncated JSON: the file ends inside image record 2"),
+    ('[{"image_id": 1, "relationships": []}, {"image_id": 2, "relat',
+     "truncated JSON: the file ends inside image record 2"),
     ('[{"image_id": 1, "relationships": []}', "truncated JSON: the file ends inside the top-level list after 1"),
     ('{"image_id": 1, "relationships": []}', "not Visual Genome's schema: the file is a JSON object"),
     ('[1, 2]', "not Visual Genome's schema: image record 1 is not a JSON object"),
     ('[{"image_id": 1, "objects": []}]', "image record 1 has no 'relationships' list"),
-    ('[{"image_id": 1, "relationships": []},\n{"image_id": 2,\n "relationships": [}]', "invalid JSON in image record 2: Expecting value (line 3)"),
+    ('[{"image_id": 1, "relationships": []},\n{"image_id": 2,\n "relationships": [}]',
+     "invalid JSON in image record 2: Expecting value (line 3)"),
     ('[{"image_id": 1, "relationships": []}] x', "extra data after the top-level list"),
     ('', "empty file"),
     ('hello', "the file is not JSON"),
@@ -295,7 +297,8 @@ def corpus(tmp_path) -> dict:
     image 1 (v1.0: id, name): cup on plate, Cups ON plates, cup "on top of" plate  -> Cup-on-Plate 3
                               plate on table (table unmatched: object_unmatched 1)
     image 2 (v1.2: image_id, synsets): couch(sofa.n.01) near arm chair -> Sofa-near-ArmChair 1
-                              pillow on couch(sofa.n.01) x2 -> Pillow-on-Sofa 2; pillow "next to" pillow -> Pillow-near-Pillow 1
+                              pillow on couch(sofa.n.01) x2 -> Pillow-on-Sofa 2;
+                              pillow "next to" pillow -> Pillow-near-Pillow 1
     image 3 (v1.4: names list): cup on plate -> Cup-on-Plate 4 in all; arm chairs "next to" sofa -> ArmChair-near-Sofa 1
                               man on sofa (subject unmatched), man holding umbrella (both unmatched)
     """
@@ -455,7 +458,8 @@ def test_record_errors_name_the_record(tmp_path):
         return str(exc.value)
 
     ok = rel(end("cup"), "on", end("plate"))
-    msg = run([{"image_id": 7, "relationships": [ok]}, {"image_id": 9, "relationships": [ok, {"subject": end("cup"), "object": end("plate")}]}])
+    msg = run([{"image_id": 7, "relationships": [ok]},
+               {"image_id": 9, "relationships": [ok, {"subject": end("cup"), "object": end("plate")}]}])
     assert msg.endswith("image record 2 (image id 9), relationship 2 is missing the required key 'predicate'")
     assert "relationships.json" in msg
     msg = run([{"image_id": 1, "relationships": [rel({"object_id": 3}, "on", end("plate"))]}])

@@ -82,12 +82,14 @@ def _bad(tmp_path: Path, case: str) -> tuple[list[str], str]:
     d = tmp_path
     if case == "shape":
         np.save(d / "big.npy", np.zeros((4, 4)))
-        return ["--adjacency", str(d / "big.npy")], f"{d / 'big.npy'}: adjacency is (4, 4), expected 3 x 3 (vocabulary size)"
+        return (["--adjacency", str(d / "big.npy")],
+                f"{d / 'big.npy'}: adjacency is (4, 4), expected 3 x 3 (vocabulary size)")
     if case == "missing":
         return ["--adjacency", str(d / "nope.npy")], f"{d / 'nope.npy'}: adjacency not found"
     if case == "nan":
         np.save(d / "nan.npy", np.array([[0, np.nan, 0], [0, 0, 0], [0, 0, 0]]))
-        return ["--adjacency", str(d / "nan.npy")], f"{d / 'nan.npy'}: adjacency must hold finite numbers (dtype float64)"
+        return (["--adjacency", str(d / "nan.npy")],
+                f"{d / 'nan.npy'}: adjacency must hold finite numbers (dtype float64)")
     if case == "negative":
         np.save(d / "neg.npy", -COUNTS)
         return ["--adjacency", str(d / "adj.npy"), "--adjacency-weighted", str(d / "neg.npy")], \

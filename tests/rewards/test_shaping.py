@@ -165,7 +165,8 @@ def test_quirk_substring_matching():
     probs = np.array([[0.0, 0.0, 0.6, 0.0]])
     visible = np.array([[False, False, False, True]])
     cfg = RewardConfig(quirks=frozenset({"substring"}))
-    r, _ = batch_step_reward(RewardConfig(), np.array([False]), np.array([False]), visible, np.zeros((1, 4), bool), probs)
+    r, _ = batch_step_reward(RewardConfig(), np.array([False]), np.array([False]), visible, np.zeros((1, 4), bool),
+                             probs)
     assert r[0] == pytest.approx(-0.01)
     r, seen = batch_step_reward(cfg, np.array([False]), np.array([False]), visible, np.zeros((1, 4), bool), probs,
                                 types=types)

@@ -43,7 +43,8 @@ def test_room_types_vocabulary_and_ids(scenes):
         assert (r[:, 0] > x0).all() and (r[:, 0] < x1).all() and (r[:, 1] > z0).all() and (r[:, 1] < z1).all()
         for o in s.objects:
             if o.center[1] - o.size[1] / 2 < 0.05 and o.size[1] > 0.3:  # standing on the floor
-                inside = ((np.abs(r[:, 0] - o.center[0]) < o.size[0] / 2) & (np.abs(r[:, 1] - o.center[2]) < o.size[2] / 2))
+                inside = ((np.abs(r[:, 0] - o.center[0]) < o.size[0] / 2)
+                          & (np.abs(r[:, 1] - o.center[2]) < o.size[2] / 2))
                 assert not inside.any(), (fp, o.object_id)
 
 

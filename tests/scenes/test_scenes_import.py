@@ -272,8 +272,10 @@ def test_bad_thor_metadata(tmp_path):
     assert "key 'garage' is not a floorplan" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
     f.write_text(json.dumps({"6": [{"objectType": "Mug", "objectId": "Mug|+0.1|+0.2|+0.3",
                                     "position": {"x": float("nan"), "y": 0, "z": 0}}]}))
-    assert "floorplan 6, object 0: NaN or infinite position" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
-    f.write_text(json.dumps({"6": [{"objectType": "Mug", "objectId": "Mug|x|y", "position": {"x": 0, "y": 0, "z": 0}}]}))
+    assert "floorplan 6, object 0: NaN or infinite position" in _run(
+        ["scenes", "import", "--from", "thor-metadata", str(f)], out)
+    f.write_text(json.dumps({"6": [{"objectType": "Mug", "objectId": "Mug|x|y",
+                                    "position": {"x": 0, "y": 0, "z": 0}}]}))
     assert "objectId 'Mug|x|y' does not parse" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
     f.write_text(json.dumps({"777": []}))
     assert "FloorPlan777: unknown floorplan" in _run(["scenes", "import", "--from", "thor-metadata", str(f)], out)
@@ -283,7 +285,8 @@ def test_bad_thor_metadata(tmp_path):
 def test_cli_real_alfred_and_stats_side_by_side(tmp_path):
     root = shared_path("alfred")
     out = tmp_path / "o"
-    r = runner.invoke(app, ["scenes", "import", "--from", "alfred", str(root), "--floorplans", "1,201", "--out", str(out)])
+    r = runner.invoke(app,
+                      ["scenes", "import", "--from", "alfred", str(root), "--floorplans", "1,201", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert "wrote scenes/alfred/v1: 2 floorplans" in r.output
     assert "FloorPlan1: " in r.output and "Toaster" in r.output  # ALFRED has no toaster positions: reported

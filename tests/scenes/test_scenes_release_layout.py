@@ -61,7 +61,8 @@ def _bad(args, out: Path) -> str:
 
 @pytest.mark.parametrize("boxes, expect", [
     ({"Mug": [0, 0, 30, 60, 150, 30]}, "state 0.00|0.00|0|0, Mug: 6 numbers; expected 4 numbers per instance"),
-    ({"kitchen-corner": [0, 0, 1, 1]}, "state 0.00|0.00|0|0: key 'kitchen-corner' is neither an object type nor an objectId"),
+    ({"kitchen-corner": [0, 0, 1, 1]},
+     "state 0.00|0.00|0|0: key 'kitchen-corner' is neither an object type nor an objectId"),
     ({"Mug|x|y": [0, 0, 1, 1]}, "state 0.00|0.00|0|0: objectId 'Mug|x|y' does not parse"),
     ({"Mug": [0, 0, "a", 1]}, "state 0.00|0.00|0|0, Mug: 'a' is not a finite number"),
 ])

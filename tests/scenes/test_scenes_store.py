@@ -67,7 +67,8 @@ def test_load_and_worlds(built):
 
 def test_parse_floorplan_list():
     assert parse_floorplan_list("1-3,201,FloorPlan301") == (1, 2, 3, 201, 301)
-    for bad, msg in (("31", "no known room type"), ("x", "not a floorplan id"), ("5-2", "runs backwards"), (",", "no floorplan given")):
+    for bad, msg in (("31", "no known room type"), ("x", "not a floorplan id"), ("5-2", "runs backwards"),
+                     (",", "no floorplan given")):
         with pytest.raises(KgtoolError, match=msg):
             parse_floorplan_list(bad)
 
@@ -102,7 +103,8 @@ def test_stats_hand_computed():
     def o(t, x, z):
         return SceneObject(f"{t}|{x:+.2f}|+1.00|{z:+.2f}", t, (x, 1.0, z), (0.1, 0.1, 0.1))
 
-    a = Scene(1, "kitchen", np.array([[0, 0], [0, 0.25]]), (o("Toaster", 0, 0), o("StoveBurner", 0.6, 0), o("StoveBurner", 3, 0)))
+    a = Scene(1, "kitchen", np.array([[0, 0], [0, 0.25]]),
+              (o("Toaster", 0, 0), o("StoveBurner", 0.6, 0), o("StoveBurner", 3, 0)))
     b = Scene(2, "kitchen", np.array([[0, 0], [0, 0.25], [0.25, 0], [0.5, 0]]),
               (o("Toaster", 0, 0), o("Toaster", 2, 0), o("StoveBurner", 0, 1.5), o("Mug", 0, 0)))
     st = scene_set_stats(SceneSet(None, {1: a, 2: b}))

@@ -259,7 +259,8 @@ def test_without_ai2thor_one_line_says_how(tmp_path):
     r = subprocess.run([sys.executable, "-m", "kgtool", "scenes", "scrape", "--floorplans", "1",
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2
-    assert r.stderr.strip() == "error: AI2-THOR is not installed; install it with: pip install 'kgtool[thor]' (ai2thor 5.x)"
+    assert r.stderr.strip() == ("error: AI2-THOR is not installed; install it with: pip install 'kgtool[thor]' "
+                                "(ai2thor 5.x)")
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").rglob("manifest.json"))
 
 

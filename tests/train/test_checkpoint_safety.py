@@ -49,7 +49,8 @@ def _config(name: str) -> dict:
 
 def test_load_checkpoint_refuses_code_and_runs_none(tmp_path):
     marker = tmp_path / "pwned"
-    with pytest.raises(KgtoolError, match=r"refused: the checkpoint calls or builds posix\.system.*nothing of it was run"):
+    with pytest.raises(KgtoolError,
+                       match=r"refused: the checkpoint calls or builds posix\.system.*nothing of it was run"):
         load_checkpoint(_evil_torch(tmp_path / "a.pt", marker))
     with pytest.raises(KgtoolError, match="refused"):
         load_checkpoint(_evil_plain_pickle(tmp_path / "b.pt", marker))
@@ -103,7 +104,8 @@ def test_eval_and_resume_refuse_a_malicious_checkpoint(tmp_path):
 
     out, ckpt, marker = _evil_run(tmp_path)
     runner = CliRunner()
-    for args in (["eval", "--run", "evil", "--checkpoint", str(ckpt)], ["eval", "--run", "evil", "--checkpoint", "last"],
+    for args in (["eval", "--run", "evil", "--checkpoint", str(ckpt)],
+                 ["eval", "--run", "evil", "--checkpoint", "last"],
                  ["train", "--resume", "evil"]):
         res = runner.invoke(app, [*args, "--out", str(out)])
         assert res.exit_code == 2, (args, res.output)

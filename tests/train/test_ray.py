@@ -187,7 +187,8 @@ def test_killing_workers_and_the_parameter_server_does_not_stop_training(local_r
     assert seen["checkpoint"] <= start <= seen["ps"] and ck[start].name == restored
     last, base = load_checkpoint(ck[r.episodes]), load_checkpoint(ck[start])
     assert not torch.equal(last["model_state"]["actor.weight"], base["model_state"]["actor.weight"])
-    assert int(last["optimizer_state"]["state"][0]["step"].item()) > int(base["optimizer_state"]["state"][0]["step"].item())
+    assert (int(last["optimizer_state"]["state"][0]["step"].item())
+            > int(base["optimizer_state"]["state"][0]["step"].item()))
 
 
 def test_staleness_counter_moves_when_a_worker_is_delayed(local_ray, tmp_path):

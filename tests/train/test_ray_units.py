@@ -109,7 +109,8 @@ def test_without_ray_backend_ray_says_how_to_install(monkeypatch, tmp_path):
     res = CliRunner().invoke(app, ["train", "--backend", "ray", "--out", str(tmp_path)])
     assert res.exit_code == 2
     assert res.output.strip().splitlines() == [
-        "error: --backend ray needs Ray, which is not installed: pip install 'kgtool[ray]'  (or: pip install 'ray>=2.9')"]
+        "error: --backend ray needs Ray, which is not installed: pip install 'kgtool[ray]'  (or: pip install "
+        "'ray>=2.9')"]
     assert not (tmp_path / "runs").exists()
 
 

@@ -137,7 +137,8 @@ def _one_won(results, out: Path) -> subprocess.Popen:
     (loser_err,) = [e for p, _, e in results if p.returncode == 2]
     lines = loser_err.splitlines()
     assert len(lines) == 1 and lines[0].startswith(
-        f"error: {out / 'runs' / ENV_NAME / '.inprogress'}: run 'conc' is being trained by process {winner.pid} on "), lines
+        f"error: {out / 'runs' / ENV_NAME / '.inprogress'}: run 'conc' is being trained by process "
+        f"{winner.pid} on "), lines
     return winner
 
 

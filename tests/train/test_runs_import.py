@@ -111,7 +111,8 @@ def test_cli_import_then_eval(eval_store, tmp_path):
     r = runner.invoke(app, ["runs", "import", str(ckpt), "--format", "mjolnir-o", "--episodes", "6000000",
                             "--out", str(root)])
     assert r.exit_code == 0, r.output
-    assert "wrote runs/mjolnir-o/v1" in r.output and "not used" in r.output and "kgtool eval --run mjolnir-o" in r.output
+    assert ("wrote runs/mjolnir-o/v1" in r.output and "not used" in r.output
+            and "kgtool eval --run mjolnir-o" in r.output)
     r = runner.invoke(app, ["runs", "import", str(ckpt), "--format", "mjolnir-o", "--episodes", "6000000",
                             "--out", str(root)])
     assert r.exit_code == 0 and "reusing runs/mjolnir-o/v1" in r.output
@@ -152,7 +153,8 @@ def test_another_models_checkpoint_is_refused(tmp_path):
         in _fails(tmp_path, released_state_dict("mjolnir-r"), "mjolnir-o")
     assert "a mjolnir-o checkpoint" in _fails(tmp_path, released_state_dict("mjolnir-o"), "savn", "--glove",
                                               str(glove_text(tmp_path / "g.txt", np.ones((V, D)))))
-    assert "not a released MJOLNIR or SAVN checkpoint" in _fails(tmp_path, {"fc.weight": torch.zeros(2, 2)}, "mjolnir-o")
+    assert "not a released MJOLNIR or SAVN checkpoint" in _fails(tmp_path, {"fc.weight": torch.zeros(2, 2)},
+                                                                 "mjolnir-o")
 
 
 def test_kgtool_checkpoint_and_code_are_refused(tmp_path):
@@ -247,7 +249,8 @@ def test_graph_file_is_read_weights_only_and_compared(tmp_path):
 
     assert moved(res.notes) < 1e-6  # kgtool's normalisation of the graph is the release's
     sd["A"] = sd["A"] * 1.5  # a trained A moves away from the normalised graph: said, not refused
-    res = import_release(ArtifactStore(tmp_path / "o3"), ImportConfig(format="mjolnir-o"), save(sd, tmp_path / "m2.dat"),
+    res = import_release(ArtifactStore(tmp_path / "o3"), ImportConfig(format="mjolnir-o"),
+                         save(sd, tmp_path / "m2.dat"),
                          graph=tmp_path / "adjmat.dat")
     assert moved(res.notes) == pytest.approx(0.5 * float(sd["A"].max()) / 1.5, rel=1e-4)
 

@@ -63,7 +63,8 @@ def test_imported_logits_follow_the_box_rule_on_every_state(tmp_path, rule):
         obs = agent.observation_builder.build(world, [s], ["Toaster"])
         with torch.no_grad():
             logits, _, _ = agent.model(obs, None)
-            ref, _, _, _ = release_step("mjolnir-o", sd, release_objstate(objbb[key], sd["all_glove"], sd["all_glove"][target]),
+            ref, _, _, _ = release_step("mjolnir-o", sd,
+                                        release_objstate(objbb[key], sd["all_glove"], sd["all_glove"][target]),
                                         None, None, torch.zeros(1, 6), torch.zeros(1, H), torch.zeros(1, H))
         differs.append(float((logits - ref).abs().max()))
     s0 = world.state_index[S0]
@@ -75,7 +76,8 @@ def test_imported_logits_follow_the_box_rule_on_every_state(tmp_path, rule):
 
 def test_box_rule_bad_values(tmp_path):
     ckpt = save(released_state_dict("mjolnir-o"), tmp_path / "m.dat")
-    for extra, expect in ((["--format", "mjolnir-o", "--box-rule", "mean"], "--box-rule must be one of largest, release"),
+    for extra, expect in ((["--format", "mjolnir-o", "--box-rule", "mean"],
+                           "--box-rule must be one of largest, release"),
                           (["--format", "nonadaptive-a3c", "--box-rule", "largest"], "has no context vector")):
         r = runner.invoke(app, ["runs", "import", str(ckpt), *extra, "--out", str(tmp_path / "o")])
         assert r.exit_code == 2 and expect in r.output and len(r.output.strip().splitlines()) == 1, r.output

@@ -87,7 +87,8 @@ def release_episode(sd, target_vec, feats, k=6, inner_lr=1e-4, gradient_limit=4)
 def _import(tmp_path, sd, **cfg):
     glove = glove_text(tmp_path / "glove.txt", np.random.default_rng(1).normal(size=(V, D)).astype(np.float32))
     store = ArtifactStore(tmp_path / "outputs")
-    res = import_release(store, ImportConfig(format="savn", **cfg), save(sd, tmp_path / "savn_pretrained.dat"), glove=glove)
+    res = import_release(store, ImportConfig(format="savn", **cfg), save(sd, tmp_path / "savn_pretrained.dat"),
+                         glove=glove)
     return res, load_trained_agent(store, res.artifact.name)
 
 
@@ -172,7 +173,8 @@ def test_cli_import_then_eval_on_savn_layout_scenes(tmp_path):
     with h5py.File(offline / "FloorPlan421" / "resnet18_featuremap.hdf5", "w") as f:
         for k in keys:
             f.create_dataset(k, data=rng.random((512, 7, 7), dtype=np.float32).astype(np.float16))
-    r = runner.invoke(app, ["scenes", "import", str(offline), "--from", "savn", "--name", "savn-data", "--out", str(root)])
+    r = runner.invoke(app,
+                      ["scenes", "import", str(offline), "--from", "savn", "--name", "savn-data", "--out", str(root)])
     assert r.exit_code == 0, r.output
     ckpt = save(released_state_dict("savn"), tmp_path / "savn_pretrained.dat")
     glove = glove_text(tmp_path / "glove_map300d.txt", rng.normal(size=(V, D)).astype(np.float32))
@@ -213,7 +215,8 @@ def test_missing_and_misshaped_learned_loss_tensors_are_named(tmp_path):
     sd = released_state_dict("savn")
     sd["ll_tc.network.0.conv1.weight"] = sd.pop("ll_tc.ll_temporal_block0.ll_conv1.weight")  # another TCN's names
     line = _fails(tmp_path, sd, "savn")
-    assert "missing ll_tc.ll_temporal_block0.ll_conv1.weight" in line and "unexpected ll_tc.network.0.conv1.weight" in line
+    assert ("missing ll_tc.ll_temporal_block0.ll_conv1.weight" in line
+            and "unexpected ll_tc.network.0.conv1.weight" in line)
 
 
 def test_another_models_checkpoint_is_refused(tmp_path):

@@ -226,7 +226,8 @@ def test_spawn_workers_update_the_shared_model(tmp_path):
     from kgtool.train.runs import train
 
     store = ArtifactStore(tmp_path / "out")
-    r = train(store, _cfg(episodes=16, start_method="spawn", workers=1, val_episodes_per_room=0), inputs=tw.tiny_inputs(),
+    r = train(store, _cfg(episodes=16, start_method="spawn", workers=1, val_episodes_per_room=0),
+              inputs=tw.tiny_inputs(),
               progress=False)
     first = load_checkpoint(r.artifact.path / "checkpoints" / "checkpoint-ep000000000.pt")["model_state"]
     last = load_checkpoint(r.artifact.path / "checkpoints" / "checkpoint-ep000000016.pt")["model_state"]
@@ -521,7 +522,8 @@ def test_cli_trains_from_artifacts_subprocess(tmp_path):
     again = CliRunner().invoke(app, cmd[3:])
     assert again.exit_code == 0 and "reusing runs/mjolnir-o/v1" in again.output
     # the weighted ablation and no partial reward build from the same artifacts
-    res = CliRunner().invoke(app, ["train", "--model", "mjolnir-o-w", "--no-partial-reward", "--episodes", "8", "--workers",
+    res = CliRunner().invoke(app,
+                             ["train", "--model", "mjolnir-o-w", "--no-partial-reward", "--episodes", "8", "--workers",
                               "1", "--val-episodes", "0", "--out", str(out), "--quiet", "--rooms", "kitchen"])
     assert res.exit_code == 0, res.output
     w = store.resolve("mjolnir-o-w", "runs")

@@ -30,9 +30,9 @@ CHANGEABLE_FLAGS = ("--episodes, --minutes, --workers, --envs-per-worker, --lr, 
 
 
 def test_changeable_fields_and_their_flags():
-    assert RESUME_CHANGEABLE == {"episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every",
-                                 "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
-                                 "start_method"}
+    assert RESUME_CHANGEABLE == {"episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule",
+                                 "checkpoint_every", "checkpoint_minutes", "val_episodes_per_room",
+                                 "train_sr_episodes_per_room", "start_method"}
     assert option_flag("val_episodes_per_room") == "--val-episodes"
     assert option_flag("partial_reward") == "--no-partial-reward"
     assert option_flag("checkpoint_every") == "--checkpoint-every"

@@ -90,7 +90,8 @@ def test_off_by_default_the_columns_are_empty_and_one_list_is_played(tmp_path, c
     from kgtool.train.runs import train
 
     assert TrainConfig().train_sr_episodes_per_room == 0
-    assert preset_config("paper").train_sr_episodes_per_room == 0 and "train_sr_episodes_per_room" not in PRESETS["paper"]
+    assert (preset_config("paper").train_sr_episodes_per_room == 0
+            and "train_sr_episodes_per_room" not in PRESETS["paper"])
     r = train(ArtifactStore(tmp_path / "out"), _cfg(name="plain"), inputs=tw.tiny_inputs(), progress=False)
     rows = _rows(r.artifact.path / "validation.csv")
     assert len(calls) == len(rows) == 2 and all(c[0] == {17} for c in calls)

@@ -205,7 +205,8 @@ def test_cli_features_build_reuse_and_bad_inputs(toy_store, tmp_path):
     assert "wrote features/toy/v1: 144 states of 1 floorplan(s)" in r.output
     assert "encoder: pretrained-builtin (encoders/builtin-multilabel/v1)" in r.output
     r = _run([*base, "--floorplan", "1"], root)
-    assert r.exit_code == 0 and "reusing features/toy/v1 (inputs and parameters unchanged; --force rebuilds)" in r.output
+    assert (r.exit_code == 0
+            and "reusing features/toy/v1 (inputs and parameters unchanged; --force rebuilds)" in r.output)
 
 
 def test_cli_features_check_mismatched_keys(toy_store, tmp_path):
