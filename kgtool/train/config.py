@@ -9,6 +9,7 @@ from kgtool.cores import available_cores
 from kgtool.embeddings.transform import parse_vector_mode
 from kgtool.errors import KgtoolError
 from kgtool.graph.controls import CONTROLS as GRAPH_CONTROLS
+from kgtool.train.options import added_fields, flags, option, options, resume_changeable
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, expand_target_splits, room_by_name
 
 PAPER_EPISODES = 3_000_000
@@ -49,27 +50,45 @@ class TrainConfig:
     quality"): the learning rate, episodes per update, validation size and checkpoint interval. The paper's
     own values are ``--preset paper`` (:data:`PRESETS`)."""
 
-    model: str = "mjolnir-o"
-    """Registered model name (kgtool.agents.registry.MODELS)."""
-    name: str | None = None
-    """Run name: outputs/runs/<name>/vN; default the model name."""
-    episodes: int | None = None
-    """Total training-episode budget of the run (resumes count towards it); None with no --minutes: 3M."""
-    minutes: float | None = None
-    """Wall-clock budget of this invocation, in minutes (None: no limit)."""
-    workers: int = field(default_factory=default_workers)
-    """A3C worker processes."""
-    seed: int = 0
-    """Master seed; worker k of session s uses a seed derived from (seed, s, k), recorded in the run."""
-    envs_per_worker: int | None = None
-    """Episodes each worker steps together (one batched forward per step): its rows, with ``refill``; None:
-    16, or 8 for a model that runs its own episode loop (SAVN, whose whole batches do not refill)."""
-    lr: float | None = None
-    """Shared Adam learning rate; None: the model's registry ``default_lr``, else 3e-3 (paper: 1e-4; with 16
-    refilled rows per update and a budget of CPU-minutes, 3e-3 decayed linearly; BENCHMARKS.md)."""
-    lr_schedule: str = "linear"
-    """How the learning rate moves over the run's budget: linear (from lr down to zero at the end of the
-    budget: the wall-clock one with --minutes, else the episode one), or constant (the paper's)."""
+    model: str = option(
+        "mjolnir-o", help="Registered model: {models} (default {default}).",
+        doc="a registered model: `mjolnir-o`, `mjolnir-o-no-g`, `mjolnir-o-w`, `mjolnir-zs` (zero-shot, below), "
+            "`random` (+ the visual models when registered; kgtool.agents.registry)")
+    name: str | None = option(
+        None, help="Run name (default: the model name).", doc="run name: outputs/runs/NAME/vN",
+        doc_default="the model name")
+    episodes: int | None = option(
+        None, help=f"Total training episodes of the run (default {PAPER_EPISODES:,} when no --minutes).",
+        doc="total training episodes of the run (a resumed run counts what it already trained)", metavar="N",
+        doc_default="3,000,000 when no `--minutes`", resume=True)
+    minutes: float | None = option(
+        None, help="Wall-clock budget of this invocation.", doc="wall-clock budget of this invocation, in minutes",
+        metavar="M", resume=True)
+    workers: int = option(
+        default_factory=default_workers, help="A3C worker processes (default: cores).", doc="A3C worker processes",
+        metavar="N", doc_default="the machine's cores", resume=True)
+    seed: int = option(
+        0, help="Master seed (default {default}).", metavar="S",
+        doc="master seed; worker k of session s gets `SeedSequence([S, s]).generate_state(N)[k]`, recorded in the "
+            "manifest")
+    envs_per_worker: int | None = option(
+        None, help="Episodes stepped together per worker (default 16; SAVN 8).",
+        doc="episodes each worker steps together, one batched forward per step (its rows, with `--refill`); "
+            "8 for a model that runs its own episode loop (SAVN, whose whole batches do not refill)",
+        doc_default="16 (SAVN 8)", resume=True)
+    lr: float | None = option(
+        None, help=f"Learning rate (default: the model's own, chosen on validation floorplans, else {DEFAULT_LR:g}; "
+                   "the paper's 1e-4 is --preset paper).",
+        doc="shared Adam learning rate (the paper's 1e-4 is `--preset paper`; kgtool's 3e-3 goes with 16 refilled "
+            "rows per update and a linear decay); see \"Short budgets\"; visual models' own defaults: docs/vision.md",
+        doc_default="the model's `default_lr`, else 3e-3", resume=True)
+    lr_schedule: str = option(
+        "linear", help="constant or linear (from --lr to zero at the end of the budget: --minutes, else --episodes; "
+                       "default {default}).",
+        doc="`linear`, from `--lr` down to zero at the end of the run's budget (its wall clock with `--minutes`, "
+            "counting earlier sessions of a resumed run; else its `--episodes`), or `constant` (the paper's, "
+            "`--preset paper`); the rate of the moment is the TensorBoard scalar `train/lr`",
+        resume=True, before="constant")
     amsgrad: bool = True
     """AMSGrad variant of the shared Adam (released code)."""
     gamma: float = 0.99
@@ -82,85 +101,137 @@ class TrainConfig:
     """Weight of the value loss."""
     grad_clip: float = 100.0
     """Gradient-norm clip per update."""
-    rollout_steps: int = 10
-    """Steps per A3C update. With ``refill`` every row takes this many steps (episodes running at its end
-    bootstrap from V(s_T)); without, a batch's episodes of at most max_episode_steps fit in one rollout."""
-    refill: bool = True
-    """Rows that never idle (kgtool.train.refill): a worker's row whose episode ends starts the next one at
-    once, so every step runs envs_per_worker rows; False: each batch of envs_per_worker episodes runs to its
-    end and the batch shrinks as they finish (the paper's way). Models without a batched learning pass
-    (SAVN) always run whole batches."""
+    rollout_steps: int = option(
+        10, help="Steps per update (default {default}).",
+        doc="steps per A3C update: with `--refill` every row takes this many (episodes running at its end "
+            "bootstrap from V(s_T)); without, a batch's episodes of at most 30 steps fit in one rollout; see "
+            "\"Rows that never idle\"")
+    refill: bool = option(
+        True, kind="toggle", flag="--refill", before=False,
+        help="A row whose episode ends starts the next one at once (default); --no-refill: each batch of episodes "
+             "runs to its end.",
+        doc="rows that never idle (kgtool.train.refill): a row whose episode ends starts the next one at once, so "
+            "every step runs `--envs-per-worker` rows; `--no-refill`: each batch of episodes runs to its end and "
+            "shrinks as they finish (the paper's way; `--preset paper`); models without a batched learning pass "
+            "(SAVN) always run whole batches")
     max_episode_steps: int = 30
     """Step limit of a training episode."""
     hidden_size: int = 512
     """LSTM hidden size."""
-    dropout: float | None = None
-    """Dropout on the LSTM input; None: the model's own (MJOLNIR-o: 0, as its release, which defines 0.25
-    but never applies it; the visual models: 0.25)."""
-    prev_action: str = "probs"
-    """MJOLNIR-o's previous-action input: "index" (an embedding of the action) or "probs" (the release:
-    ReLU(Linear(6 -> 10)) of the previous step's action probabilities)."""
+    dropout: float | None = option(
+        None, model_input=True, help="Dropout on the LSTM input (default: the model's own; MJOLNIR-o 0 as its release, the visual "
+                   "models 0.25).",
+        doc="dropout on the LSTM input, in [0, 1): MJOLNIR-o 0 (its release defines 0.25 but never applies it), "
+            "the visual models 0.25", doc_default="the model's")
+    prev_action: str = option(
+        "probs", model_input=True, help="MJOLNIR-o's previous-action input: index or probs (the release's; default {default}).",
+        doc="MJOLNIR-o's previous-action input: `probs` (the release's: ReLU(Linear(6 -> 10)) of the previous "
+            "step's action probabilities) or `index` (an embedding of the action)")
     sequence_learning: bool = True
     """Models that offer it (MJOLNIR-o and its ablations) compute each update's loss in one batched pass
     over the rollout (same loss and gradient; see docs/train.md); False: autograd through the acting steps."""
-    partial_reward: bool = True
-    """Pay MJOLNIR's partial rewards (False: --no-partial-reward, the plain SAVN reward)."""
-    train_adjacency: bool = False
-    """Make the normalised adjacency a trainable parameter (what the released code silently did)."""
-    graph_unit: str = "relu"
-    """The unit of MJOLNIR-o's graph stages: relu (the release's) or leaky (a leaky ReLU, slope 0.01, which
-    always passes a gradient); see docs/train.md, "is the graph alive"."""
+    partial_reward: bool = option(
+        True, kind="off", flag="--no-partial-reward",
+        help="Train without MJOLNIR's partial rewards (the plain SAVN reward).",
+        doc="plain SAVN reward (R_t on success, the step penalty otherwise) for any model, in place of MJOLNIR's "
+            "partial rewards")
+    train_adjacency: bool = option(
+        False, kind="on", model_input=True, help="Train the normalised adjacency (the released code did, silently).",
+        doc="make the normalised adjacency a trainable parameter (the released code did this silently)")
+    graph_unit: str = option(
+        "relu", model_input=True, before="relu",
+        help="The unit of MJOLNIR-o's graph stages: relu (the release's), leaky or norm (default {default}).",
+        doc="the unit of MJOLNIR-o's graph stages: `relu` (the release's), `leaky` (slope 0.01, always passes a "
+            "gradient) or `norm` (the narrow stages' pre-activations standardised per state over their nodes and "
+            "units, then ReLU); see \"Is the graph alive\"")
     target_reward: float = 5.0
     """R_t, paid on Done with the target visible."""
     step_penalty: float = -0.01
     """Step penalty."""
     partial_scale: float = 0.1
     """k in R_p = Pr(t|p) R_t k."""
-    rooms: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
-    """Room types training cycles over."""
-    holdout_targets: tuple[str, ...] = ()
-    """Target types no training or validation episode has (``--holdout-targets``): they stay graph nodes,
-    in the vocabulary and in the model's inputs, so an evaluation on them alone asks whether the graph
-    carries what was learnt to targets never trained on. Kept in vocabulary order."""
-    val_episodes_per_room: int = 250
-    """Fixed validation episodes per room type (validation floorplans 17-20 of each room)."""
+    rooms: tuple[str, ...] = option(
+        ("kitchen", "living_room", "bedroom", "bathroom"), kind="list",
+        help="Comma-separated room types to train on, of {rooms} (default: all; rooms the scene set lacks are "
+             "skipped).",
+        doc="comma-separated room types training cycles over; rooms the scene set lacks are skipped",
+        doc_default="all four")
+    holdout_targets: tuple[str, ...] = option(
+        (), kind="list", metavar="LIST", before=(),
+        help="Comma-separated target types no training or validation episode has, e.g. Mug,CD,Towel,Vase, or a "
+             "named split: ssnet-18-4, ssnet-14-8 (they stay in the graph and the vocabulary; evaluate on them "
+             "with kgtool episodes --targets).",
+        doc="comma-separated target types no training and no validation episode has (e.g. `Mug,CD,Towel,Vase`), "
+            "or a named split `ssnet-18-4` / `ssnet-14-8` (\"Held-out targets and named splits\"); they stay "
+            "graph nodes, in the vocabulary and in the model's inputs, so `kgtool episodes --targets LIST` + "
+            "`kgtool eval` measure them never trained on. Recorded in vocabulary order in the run's `params` and "
+            "manifest. One line, exit 2, no run folder: an unknown type, a type that is no room's target, every "
+            "target of a trained room held out (named), or no training floorplan with a target left")
+    val_episodes_per_room: int = option(
+        250, flag="--val-episodes", help="Validation episodes per room type (default {default}).",
+        doc="fixed validation episodes per room type, on validation floorplans 17-20 of each room (1,000 in all: "
+            "a 95 % interval of about +-3 SR points)", resume=True)
     val_max_steps: int = 100
     """Step limit of a validation episode (living rooms: twice this, as the released evaluation)."""
     val_seed: int = 0
     """Seed of the validation episodes and of the policy's sampling during validation."""
-    train_sr_episodes_per_room: int = 0
-    """At every validation, also this many episodes per room type on the *training* floorplans
-    (``--train-sr-episodes``): a fixed list drawn once, as the validation list is, from a seed derived from
-    ``val_seed`` (kgtool.train.validation.train_sr_seed); the SR beside the validation SR shows whether a model
-    overfits the floorplans it trains on. 0: off."""
-    checkpoint_every: int = 50_000
-    """Write a checkpoint (and validate) every this many episodes ..."""
-    checkpoint_minutes: float = 5.0
-    """... or this many minutes, whichever comes first."""
+    train_sr_episodes_per_room: int = option(
+        0, flag="--train-sr-episodes", metavar="N", resume=True, before=0,
+        help="At every validation also N episodes per room type on the training floorplans (a fixed list), their "
+             "SR beside the validation SR in validation.csv and the eval report's convergence figure (default 0: "
+             "off).",
+        doc="at every validation also N episodes per room type on the **training** floorplans (a fixed list drawn "
+            "once from a seed derived from the validation seed), their SR in `validation.csv` beside the "
+            "validation SR: the eval report's convergence figure. A whole number >= 0 (else one line, exit 2, "
+            "nothing written); `--preset paper` leaves it off, `kgtool pipeline --budget repro` sets it to 250",
+        doc_default="0 (off)")
+    checkpoint_every: int = option(
+        50_000, help="Episodes between checkpoints + validation (default {default}).",
+        doc="episodes between checkpoints (and validations)", doc_default="50,000", resume=True)
+    checkpoint_minutes: float = option(
+        5.0, help="... or minutes (default {default}).", doc="... or minutes, whichever comes first",
+        doc_default="5", resume=True)
     keep_checkpoints: int = 3
     """Checkpoints kept besides the best."""
-    start_method: str = "fork"
-    """torch.multiprocessing start method of the workers: fork or spawn."""
-    graph: str | None = None
-    """Graph artifact reference (None: latest)."""
-    graph_init: str = "default"
-    """How MJOLNIR-o's graph embedding (its Linear(V, 512)) starts: default (PyTorch's) or zero, so that the
-    graph adds nothing to the LSTM's input until the policy's gradient makes it (docs/train.md)."""
-    graph_control: str | None = None
-    """Train on a control graph in place of the artifact's (kgtool.graph.controls): rewired (a
-    degree-preserving rewiring, seeded by ``graph_control_seed``) or empty (no edge); None: the graph itself.
-    Does training with the graph help? Compare with a run on a control (docs/train.md)."""
-    graph_control_seed: int = 0
-    """Seed of the rewiring of ``--graph-control rewired``."""
-    embeddings: str | None = None
-    """Embeddings artifact reference (None: latest)."""
-    vectors: str = "center"
-    """How the word vectors are prepared before the model and the environment see them
-    (kgtool.embeddings.transform): raw (as exported; the paper's), center (minus their mean over the node
-    types), standardize, or pca:K (centred and projected on K principal directions). Default center, chosen on
-    the validation floorplans (BENCHMARKS.md, "which property of the vectors")."""
-    scenes: str | None = None
-    """Scenes artifact reference (None: latest)."""
+    start_method: str = option(
+        "fork", help="Worker start method: fork or spawn (default {default}).",
+        doc="torch.multiprocessing start method of the workers: `fork` or `spawn` (both tested)", resume=True)
+    graph: str | None = option(
+        None, help="Graph artifact (default: latest).",
+        doc="graph artifact reference (`name`, `name/vN`, a folder)", doc_default="latest")
+    graph_init: str = option(
+        "default", model_input=True, before="default",
+        help="How MJOLNIR-o's graph embedding starts: default or zero (it adds nothing until training makes it; "
+             "default {default}).",
+        doc="how MJOLNIR-o's graph embedding (its `Linear(V, 512)`) starts: `default` (PyTorch's) or `zero` "
+            "(weights and bias 0: the graph adds nothing to the LSTM's input until the policy's gradient grows it)")
+    graph_control: str | None = option(
+        None, before=None, metavar="rewired|empty",
+        help="Train on a control graph in place of --graph's: rewired (degree-preserving, seeded by "
+             "--graph-control-seed) or empty (no edge).",
+        doc="train on a control graph in place of `--graph`'s (kgtool.graph.controls): a degree-preserving "
+            "rewiring (seeded) or no edge; the nodes, word vectors and partial rewards stay. Recorded in the "
+            "run's parameters and checkpoints (whose `model_inputs` hold the graph trained on); the inputs line "
+            "says `graph graph/default/v1 (rewired, seed 0)`. Does training with the graph help? Compare with a "
+            "run on a control")
+    graph_control_seed: int = option(
+        0, before=0, metavar="S", help="Seed of the rewiring (default {default}).",
+        doc="seed of the rewiring of `--graph-control rewired`, a whole number >= 0")
+    embeddings: str | None = option(
+        None, help="Embeddings artifact (default: latest).", doc="embeddings artifact reference",
+        doc_default="latest")
+    vectors: str = option(
+        "center", before="raw",
+        help="How the word vectors are prepared: raw (as exported, the paper's), center, standardize, or pca:K "
+             "(K principal directions; a 300-d table at a 50-d cost) (default {default}).",
+        doc="how the word vectors are prepared before the model and the environment's cosines see them "
+            "(kgtool.embeddings.transform): `raw` (as exported; the paper's, `--preset paper`), `center` (minus "
+            "their mean over the node types), `standardize` (centred, each dimension divided by its spread), "
+            "`pca:K` (centred and projected on K principal directions: a 300-d table at a 50-d table's cost); "
+            "anything else is one line, exit 2. Default chosen on the validation floorplans; see \"Word vectors\"")
+    scenes: str | None = option(
+        None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
+        "`m/<room>` of each room", doc_default="latest")
 
     def __post_init__(self) -> None:
         if self.envs_per_worker is None:
@@ -248,10 +319,9 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")
-ADDED_FIELDS: dict[str, Any] = {"lr_schedule": "constant", "refill": False, "holdout_targets": (),
-                                "train_sr_episodes_per_room": 0, "vectors": "raw", "graph_unit": "relu",
-                                "graph_init": "default", "graph_control": None, "graph_control_seed": 0}
-"""Fields added after runs were first recorded, with the default that behaves as before they existed."""
+ADDED_FIELDS: dict[str, Any] = added_fields(TrainConfig)
+"""Fields added after runs were first recorded, with the value that behaves as before they existed (each
+option's ``before``)."""
 
 
 def whole_count(flag: str, value: Any) -> int:
@@ -317,19 +387,16 @@ def preset_config(preset: str = "kgtool", **fields_given: Any) -> TrainConfig:
     return TrainConfig(**{**PRESETS[preset], **fields_given})
 
 
-RESUME_CHANGEABLE: frozenset[str] = frozenset({
-    "episodes", "minutes", "workers", "envs_per_worker", "lr", "lr_schedule", "checkpoint_every", "checkpoint_minutes",
-    "val_episodes_per_room", "train_sr_episodes_per_room", "start_method",
-})
+RESUME_CHANGEABLE: frozenset[str] = resume_changeable(TrainConfig)
 """The TrainConfig fields a resumed run may change (budgets, parallelism, learning rate, checkpointing, the
-number of validation episodes); every other field defines the run, and giving it on resume is refused."""
-
-_FLAGS = {"val_episodes_per_room": "--val-episodes", "train_sr_episodes_per_room": "--train-sr-episodes",
-          "partial_reward": "--no-partial-reward"}
+number of validation episodes: each option's ``resume``); every other field defines the run, and giving it on
+resume is refused."""
+_FLAGS = flags(TrainConfig)
 
 
 def option_flag(field_name: str) -> str:
-    """The command-line flag of a TrainConfig field (``lr`` -> ``--lr``)."""
+    """The command-line flag of a TrainConfig field (``lr`` -> ``--lr``; a field that is no option: the same
+    rule)."""
     return _FLAGS.get(field_name, "--" + field_name.replace("_", "-"))
 
 
@@ -350,11 +417,8 @@ def refuse_fixed_on_resume(ref: str, overrides: Mapping[str, Any], *, features: 
                           f"its own); changeable on resume: {changeable}")
 
 
-CLI_FIELDS: tuple[str, ...] = (
-    "episodes", "minutes", "name", "graph", "embeddings", "scenes", "lr", "lr_schedule", "envs_per_worker",
-    "rollout_steps", "checkpoint_every", "checkpoint_minutes", "val_episodes_per_room", "train_sr_episodes_per_room",
-    "dropout", "prev_action", "vectors", "start_method", "rooms", "holdout_targets", "partial_reward",
-    "train_adjacency", "graph_unit", "graph_init", "graph_control", "graph_control_seed")
+CLI_FIELDS: tuple[str, ...] = tuple(f.name for f, spec in options(TrainConfig)
+                                    if f.name not in ("model", "seed", "workers"))
 """The TrainConfig fields ``kgtool train`` takes as options (beyond model, seed and workers, always written)."""
 
 
@@ -377,13 +441,14 @@ def train_command(cfg: TrainConfig, features: str | None = None) -> str:
     parts = ["kgtool train", *(["--preset", preset] if preset != "kgtool" else []), "--model", cfg.model,
              "--seed", str(cfg.seed), "--workers", str(cfg.workers)]
     no_option = []
+    kinds = {f.name: spec.kind for f, spec in options(TrainConfig)}
     for name in differing(preset):
-        value = getattr(cfg, name)
-        if name == "partial_reward" and value is False:
-            parts.append("--no-partial-reward")
-        elif name == "train_adjacency" and value is True:
-            parts.append("--train-adjacency")
-        elif name in CLI_FIELDS and value is not None and not isinstance(value, bool):
+        value, kind = getattr(cfg, name), kinds.get(name)
+        if (kind == "off" and value is False) or (kind == "on" and value is True):
+            parts.append(option_flag(name))
+        elif kind == "toggle":
+            parts.append(option_flag(name) if value else "--no-" + option_flag(name)[2:])
+        elif kind in ("value", "list") and value is not None:
             parts += [option_flag(name), _flag_value(value)]
         else:
             no_option.append(f"{name}={_flag_value(value)}")

@@ -19,6 +19,7 @@ from kgtool.errors import KgtoolError
 from kgtool.graph.controls import control_adjacency
 from kgtool.rewards.matrix import load_partial_reward_matrix
 from kgtool.scenes.store import load_scene_set
+from kgtool.train.options import model_options
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
 
 
@@ -63,6 +64,11 @@ class TrainingInputs:
             **({} if graph_init == "default" else {"graph_init": graph_init}),
             **self.extra_model_inputs,
         }
+
+    def model_inputs_for(self, cfg: Any) -> dict[str, Any]:
+        """The registry factory's keyword arguments for the TrainConfig ``cfg``: the graph, the word vectors and
+        ``hidden_size``, then every option declared ``model_input`` (kgtool.train.options.model_options)."""
+        return {**self.model_inputs(False, cfg.hidden_size, None), **model_options(cfg)}
 
 
 def _read_lines(path: Path) -> list[str]:

@@ -53,8 +53,7 @@ class _Run:
         self.store, self.cfg, self.inputs, self.run_dir, self.state = store, cfg, inputs, run_dir, state
         self.params = params
         self.spec = model_spec(cfg.model)
-        self.model_inputs = inputs.model_inputs(cfg.train_adjacency, cfg.hidden_size, cfg.dropout, cfg.prev_action,
-                                                cfg.graph_unit, cfg.graph_init)
+        self.model_inputs = inputs.model_inputs_for(cfg)
         torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
         self.model = make_model(cfg.model, **self.model_inputs)
         self.trainable = has_parameters(self.model)
