@@ -9,7 +9,7 @@ from kgtool.cores import available_cores
 from kgtool.embeddings.transform import parse_vector_mode
 from kgtool.errors import KgtoolError
 from kgtool.graph.controls import CONTROLS as GRAPH_CONTROLS
-from kgtool.train.options import added_fields, flags, option, options, resume_changeable
+from kgtool.train.options import added_fields, flags, option, options, resume_changeable, run_checks
 from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, expand_target_splits, room_by_name
 
 PAPER_EPISODES = 3_000_000
@@ -276,6 +276,7 @@ class TrainConfig:
         object.__setattr__(self, "graph_control_seed",
                            whole_count(option_flag("graph_control_seed"), self.graph_control_seed))
         object.__setattr__(self, "vectors", parse_vector_mode(self.vectors))
+        run_checks(self)  # the checks declared with the options (kgtool.train.options)
 
     @property
     def run_name(self) -> str:

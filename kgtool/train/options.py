@@ -4,6 +4,7 @@ A field declared with :func:`option` is a ``kgtool train`` option. Its :class:`O
 rest of kgtool needs, so that adding an option is one field (docs/add-an-option.md):
 
 * its flag, its help line and how the command line gives it (a value, a comma-separated list, a switch);
+* its check of a value, where the type alone does not say what is valid;
 * whether ``--resume`` may change it (:func:`resume_changeable`), else it defines the run and is refused;
 * for an option added after runs were first recorded, the value that behaves as before it existed
   (:func:`added_fields`): a run's parameters leave the option out at that value, so the fingerprints of
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import MISSING, dataclass
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 KINDS = ("value", "list", "on", "off", "toggle")
 """How the command line gives an option: ``--flag VALUE``; ``--flag A,B`` (a tuple); ``--flag`` setting True;
@@ -48,6 +49,9 @@ class Option:
     """Whether ``--resume`` may change it."""
     before: Any = NOT_ADDED
     """For an option added after runs were first recorded: the value that behaves as before it existed."""
+    check: Callable[[Any], Any] | None = None
+    """Validates a value: returns it (normalised) or raises one KgtoolError line naming the flag; run by
+    TrainConfig on every value (:func:`run_checks`)."""
     model_input: bool = False
     """The model's factory receives it as a keyword (kgtool.agents.registry), left out where it is None or
     its ``before`` value, so that the checkpoints of earlier runs keep their inputs."""
@@ -81,6 +85,13 @@ def flag_of(f: dataclasses.Field, spec: Option) -> str:
 def param_name(f: dataclasses.Field, spec: Option) -> str:
     """The Python name of the option's parameter in the generated command (its flag with underscores)."""
     return flag_of(f, spec).lstrip("-").replace("-", "_")
+
+
+def run_checks(cfg: Any) -> None:
+    """Every declared ``check`` of the frozen dataclass ``cfg``, its value replaced by the check's result."""
+    for f, spec in options(type(cfg)):
+        if spec.check is not None:
+            object.__setattr__(cfg, f.name, spec.check(getattr(cfg, f.name)))
 
 
 def resume_changeable(cls: type) -> frozenset[str]:
