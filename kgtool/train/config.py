@@ -41,6 +41,13 @@ def default_envs_per_worker(model: str) -> int:
     return 8 if own_loop else 16
 
 
+def check_node_size(value: Any) -> int:
+    """``--node-size``: a whole number > 0 that the attention heads of mjolnir-zs divide (4)."""
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0 or value % 4:
+        raise KgtoolError(f"--node-size must be a whole number > 0 and a multiple of 4 (got {value!r})")
+    return value
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run.
@@ -229,6 +236,11 @@ class TrainConfig:
             "their mean over the node types), `standardize` (centred, each dimension divided by its spread), "
             "`pca:K` (centred and projected on K principal directions: a 300-d table at a 50-d table's cost); "
             "anything else is one line, exit 2. Default chosen on the validation floorplans; see \"Word vectors\"")
+    node_size: int = option(
+        64, before=64, model_input=True, metavar="N", check=check_node_size,
+        help="mjolnir-zs: width of the per-node features, a multiple of 4 (default {default}).",
+        doc="width of mjolnir-zs's per-node features (kgtool.agents.zeroshot), a multiple of its 4 attention "
+            "heads; read by mjolnir-zs only (MJOLNIR-o and its ablations refuse it)")
     scenes: str | None = option(
         None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
         "`m/<room>` of each room", doc_default="latest")

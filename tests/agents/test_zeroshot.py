@@ -118,3 +118,25 @@ def test_named_splits_stand_for_their_types():
     assert EpisodesConfig(targets=("ssnet-14-8",)).targets == TARGET_SPLITS["ssnet-14-8"]
     with pytest.raises(KgtoolError, match="unknown type 'ssnet-9-9'"):
         TrainConfig(holdout_targets=("ssnet-9-9",))
+
+
+def test_node_size_is_one_declared_option(tmp_path):
+    from typer.testing import CliRunner
+
+    from kgtool.artifacts import ArtifactStore
+    from kgtool.cli import app
+    from kgtool.train.config import TrainConfig, train_command
+    from kgtool.train.runs import train
+
+    assert "node_size" not in TrainConfig().to_dict()  # at 64 earlier runs' parameters stay as they were
+    cfg = tw.tiny_config(model="mjolnir-zs", name="narrow", episodes=8, node_size=8)
+    assert cfg.to_dict()["node_size"] == 8 and "--node-size 8" in train_command(cfg)
+    r = train(ArtifactStore(tmp_path / "out"), cfg, inputs=tw.tiny_inputs(), progress=False)
+    state = torch.load(r.artifact.path / "checkpoints" / next(
+        p.name for p in (r.artifact.path / "checkpoints").iterdir() if p.suffix == ".pt"), weights_only=False)
+    assert state["model_inputs"]["node_size"] == 8 and state["model_state"]["node.weight"].shape == (8, 5 + 6 + 8)
+    res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o2"), "--node-size", "6"])
+    assert res.exit_code == 2 and "--node-size must be a whole number > 0 and a multiple of 4 (got 6)" in res.output
+    assert not (tmp_path / "o2" / "runs").exists()
+    with pytest.raises(KgtoolError, match="--node-size is mjolnir-zs's"):
+        make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_size=8)
