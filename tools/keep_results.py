@@ -3,9 +3,10 @@
     python tools/keep_results.py outputs/eval/table1/v1 --name table1-900s      # -> results/table1-900s/
 
 Writes ``results.json.gz``, ``episodes.csv.gz`` and, where eval wrote one, ``graph_controls.csv.gz`` (gzip
-without a timestamp: the same eval gives the same bytes), the artifact's ``manifest.json`` (commit, parameters, upstream runs) and ``runs.json`` (each evaluated
-run's ``kgtool train`` line, from its manifest in the store: kgtool.train.config.train_command) into
-``--into``/NAME, through a temporary folder renamed into place, so a kept folder is never half written.
+without a timestamp: the same eval gives the same bytes), the artifact's ``manifest.json`` (commit, parameters,
+upstream runs) and ``runs.json`` (each evaluated run's ``kgtool train`` line, from its manifest in the store:
+kgtool.train.config.train_command) into ``--into``/NAME, through a temporary folder renamed into place, so a
+kept folder is never half written.
 ``tools/reproduction_page.py --results results/NAME/results.json.gz`` reads them as it reads an eval
 artifact.
 """

@@ -18,13 +18,12 @@ from typing import Any, Sequence
 
 from kgtool.evaluate import paper
 from kgtool.evaluate.order import GRAPH_CONTROL, NO_PARTIAL_REWARD
-from kgtool.evaluate.pooling import (NAMES, Row, eval_command_for, figure_verdict, kind_of, order_row, pct,
-                                     pooled_value)
+from kgtool.evaluate.pooling import NAMES, Row, eval_command_for, figure_verdict, kind_of, order_row, pct, pooled_value
 from kgtool.graph.controls import CONTROLS
 
-O = "mjolnir-o"
-TRAINED_AGAINST = ("mjolnir-o-no-g", "mjolnir-o-w", O + NO_PARTIAL_REWARD, O + GRAPH_CONTROL + "rewired",
-                   O + GRAPH_CONTROL + "empty")
+MO = "mjolnir-o"
+TRAINED_AGAINST = ("mjolnir-o-no-g", "mjolnir-o-w", MO + NO_PARTIAL_REWARD, MO + GRAPH_CONTROL + "rewired",
+                   MO + GRAPH_CONTROL + "empty")
 """What MJOLNIR-o is set against at a budget, in the page's order: Table 3's rows, then the control graphs."""
 BEYOND = "— (beyond the paper)"
 
@@ -57,7 +56,7 @@ def _kinds(files: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def _sr_row(files: Sequence[dict[str, Any]], kind: str, claim: str) -> Row:
-    p = paper.TABLE1[O][0]
+    p = paper.TABLE1[MO][0]
     m, lo, hi, n, runs = pooled_value(files, kind) or (0.0, 0.0, 0.0, 0, 0)
     return Row(claim, f"{pct(m, lo, hi)} ({n} episodes, {runs} run(s))", f"{p}",
                figure_verdict(100 * lo, 100 * hi, p), eval_command_for(files, (kind,)))
@@ -71,19 +70,19 @@ def rows_at(budget: int, files: Sequence[dict[str, Any]]) -> list[Row]:
     files = [with_controls(f) for f in files]
     kinds = _kinds(files)
     rows: list[Row] = []
-    if O in kinds:
-        rows.append(_sr_row(files, O, f"{at}: MJOLNIR-o SR L>=1"))
+    if MO in kinds:
+        rows.append(_sr_row(files, MO, f"{at}: MJOLNIR-o SR L>=1"))
     t3 = {k: paper.TABLE3[("sampled", k)][0][0] for k in ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")}
     for b in TRAINED_AGAINST:
         if b in kinds:
-            text = f"{t3[O]} vs {t3[b]} ({t3[O] - t3[b]:+.1f} pp)" if b in t3 else (
+            text = f"{t3[MO]} vs {t3[b]} ({t3[MO] - t3[b]:+.1f} pp)" if b in t3 else (
                 "claimed (section 5); no figure typed in" if b.endswith(NO_PARTIAL_REWARD) else BEYOND)
-            rows.append(order_row(files, O, b, text, claim=f"{at}: MJOLNIR-o > {NAMES[b]} (SR L>=1)"))
-    for kind in [k for k in kinds if k == O or (k.startswith(O + "@") and " [" not in k)]:
-        source = "its graph" if kind == O else f"graph {kind.split('@', 1)[1]}"
-        if kind != O:
+            rows.append(order_row(files, MO, b, text, claim=f"{at}: MJOLNIR-o > {NAMES[b]} (SR L>=1)"))
+    for kind in [k for k in kinds if k == MO or (k.startswith(MO + "@") and " [" not in k)]:
+        source = "its graph" if kind == MO else f"graph {kind.split('@', 1)[1]}"
+        if kind != MO:
             rows.append(_sr_row(files, kind, f"{at}: MJOLNIR-o on {source}, SR L>=1"))
-            empty = O + GRAPH_CONTROL + "empty"
+            empty = MO + GRAPH_CONTROL + "empty"
             if empty in kinds:
                 rows.append(order_row(files, kind, empty, BEYOND,
                                       claim=f"{at}: MJOLNIR-o on {source} > trained on an empty graph (SR L>=1)"))

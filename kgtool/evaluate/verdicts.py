@@ -19,8 +19,21 @@ from kgtool.evaluate import paper
 from kgtool.evaluate.budget_rows import budget_rows, episode_budget
 from kgtool.evaluate.convergence import difference_interval, pooled_gap
 from kgtool.evaluate.order import NO_PARTIAL_REWARD
-from kgtool.evaluate.pooling import (NAMES, TRAIN, Row, eval_command, eval_command_for, figure_verdict, kind_of,
-                                     missing, order_row, order_verdict, pct, pooled_difference, pooled_value)
+from kgtool.evaluate.pooling import (
+    NAMES,
+    TRAIN,
+    Row,
+    eval_command,
+    eval_command_for,
+    figure_verdict,
+    kind_of,
+    missing,
+    order_row,
+    order_verdict,
+    pct,
+    pooled_difference,
+    pooled_value,
+)
 
 METRICS = (("SR", "success", 1), ("SPL", "spl", 1), ("SR", "success", 5), ("SPL", "spl", 5))
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping, Sequence
 
 from kgtool.cores import available_cores
@@ -126,12 +126,14 @@ class TrainConfig:
     hidden_size: int = 512
     """LSTM hidden size."""
     dropout: float | None = option(
-        None, model_input=True, help="Dropout on the LSTM input (default: the model's own; MJOLNIR-o 0 as its release, the visual "
-                   "models 0.25).",
+        None, model_input=True,
+        help="Dropout on the LSTM input (default: the model's own; MJOLNIR-o 0 as its release, the visual "
+             "models 0.25).",
         doc="dropout on the LSTM input, in [0, 1): MJOLNIR-o 0 (its release defines 0.25 but never applies it), "
             "the visual models 0.25", doc_default="the model's")
     prev_action: str = option(
-        "probs", model_input=True, help="MJOLNIR-o's previous-action input: index or probs (the release's; default {default}).",
+        "probs", model_input=True,
+        help="MJOLNIR-o's previous-action input: index or probs (the release's; default {default}).",
         doc="MJOLNIR-o's previous-action input: `probs` (the release's: ReLU(Linear(6 -> 10)) of the previous "
             "step's action probabilities) or `index` (an embedding of the action)")
     sequence_learning: bool = True

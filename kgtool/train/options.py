@@ -171,12 +171,14 @@ def options_table(cls: type) -> list[str]:
     lines = ["| option | default | meaning |", "|---|---|---|"]
     for f, spec in options(cls):
         flag = flag_of(f, spec)
-        shown = f"`{flag}/--no-{flag[2:]}`" if spec.kind == "toggle" else f"`{flag}{' ' + spec.metavar if spec.metavar else ''}`"
+        value = f" {spec.metavar}" if spec.metavar else ""
+        shown = f"`{flag}/--no-{flag[2:]}`" if spec.kind == "toggle" else f"`{flag}{value}`"
         rule = "may change on `--resume`" if spec.resume else "defines the run (refused with `--resume`)"
         meaning = f"{spec.doc}. {rule[0].upper()}{rule[1:]}"
         if spec.before is not NOT_ADDED:
             before = spec.before
-            text = "none" if before in (None, ()) else (str(before).lower() if isinstance(before, bool) else str(before))
+            text = str(before).lower() if isinstance(before, bool) else str(before)
+            text = "none" if before in (None, ()) else text
             meaning += f"; runs recorded before it read as `{text}`, their fingerprints unchanged"
         lines.append(f"| {shown} | {_doc_default(f, spec)} | {meaning.replace('|', chr(92) + '|')} |")
     return lines

@@ -13,8 +13,15 @@ from typer.testing import CliRunner
 
 from kgtool.cli import app
 from kgtool.train.config import ADDED_FIELDS, TrainConfig
-from kgtool.train.options import (added_fields, flags, given_fields, model_options, option, options_table,
-                                  resume_changeable)
+from kgtool.train.options import (
+    added_fields,
+    flags,
+    given_fields,
+    model_options,
+    option,
+    options_table,
+    resume_changeable,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 runner = CliRunner()
