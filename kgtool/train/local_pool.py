@@ -9,14 +9,14 @@ from typing import Any
 class LocalWorkers:
     """The local backend: ``cfg.workers`` processes (torch.multiprocessing) updating the shared model (Hogwild).
 
-    The training loop of ``kgtool.train.runs._Run.train`` talks to a worker pool through ``start``, ``running``,
+    The training loop of ``kgtool.train.runs.TrainingRun.train`` talks to a worker pool through ``start``, ``running``,
     ``poll`` (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``set_lr``,
     ``sync`` (bring the run's model and optimiser up to date before a checkpoint), ``close`` and ``summary`` (extra
     fields of the session record); ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
     """
 
     def __init__(self, run: Any, spec: Any, budget: int | None):
-        """``run``: the training run (``kgtool.train.runs._Run``: its config, model, optimiser, episodes)."""
+        """``run``: the training run (``kgtool.train.runs.TrainingRun``: its config, model, optimiser, episodes)."""
         import torch.multiprocessing as mp  # lazy: torch
 
         from kgtool.train.a3c import worker_main  # lazy: torch

@@ -1,7 +1,7 @@
 """The training loop of one invocation: the worker pool, the logs, checkpoints and validation, the cost.
 
-``kgtool.train.runs.train`` opens (or resumes) the run folder and hands it to :class:`_Run`, whose
-:meth:`_Run.train` runs the worker pool (local processes or the Ray backend) until the budget is spent or an
+``kgtool.train.runs.train`` opens (or resumes) the run folder and hands it to :class:`TrainingRun`, whose
+:meth:`TrainingRun.train` runs the worker pool (local processes or the Ray backend) until the budget is spent or an
 interrupt, writing ``episodes.csv``, ``validation.csv``, ``best.json``, checkpoints and TensorBoard scalars.
 """
 
@@ -41,8 +41,9 @@ from kgtool.train.run_folder import (
 )
 
 
-class _Run:
-    """State of one training invocation (the main process)."""
+class TrainingRun:
+    """State of one training invocation (the main process): the run folder, the model and its optimiser, the
+    budget and the worker pool; :meth:`train` runs it. Built by ``kgtool.train.runs.train``."""
 
     backend: str = "local"  # "local" (worker processes) or "ray" (kgtool.train.ray_backend)
     ray_options: Any = None  # kgtool.train.ray_connect.RayOptions for the ray backend

@@ -11,7 +11,7 @@ The actors are :mod:`kgtool.train.ray_actors`, joining Ray is :mod:`kgtool.train
 * :class:`RolloutWorker` ``k`` builds its model, batched environment and task sampler with
   ``kgtool.train.a3c.worker_parts`` (the local workers' code, seeded the same way) and runs a batch of episodes
   with ``kgtool.train.rollout.run_batch``: before each rollout it pulls the weights, after it pushes the gradient.
-* :class:`RayWorkers` (the driver side) is the worker pool of ``kgtool.train.runs._Run.train``: the same loop
+* :class:`RayWorkers` (the driver side) is the worker pool of ``kgtool.train.runs.TrainingRun.train``: the same loop
   as the local backend writes the same ``episodes.csv``, TensorBoard logs, checkpoints (in the same format,
   on the same schedule, pulled from the parameter server first), validation and run artifact, so a run started
   on one backend resumes on the other.
@@ -43,7 +43,7 @@ STATS_EVERY_S = 5.0
 
 
 class RayWorkers:
-    """The worker pool of ``_Run.train`` for ``--backend ray`` (see ``kgtool.train.local_pool.LocalWorkers``)."""
+    """The worker pool of ``TrainingRun.train`` for ``--backend ray`` (see ``kgtool.train.local_pool.LocalWorkers``)."""
 
     backend = "ray"
 

@@ -49,7 +49,7 @@ from kgtool.train.inputs import (
     with_graph_control,
     with_vectors,
 )
-from kgtool.train.loop import _Run
+from kgtool.train.loop import TrainingRun
 from kgtool.train.ray_connect import RayOptions, connect, require_ray
 from kgtool.train.run_folder import (
     EPISODE_FIELDS,
@@ -209,7 +209,7 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
     state["writer"] = writer.record
     if resumed_from:
         state["resumed_from"] = resumed_from
-    run = _Run(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
+    run = TrainingRun(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
     run.backend, run.ray_options = backend, ray_options
     if finish:
         status, session_eps, wall = "interrupted", 0, 0.0
@@ -261,7 +261,7 @@ def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
     discard(run_dir)
 
 
-def _finalize(store: ArtifactStore, cfg: TrainConfig, run: _Run, status: str, params: dict[str, Any],
+def _finalize(store: ArtifactStore, cfg: TrainConfig, run: TrainingRun, status: str, params: dict[str, Any],
               inputs: TrainingInputs, random_sr: float | None) -> Artifact:
     run_dir = run.run_dir
     run.state["status"] = status
