@@ -19,7 +19,7 @@ from kgtool.train.checkpoints import list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig
 from kgtool.train.envs import EpisodeSpec
 from kgtool.train.guards import first_nonfinite, not_above_random, random_success_rate
-from kgtool.train.loop import _Run
+from kgtool.train.loop import TrainingRun
 
 torch.set_num_threads(1)
 
@@ -101,7 +101,7 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
     the episode; checkpoint 8 stays the latest; --resume continues from it."""
     out = tmp_path / "out"
     store = tw.tiny_store(out)
-    real = _Run.checkpoint
+    real = TrainingRun.checkpoint
     hit = {}
 
     def poisoned(self, validate=True):
@@ -113,7 +113,7 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
             hit["name"] = name
         return real(self, validate)
 
-    monkeypatch.setattr(_Run, "checkpoint", poisoned)
+    monkeypatch.setattr(TrainingRun, "checkpoint", poisoned)
     # whole batches (--no-refill): episodes are counted 8 at a time, so the checkpoints fall at 8, 16, ...
     res = CliRunner().invoke(app, ["train", "--name", "nan", "--episodes", "48", "--workers", "1", "--envs-per-worker",
                                    "8", "--no-refill", "--val-episodes", "2", "--checkpoint-every", "8", "--out",
@@ -132,7 +132,7 @@ def test_nan_weights_stop_the_run_and_no_checkpoint_holds_them(tmp_path, monkeyp
         model = SimpleNamespace(state_dict=lambda d=data: d["model_state"])
         opt = SimpleNamespace(state_dict=lambda d=data: d["optimizer_state"])
         assert first_nonfinite(model, opt) is None, path
-    monkeypatch.setattr(_Run, "checkpoint", real)
+    monkeypatch.setattr(TrainingRun, "checkpoint", real)
     r = runs_mod.train(store, TrainConfig(), resume="nan", progress=False)
     assert r.status == "finished" and r.episodes == 48
     assert [s["start_episode"] for s in r.artifact.manifest["sessions"]] == [0, 8]
