@@ -78,7 +78,11 @@ def deferred_linear(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         return x @ weight.T
     # the weight's AccumulateGrad node: a backward that will not write weight.grad (torch.autograd.grad with
     # respect to other tensors, as SAVN's inner step) must neither form nor stash the weight gradient
-    acc = weight.view_as(weight).grad_fn.next_functions[0][0] if weight.is_leaf else None
+    acc = None
+    if weight.is_leaf:
+        node = weight.view_as(weight).grad_fn
+        assert node is not None  # a view of a leaf that requires grad has a backward node
+        acc = node.next_functions[0][0]
     return _DeferredLinear.apply(x, weight, acc)
 
 

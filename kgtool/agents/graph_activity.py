@@ -15,7 +15,7 @@ A module takes part by having an ``activity`` attribute (None when not recording
 from __future__ import annotations
 
 import contextlib
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 if TYPE_CHECKING:  # torch only for the annotations: the trainer's main module imports this without it
     import torch
@@ -61,7 +61,7 @@ def record_graph_activity(model: torch.nn.Module) -> Iterator[ActivityTally]:
     """Count graph-stage activity of every forward pass of ``model`` inside the block (an empty tally for a
     model without graph stages); every state counts, repeated ones as often as they come."""
     tally = ActivityTally()
-    nets = [m for m in model.modules() if hasattr(m, "activity")]
+    nets: list[Any] = [m for m in model.modules() if hasattr(m, "activity")]  # the graph stages
     for m in nets:
         m.activity = tally
     try:

@@ -88,6 +88,10 @@ def init_policy_head(lstm: nn.LSTMCell, actor: nn.Linear, critic: nn.Linear) -> 
 class MjolnirO(nn.Module):
     """MJOLNIR-o (``use_context_layer=True``) or its no-g ablation (``False``)."""
 
+    a_hat: torch.Tensor  # a buffer, or a Parameter with train_adjacency
+    word_vectors: torch.Tensor  # buffers
+    a_wv: torch.Tensor
+
     def __init__(
         self,
         adjacency: np.ndarray,
@@ -144,6 +148,7 @@ class MjolnirO(nn.Module):
                               f"not {graph_unit!r}")
         self.graph_unit = graph_unit
         self.activity: ActivityTally | None = None  # set by record_graph_activity (validation only)
+        self.embed_action: nn.Embedding | nn.Linear
         if prev_action == "index":
             self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
         else:  # the release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities

@@ -16,7 +16,7 @@ summarises several instances of a type) calls ``type_features(types, box_rule="r
 from __future__ import annotations
 
 import weakref
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -83,6 +83,7 @@ class ObservationBuilder:
         if feats.ndim != 3 or feats.shape[1:] != (len(self.types), 4):
             raise KgtoolError(f"world type features have shape {feats.shape}, expected (S, {len(self.types)}, 4)")
         tensor = torch.from_numpy(np.ascontiguousarray(feats))
+        ref: Callable[[], Any]  # a weak reference, or a strong one where the world takes none
         try:
             ref = weakref.ref(world)
         except TypeError:

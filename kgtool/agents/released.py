@@ -94,6 +94,7 @@ class ReleasedBaseline(_ReleasedHead, BaselineModel):
     """SAVN's ``BaseModel`` (its non-adaptive A3C; SAVN's policy without the test-time gradient steps)."""
 
     model_name = "baseline-release"
+    embed: ReleasedVisualEmbedding
 
     def __init__(self, word_vectors: torch.Tensor, hidden_size: int = HIDDEN):
         super().__init__(word_vectors, 0.0, hidden_size)
@@ -107,6 +108,7 @@ class ReleasedMjolnirR(_ReleasedHead, MjolnirR):
     """MJOLNIR-r as released: the released visual embedding ⊕ MJOLNIR-o's graph stream -> LSTM."""
 
     model_name = "mjolnir-r-release"
+    embed: ReleasedVisualEmbedding
 
     def __init__(self, word_vectors: torch.Tensor, graph_stream: nn.Module, graph_dim: int = 512,
                  hidden_size: int = HIDDEN):

@@ -133,6 +133,8 @@ def inner_update(model, s: list, wv: torch.Tensor, window: int) -> list[torch.Te
 class SavnModel(nn.Module):
     """SAVN's base A3C model with its learned loss and the in-episode adaptation (see the module docstring)."""
 
+    word_vectors: torch.Tensor  # a buffer (register_buffer)
+
     model_name = "savn"
     rows_start_together = True  # a batch's rows adapt together every k steps (kgtool.train.refill.act_episodes)
 
@@ -169,7 +171,9 @@ class SavnModel(nn.Module):
     def _step(self, feat, wv, prev_probs, h, c, mask, d: dict[str, torch.Tensor] | None):
         """One step; returns (logits, value, h, c, taps) with taps = [(name, layer output, layer input)]."""
         f = feat.reshape(feat.shape[0], FEATURE_SHAPE[0], PIXELS)
-        z_conv = torch.einsum("oc,bcp->bop", self.conv1.weight[:, :, 0, 0], f) + self.conv1.bias[:, None]
+        conv_b, pw_b = self.conv1.bias, self.pointwise.bias
+        assert conv_b is not None and pw_b is not None  # both convolutions are built with a bias
+        z_conv = torch.einsum("oc,bcp->bop", self.conv1.weight[:, :, 0, 0], f) + conv_b[:, None]
         z_glove = F.linear(wv, self.embed_glove.weight, self.embed_glove.bias)
         z_act = F.linear(prev_probs, self.embed_action.weight, self.embed_action.bias)
         if d is not None:
@@ -179,7 +183,7 @@ class SavnModel(nn.Module):
         img = F.relu(z_conv) * mask[:, 0]
         tiled = torch.cat([F.relu(z_glove), F.relu(z_act)], dim=1)[:, :, None].expand(-1, -1, PIXELS)
         x_pw = torch.cat([img, tiled], dim=1)  # (B, 138, 49)
-        z_pw = torch.einsum("oc,bcp->bop", self.pointwise.weight[:, :, 0, 0], x_pw) + self.pointwise.bias[:, None]
+        z_pw = torch.einsum("oc,bcp->bop", self.pointwise.weight[:, :, 0, 0], x_pw) + pw_b[:, None]
         if d is not None:
             z_pw = z_pw + torch.bmm(d["pw_w"], x_pw) + d["pw_b"][:, :, None]
         x_l = (F.relu(z_pw) * mask[:, 1]).reshape(f.shape[0], CHANNELS * PIXELS)

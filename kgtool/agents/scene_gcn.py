@@ -36,6 +36,11 @@ class SceneGCN(nn.Module):
     ``sigmoid`` (kgtool's multi-label stand-in head). ``adjacency`` is the normalised (V, V) graph.
     """
 
+    word_vectors: torch.Tensor  # buffers (register_buffer)
+    adjacency: torch.Tensor
+    class_weight: torch.Tensor
+    class_bias: torch.Tensor
+
     def __init__(self, word_vectors: torch.Tensor, adjacency: torch.Tensor, class_weight: torch.Tensor,
                  class_bias: torch.Tensor, class_activation: str = "softmax", node_dim: int = 512,
                  hidden: int = 1024, precision: str = "float32"):
@@ -81,9 +86,10 @@ class SceneGCN(nn.Module):
         a = self.adjacency
         key = (a.data_ptr(), a._version)
         if self._plan_key != key:
-            if self._plan is None or not torch.equal(self._plan_adj, a):
+            if self._plan is None or self._plan_adj is None or not torch.equal(self._plan_adj, a):
                 self._plan, self._plan_adj = plan_adjacency(a), a.detach().clone()
             self._plan_key = key
+        assert self._plan is not None  # the key is set only with a plan
         return self._plan
 
     def _word_term(self, plan: AdjacencyPlan) -> torch.Tensor:
@@ -116,16 +122,18 @@ class SceneGCN(nn.Module):
         return self._from_scores(self._scores(pooled))
 
     def _memoised(self, pooled: torch.Tensor) -> torch.Tensor:
+        memo = self._memo
+        assert memo is not None  # forward calls this only with a memo
         keys = [row.tobytes() for row in pooled.contiguous().numpy()]
         todo: dict[bytes, int] = {}
         for i, key in enumerate(keys):
-            if key not in self._memo and key not in todo:
+            if key not in memo and key not in todo:
                 todo[key] = i
         if todo:
             new = self._from_scores(self._scores(pooled[list(todo.values())]))
             for key, row in zip(todo, new):
-                self._memo[key] = row
-        return torch.stack([self._memo[key] for key in keys])
+                memo[key] = row
+        return torch.stack([memo[key] for key in keys])
 
     def _from_scores(self, scores: torch.Tensor) -> torch.Tensor:
         """(B, C) class scores -> (B, 512): every layer once per distinct row of the adjacency, node-major

@@ -57,12 +57,14 @@ def _check_features(obs: ObsBatch) -> torch.Tensor:
 class VisualEmbedding(nn.Module):
     """Zhu et al.'s image + target + previous-action embedding (SAVN's BaseModel): (B, 3136)."""
 
+    word_vectors: torch.Tensor  # a buffer (register_buffer)
+
     def __init__(self, word_vectors: torch.Tensor, dropout: float = 0.25):
         super().__init__()
         self.register_buffer("word_vectors", torch.as_tensor(word_vectors, dtype=torch.float32).clone())
         self.image = nn.Conv2d(FEATURE_SHAPE[0], IMAGE_CHANNELS, 1)
         self.target = nn.Linear(self.word_vectors.shape[1], TARGET_DIM)
-        self.action = nn.Embedding(NUM_ACTIONS + 1, ACTION_DIM)
+        self.action: nn.Embedding | nn.Linear = nn.Embedding(NUM_ACTIONS + 1, ACTION_DIM)
         self.pointwise = nn.Conv2d(IMAGE_CHANNELS + TARGET_DIM + ACTION_DIM, IMAGE_CHANNELS, 1)
         self.dropout = nn.Dropout(dropout)
 
@@ -82,6 +84,8 @@ class VisualEmbedding(nn.Module):
 class _RecurrentActorCritic(nn.Module):
     """LSTMCell(in_dim -> hidden) followed by the actor (6 logits) and critic (1 value) heads, initialised as
     the released A3C code (and MJOLNIR-o here): normalised columns, 0.01 for the actor, 1.0 for the critic."""
+
+    embed: VisualEmbedding  # set by every subclass
 
     def __init__(self, in_dim: int, hidden_size: int = HIDDEN):
         super().__init__()

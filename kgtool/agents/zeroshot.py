@@ -46,6 +46,12 @@ RELATION_DIM = 6
 class MjolnirZS(nn.Module):
     """The zero-shot model: shared per-node layers, attention over the nodes keyed by the target, an LSTM."""
 
+    a_hat: torch.Tensor  # buffers (register_buffer)
+    a_hat2: torch.Tensor
+    linked: torch.Tensor
+    linked2: torch.Tensor
+    word_vectors: torch.Tensor
+
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index") -> None:
         super().__init__()
@@ -74,6 +80,7 @@ class MjolnirZS(nn.Module):
         self.query = nn.Linear(self.word_dim, node_size)
         self.key = nn.Linear(node_size, node_size)
         self.value = nn.Linear(node_size, node_size)
+        self.embed_action: nn.Embedding | nn.Linear
         if prev_action == "index":
             self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
         else:  # as MJOLNIR-o's release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
