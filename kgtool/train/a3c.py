@@ -113,6 +113,7 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
                     raise NonFiniteWeights(f"training diverged: {skips[0]} updates in a row had a {bad}")
                 return
             skips[0] = 0
+            assert optimizer is not None  # update is handed on only when trainable
             for lp, sp in zip(local_params, shared_params):
                 sp.grad = None if lp.grad is None else lp.grad
             if lr is not None:

@@ -31,7 +31,7 @@ from kgtool.errors import KgtoolError
 try:
     from numpy._core import multiarray  # numpy >= 2
 except ImportError:  # numpy 1.26, which pyproject allows
-    from numpy.core import multiarray
+    from numpy.core import multiarray  # type: ignore[no-redef]  # the same module, where numpy 1.x has it
 
 FORMAT = "kgtool-a3c-checkpoint/1"
 CHECKPOINT_DIR = "checkpoints"

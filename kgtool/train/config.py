@@ -264,6 +264,7 @@ class TrainConfig:
                            whole_count(option_flag("train_sr_episodes_per_room"), self.train_sr_episodes_per_room))
         if self.lr is None:  # the model's own default (chosen on validation floorplans, BENCHMARKS.md)
             object.__setattr__(self, "lr", default_lr(self.model))
+        assert self.lr is not None
         if not self.lr > 0:
             raise KgtoolError(f"--lr must be > 0 (got {self.lr})")
         if self.start_method not in ("fork", "spawn"):

@@ -223,6 +223,7 @@ class BatchedEnv:
     def result(self, i: int) -> dict[str, Any]:
         """The record of row ``i``'s episode (after it ended)."""
         e = self.episodes[i]
+        assert e is not None  # the row ran an episode
         w = self.worlds[e.world]
         length = int(self.steps[i])
         opt = int(self.optimal[i])

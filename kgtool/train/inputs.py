@@ -128,7 +128,7 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
                    m_refs: dict[str, str] | None = None,
                    progress: Callable[[str, int, int], None] | None = None) -> TrainingInputs:
     """Resolve and check every upstream artifact; precompute the training and validation worlds."""
-    from kgtool.train.envs import prepare_world  # lazy: torch
+    from kgtool.train.envs import EnvWorld, prepare_world  # lazy: torch
 
     graph_art = store.resolve(graph, "graph")
     g = read_graph(graph_art)
@@ -139,6 +139,7 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
     upstream: list[Artifact] = [graph_art, emb_art]
 
     scene_set = load_scene_set(store, scenes)
+    assert scene_set.artifact is not None  # loaded from the store
     jobs: list[tuple[RoomType, int, str]] = []
     for room in room_types:
         present = set(scene_set.floorplans(room.name))
@@ -164,7 +165,8 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
             if m.artifact is not None:
                 upstream.append(m.artifact)
     upstream.append(scene_set.artifact)
-    train_worlds, val_worlds = [], []
+    train_worlds: list[EnvWorld] = []
+    val_worlds: list[EnvWorld] = []
     for i, (room, fp, kind) in enumerate(jobs):
         if progress is not None:
             progress(f"preparing FloorPlan{fp}", i, len(jobs))

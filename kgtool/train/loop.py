@@ -64,6 +64,7 @@ class TrainingRun:
         torch.manual_seed(cfg.seed)  # the initial weights follow --seed (a resume loads them from its checkpoint)
         self.model = make_model(cfg.model, **self.model_inputs)
         self.trainable = has_parameters(self.model)
+        assert cfg.lr is not None  # TrainConfig fills in the model's default
         self.optimizer = SharedAdam(self.model.parameters(), lr=cfg.lr, amsgrad=cfg.amsgrad) if self.trainable else None
         self.episodes = 0
         self.frames = 0
@@ -210,6 +211,7 @@ class TrainingRun:
         from kgtool.train.a3c import WorkerSpec  # lazy: torch
 
         cfg = self.cfg
+        assert cfg.envs_per_worker is not None  # TrainConfig fills in the model's default
         if not list_checkpoints(self.run_dir / CHECKPOINT_DIR):
             self.checkpoint(validate=False)  # a usable checkpoint from the first second
         if budget is not None and self.episodes >= budget:
@@ -224,6 +226,7 @@ class TrainingRun:
 
     def _loop(self, pool: Any, budget: int | None) -> tuple[str, int, float]:
         cfg = self.cfg
+        assert cfg.lr is not None  # TrainConfig fills in the model's default
         prog = TrainProgress(self.progress, budget, cfg.minutes, self.episodes)
         csv_path = self.run_dir / "episodes.csv"
         new_file = not csv_path.is_file()

@@ -51,7 +51,7 @@ def run_batch(model, env, episodes: Sequence, *, generator: torch.Generator, los
             if not still.all():
                 state = _select(state, torch.from_numpy(still))
             rows = rows[still]
-        if training and record:
+        if update is not None and record:
             loss, _ = record.loss(torch.zeros(n), loss_cfg or LossConfig())
             update(loss)
     return env.results(), steps_taken

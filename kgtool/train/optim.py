@@ -70,6 +70,7 @@ class SharedAdam(torch.optim.Optimizer):
 
     def _fused_step(self, group: dict[str, Any]) -> None:
         """The same update as the loop below in one fused kernel over every parameter (a few times faster)."""
+        assert _FUSED_ADAM is not None  # step() calls this only where torch has the fused kernel
         params = [p for p in group["params"] if p.grad is not None]
         if not params:
             return

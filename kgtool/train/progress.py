@@ -11,7 +11,11 @@ class TrainProgress:
     def __init__(self, enabled: bool, total: int | None, minutes: float | None, start: int):
         self.enabled = enabled
         self.by_time = total is None
-        self.total = float(minutes * 60) if self.by_time else float(total)
+        if total is None:
+            assert minutes is not None  # a run without an episode budget has --minutes
+            self.total = float(minutes * 60)
+        else:
+            self.total = float(total)
         self._p = ProgressDisplay(enabled).__enter__()  # a bar on a terminal, one summary line a minute in a log
         self._p.interval_s = 60.0
         self._task = self._p.task("train", self.total, completed=0 if self.by_time else start,

@@ -66,7 +66,8 @@ class RayWorkers:
         self.incarnation = 0
         self.lr = float(run.cfg.lr)  # the schedule's learning rate of the moment (set_lr)
         self.generation = [0] * self.n
-        self.ps, self.workers = None, []
+        self.ps: Any = None  # the parameter server's Ray actor handle, once started
+        self.workers: list[Any] = []
         try:  # Ctrl-C while the actors start: none of them outlives this call
             self.spec_ref = ray.put(spec)  # the worlds travel once through the object store, to every node
             self.ps = self._new_ps(*self._run_state())

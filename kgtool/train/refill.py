@@ -40,7 +40,7 @@ class RefillStepper:
     the records of the episodes that ended in it and the number of environment steps taken.
     """
 
-    def __init__(self, model: nn.Module, env, rows: int, *, generator: torch.Generator, loss_cfg: LossConfig,
+    def __init__(self, model: Any, env, rows: int, *, generator: torch.Generator, loss_cfg: LossConfig,
                  rollout_steps: int, update: Callable[[torch.Tensor], None],
                  before_rollout: Callable[[], None] | None = None):
         self.model, self.env, self.rows = model, env, int(rows)
@@ -165,7 +165,7 @@ def run_episodes(stepper: RefillStepper, episodes: Sequence) -> tuple[list[dict[
             return records, steps
 
 
-def act_episodes(model: nn.Module, env, episodes: Sequence, rows: int, generator: torch.Generator
+def act_episodes(model: Any, env, episodes: Sequence, rows: int, generator: torch.Generator
                  ) -> list[dict[str, Any]]:
     """Run ``episodes`` without learning through ``rows`` refilled rows; one record each, in their order.
 

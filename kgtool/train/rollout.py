@@ -7,7 +7,7 @@ models with ``forward_sequence`` learn through the batched learning pass (:func:
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, cast
 
 import numpy as np
 import torch
@@ -60,7 +60,7 @@ def rollout_cache(model: nn.Module):
 
 # ----------------------------------------------------------------------------------------------- one batch
 def run_batch(
-    model: nn.Module,
+    model: Any,  # an nn.Module with the Agent methods, forward_sequence where it has one (checked with hasattr)
     env,
     episodes: Sequence,
     *,
@@ -113,7 +113,7 @@ def run_batch(
                     steps_taken += len(rows)
                     if training:
                         record.add(idx, value, logp_all, prob, action, reward)
-                if training and record:
+                if update is not None and record:
                     bootstrap = torch.zeros(n)
                     rows = env.active_rows()
                     if len(rows):
@@ -127,7 +127,7 @@ def run_batch(
     return env.results(), steps_taken
 
 
-def dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> torch.Tensor | None:
+def dropout_mask(model: Any, rows: int, generator: torch.Generator) -> torch.Tensor | None:
     """The scaled keep-mask of the LSTM input for ``rows`` rows, drawn from ``generator`` (None: no dropout)."""
     p = float(getattr(model, "dropout_p", 0.0))
     if not model.training or p <= 0.0:
@@ -139,10 +139,12 @@ def dropout_mask(model: nn.Module, rows: int, generator: torch.Generator) -> tor
 def cat_obs(steps: list[ObsBatch]) -> ObsBatch:
     """The observations of a rollout's steps as one batch (time-major), with their dropout masks."""
     masks = [o.dropout_mask for o in steps]
+    features = [o.features for o in steps]
+    # one model's observations: every step has features (a dropout mask), or none has
     return ObsBatch(torch.cat([o.context for o in steps]), torch.cat([o.target for o in steps]),
                     torch.cat([o.prev_action for o in steps]),
-                    features=None if steps[0].features is None else torch.cat([o.features for o in steps]),
-                    dropout_mask=None if masks[0] is None else torch.cat(masks))
+                    features=None if features[0] is None else torch.cat(cast("list[torch.Tensor]", features)),
+                    dropout_mask=None if masks[0] is None else torch.cat(cast("list[torch.Tensor]", masks)))
 
 
 def _grid(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -152,7 +154,7 @@ def _grid(x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _run_batch_sequence(model: nn.Module, env, episodes: Sequence, *, generator: torch.Generator,
+def _run_batch_sequence(model: Any, env, episodes: Sequence, *, generator: torch.Generator,
                         loss_cfg: LossConfig, rollout_steps: int, update: Callable[[torch.Tensor], None],
                         before_rollout: Callable[[], None] | None) -> tuple[list[dict[str, Any]], int]:
     """:func:`run_batch` with updates, in two passes per rollout.
