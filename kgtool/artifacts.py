@@ -31,7 +31,7 @@ import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, Sequence
 
 from kgtool import __version__
 from kgtool.builds import OWNER, build_prefix, remove_stale, write_owner
@@ -194,7 +194,7 @@ class ArtifactStore:
         name: str,
         params: Mapping[str, Any],
         inputs: Mapping[str, Path | str | None] | None = None,
-        upstream: list[Artifact] | None = None,
+        upstream: Sequence[Artifact] | None = None,
     ) -> "Build":
         """Prepare a build: hash the inputs, compute the fingerprint, look for a reusable version."""
         for part in (stage, name):
@@ -286,7 +286,7 @@ class Build:
             raise
         return self._tmp
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> Literal[False]:
         assert self._tmp is not None
         if exc_type is not None:
             full = self._disk_full(exc)

@@ -6,7 +6,7 @@ import multiprocessing
 import signal
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, cast
 
 import numpy as np
 
@@ -157,7 +157,7 @@ class BackgroundHeatmap:
 
     def __init__(self, shape: tuple[int, int], row_labels: Sequence[str], col_labels: Sequence[str],
                  **frame_options):
-        self._frame_args = (tuple(shape), list(row_labels), list(col_labels), frame_options)
+        self._frame_args = (cast("tuple[int, int]", tuple(shape)), list(row_labels), list(col_labels), frame_options)
         self._job: tuple[np.ndarray, Path, str | None] | None = None
         self._proc = self._conn = None
         if background_drawing_available():

@@ -33,7 +33,7 @@ import json
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
@@ -266,8 +266,9 @@ def run_pipeline(store: ArtifactStore, cfg: PipelineConfig = PipelineConfig(), f
     for entry in models:
         model, partial, run_name = split_variant(entry)
         own_lr = model_spec(model).default_lr  # a model's own default learning rate before the budget's
-        optional = {"lr": budget.lr if own_lr is None else own_lr, "checkpoint_minutes": budget.checkpoint_minutes,
-                    "envs_per_worker": budget.envs_per_worker}
+        optional: dict[str, Any] = {"lr": budget.lr if own_lr is None else own_lr,
+                                    "checkpoint_minutes": budget.checkpoint_minutes,
+                                    "envs_per_worker": budget.envs_per_worker}
         tcfg = TrainConfig(
             model=model, name=None if run_name == model else run_name, partial_reward=partial,
             episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,

@@ -7,6 +7,7 @@ heavy libraries (torch, matplotlib) are imported inside the commands that need t
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import typer
 
@@ -42,7 +43,7 @@ for module in (artifacts, graph, embeddings, scenes, rewards, train, runs, evalu
     module.register(app)  # the order of `kgtool --help`; vision after scenes (it adds `scenes render`)
 
 
-def _click_error(name: str) -> type:
+def _click_error(name: str) -> type[Any]:
     """click's ``ClickException`` or ``UsageError``, as typer raises them (its own copy of click in recent
     versions, click itself in older ones): found through the public ``typer.BadParameter``."""
     return next(k for k in typer.BadParameter.__mro__ if k.__name__ == name)

@@ -13,7 +13,7 @@ import os
 import sys
 import traceback
 from pathlib import Path
-from typing import Annotated, Callable, TypeVar
+from typing import Annotated, Any, Callable, TypeVar
 
 import typer
 import typer.core
@@ -109,6 +109,7 @@ class ChoicesHelp(typer.core.TyperCommand):
     """A command whose option help names choices (``HELP_CHOICES``) filled in when the help is shown."""
 
     def format_help(self, ctx, formatter) -> None:  # type: ignore[no-untyped-def]
+        param: Any  # typer's options and arguments carry help; click's Parameter does not declare it
         for param in self.params:
             text = getattr(param, "help", None)
             if text and "{" in text:

@@ -11,10 +11,13 @@ import typer
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.rewards.config import COUNT_UNITS, DISTANCES, MConfig
 
-Distance = Enum("Distance", {v: v for v in DISTANCES}, type=str)  # the choices of MConfig's fields
-CountUnit = Enum("CountUnit", {v: v for v in COUNT_UNITS}, type=str)
+# the choices of MConfig's fields (mypy reads Enum members only from a literal, hence the ignores: these are
+# built from the config's tuples so that the two never differ)
+Distance = Enum("Distance", {v: v for v in DISTANCES}, type=str)  # type: ignore[misc]
+CountUnit = Enum("CountUnit", {v: v for v in COUNT_UNITS}, type=str)  # type: ignore[misc]
 # kgtool.scenes.sources.SCENE_FORMATS (a test keeps the two equal; importing it here would load numpy)
-SceneFormat = Enum("SceneFormat", {v: v for v in ("auto", "artifact", "alfred", "thor-metadata", "savn")}, type=str)
+SceneFormat = Enum(  # type: ignore[misc]
+    "SceneFormat", {v: v for v in ("auto", "artifact", "alfred", "thor-metadata", "savn")}, type=str)
 
 
 def parse_floorplans(text: str) -> tuple[int, ...]:

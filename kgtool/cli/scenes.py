@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -105,7 +105,7 @@ def import_cmd(
 
 def _rendered_frames():
     """The double's frames drawn by kgtool's renderer (one renderer per world, with the world's camera)."""
-    renderers: dict[int, object] = {}
+    renderers: dict[int, Any] = {}  # kgtool.vision.render.Renderer, imported when a frame is drawn
 
     def frame(world, state: int):
         from kgtool.vision.render import Renderer  # lazy: CLI start-up
@@ -187,6 +187,7 @@ def scrape_cmd(
                        image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute,
                        features=resnet_weights is not None, input_size=input_size)
     store = _store(out)
+    source: DoubleSource | AI2ThorSource
     if double is not None:
         from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
 

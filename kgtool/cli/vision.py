@@ -221,6 +221,7 @@ def features_check(
 
     fp = floorplan_number(floorplan)
     scene_set = load_scene_set(_store(out), scenes)
+    assert scene_set.artifact is not None  # loaded from the store
     if fp not in scene_set.floorplans():
         raise KgtoolError(f"scene set {scene_set.artifact.ref} has no floorplan {fp}")
     world = scene_set.world(fp, sim_config(_horizons(horizons)))

@@ -203,6 +203,7 @@ def export_embeddings(
     cosine = cosine_matrix(table)
     rule_counts = dict(Counter(rules[t]["rule"] for t in vocab.types))
 
+    assert build is not None  # begun on either path above
     with build as workdir:
         (workdir / "vocab.txt").write_text("".join(f"{t}\n" for t in vocab.types), encoding="utf-8")
         np.save(workdir / "embeddings.npy", table)

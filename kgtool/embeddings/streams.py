@@ -13,7 +13,7 @@ import queue
 import threading
 import zipfile
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import Callable
 from zlib import error as zlib_error
 
 from kgtool.errors import KgtoolError
@@ -73,7 +73,7 @@ class Hasher:
 class Tee(io.RawIOBase):
     """A raw binary file whose reads are also fed to a hasher (what gzip decompresses from)."""
 
-    def __init__(self, fh: BinaryIO, hasher: Hasher | None):
+    def __init__(self, fh: io.RawIOBase, hasher: Hasher | None):
         self._fh, self._hasher = fh, hasher
 
     def readable(self) -> bool:
@@ -139,6 +139,7 @@ def open_stream(path: Path, member: str | None, hasher: Hasher | None):
     raw = open(path, "rb", buffering=0)
     if name.endswith((".gz", ".bz2", ".xz")):
         teed = io.BufferedReader(Tee(raw, hasher), 1 << 20)
+        gz: gzip.GzipFile | bz2.BZ2File | lzma.LZMAFile
         if name.endswith(".gz"):
             gz = gzip.GzipFile(fileobj=teed, mode="rb")
             kind = "gzip"

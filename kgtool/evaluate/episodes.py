@@ -253,6 +253,7 @@ def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig
     """The ``episodes`` stage: draw (or reuse) an episode list from a scene set."""
     check_episode_targets(cfg.targets, cfg.rooms, rooms)
     scene_set = load_scene_set(store, cfg.scenes)
+    assert scene_set.artifact is not None  # loaded from the store
     params = asdict(cfg)
     params.pop("scenes")
     if cfg.targets is None:
@@ -357,6 +358,7 @@ def import_savn_episodes(
     raw = [(Path(p), read_savn_episodes(p, rooms)) for p in paths]
 
     scene_set = load_scene_set(store, scenes)
+    assert scene_set.artifact is not None  # loaded from the store
     present = set(scene_set.scenes)
     for p, recs in raw:
         for r in recs:
@@ -367,8 +369,8 @@ def import_savn_episodes(
     build = store.begin("episodes", name, params={"source": "savn", "files": [p.name for p, _ in raw]},
                         inputs={f"savn_{i}": p for i, (p, _) in enumerate(raw)}, upstream=[scene_set.artifact])
     if build.existing is not None and not force:
-        episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
-        return EpisodesResult(build.existing, episodes, True, _counts(episodes))
+        kept = read_episodes_file(build.existing.file(EPISODES_FILE))
+        return EpisodesResult(build.existing, kept, True, _counts(kept))
     episodes: list[Episode] = []
     lookups: dict[int, StateLookup] = {}
     dists: dict[tuple[int, str], np.ndarray] = {}

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -127,7 +127,7 @@ def failure_summary(traces: Sequence[Any], room_order: Sequence[str]) -> dict[st
     return out
 
 
-def write_failures_csv(path: Path, traces_by_stop: dict[str, Sequence[Any]]) -> None:
+def write_failures_csv(path: Path, traces_by_stop: Mapping[str, Sequence[Any]]) -> None:
     """One row per (stop, model, seed, episode): outcome, first sight, parents seen, the actions taken as
     digits in :data:`kgtool.actions.ACTIONS` order (0 MoveAhead ... 5 Done)."""
     fields = ["stop", "model", "seed", "episode_id", "room", "floorplan", "target", "optimal_length", "success",

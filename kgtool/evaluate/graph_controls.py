@@ -70,7 +70,7 @@ def control_models(models: Sequence[EvalModel], seed: int) -> list[tuple[EvalMod
     out = []
     for m in models:
         key = graph_input_of(m.model_name) if m.run is not None and m.checkpoint is not None else None
-        if key is None:
+        if key is None or m.checkpoint is None:  # (no checkpoint: no key either)
             continue
         data = load_checkpoint(m.checkpoint)
         graph = data["model_inputs"].get(key)

@@ -44,6 +44,7 @@ def load_models(store: ArtifactStore, cfg: EvalConfig) -> list[EvalModel]:
         agent = load_trained_agent(store, ref, checkpoint=cfg.checkpoint)
         agent.model.eval()
         run = agent.run
+        assert run is not None  # a run of the store
         builder = agent.observation_builder
         if builder is None:  # a run without word vectors: cosines are 0 (the model never saw any either)
             from kgtool.agents.observation import ObservationBuilder  # lazy: torch

@@ -41,14 +41,14 @@ def seed_band(series: Sequence[tuple[Sequence[float], Sequence[float]]]
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Runs' curves (x, y) on one grid: the x values of every run within the range all of them cover, each
     run interpolated there; ``(x, mean, min, max)`` over the runs; None when they share no range."""
-    series = [(np.asarray(x, float), np.asarray(y, float)) for x, y in series if len(x)]
-    if not series:
+    runs = [(np.asarray(x, float), np.asarray(y, float)) for x, y in series if len(x)]
+    if not runs:
         return None
-    lo, hi = max(x[0] for x, _ in series), min(x[-1] for x, _ in series)
-    grid = np.unique(np.concatenate([x[(x >= lo) & (x <= hi)] for x, _ in series]))
+    lo, hi = max(x[0] for x, _ in runs), min(x[-1] for x, _ in runs)
+    grid = np.unique(np.concatenate([x[(x >= lo) & (x <= hi)] for x, _ in runs]))
     if not grid.size:
         return None
-    ys = np.vstack([np.interp(grid, x, y) for x, y in series])
+    ys = np.vstack([np.interp(grid, x, y) for x, y in runs])
     return grid, ys.mean(axis=0), ys.min(axis=0), ys.max(axis=0)
 
 

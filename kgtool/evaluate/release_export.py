@@ -150,6 +150,7 @@ def export_mjolnir(store: ArtifactStore, cfg: MjolnirExportConfig, force: bool =
     from kgtool.scenes.store import load_scene_set  # lazy: the scene stage
 
     scene_set = load_scene_set(store, cfg.scenes)
+    assert scene_set.artifact is not None  # loaded from the store
     plans = list(cfg.floorplans) or scene_set.floorplans()
     for fp in plans:
         scene_set.scene(fp)  # unknown floorplan: one line before anything is written

@@ -25,7 +25,7 @@ import os
 import time
 import zlib
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -228,7 +228,7 @@ def run_all(
     scene_set,
     cfg: EvalConfig,
     reward_tables: dict[tuple[int, str], np.ndarray] | None = None,
-    parents: dict[str, Sequence[str]] | None = None,
+    parents: Mapping[str, Sequence[str]] | None = None,
     on_chunk: Callable[[int], None] | None = None,
 ) -> dict[str, list[EpisodeTrace]]:
     """Every (stop rule, model, seed, episode), in parallel; ``{stop: traces}``, traces in a fixed order."""

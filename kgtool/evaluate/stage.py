@@ -57,6 +57,7 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
         ep_artifact, episodes = load_episodes(store, cfg.episodes)
     source = f"episodes {ep_artifact.ref}"
     scene_set = load_scene_set(store, cfg.scenes if cfg.scenes is not None else scenes_ref_of(ep_artifact))
+    assert scene_set.artifact is not None  # loaded from the store
     check_inputs(models, episodes, scene_set, source)
     feature_artifacts = attach_visual_features(store, models, scene_set, sorted({e.floorplan for e in episodes}))
     reachable = [e for e in episodes if e.optimal_length >= 1]

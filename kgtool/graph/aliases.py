@@ -57,8 +57,8 @@ def load_aliases(path: Path | str | None) -> AliasTable:
     try:
         text = raw.decode("utf-8-sig")  # -sig: a byte-order mark is not part of the first term
     except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise KgtoolError(f"{path}: not UTF-8 text (invalid byte at offset {exc.start}, line {line})") from None
+        bad_line = raw[: exc.start].count(b"\n") + 1
+        raise KgtoolError(f"{path}: not UTF-8 text (invalid byte at offset {exc.start}, line {bad_line})") from None
     if "\0" in text:
         raise KgtoolError(f"{path}: binary data, not an alias file of comma-separated groups")
     canonical: dict[str, str] = {}

@@ -57,6 +57,7 @@ def build_graph(
 
         return graph_from_scenes(cfg, store, force=force)
     inputs = resolve_inputs(cfg)
+    assert inputs.relationships is not None  # resolve_inputs always gives one (at least the demo corpus)
     check_file(inputs.relationships, "relationships file")
     check_file(inputs.objects, "objects file")
     check_file(inputs.object_aliases, "object alias file")

@@ -133,10 +133,11 @@ def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts
         if predicate_filter is not None and c not in predicate_filter:
             pid = -1
         else:
-            pid = pred_ids.get(c)
-            if pid is None:
-                pid = pred_ids[c] = len(pred_names)
+            known = pred_ids.get(c)
+            if known is None:
+                known = pred_ids[c] = len(pred_names)
                 pred_names.append(c)
+            pid = known
         pred_idx[raw] = pid
         return pid
 
@@ -304,7 +305,7 @@ def _record_error(path: Path, rec: dict, record: int, k: int, rel: object, exc: 
             return KgtoolError(f"{path}: {where}: '{key}' has neither a 'name' nor a non-empty 'names' list")
         if name is not None and not isinstance(name, str):
             return KgtoolError(f"{path}: {where}: '{key}.name' is not a string")
-        if not name and not isinstance(names[0], str):
+        if not name and isinstance(names, list) and not isinstance(names[0], str):
             return KgtoolError(f"{path}: {where}: '{key}.names' holds a non-string")
         syns = end.get("synsets")
         if syns is not None and not (isinstance(syns, list) and all(isinstance(x, str) for x in syns)):

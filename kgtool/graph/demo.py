@@ -19,6 +19,7 @@ import json
 import random
 import sys
 from pathlib import Path
+from typing import Any
 
 # ---- what sits on / in what, per room: item -> receptacles it is found on, in, or next to
 ROOM_ITEMS: dict[str, dict[str, tuple[str, ...]]] = {
@@ -238,7 +239,7 @@ class SceneSampler:
 
     def relationship(self, s: str, p: str, o: str, schema: str) -> dict:
         self.next_rel += 1
-        rel = {"predicate": p, "object": self.end(o, schema), "subject": self.end(s, schema)}
+        rel: dict[str, Any] = {"predicate": p, "object": self.end(o, schema), "subject": self.end(s, schema)}
         if schema == "v1.0":
             rel["id"] = self.next_rel
         else:

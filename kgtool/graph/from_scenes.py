@@ -107,4 +107,5 @@ def graph_from_scenes(cfg: GraphConfig, store: ArtifactStore, force: bool = Fals
     write_matrix_version(build, binary, counts, vocab.types, stats,
                          f"from {len(floorplans)} floorplans of {params['scenes']} ({cfg.scene_split})",
                          cfg.reference, comparison)
+    assert build.artifact is not None
     return GraphResult(build.artifact, False, stats, inputs, comparison)

@@ -63,6 +63,7 @@ def import_adjacency(cfg: GraphConfig, store: ArtifactStore, force: bool = False
                        "adjacency_weighted": str(cfg.adjacency_weighted) if cfg.adjacency_weighted else None}
     write_matrix_version(build, binary, weighted, vocab.types, stats, f"imported from {Path(cfg.adjacency).name}",
                          cfg.reference, comparison, extra={"imported": str(cfg.adjacency)})
+    assert build.artifact is not None
     return GraphResult(build.artifact, False, stats, inputs, comparison)
 
 

@@ -21,7 +21,7 @@ PREDICATE_ALIAS_NAMES = ("relationship_alias.txt", "predicate_alias.txt")
 class ResolvedInputs:
     """The files a build actually reads, and where each came from."""
 
-    relationships: Path
+    relationships: Path | None  # None for a graph from scene layouts (kgtool.graph.from_scenes)
     objects: Path | None
     object_aliases: Path | None
     predicate_aliases: Path | None
@@ -48,9 +48,9 @@ def resolve_inputs(cfg: GraphConfig) -> ResolvedInputs:
     if cfg.relationships is not None:
         rel, source = Path(cfg.relationships), "explicit"
     else:
-        rel = find_default(Path(cfg.data_dir), RELATIONSHIP_NAMES)
-        if rel is not None:
-            source = "data_dir"
+        found = find_default(Path(cfg.data_dir), RELATIONSHIP_NAMES)
+        if found is not None:
+            rel, source = found, "data_dir"
         else:
             rel, source = DEMO_RELATIONSHIPS, "demo"
             notes.append(

@@ -105,7 +105,9 @@ class Overrides:
 
     def forbidden(self, name: str, type_name: str) -> bool:
         f = self.forbid.get(name)
-        return bool(f) and ("*" in f or type_name in f)
+        if not f:
+            return False
+        return "*" in f or type_name in f
 
 
 def load_overrides(path: Path | str | None, types: tuple[str, ...]) -> Overrides:
@@ -242,7 +244,7 @@ class NameMapper:
         if self.overrides.forbidden(name, "*"):
             return Match(-1, "forbidden", "forbidden by the overrides file")
         hit = self._direct(name)
-        if self._allowed(name, hit):
+        if hit is not None and self._allowed(name, hit):
             return Match(hit[0], hit[1], "")
         vetoed = hit is not None
         # alias: the canonical term of the name's group first, then the other members in file order
@@ -255,14 +257,14 @@ class NameMapper:
                 if forced is not None and not self.overrides.forbidden(name, self.types[forced.index]):
                     return Match(forced.index, "alias+" + forced.rule, f"via alias {m!r}")
                 hit = self._direct(m)
-                if self._allowed(name, hit):
+                if hit is not None and self._allowed(name, hit):
                     return Match(hit[0], f"alias+{hit[1]}", f"via alias {m!r}")
         if self.head_nouns and " " in name:
             words = name.split(" ")
             for k in range(1, len(words)):
                 tail = " ".join(words[k:])
                 hit = self._direct(tail)
-                if self._allowed(name, hit):
+                if hit is not None and self._allowed(name, hit):
                     return Match(hit[0], f"head-noun+{hit[1]}", f"trailing words {tail!r}")
         if self.fuzzy:
             key = name.replace(" ", "")
@@ -270,13 +272,13 @@ class NameMapper:
                 for cand in difflib.get_close_matches(key, self._fuzzy_keys, n=3, cutoff=self.fuzzy_cutoff):
                     c = cand.replace(" ", "")
                     hit = self._forms.get(cand) or self._compact.get(cand)
-                    if self._allowed(name, hit):
+                    if hit is not None and self._allowed(name, hit):
                         ratio = difflib.SequenceMatcher(None, key, c).ratio()
                         return Match(hit[0], "fuzzy", f"close to {cand!r} (ratio {ratio:.2f})")
         if synset:
-            m = self.synset_match(synset)
-            if m.index >= 0 and not self.overrides.forbidden(name, self.types[m.index]):
-                return m
+            sm = self.synset_match(synset)
+            if sm.index >= 0 and not self.overrides.forbidden(name, self.types[sm.index]):
+                return sm
         if vetoed:
             return Match(-1, "forbidden", "forbidden by the overrides file")
         return NO_MATCH

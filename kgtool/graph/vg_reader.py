@@ -22,7 +22,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Callable, Iterator
+from typing import Callable, Iterator, Protocol
 
 from kgtool.errors import KgtoolError
 
@@ -32,11 +32,19 @@ _WS = " \t\r\n"
 _ERROR_MARGIN = 1 << 20  # a decode error this far before the end of the buffer is not a truncation
 
 
+class ReadableStream(Protocol):
+    """What the reader needs of a stream: ``read`` and ``close`` (a file, a gzip or zip member, a counter)."""
+
+    def read(self, n: int = -1, /) -> bytes: ...
+
+    def close(self) -> None: ...
+
+
 @dataclass
 class ByteSource:
     """An opened input: a binary stream of the (decompressed) JSON bytes and how far through the file it is."""
 
-    stream: BinaryIO
+    stream: ReadableStream
     total: int  # bytes to expect for progress (compressed file size for .gz, member size for .zip)
     position: Callable[[], int]  # bytes of ``total`` consumed so far
     closers: tuple
@@ -98,7 +106,7 @@ def open_source(path: Path, member_hint: str | None = None) -> ByteSource:
 class _CountingReader:
     """Counts the bytes read through it (progress for zip members)."""
 
-    def __init__(self, inner: BinaryIO):
+    def __init__(self, inner: ReadableStream):
         self.inner = inner
         self.count = 0
 

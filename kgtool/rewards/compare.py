@@ -165,7 +165,9 @@ def compare_matrix(m: PartialRewardMatrix, ref: Reference) -> Comparison:
             f"reference {ref.name}: none of the {m.room} targets ({', '.join(m.targets)}) is in it "
             f"(it has {', '.join(list(ref.rows)[:8])}{'...' if len(ref.rows) > 8 else ''})"
         )
-    rows, diff, ref_values = [], [], []
+    rows: list[TargetComparison] = []
+    diff: list[list[float | None]] = []
+    ref_values: list[list[float | None]] = []
     for i, t in enumerate(m.targets):
         mine = m.values[i]
         if t not in ref.rows:

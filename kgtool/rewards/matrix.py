@@ -134,7 +134,7 @@ def read_matrix_folder(folder: Path, artifact: Artifact | None = None) -> Partia
         values = np.load(npy_path, allow_pickle=False)
     except (ValueError, OSError) as exc:
         raise KgtoolError(f"{npy_path}: cannot read ({exc})") from None
-    return PartialRewardMatrix(room, targets, parents, values, artifact=artifact, source=str(folder))
+    return PartialRewardMatrix(room, tuple(targets), tuple(parents), values, artifact=artifact, source=str(folder))
 
 
 def read_matrix_csv(path: Path) -> tuple[list[str], list[str], np.ndarray]:

@@ -22,7 +22,7 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.figures import heatmap
-from kgtool.rewards.compare import compare_matrix, load_reference, write_comparison
+from kgtool.rewards.compare import Comparison, compare_matrix, load_reference, write_comparison
 from kgtool.rewards.config import MConfig
 from kgtool.rewards.counting import Counts, count_near
 from kgtool.rewards.markdown import matrix_markdown
@@ -46,7 +46,7 @@ class MResult:
     zero_rows: list[str] = field(default_factory=list)
     missing_floorplans: list[int] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    comparison: object | None = None  # kgtool.rewards.compare.Comparison when a reference was given
+    comparison: Comparison | None = None  # when a reference was given
 
 
 def check_types(kind: str, names: Sequence[str], vocab: Vocabulary) -> tuple[str, ...]:

@@ -52,7 +52,8 @@ def checked_scene(floorplan: int, room: str, reachable: np.ndarray, objects: lis
 
 def dedupe(objects: list[SceneObject]) -> list[SceneObject]:
     """The objects without repeats (same type at the same centre to the centimetre, or the same object id)."""
-    seen, out = set(), []
+    seen: set[tuple[str, tuple[float, ...]]] = set()
+    out: list[SceneObject] = []
     for o in objects:
         key = (o.type, tuple(round(c, 2) for c in o.center))
         if key in seen:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 
@@ -124,7 +124,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
         objects: list[SceneObject] = []
         id_map: dict[str, str] = {}  # source objectId -> scene objectId
         known = {}
-        for i, o in enumerate(meta.get("objects") if isinstance(meta.get("objects"), list) else []):
+        listed = meta.get("objects")
+        for i, o in enumerate(listed if isinstance(listed, list) else []):
             if not isinstance(o, dict) or not isinstance(o.get("objectId"), str):
                 raise KgtoolError(f"{folder / 'metadata.json'}: objects[{i}] is not an object with an objectId")
             known[o["objectId"]] = o
@@ -134,14 +135,13 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                                              if key_kind(str(oid)) == "objectId"]  # the release's type keys are no ids
         source_type: dict[str, str] = {}
         for oid in dict.fromkeys(all_ids):
-            in_boxes = bool(boxes) and any(isinstance(per, dict) and oid in per for per in boxes.values())
+            in_boxes = any(isinstance(per, dict) and oid in per for per in (boxes or {}).values())
             src = vpath if oid in vis else (bpath if in_boxes else folder / "metadata.json")
             try:
                 src_type, center = parse_object_id(oid)
             except KgtoolError as exc:
-                where = next((f"state {k}: " for k,
-                              per in (boxes or {}).items() if isinstance(per, dict) and oid in per),
-                             "") if src == bpath else ""
+                where = next((f"state {k}: " for k, per in (boxes or {}).items()
+                              if isinstance(per, dict) and oid in per), "") if src == bpath else ""
                 raise KgtoolError(f"{src}: {where}{exc}") from None
             if oid in known:
                 rec = known[oid]
@@ -151,7 +151,8 @@ def import_savn(path: Path | str, mapper: TypeMapper | None = None,
                 t = mapper(otype, room)
                 if t is None:
                     continue
-                center = finite(rec.get("center"), f"{folder / 'metadata.json'}: {oid} center", 3)
+                center = cast("tuple[float, float, float]",  # finite checks the 3 values
+                              finite(rec.get("center"), f"{folder / 'metadata.json'}: {oid} center", 3))
                 size = finite(rec.get("size"), f"{folder / 'metadata.json'}: {oid} size", 3)
             else:
                 t = mapper(src_type, room)

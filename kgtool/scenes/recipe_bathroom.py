@@ -112,9 +112,9 @@ def bathroom(L: Layout) -> None:
                   (h2.size[0] * 0.9, 0.35, h2.size[2] * 0.5) if h2.size[0] > h2.size[2]
                   else (h2.size[0] * 0.5, 0.35, h2.size[2] * 0.9), h2.object_id)
     if L.chance(0.3):
-        s = L.mount("Shelf", 1.2)
-        if s is not None:
-            L.surface_of(s, {"shelf"}, height_limit=0.3)
+        shelf = L.mount("Shelf", 1.2)
+        if shelf is not None:
+            L.surface_of(shelf, {"shelf"}, height_limit=0.3)
     if L.chance(0.6):
         L.mount("Window", 1.6)
     L.mount("LightSwitch", 1.25)

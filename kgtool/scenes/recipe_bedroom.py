@@ -47,13 +47,13 @@ def bedroom(L: Layout) -> None:
             if s is not None:
                 L.surface_of(s, {"shelf"}, height_limit=0.35)
     for _ in range(int(rng.integers(1, 3))):
-        w = L.mount("Window", 1.45)
-        if w is not None and L.chance(0.9):
+        window = L.mount("Window", 1.45)
+        if window is not None and L.chance(0.9):
             wall = L.last_wall
-            along = w.center[0] if wall in "NS" else w.center[2]
-            width = w.size[0] if wall in "NS" else w.size[2]
+            along = window.center[0] if wall in "NS" else window.center[2]
+            width = window.size[0] if wall in "NS" else window.size[2]
             L.mounted[wall].pop()  # the blinds hang in front of the window's top
-            L.mount("Blinds", 1.45 + w.size[1] / 2 - 0.2, (width + 0.05, 0.4, 0.08), wall=wall, along=along)
+            L.mount("Blinds", 1.45 + window.size[1] / 2 - 0.2, (width + 0.05, 0.4, 0.08), wall=wall, along=along)
     if L.chance(0.8):
         L.mount("Mirror", 1.4)
     L.mount("LightSwitch", 1.25)

@@ -23,7 +23,7 @@ def counter_run(L: Layout, wall: str, length: float, start: float, stove: bool, 
     sink_i = int(L.rng.choice(sink_choices)) if sink and sink_choices else -1
     ctr = L.add("CounterTop", ((rect[0] + rect[1]) / 2, top - 0.02, (rect[2] + rect[3]) / 2),
                 (rect[1] - rect[0], 0.04, rect[3] - rect[2]))
-    surfaces = []
+    surfaces: list[Surface] = []
     for i in slots:
         a = start + (i + 0.5) * slot
         srect = L.wall_rect(wall, a, slot - 0.02, depth - 0.04)

@@ -45,9 +45,10 @@ def load_scene_source(store: ArtifactStore, spec: str | Path | None = None, fmt:
     if fmt not in ("auto", "artifact"):
         raise KgtoolError(f"{spec}: not found (a --scenes-format {fmt} source must be an existing path)")
     if spec is None:
-        art = ensure_builtin_scenes(store, seed=seed)
-        scene_set = load_scene_set(store, str(art.path))
+        builtin = ensure_builtin_scenes(store, seed=seed)
+        scene_set = load_scene_set(store, str(builtin.path))
     else:
         scene_set = load_scene_set(store, str(spec))
     art = scene_set.artifact
+    assert art is not None  # load_scene_set reads an artifact of the store
     return SceneSource(dict(scene_set.scenes), art.ref, artifact=art)

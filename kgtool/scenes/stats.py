@@ -61,9 +61,9 @@ def scene_set_stats(scene_set, rooms: dict[str, RoomType] | None = None, visibil
                     if len(tc) and len(pc):
                         dist = np.sqrt(((tc[:, None, :] - pc[None, :, :]) ** 2).sum(-1)).min(axis=1)
                         d.extend(dist.tolist())
-                entry = _summ(d)
-                entry["within_1m"] = float(np.mean(np.asarray(d) <= 1.0)) if d else None
-                pairs[f"{t}|{p}"] = entry
+                pair = _summ(d)
+                pair["within_1m"] = float(np.mean(np.asarray(d) <= 1.0)) if d else None
+                pairs[f"{t}|{p}"] = pair
         entry: dict[str, Any] = {
             "floorplans": len(scenes),
             "reachable_cells": _summ([len(s.reachable) for s in scenes]),
@@ -126,9 +126,9 @@ def format_stats_table(named: dict[str, dict[str, Any]], rooms: dict[str, RoomTy
                 continue
             for t in room.targets:
                 for p in room.parents:
-                    cells = []
+                    dist_cells = []
                     for st in per:
                         e = st["target_parent_distance"].get(f"{t}|{p}") if st else None
-                        cells.append("-" if not e or not e["n"] else f"{e['median']:.2f} ({e['within_1m']:.0%})")
-                    lines.append(f"| {room.name} | {t} -> {p} | " + " | ".join(cells) + " |")
+                        dist_cells.append("-" if not e or not e["n"] else f"{e['median']:.2f} ({e['within_1m']:.0%})")
+                    lines.append(f"| {room.name} | {t} -> {p} | " + " | ".join(dist_cells) + " |")
     return "\n".join(lines)

@@ -125,7 +125,8 @@ def write_scene_set(workdir: Path, scenes: Iterable[Scene], precompute: bool = T
             if w is None or w.config.key() != config.key():
                 w = World(scene, config)
             wrel = f"worlds/{scene.scene_id}.npz"
-            np.savez_compressed(workdir / wrel, **w.arrays())
+            # mypy matches the ** arrays against savez_compressed's bool allow_pickle keyword; they are arrays
+            np.savez_compressed(workdir / wrel, **w.arrays())  # type: ignore[arg-type]
             entry.update(world=wrel, n_states=w.n_states, n_visible_pairs=int(len(w.visible_obj)))
         entries[str(scene.floorplan)] = entry
         if progress is not None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any, Iterable, cast
 
 import numpy as np
 
@@ -65,8 +65,10 @@ class SceneObject:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "SceneObject":
         try:
-            return cls(d["objectId"], d["objectType"], tuple(float(v) for v in d["center"]),
-                       tuple(float(v) for v in d["size"]), d.get("receptacle"))
+            # any length: __post_init__ refuses a centre or size that is not 3 values
+            return cls(d["objectId"], d["objectType"],
+                       cast("tuple[float, float, float]", tuple(float(v) for v in d["center"])),
+                       cast("tuple[float, float, float]", tuple(float(v) for v in d["size"])), d.get("receptacle"))
         except (KeyError, TypeError, ValueError) as exc:
             raise KgtoolError(f"object record {str(d)[:80]} is malformed ({exc})") from None
 

@@ -70,9 +70,9 @@ def compute_visibility(world: Any) -> None:
         if types[j] not in CLOSED_CONTAINERS:
             continue
         inside = np.all((centers >= box_min[j]) & (centers <= box_max[j]), axis=1)
-        for i in np.flatnonzero(inside):
-            if i != j and types[i] not in CLOSED_CONTAINERS and vol[i] < vol[j]:
-                container_of[i].append(j)
+        for inner in np.flatnonzero(inside):
+            if inner != j and types[inner] not in CLOSED_CONTAINERS and vol[inner] < vol[j]:
+                container_of[inner].append(j)
 
     bases = cam.camera_bases(
         np.repeat(np.array(cfg.rotations, dtype=np.float64), len(cfg.horizons)),
@@ -106,10 +106,10 @@ def compute_visibility(world: Any) -> None:
             continue
         ok = np.ones(len(q), dtype=bool)
         # contents of closed containers: hidden unless the camera is inside the container
-        for i in cand:
-            for j in container_of[i]:
+        for ci in cand:
+            for j in container_of[ci]:
                 if not np.all((origin >= box_min[j]) & (origin <= box_max[j])):
-                    ok[q_owner == i] = False
+                    ok[q_owner == ci] = False
         if cfg.occlusion and occ_dist is not None and ok.any():
             reach = np.sqrt(((q[:, [0, 2]] - origin[[0, 2]]) ** 2).sum(axis=1)).max()
             near_occ = np.flatnonzero(occ_dist[k] <= reach)

@@ -99,7 +99,7 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
     cells, agent_y = reachable_cells(ev, floorplan, grid)
     rotations = tuple(range(0, 360, rotation_step))
     poses = [(x, z, r, h) for x, z in cells for r in rotations for h in horizons]
-    objects: dict[str, dict[str, Any]] = {}
+    objects: dict[str, dict[str, Any] | None] = {}
     visible: dict[str, list[str]] = {}
     boxes: dict[str, dict[str, list[float]]] = {}
     keys: list[str] = []

@@ -228,6 +228,7 @@ def build_features(store: ArtifactStore, cfg: FeaturesConfig = FeaturesConfig(),
     """ResNet-18 feature maps of every state of the scene set (or of ``cfg.floorplans``): a features artifact."""
     torch.set_num_threads(runtime.threads)
     scene_set = load_scene_set(store, scenes_ref)
+    assert scene_set.artifact is not None  # loaded from the store
     fps = pick_floorplans(scene_set, cfg.floorplans)
     sim_config(cfg.horizons)  # validate before any work
     encoder = resolve_encoder(store, resnet_weights, encoder_ref, scenes_ref, pretrain_cfg, runtime.threads,
@@ -274,7 +275,8 @@ def build_features(store: ArtifactStore, cfg: FeaturesConfig = FeaturesConfig(),
                  "states_per_second": per_second(n, wall), "render_frames_per_second": per_second(n, render_s),
                  "encode_frames_per_second": per_second(n, encode_s), "runtime": asdict(runtime)}
         head = encoder.class_head()
-        np.savez(work / CLASS_HEAD_FILE, **head)
+        # mypy matches the ** arrays against savez's bool allow_pickle keyword; they are the head's arrays
+        np.savez(work / CLASS_HEAD_FILE, **head)  # type: ignore[arg-type]
         (work / ENCODER_INFO_FILE).write_text(json.dumps(encoder.info, indent=2) + "\n", encoding="utf-8")
         build.extra["stats"] = stats
         build.extra["encoder"] = encoder.info

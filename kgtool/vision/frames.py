@@ -41,6 +41,7 @@ def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scen
                   name: str | None = None, force: bool = False, show_progress: bool = True) -> StageResult:
     """Rendered frames of every state, SAVN's ``images.hdf5`` per floorplan, plus a preview PNG per floorplan."""
     scene_set = load_scene_set(store, scenes_ref)
+    assert scene_set.artifact is not None  # loaded from the store
     fps = pick_floorplans(scene_set, cfg.floorplans)
     sim_cfg = sim_config(cfg.horizons)
     params = {**asdict(cfg), "floorplans": fps}

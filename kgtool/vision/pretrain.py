@@ -127,6 +127,7 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
     vocab = load_vocabulary(vocab_path)
     types = list(vocab.types)
     scene_set = load_scene_set(store, scenes_ref)
+    assert scene_set.artifact is not None  # loaded from the store
     train_fps = list(scene_set.floorplans(split=cfg.split))
     val_fps = [f for f in scene_set.floorplans(split=cfg.val_split) if f not in train_fps]
     if not train_fps:

@@ -91,7 +91,7 @@ def room_shell(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     elif isinstance(bounds, dict) and "x" in bounds and "z" in bounds:
         lo_xz = np.array([min(bounds["x"]), min(bounds["z"])], float)
         hi_xz = np.array([max(bounds["x"]), max(bounds["z"])], float)
-    if lo_xz is None:
+    if lo_xz is None or hi_xz is None:  # both or neither
         lo_xz = scene.reachable.min(axis=0) - SHELL_MARGIN
         hi_xz = scene.reachable.max(axis=0) + SHELL_MARGIN
     floor_y = float(ex.get("floor_y", 0.0))
@@ -231,7 +231,7 @@ class Renderer:
             return frame, ids.reshape(r, r)
         return frame
 
-    def _slab(self, k: int, rect, origin, inv, near):
+    def _slab(self, k: int | np.integer, rect, origin, inv, near):
         """Rays inside box k's image rectangle that hit it: (pixel indices, entry distance, entry axis).
 
         ``inv`` is a tuple of three contiguous per-axis arrays of 1/direction (never infinite, see render).
@@ -263,7 +263,7 @@ class Renderer:
         ax = np.where(tz >= np.maximum(tx, ty), 2, np.where(ty >= tx, 1, 0))
         return pix[hit], t_enter[hit], ax[hit]
 
-    def render_world_states(self, world, states: Sequence[int]) -> np.ndarray:
+    def render_world_states(self, world, states: Sequence[int] | np.ndarray) -> np.ndarray:
         """uint8 (len(states), R, R, 3) frames of states (indices into ``world.states``)."""
         r = self.resolution
         out = np.empty((len(states), r, r, 3), dtype=np.uint8)

@@ -23,6 +23,7 @@ def attach_visual_inputs(store: ArtifactStore, inputs, features_ref: str | None 
     gets ``visual`` (its floorplan's feature maps, keys checked against the world's states), the features
     artifact joins ``inputs.upstream`` and the encoder's class head joins the model inputs."""
     scene_set = load_scene_set(store, inputs.scenes_ref)
+    assert scene_set.artifact is not None  # loaded from the store
     worlds = list(inputs.train_worlds) + list(inputs.val_worlds)
     if features_ref is None and not has_features_for(store, scene_set.artifact) and worlds and all(
             scene_set.scene(ew.floorplan).extras.get("savn_features") for ew in worlds):
