@@ -35,8 +35,9 @@ def test_the_field_is_kept_in_vocabulary_order_and_earlier_runs_load_as_before()
     assert TrainConfig.from_dict(d).holdout_targets == ("CD", "Mug", "Towel", "Vase")
     plain = TrainConfig().to_dict()
     assert "holdout_targets" not in plain and ADDED_FIELDS["holdout_targets"] == ()
-    added_later = {"holdout_targets", "train_sr_episodes_per_room", "graph_unit", "graph_init", "graph_control",
-                   "graph_control_seed"}
+    # the options added later, at the value of runs from before them, are left out (kgtool.train.options)
+    added_later = {name for name, before in ADDED_FIELDS.items() if getattr(TrainConfig(), name) == before}
+    assert {"holdout_targets", "graph_unit", "graph_control"} <= added_later
     assert set(plain) == {f.name for f in fields(TrainConfig)} - added_later
     assert TrainConfig.from_dict(plain).holdout_targets == ()  # a run recorded before the field
 
