@@ -65,7 +65,7 @@ def test_visual_models_add_the_encoder_and_features_stages(tmp_path):
     import _train_world as tw
     from _vision_fakes import fake_torchvision_state
     from kgtool.artifacts import ArtifactStore
-    from kgtool.pipeline import _visual_stages
+    from kgtool.pipeline import visual_stages
     from kgtool.scenes.store import write_scene_set
 
     store = ArtifactStore(tmp_path / "out")
@@ -78,7 +78,7 @@ def test_visual_models_add_the_encoder_and_features_stages(tmp_path):
         lines.append((stage, artifact.ref, reused))
 
     budget = BUDGETS["tiny"]
-    first = _visual_stages(store, budget, scenes_ref, None, 1, False, False, record)
+    first = visual_stages(store, budget, scenes_ref, None, 1, False, False, record)
     assert lines == [("encoder", "encoders/builtin-multilabel/v1", False), ("features", "features/tiny/v1", False)]
     m = first.manifest
     assert (m["params"]["resolution"], m["params"]["input_size"], m["params"]["dtype"]) == (32, 32, "float16")
@@ -87,13 +87,13 @@ def test_visual_models_add_the_encoder_and_features_stages(tmp_path):
     assert (enc["steps"], enc["frames"], enc["input_size"]) == (10, 256, 32)
 
     lines.clear()
-    assert _visual_stages(store, budget, scenes_ref, None, 1, False, False, record).path == first.path
+    assert visual_stages(store, budget, scenes_ref, None, 1, False, False, record).path == first.path
     assert lines == [("encoder", "encoders/builtin-multilabel/v1", True), ("features", "features/tiny/v1", True)]
 
     lines.clear()
     ckpt = tmp_path / "r18.pth"
     torch.save(fake_torchvision_state(), ckpt)
-    with_weights = _visual_stages(store, budget, scenes_ref, ckpt, 1, False, False, record)
+    with_weights = visual_stages(store, budget, scenes_ref, ckpt, 1, False, False, record)
     assert lines == [("features", "features/tiny/v2", False)]
     assert with_weights.manifest["encoder"]["kind"] == "checkpoint"
 
