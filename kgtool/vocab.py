@@ -227,6 +227,14 @@ def floorplan_number(floorplan: int | str) -> int:
     return int(text)
 
 
+def parse_name_list(text: str | None) -> tuple[str, ...] | None:
+    """A comma-separated list given on the command line (``"Mug, CD,"`` -> ``("Mug", "CD")``): each item
+    stripped, empty ones dropped; None (the option not given) stays None."""
+    if text is None:
+        return None
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
 def parse_floorplan_list(text: str, label: str = "--floorplans", known_only: bool = True) -> tuple[int, ...]:
     """``"1-5,201,FloorPlan301"`` -> (1, 2, 3, 4, 5, 201, 301), in the order given, without repeats.
 

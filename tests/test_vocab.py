@@ -119,3 +119,11 @@ def test_vocabulary_txt_lines_are_trimmed_of_unicode_spaces(tmp_path):
     path = tmp_path / "types.txt"
     path.write_text("Mug\u00a0\n\u2003Sink\n", encoding="utf-8")
     assert load_vocabulary(path).types == ("Mug", "Sink")
+
+
+def test_a_comma_list_from_the_command_line():
+    from kgtool.vocab import parse_name_list
+
+    assert parse_name_list(" Mug, CD ,,Towel ") == ("Mug", "CD", "Towel")
+    assert parse_name_list("") == () and parse_name_list(" , ") == ()
+    assert parse_name_list(None) is None  # the option not given

@@ -9,6 +9,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.embeddings.config import ExportConfig
+from kgtool.vocab import parse_name_list
 
 # paths are checked by the stage, not by click: a bad path is one clear line naming the file; the defaults are
 # ExportConfig's (the one place they are set)
@@ -48,7 +49,7 @@ def export_glove_cmd(
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.embeddings.export import export_embeddings  # lazy: CLI start-up
 
-    extra = tuple(w.strip() for w in words.split(",") if w.strip()) if words else ()
+    extra = parse_name_list(words) or ()
     cfg = ExportConfig(glove=glove, vocab=vocab, words=extra, aliases=aliases, dim=dim, member=member,
                        allow_missing=allow_missing, name=name)
     result = export_embeddings(

@@ -10,6 +10,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.evaluate.config import EpisodesConfig, EvalConfig
+from kgtool.vocab import parse_name_list
 
 
 def table_lines(table: dict[str, dict[str, float]]) -> list[str]:
@@ -61,8 +62,8 @@ def episodes_cmd(
     if savn:
         res = import_savn_episodes(store, list(savn), name=name or "savn", scenes=scenes, force=force)
     else:
-        room_names = tuple(room_by_name(r).name for r in rooms.split(",") if r.strip())
-        target_names = tuple(t.strip() for t in targets.split(",") if t.strip()) if targets is not None else None
+        room_names = tuple(room_by_name(r).name for r in parse_name_list(rooms) or ())
+        target_names = parse_name_list(targets)
         cfg = EpisodesConfig(per_room=per_room, seed=seed, rooms=room_names,
                              floorplans=parse_floorplans(floorplans) if floorplans else None, targets=target_names,
                              name=name or "default", scenes=scenes)

@@ -9,6 +9,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.graph.config import GraphConfig
+from kgtool.vocab import parse_name_list
 
 # paths are checked by the stage, not by click: a bad path is one clear line, not a usage dump
 
@@ -71,7 +72,7 @@ def build_graph_cmd(
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.graph.build import build_graph  # lazy: CLI start-up
 
-    preds = tuple(p.strip() for p in predicates.split(",") if p.strip()) if predicates is not None else ()
+    preds = parse_name_list(predicates) or ()
     if predicates is not None and not preds:
         from kgtool.errors import KgtoolError  # lazy: CLI start-up
 

@@ -9,6 +9,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, handle_errors
 from kgtool.cli.evaluate import graph_control_lines, table_lines
+from kgtool.vocab import parse_name_list
 
 
 @handle_errors
@@ -52,7 +53,7 @@ def pipeline_cmd(
         run_pipeline,
     )
 
-    chosen = tuple(m.strip() for m in models.split(",") if m.strip()) if models is not None else None
+    chosen = parse_name_list(models)
     cfg = PipelineConfig(budget=budget, models=chosen, random=random, graph_controls=graph_controls,
                          workers=workers, seed=seed, report=report,
                          resnet_weights=str(resnet_weights) if resnet_weights is not None else None, graph=graph)

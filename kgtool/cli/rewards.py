@@ -10,6 +10,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.rewards.config import COUNT_UNITS, DISTANCES, MConfig
+from kgtool.vocab import parse_name_list
 
 # the choices of MConfig's fields (mypy reads Enum members only from a literal, hence the ignores: these are
 # built from the config's tuples so that the two never differ)
@@ -28,9 +29,7 @@ def parse_floorplans(text: str) -> tuple[int, ...]:
 
 
 def _names(text: str | None) -> tuple[str, ...] | None:
-    if text is None:
-        return None
-    return tuple(n.strip() for n in text.split(",") if n.strip())
+    return parse_name_list(text)
 
 
 def _matrix_text(m) -> str:

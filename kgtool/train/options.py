@@ -22,6 +22,8 @@ import dataclasses
 from dataclasses import MISSING, dataclass
 from typing import Any, Callable, Iterator
 
+from kgtool.vocab import parse_name_list
+
 KINDS = ("value", "list", "on", "off", "toggle")
 """How the command line gives an option: ``--flag VALUE``; ``--flag A,B`` (a tuple); ``--flag`` setting True;
 ``--no-thing`` setting False; ``--thing/--no-thing``."""
@@ -133,7 +135,7 @@ def given_fields(cls: type, values: dict[str, Any]) -> dict[str, Any]:
         value = values.get(param_name(f, spec))
         if spec.kind == "list":
             if value is not None:
-                out[f.name] = tuple(v.strip() for v in str(value).split(",") if v.strip())
+                out[f.name] = parse_name_list(str(value))
         elif spec.kind == "on":
             if value:
                 out[f.name] = True
