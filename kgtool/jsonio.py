@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 from typing import Any, Iterator
@@ -83,3 +84,21 @@ def read_npy(path: Path | str, what: str = "array"):
         # tokenize errors and more on a damaged file; all of them mean the same thing to the user
         first = (str(exc).splitlines() or [""])[0][:120]
         raise KgtoolError(f"{path}: not a readable .npy {what} ({type(exc).__name__}: {first})") from None
+
+
+def jsonable(x: Any) -> Any:
+    """``x`` as plain JSON data: NaN -> None (JSON has no NaN), tuples and arrays -> lists, NumPy scalars ->
+    Python numbers, paths -> strings, mapping keys -> strings; anything else as it is."""
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return jsonable(x.item())
+    if isinstance(x, float):
+        return None if math.isnan(x) else x
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    return x

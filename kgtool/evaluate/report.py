@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Sequence
@@ -48,6 +47,7 @@ from kgtool.evaluate.order import order_blocks, variant_key
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
 from kgtool.evaluate.savn_format import savn_summary
 from kgtool.evaluate.versus_random import versus_random
+from kgtool.jsonio import jsonable
 from kgtool.train.curve import read_run_curves
 
 
@@ -151,12 +151,12 @@ def write_report(
         "figures": figures,
         "paper_source": paper.PAPER_SOURCE,
     }
-    (folder / "results.json").write_text(json.dumps(_jsonable(results), indent=1) + "\n", encoding="utf-8")
+    (folder / "results.json").write_text(json.dumps(jsonable(results), indent=1) + "\n", encoding="utf-8")
     # the released SAVN / MJOLNIR evaluation's layout, one object per stopping rule and model
     savn = {stop: {label: savn_summary([t.result for t in traces[stop] if t.result.model == label],
                                        seconds=sum(t.seconds for t in traces[stop] if t.result.model == label))
                    for label in aggs[stop]} for stop in cfg.stop}
-    (folder / "savn_results.json").write_text(json.dumps(_jsonable(savn), indent=1) + "\n", encoding="utf-8")
+    (folder / "savn_results.json").write_text(json.dumps(jsonable(savn), indent=1) + "\n", encoding="utf-8")
     return results
 
 
@@ -425,14 +425,3 @@ def _paper_blocks() -> list[Block]:
             ("p", f"Source: {paper.PAPER_SOURCE}.")]
 
 
-def _jsonable(x: Any) -> Any:
-    """NaN -> None (JSON has no NaN), tuples -> lists, paths -> strings."""
-    if isinstance(x, float):
-        return None if math.isnan(x) else x
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, Path):
-        return str(x)
-    return x

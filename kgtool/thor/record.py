@@ -23,6 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import jsonable
 from kgtool.sim.scene import AGENT_Y
 from kgtool.sim.world import format_state_key
 
@@ -145,7 +146,7 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
                     boxes[key] = row
                 if meta_out is not None:
                     meta_out.write(("," if len(keys) > 1 else "") + "\n" + json.dumps(key) + ":"
-                                   + json.dumps(meta, separators=(",", ":"), default=_jsonable))
+                                   + json.dumps(jsonable(meta), separators=(",", ":")))
                 if h5 is not None and getattr(ev, "frame", None) is not None:
                     h5.create_dataset(key, data=np.asarray(ev.frame, dtype=np.uint8))
             if on_state is not None:
@@ -201,14 +202,6 @@ def _object_info(o: dict[str, Any]) -> dict[str, Any] | None:
 def _parse(key: str) -> tuple[float, float, int, int]:
     x, z, r, h = key.split("|")
     return float(x), float(z), int(r), int(h)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
 def _write(path: Path, data: Any) -> None:

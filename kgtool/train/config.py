@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from typing import Any, Mapping, Sequence
 
 from kgtool.cores import available_cores
@@ -325,13 +325,6 @@ class TrainConfig:
             if name in kw:
                 kw[name] = tuple(kw[name])
         return cls(**kw)
-
-    def fingerprint_params(self) -> dict[str, Any]:
-        """The parameters that define the result (budgets of one invocation and the worker count included)."""
-        return self.to_dict()
-
-    def with_(self, **changes: Any) -> "TrainConfig":
-        return replace(self, **changes)
 
 
 LR_SCHEDULES: tuple[str, ...] = ("constant", "linear")

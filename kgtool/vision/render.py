@@ -272,10 +272,6 @@ class Renderer:
         return out
 
 
-def render_world(world, states: Sequence[int] | None = None, resolution: int = DEFAULT_RESOLUTION) -> np.ndarray:
-    """uint8 (S, R, R, 3) frames of a simulator world's states (all of them by default), with its camera."""
-    renderer = Renderer.for_world(world, resolution)
-    return renderer.render_world_states(world, range(world.n_states) if states is None else states)
 
 
 def write_png(frame: np.ndarray, path: Path) -> Path:
