@@ -170,7 +170,7 @@ def pooled_value(files: Sequence[dict[str, Any]], kind: str, stop: str = "sample
 def _evaluated_once(result: dict[str, Any], label: str) -> tuple[str, str, str]:
     """What makes one evaluation of a model: its run (the label where none is recorded), its checkpoint and the
     episode list."""
-    model = next((m for m in result.get("models", []) if m.get("label") == label), {})
+    model: dict[str, Any] = next((m for m in result.get("models", []) if m.get("label") == label), {})
     return (str(model.get("run") or label), str(model.get("checkpoint", "")), str(result.get("episodes", "")))
 
 
