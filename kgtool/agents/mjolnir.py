@@ -74,6 +74,14 @@ def _norm_col_init(weight: torch.Tensor, std: float) -> None:
         weight.copy_(w)
 
 
+def initial_recurrent_state(batch: int, hidden_size: int, prev_action: str) -> tuple[torch.Tensor, ...]:
+    """Zero (h, c) of an LSTM head; with ``prev_action="probs"`` also zero previous action probabilities."""
+    z = torch.zeros(batch, hidden_size)
+    if prev_action == "probs":
+        return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
+    return z, z.clone()
+
+
 def init_policy_head(lstm: nn.LSTMCell, actor: nn.Linear, critic: nn.Linear) -> None:
     """The released code's initialisation of the LSTM + actor-critic head shared by every A3C model."""
     _norm_col_init(actor.weight, 0.01)
@@ -164,10 +172,7 @@ class MjolnirO(nn.Module):
     # ----- recurrent state -----
     def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
         """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
-        z = torch.zeros(batch, self.hidden_size)
-        if self.prev_action == "probs":
-            return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
-        return z, z.clone()
+        return initial_recurrent_state(batch, self.hidden_size, self.prev_action)
 
     @property
     def lstm_input_size(self) -> int:

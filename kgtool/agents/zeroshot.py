@@ -33,7 +33,14 @@ from torch.nn import functional as F
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.lstm_sequence import lstm_over_steps
-from kgtool.agents.mjolnir import ACTION_EMBED, CONTEXT_DIM, PREV_ACTION_MODES, init_policy_head, normalize_adjacency
+from kgtool.agents.mjolnir import (
+    ACTION_EMBED,
+    CONTEXT_DIM,
+    PREV_ACTION_MODES,
+    init_policy_head,
+    initial_recurrent_state,
+    normalize_adjacency,
+)
 from kgtool.errors import KgtoolError
 
 NODE_SIZE = 64
@@ -95,10 +102,7 @@ class MjolnirZS(nn.Module):
     # ----- recurrent state -----
     def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
         """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
-        z = torch.zeros(batch, self.hidden_size)
-        if self.prev_action == "probs":
-            return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
-        return z, z.clone()
+        return initial_recurrent_state(batch, self.hidden_size, self.prev_action)
 
     @property
     def lstm_input_size(self) -> int:
