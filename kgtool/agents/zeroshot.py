@@ -8,8 +8,12 @@ i gets the same computation, with weights shared by every node:
 * its context row (visible, box x, y, area, cosine of its word vector with the target's);
 * its graph relation to the target ``t``: ``Â[i, t]``, ``Â[t, i]``, ``Â²[i, t]``, ``Â²[t, i]`` (scaled by V
   so that they are of order 1) and whether i is linked to t in one hop or two;
-* its graph embedding: two graph convolutions over ``[visible_i, W_word · wordvec_i]`` with shared weights,
-  so that a node knows which of its neighbours are in view.
+* its graph embedding: two graph convolutions with shared weights over what each node reads
+  (``node_input``): ``words``, ``[visible_i, W_word · wordvec_i]``, so that a node knows its type and which of
+  its neighbours are in view; or ``context``, the node's context row (visible, box, cosine to the target), so
+  that a node knows what of its neighbourhood is in view and how like the target it is, and nothing names a
+  type. With ``words`` a model can learn what each type is for in training (a held-out target's own node among
+  them: a type that was never a goal), which a held-out target then inherits; ``context`` removes that path.
 
 These are mixed per node, then pooled over the nodes by attention keyed by the target's word vector (4 heads)
 and by a max over nodes; the LSTM (hidden 512) reads the pooled vectors and the previous action. Permuting
@@ -48,6 +52,8 @@ NODE_SIZE = 64
 HEADS = 4
 """Attention heads of the pooling over nodes."""
 RELATION_DIM = 6
+NODE_INPUTS = ("words", "context")
+"""What the graph convolutions read at each node (see the module's docstring)."""
 
 
 class MjolnirZS(nn.Module):
@@ -60,7 +66,8 @@ class MjolnirZS(nn.Module):
     word_vectors: torch.Tensor
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
-                 node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index") -> None:
+                 node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index",
+                 node_input: str = "words") -> None:
         super().__init__()
         adjacency = np.asarray(adjacency, dtype=np.float64)
         word_vectors = np.asarray(word_vectors, dtype=np.float32)
@@ -69,10 +76,12 @@ class MjolnirZS(nn.Module):
             raise KgtoolError(f"word vectors have shape {word_vectors.shape}, expected ({v}, D) for a {v}-node graph")
         if node_size % HEADS:
             raise KgtoolError(f"node_size must be a multiple of {HEADS}, got {node_size}")
+        if node_input not in NODE_INPUTS:
+            raise KgtoolError(f"node_input must be one of {', '.join(NODE_INPUTS)}, not {node_input!r}")
         if prev_action not in PREV_ACTION_MODES:
             raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
         self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
-        self.prev_action = prev_action
+        self.prev_action, self.node_input = prev_action, node_input
         a_hat = torch.from_numpy(normalize_adjacency(adjacency))
         linked = torch.from_numpy((adjacency > 0).astype(np.float32))
         self.register_buffer("a_hat", a_hat)
@@ -80,8 +89,11 @@ class MjolnirZS(nn.Module):
         self.register_buffer("linked", linked)  # i -> j in one hop (either direction is read below)
         self.register_buffer("linked2", ((linked @ linked) > 0).float())
         self.register_buffer("word_vectors", torch.from_numpy(word_vectors))
-        self.word = nn.Linear(self.word_dim, node_size)
-        self.gcn1 = nn.Linear(node_size + 1, node_size)
+        if node_input == "words":
+            self.word = nn.Linear(self.word_dim, node_size)
+            self.gcn1 = nn.Linear(node_size + 1, node_size)
+        else:
+            self.gcn1 = nn.Linear(CONTEXT_DIM, node_size)
         self.gcn2 = nn.Linear(node_size, node_size)
         self.node = nn.Linear(CONTEXT_DIM + RELATION_DIM + node_size, node_size)
         self.query = nn.Linear(self.word_dim, node_size)
@@ -119,8 +131,11 @@ class MjolnirZS(nn.Module):
 
     def node_features(self, context: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """(B, V, 5) context and (B,) targets -> (B, V, node_size), the same layers at every node."""
-        words = self.word(self.word_vectors)  # (V, n)
-        x = torch.cat([context[..., :1], words.expand(context.shape[0], -1, -1)], dim=-1)  # (B, V, n + 1)
+        if self.node_input == "words":
+            words = self.word(self.word_vectors)  # (V, n)
+            x = torch.cat([context[..., :1], words.expand(context.shape[0], -1, -1)], dim=-1)  # (B, V, n + 1)
+        else:
+            x = context  # (B, V, 5): nothing in it names the node's type
         h = F.relu(self.gcn1(torch.matmul(self.a_hat, x)))
         h = F.relu(self.gcn2(torch.matmul(self.a_hat, h)))
         return F.relu(self.node(torch.cat([context, self.relations(target), h], dim=-1)))

@@ -48,6 +48,15 @@ def check_node_size(value: Any) -> int:
     return value
 
 
+def check_node_input(value: Any) -> str:
+    """``--node-input``: one of mjolnir-zs's inputs to its graph convolutions (kgtool.agents.zeroshot.NODE_INPUTS)."""
+    from kgtool.agents.zeroshot import NODE_INPUTS  # lazy: torch
+
+    if value not in NODE_INPUTS:
+        raise KgtoolError(f"--node-input must be {' or '.join(NODE_INPUTS)}, not {value!r}")
+    return str(value)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run.
@@ -243,6 +252,15 @@ class TrainConfig:
         help="mjolnir-zs: width of the per-node features, a multiple of 4 (default {default}).",
         doc="width of mjolnir-zs's per-node features (kgtool.agents.zeroshot), a multiple of its 4 attention "
             "heads; read by mjolnir-zs only (MJOLNIR-o and its ablations refuse it)")
+    node_input: str = option(
+        "words", before="words", model_input=True, metavar="WHAT", check=check_node_input,
+        help="mjolnir-zs: what its graph convolutions read at each node: words (the node's projected word "
+             "vector and whether it is visible) or context (the node's context row: visible, box, cosine to the "
+             "target) (default {default}).",
+        doc="what mjolnir-zs's graph convolutions read at each node (kgtool.agents.zeroshot): `words` (whether "
+            "the node is visible and its projected word vector: each node knows its type) or `context` (the "
+            "node's context row, whether visible, its box and its word vector's cosine to the target: nothing "
+            "that names the type); read by mjolnir-zs only")
     scenes: str | None = option(
         None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
         "`m/<room>` of each room", doc_default="latest")

@@ -30,14 +30,16 @@ def _obs(v, batch=4, seed=1):
                     prev_action=torch.randint(0, 7, (batch,), generator=g))
 
 
-def test_permuting_the_nodes_with_the_target_permutes_nothing():
+@pytest.mark.parametrize("node_input", ["words", "context"])
+def test_permuting_the_nodes_with_the_target_permutes_nothing(node_input):
     a, wv = _graph()
     v = a.shape[0]
     perm = np.random.default_rng(3).permutation(v)  # new node k is old node perm[k]
     torch.manual_seed(0)
-    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16).eval()
+    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, node_input=node_input).eval()
     torch.manual_seed(0)  # the same weights: none of them depends on the node order
-    permuted = make_model("mjolnir-zs", adjacency=a[np.ix_(perm, perm)], word_vectors=wv[perm], hidden_size=16).eval()
+    permuted = make_model("mjolnir-zs", adjacency=a[np.ix_(perm, perm)], word_vectors=wv[perm], hidden_size=16,
+                          node_input=node_input).eval()
     assert all(torch.equal(p, q) for p, q in zip(model.parameters(), permuted.parameters()))
     obs = _obs(v)
     inverse = torch.from_numpy(np.argsort(perm))
@@ -139,5 +141,41 @@ def test_node_size_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o2"), "--node-size", "6"])
     assert res.exit_code == 2 and "--node-size must be a whole number > 0 and a multiple of 4 (got 6)" in res.output
     assert not (tmp_path / "o2" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--node-size is mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--node-size and --node-input are mjolnir-zs's"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_size=8)
+
+
+def test_with_context_node_inputs_no_weight_reads_a_non_target_word_vector():
+    # --node-input context: a node's graph convolutions read its context row (its cosine to the target is in
+    # it), so swapping the word vectors of two nodes that are not the target changes no output; with words it does
+    a, wv = _graph()
+    obs = ObsBatch(context=_obs(9).context, target=torch.tensor([0, 0, 0, 0]), prev_action=torch.tensor([1, 2, 3, 4]))
+    swapped = wv.copy()
+    swapped[[3, 5]] = wv[[5, 3]]
+    for node_input, same in (("context", True), ("words", False)):
+        outs = []
+        for vectors in (wv, swapped):
+            torch.manual_seed(0)
+            model = make_model("mjolnir-zs", adjacency=a, word_vectors=vectors, hidden_size=16,
+                               node_input=node_input).eval()
+            outs.append(model(obs)[0])
+        assert torch.equal(outs[0], outs[1]) is same, node_input
+    torch.manual_seed(0)
+    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, node_input="context")
+    assert not hasattr(model, "word") and model.gcn1.weight.shape == (64, 5)
+
+
+def test_node_input_is_one_declared_option(tmp_path):
+    from typer.testing import CliRunner
+
+    from kgtool.cli import app
+    from kgtool.train.config import TrainConfig, train_command
+
+    assert "node_input" not in TrainConfig().to_dict()  # at "words" earlier runs' parameters stay as they were
+    cfg = tw.tiny_config(model="mjolnir-zs", name="ctx", episodes=8, node_input="context")
+    assert cfg.to_dict()["node_input"] == "context" and "--node-input context" in train_command(cfg)
+    res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o"), "--node-input", "types"])
+    assert res.exit_code == 2 and "--node-input must be words or context, not 'types'" in res.output
+    assert not (tmp_path / "o" / "runs").exists()
+    with pytest.raises(KgtoolError, match="--node-size and --node-input are mjolnir-zs's"):
+        make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_input="context")
