@@ -15,9 +15,13 @@ i gets the same computation, with weights shared by every node:
   type. With ``words`` a model can learn what each type is for in training (a held-out target's own node among
   them: a type that was never a goal), which a held-out target then inherits; ``context`` removes that path.
 
-These are mixed per node, then pooled over the nodes by attention keyed by the target's word vector (4 heads)
-and by a max over nodes; the LSTM (hidden 512) reads the pooled vectors and the previous action. Permuting
-the node order together with the target permutes nothing in the output (tested). A held-out target's episode
+These are mixed per node, then pooled over the nodes by attention (4 heads) and by a max over nodes. The
+attention's query (``query``) is the target's word vector through a linear map (``target``), or one learnt
+vector for every target (``learned``): a map fitted to the trained targets' word vectors need not point
+anywhere useful for a held-out one, while with ``learned`` (and ``context`` node inputs) every weight sees the
+world only relative to the target, through the cosines and the graph relations. The LSTM (hidden 512) reads
+the pooled vectors and the previous action. Permuting the node order together with the target permutes nothing
+in the output (tested). A held-out target's episode
 therefore runs only on weights trained on other targets: what carries it is its word vector, its cosine to
 what is in view and its place in the graph.
 
@@ -54,6 +58,8 @@ HEADS = 4
 RELATION_DIM = 6
 NODE_INPUTS = ("words", "context")
 """What the graph convolutions read at each node (see the module's docstring)."""
+QUERIES = ("target", "learned")
+"""The attention's query: from the target's word vector, or one learnt vector per head for every target."""
 
 
 class MjolnirZS(nn.Module):
@@ -67,7 +73,7 @@ class MjolnirZS(nn.Module):
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index",
-                 node_input: str = "words") -> None:
+                 node_input: str = "words", query: str = "target") -> None:
         super().__init__()
         adjacency = np.asarray(adjacency, dtype=np.float64)
         word_vectors = np.asarray(word_vectors, dtype=np.float32)
@@ -78,10 +84,12 @@ class MjolnirZS(nn.Module):
             raise KgtoolError(f"node_size must be a multiple of {HEADS}, got {node_size}")
         if node_input not in NODE_INPUTS:
             raise KgtoolError(f"node_input must be one of {', '.join(NODE_INPUTS)}, not {node_input!r}")
+        if query not in QUERIES:
+            raise KgtoolError(f"query must be one of {', '.join(QUERIES)}, not {query!r}")
         if prev_action not in PREV_ACTION_MODES:
             raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
         self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
-        self.prev_action, self.node_input = prev_action, node_input
+        self.prev_action, self.node_input, self.query_mode = prev_action, node_input, query
         a_hat = torch.from_numpy(normalize_adjacency(adjacency))
         linked = torch.from_numpy((adjacency > 0).astype(np.float32))
         self.register_buffer("a_hat", a_hat)
@@ -96,7 +104,10 @@ class MjolnirZS(nn.Module):
             self.gcn1 = nn.Linear(CONTEXT_DIM, node_size)
         self.gcn2 = nn.Linear(node_size, node_size)
         self.node = nn.Linear(CONTEXT_DIM + RELATION_DIM + node_size, node_size)
-        self.query = nn.Linear(self.word_dim, node_size)
+        if query == "target":
+            self.query = nn.Linear(self.word_dim, node_size)
+        else:  # the same query for every target: what singles the target out is then its node's features
+            self.query_vector = nn.Parameter(torch.randn(node_size) / math.sqrt(node_size))
         self.key = nn.Linear(node_size, node_size)
         self.value = nn.Linear(node_size, node_size)
         self.embed_action: nn.Embedding | nn.Linear
@@ -145,7 +156,10 @@ class MjolnirZS(nn.Module):
         nodes = self.node_features(obs.context, obs.target)  # (B, V, n)
         b, v, n = nodes.shape
         d = n // HEADS
-        q = self.query(self.word_vectors[obs.target]).view(b, HEADS, 1, d)
+        if self.query_mode == "target":
+            q = self.query(self.word_vectors[obs.target]).view(b, HEADS, 1, d)
+        else:
+            q = self.query_vector.view(1, HEADS, 1, d).expand(b, -1, -1, -1)
         k = self.key(nodes).view(b, v, HEADS, d).transpose(1, 2)  # (B, H, V, d)
         val = self.value(nodes).view(b, v, HEADS, d).transpose(1, 2)
         weights = torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)  # (B, H, 1, V)

@@ -57,6 +57,15 @@ def check_node_input(value: Any) -> str:
     return str(value)
 
 
+def check_attention_query(value: Any) -> str:
+    """``--attention-query``: one of mjolnir-zs's attention queries (kgtool.agents.zeroshot.QUERIES)."""
+    from kgtool.agents.zeroshot import QUERIES  # lazy: torch
+
+    if value not in QUERIES:
+        raise KgtoolError(f"--attention-query must be {' or '.join(QUERIES)}, not {value!r}")
+    return str(value)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run.
@@ -261,6 +270,13 @@ class TrainConfig:
             "the node is visible and its projected word vector: each node knows its type) or `context` (the "
             "node's context row, whether visible, its box and its word vector's cosine to the target: nothing "
             "that names the type); read by mjolnir-zs only")
+    attention_query: str = option(
+        "target", before="target", model_input=True, metavar="WHAT", check=check_attention_query,
+        help="mjolnir-zs: the query of its attention over the nodes: target (from the target's word vector) or "
+             "learned (one learnt vector for every target) (default {default}).",
+        doc="the query of mjolnir-zs's attention over the nodes (kgtool.agents.zeroshot): `target` (a linear map "
+            "of the target's word vector) or `learned` (one learnt vector per head, the same for every target, so "
+            "that the target is singled out only by its node's features); read by mjolnir-zs only")
     scenes: str | None = option(
         None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
         "`m/<room>` of each room", doc_default="latest")

@@ -30,16 +30,17 @@ def _obs(v, batch=4, seed=1):
                     prev_action=torch.randint(0, 7, (batch,), generator=g))
 
 
-@pytest.mark.parametrize("node_input", ["words", "context"])
-def test_permuting_the_nodes_with_the_target_permutes_nothing(node_input):
+@pytest.mark.parametrize("node_input,query", [("words", "target"), ("context", "target"), ("context", "learned")])
+def test_permuting_the_nodes_with_the_target_permutes_nothing(node_input, query):
     a, wv = _graph()
     v = a.shape[0]
     perm = np.random.default_rng(3).permutation(v)  # new node k is old node perm[k]
     torch.manual_seed(0)
-    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, node_input=node_input).eval()
+    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, node_input=node_input,
+                       attention_query=query).eval()
     torch.manual_seed(0)  # the same weights: none of them depends on the node order
     permuted = make_model("mjolnir-zs", adjacency=a[np.ix_(perm, perm)], word_vectors=wv[perm], hidden_size=16,
-                          node_input=node_input).eval()
+                          node_input=node_input, attention_query=query).eval()
     assert all(torch.equal(p, q) for p, q in zip(model.parameters(), permuted.parameters()))
     obs = _obs(v)
     inverse = torch.from_numpy(np.argsort(perm))
@@ -141,7 +142,7 @@ def test_node_size_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o2"), "--node-size", "6"])
     assert res.exit_code == 2 and "--node-size must be a whole number > 0 and a multiple of 4 (got 6)" in res.output
     assert not (tmp_path / "o2" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--node-size and --node-input are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--node-size, --node-input and --attention-query are mjolnir-zs's"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_size=8)
 
 
@@ -177,5 +178,28 @@ def test_node_input_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o"), "--node-input", "types"])
     assert res.exit_code == 2 and "--node-input must be words or context, not 'types'" in res.output
     assert not (tmp_path / "o" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--node-size and --node-input are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--node-size, --node-input and --attention-query are mjolnir-zs's"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_input="context")
+
+
+def test_with_a_learned_query_and_context_inputs_no_weight_reads_a_word_vector():
+    # --attention-query learned with --node-input context: the word vectors reach the model only through the
+    # context rows' cosines (given by the observation here), so replacing every word vector changes nothing
+    a, wv = _graph()
+    obs = _obs(9)
+    outs = []
+    for vectors in (wv, -2 * wv[::-1].copy()):
+        torch.manual_seed(0)
+        model = make_model("mjolnir-zs", adjacency=a, word_vectors=vectors, hidden_size=16, node_input="context",
+                           attention_query="learned").eval()
+        outs.append(model(obs)[0])
+    assert torch.equal(outs[0], outs[1])
+    assert not hasattr(model, "query") and model.query_vector.shape == (64,)
+    from typer.testing import CliRunner
+
+    from kgtool.cli import app
+    from kgtool.train.config import TrainConfig
+
+    assert "attention_query" not in TrainConfig().to_dict()
+    res = CliRunner().invoke(app, ["train", "--attention-query", "word"])
+    assert res.exit_code == 2 and "--attention-query must be target or learned, not 'word'" in res.output
