@@ -20,7 +20,9 @@ attention's query (``query``) is the target's word vector through a linear map (
 vector for every target (``learned``): a map fitted to the trained targets' word vectors need not point
 anywhere useful for a held-out one, while with ``learned`` (and ``context`` node inputs) every weight sees the
 world only relative to the target, through the cosines and the graph relations. The LSTM (hidden 512) reads
-the pooled vectors and the previous action. Permuting the node order together with the target permutes nothing
+the pooled vectors and the previous action, and with ``target_row`` the target's own context row (whether it is
+in view, its box): the stop decision then has an input that means the same for every target, instead of having
+to find the target's node through the attention. Permuting the node order together with the target permutes nothing
 in the output (tested). A held-out target's episode
 therefore runs only on weights trained on other targets: what carries it is its word vector, its cosine to
 what is in view and its place in the graph.
@@ -73,7 +75,7 @@ class MjolnirZS(nn.Module):
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index",
-                 node_input: str = "words", query: str = "target") -> None:
+                 node_input: str = "words", query: str = "target", target_row: bool = False) -> None:
         super().__init__()
         adjacency = np.asarray(adjacency, dtype=np.float64)
         word_vectors = np.asarray(word_vectors, dtype=np.float32)
@@ -90,6 +92,7 @@ class MjolnirZS(nn.Module):
             raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
         self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
         self.prev_action, self.node_input, self.query_mode = prev_action, node_input, query
+        self.target_row = bool(target_row)
         a_hat = torch.from_numpy(normalize_adjacency(adjacency))
         linked = torch.from_numpy((adjacency > 0).astype(np.float32))
         self.register_buffer("a_hat", a_hat)
@@ -117,7 +120,7 @@ class MjolnirZS(nn.Module):
             self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
         self.dropout_p = float(dropout)
         self.dropout = nn.Dropout(dropout)
-        self.lstm = nn.LSTMCell(ACTION_EMBED + 2 * node_size, hidden_size)
+        self.lstm = nn.LSTMCell(ACTION_EMBED + 2 * node_size + (CONTEXT_DIM if target_row else 0), hidden_size)
         self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
         self.critic = nn.Linear(hidden_size, 1)
         init_policy_head(self.lstm, self.actor, self.critic)
@@ -152,7 +155,8 @@ class MjolnirZS(nn.Module):
         return F.relu(self.node(torch.cat([context, self.relations(target), h], dim=-1)))
 
     def pooled(self, obs: ObsBatch) -> torch.Tensor:
-        """(B, 2 * node_size): attention over the nodes keyed by the target's word vector, and a max over them."""
+        """(B, 2 * node_size): attention over the nodes keyed by the target's word vector, and a max over them;
+        with ``target_row`` also the target's own context row (B, 5 more)."""
         nodes = self.node_features(obs.context, obs.target)  # (B, V, n)
         b, v, n = nodes.shape
         d = n // HEADS
@@ -164,7 +168,10 @@ class MjolnirZS(nn.Module):
         val = self.value(nodes).view(b, v, HEADS, d).transpose(1, 2)
         weights = torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)  # (B, H, 1, V)
         attended = torch.matmul(weights, val).reshape(b, n)
-        return torch.cat([attended, nodes.max(dim=1).values], dim=-1)
+        pooled = [attended, nodes.max(dim=1).values]
+        if self.target_row:  # whether the target is in view, its box and cosine (1): the same for every target
+            pooled.append(obs.context[torch.arange(b), obs.target])
+        return torch.cat(pooled, dim=-1)
 
     # ----- the recurrent head (as MJOLNIR-o's) -----
     def _lstm_input(self, obs: ObsBatch, pooled: torch.Tensor, prev_probs: torch.Tensor | None) -> torch.Tensor:

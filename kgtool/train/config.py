@@ -277,6 +277,12 @@ class TrainConfig:
         doc="the query of mjolnir-zs's attention over the nodes (kgtool.agents.zeroshot): `target` (a linear map "
             "of the target's word vector) or `learned` (one learnt vector per head, the same for every target, so "
             "that the target is singled out only by its node's features); read by mjolnir-zs only")
+    target_row: bool = option(
+        False, before=False, model_input=True, kind="on",
+        help="mjolnir-zs: its LSTM also reads the target's own context row (whether in view, its box).",
+        doc="mjolnir-zs's LSTM also reads the target's own context row (whether it is in view, its box, its "
+            "cosine), beside the pooled nodes, so that stopping has an input that means the same for every "
+            "target; read by mjolnir-zs only")
     scenes: str | None = option(
         None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
         "`m/<room>` of each room", doc_default="latest")

@@ -142,7 +142,7 @@ def test_node_size_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o2"), "--node-size", "6"])
     assert res.exit_code == 2 and "--node-size must be a whole number > 0 and a multiple of 4 (got 6)" in res.output
     assert not (tmp_path / "o2" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--node-size, --node-input and --attention-query are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--attention-query and --target-row are mjolnir-zs's"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_size=8)
 
 
@@ -178,7 +178,7 @@ def test_node_input_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o"), "--node-input", "types"])
     assert res.exit_code == 2 and "--node-input must be words or context, not 'types'" in res.output
     assert not (tmp_path / "o" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--node-size, --node-input and --attention-query are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--attention-query and --target-row are mjolnir-zs's"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_input="context")
 
 
@@ -203,3 +203,19 @@ def test_with_a_learned_query_and_context_inputs_no_weight_reads_a_word_vector()
     assert "attention_query" not in TrainConfig().to_dict()
     res = CliRunner().invoke(app, ["train", "--attention-query", "word"])
     assert res.exit_code == 2 and "--attention-query must be target or learned, not 'word'" in res.output
+
+
+def test_the_target_row_reaches_the_lstm_as_it_is():
+    # --target-row: the LSTM input gains the target's own context row, 5 values, copied from the observation
+    a, wv = _graph()
+    obs = _obs(9)
+    torch.manual_seed(0)
+    model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, target_row=True).eval()
+    assert model.lstm.input_size == 10 + 2 * 64 + 5
+    pooled = model.pooled(obs)
+    assert torch.equal(pooled[:, -5:], obs.context[torch.arange(4), obs.target])
+    from kgtool.train.config import TrainConfig, train_command
+
+    cfg = TrainConfig(model="mjolnir-zs", target_row=True)
+    assert cfg.to_dict()["target_row"] is True and "--target-row" in train_command(cfg)
+    assert "target_row" not in TrainConfig().to_dict()

@@ -80,7 +80,7 @@ def test_the_added_fields_of_the_declarations_are_the_recorded_ones():
     recorded = {"lr_schedule": "constant", "refill": False, "holdout_targets": (), "train_sr_episodes_per_room": 0,
                 "vectors": "raw", "graph_unit": "relu", "graph_init": "default", "graph_control": None,
                 "graph_control_seed": 0, "node_size": 64, "node_input": "words",
-                "attention_query": "target"}
+                "attention_query": "target", "target_row": False}
     assert {k: ADDED_FIELDS.get(k, "absent") for k in recorded} == recorded  # later options only add entries
 
 
