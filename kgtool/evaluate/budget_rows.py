@@ -22,6 +22,7 @@ from kgtool.evaluate.pooling import NAMES, Row, eval_command_for, figure_verdict
 from kgtool.graph.controls import CONTROLS
 
 MO = "mjolnir-o"
+ZS = "mjolnir-zs"
 TRAINED_AGAINST = ("mjolnir-o-no-g", "mjolnir-o-w", MO + NO_PARTIAL_REWARD, MO + GRAPH_CONTROL + "rewired",
                    MO + GRAPH_CONTROL + "empty")
 """What MJOLNIR-o is set against at a budget, in the page's order: Table 3's rows, then the control graphs."""
@@ -64,8 +65,9 @@ def _sr_row(files: Sequence[dict[str, Any]], kind: str, claim: str) -> Row:
 
 def rows_at(budget: int, files: Sequence[dict[str, Any]]) -> list[Row]:
     """The rows of one budget from its files: MJOLNIR-o's SR, its order against each of
-    :data:`TRAINED_AGAINST` present, what its graph buys at test time, and the same for each other graph
-    source (variants ``mjolnir-o@NAME``)."""
+    :data:`TRAINED_AGAINST` present, mjolnir-zs against MJOLNIR-o and what mjolnir-zs's graph buys at test
+    time, then what MJOLNIR-o's graph buys at test time and the same for each other graph source (variants
+    ``mjolnir-o@NAME``)."""
     at = f"{budget:,} episodes"
     files = [with_controls(f) for f in files]
     kinds = _kinds(files)
@@ -78,6 +80,13 @@ def rows_at(budget: int, files: Sequence[dict[str, Any]]) -> list[Row]:
             text = f"{t3[MO]} vs {t3[b]} ({t3[MO] - t3[b]:+.1f} pp)" if b in t3 else (
                 "claimed (section 5); no figure typed in" if b.endswith(NO_PARTIAL_REWARD) else BEYOND)
             rows.append(order_row(files, MO, b, text, claim=f"{at}: MJOLNIR-o > {NAMES[b]} (SR L>=1)"))
+    if ZS in kinds and MO in kinds:
+        rows.append(order_row(files, ZS, MO, BEYOND, claim=f"{at}: mjolnir-zs > MJOLNIR-o (SR L>=1)"))
+    for control in CONTROLS if ZS in kinds else ():
+        if f"{ZS} [{control}]" in kinds:
+            rows.append(order_row(files, ZS, f"{ZS} [{control}]", BEYOND,
+                                  claim=f"{at}: mjolnir-zs relies on its graph: own − {control} graph at test time "
+                                        "(SR L>=1)"))
     for kind in [k for k in kinds if k == MO or (k.startswith(MO + "@") and " [" not in k)]:
         source = "its graph" if kind == MO else f"graph {kind.split('@', 1)[1]}"
         if kind != MO:

@@ -34,6 +34,7 @@ from kgtool.evaluate.pooling import (
     pooled_difference,
     pooled_value,
 )
+from kgtool.evaluate.zeroshot_rows import zeroshot_rows
 
 METRICS = (("SR", "success", 1), ("SPL", "spl", 1), ("SR", "success", 5), ("SPL", "spl", 5))
 
@@ -53,8 +54,10 @@ def on_alfred(result: dict[str, Any]) -> bool:
 def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     """Every row of the page, in order: Table 1's order, Table 2's figures, Table 3's order, convergence,
     sampled+env, held-out targets, ALFRED (the rows before ALFRED's are built from the other files), then the
-    rows at fixed episode budgets (from the files whose runs all trained for one number of episodes)."""
-    fixed = [f for f in files if episode_budget(f) is not None]
+    rows at fixed episode budgets (from the files whose runs all trained for one number of episodes), then the
+    zero-shot rows (from those of them whose episodes are for some targets only: kgtool.evaluate.zeroshot_rows)."""
+    fixed = [f for f in files if episode_budget(f) is not None and not on_target_subset(f)]
+    zero_shot = [f for f in files if episode_budget(f) is not None and on_target_subset(f)]
     files = [f for f in files if episode_budget(f) is None]
     alfred = [f for f in files if on_alfred(f)]
     rows = build_builtin_rows([f for f in files if not on_alfred(f)])
@@ -63,7 +66,7 @@ def build_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     rows.append(order_row(alfred, "mjolnir-o", "mjolnir-o-no-g", f"{o} vs {no_g} (on AI2-THOR)",
                            claim="ALFRED's layouts: MJOLNIR-o > no-g (SR L>=1, sampled)",
                            how="(--scenes alfred)"))
-    return rows + budget_rows(fixed)
+    return rows + budget_rows(fixed) + zeroshot_rows(zero_shot)
 
 
 def on_target_subset(result: dict[str, Any]) -> bool:

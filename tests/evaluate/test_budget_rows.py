@@ -109,3 +109,14 @@ def test_control_rows_are_read_beside_the_results(tmp_path):
     assert data["control_rows"][0]["spl"] == 0.5
     (tmp_path / "graph_controls.csv").unlink()
     assert "control_rows" not in load_results(tmp_path / "results.json")
+
+
+def test_mjolnir_zs_beside_mjolnir_o_at_a_budget():
+    f = _file([("z", "mjolnir-zs"), ("o", "mjolnir-o")], {"z": [1, 1, 1, 0], "o": [1, 0, 1, 0]},
+              {"z [empty]": [0, 1, 1, 0], "z [rewired]": [1, 1, 1, 0]})
+    rows = {r.claim: r for r in budget_rows([f])}
+    assert rows["40,000 episodes: mjolnir-zs > MJOLNIR-o (SR L>=1)"].figure.startswith("+25.0 [")  # e1 only
+    relies = rows["40,000 episodes: mjolnir-zs relies on its graph: own − empty graph at test time (SR L>=1)"]
+    assert relies.figure.startswith("+25.0 [")  # e0 only
+    assert rows["40,000 episodes: mjolnir-zs relies on its graph: own − rewired graph at test time (SR L>=1)"
+                ].figure.startswith("+0.0 [+0.0, +0.0]")
