@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ChoicesHelp, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.graph.config import GraphConfig
 from kgtool.vocab import parse_name_list
+
+if TYPE_CHECKING:  # annotations only: the command imports its stage when it runs (CLI start-up)
+    from kgtool.graph.result import GraphResult
 
 # paths are checked by the stage, not by click: a bad path is one clear line, not a usage dump
 
@@ -88,6 +91,11 @@ def build_graph_cmd(
     result = build_graph(
         cfg, ArtifactStore(out), force=force, progress=not quiet and sys.stderr.isatty(),
     )
+    _echo_result(cfg, result)
+
+
+def _echo_result(cfg: GraphConfig, result: GraphResult) -> None:
+    """What build-graph built: its notes, where the graph came from, its size, and the reference comparison."""
     for note in result.inputs.notes:
         typer.echo(f"note: {note}", err=True)
     a, s = result.artifact, result.stats
@@ -95,6 +103,19 @@ def build_graph_cmd(
         echo_reused(a.ref)
     else:
         echo(f"built {a.ref}")
+    _echo_source(cfg, result)
+    unmatched = s.get("unmatched_types") or []
+    if unmatched:
+        shown = ", ".join(unmatched[:12]) + (" ..." if len(unmatched) > 12 else "")
+        echo(f"  unmatched     {len(unmatched)} types matched no VG name: {shown} (unmatched_types.txt)")
+    if result.reference:
+        _echo_reference(result.reference)
+    echo(f"  files         {a.path}")
+
+
+def _echo_source(cfg: GraphConfig, result: GraphResult) -> None:
+    """The source and graph lines, one pair per kind of source (scenes, a released adjacency, VG)."""
+    s = result.stats
     if cfg.from_scenes is not None:
         inp = s["inputs"]
         echo(f"  source        scenes {inp['scenes']}: {inp['floorplans']} floorplans ({inp['split']}), related "
@@ -113,19 +134,16 @@ def build_graph_cmd(
              + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rel["skipped"].items() if v))
         echo(f"  graph         {s['nodes']} nodes, {s['edges']} edges (count >= {s['threshold']}), "
              f"{s['self_loops']} self-loops, {s['isolated_nodes']} isolated")
-    unmatched = s.get("unmatched_types") or []
-    if unmatched:
-        shown = ", ".join(unmatched[:12]) + (" ..." if len(unmatched) > 12 else "")
-        echo(f"  unmatched     {len(unmatched)} types matched no VG name: {shown} (unmatched_types.txt)")
-    ref = result.reference
-    if ref:
-        echo(f"  reference     precision {ref['precision']:.3f}, recall {ref['recall']:.3f}, "
-             f"Jaccard {ref['jaccard']:.3f} ({ref['common_edges']} common of {ref['built_edges']} built /"
-             f" {ref['reference_edges']} reference edges)")
-        for row in (ref.get("rows_differing_most") or [])[:5]:
-            echo(f"    {row['type']:16s} {row['differing']:3d} differ  (+{len(row['only_built'])} only built,"
-                 f" -{len(row['only_reference'])} only reference)")
-    echo(f"  files         {a.path}")
+
+
+def _echo_reference(ref: dict) -> None:
+    """The comparison with --reference: agreement, then the rows that differ most."""
+    echo(f"  reference     precision {ref['precision']:.3f}, recall {ref['recall']:.3f}, "
+         f"Jaccard {ref['jaccard']:.3f} ({ref['common_edges']} common of {ref['built_edges']} built /"
+         f" {ref['reference_edges']} reference edges)")
+    for row in (ref.get("rows_differing_most") or [])[:5]:
+        echo(f"    {row['type']:16s} {row['differing']:3d} differ  (+{len(row['only_built'])} only built,"
+             f" -{len(row['only_reference'])} only reference)")
 
 
 def register(app: typer.Typer) -> None:

@@ -118,6 +118,28 @@ def _rendered_frames():
     return frame
 
 
+def _parse_horizons(horizons: str) -> tuple[int, ...]:
+    """--horizons '0,30' -> (0, 30); one error line for anything but integers."""
+    from kgtool.errors import KgtoolError  # lazy: CLI start-up
+
+    try:
+        return tuple(int(h) for h in horizons.split(",") if h.strip())
+    except ValueError:
+        raise KgtoolError(f"--horizons {horizons!r}: expected integers like 0,30") from None
+
+
+def _scrape_source(store: Any, double: str | None, platform: str, x_display: str | None, frames: bool) -> Any:
+    """What scrape records from: the simulator double over a scenes artifact (rendering frames when they are
+    written or encoded), else a live AI2-THOR."""
+    from kgtool.thor.controller import AI2ThorSource, DoubleSource  # lazy: CLI start-up
+
+    if double is not None:
+        from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
+
+        return DoubleSource(load_scene_set(store, double), frame_fn=_rendered_frames() if frames else None)
+    return AI2ThorSource(platform, x_display)
+
+
 @scenes_app.command("scrape")
 @handle_errors
 def scrape_cmd(
@@ -173,28 +195,16 @@ def scrape_cmd(
 
     Then: kgtool episodes --scenes thor, kgtool train --scenes thor, kgtool eval; or SAVN's / MJOLNIR's own
     code with offline_data_dir = outputs/savn/thor/v1."""
-    from kgtool.errors import KgtoolError  # lazy: CLI start-up
     from kgtool.scenes.store import parse_floorplan_list  # lazy: CLI start-up
-    from kgtool.thor.controller import AI2ThorSource, DoubleSource  # lazy: CLI start-up
     from kgtool.thor.scrape import ScrapeConfig, scrape_scenes  # lazy: CLI start-up
 
-    try:
-        hs = tuple(int(h) for h in horizons.split(",") if h.strip())
-    except ValueError:
-        raise KgtoolError(f"--horizons {horizons!r}: expected integers like 0,30") from None
+    hs = _parse_horizons(horizons)
     cfg = ScrapeConfig(floorplans=parse_floorplan_list(floorplans), name=name, grid_size=grid_size, fov=fov,
                        visibility_distance=visibility_distance, rotation_step=rotation_step, horizons=hs,
                        image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute,
                        features=resnet_weights is not None, input_size=input_size)
     store = _store(out)
-    source: DoubleSource | AI2ThorSource
-    if double is not None:
-        from kgtool.scenes.store import load_scene_set  # lazy: CLI start-up
-
-        source = DoubleSource(load_scene_set(store, double),
-                              frame_fn=_rendered_frames() if images or resnet_weights else None)
-    else:
-        source = AI2ThorSource(platform, x_display)
+    source = _scrape_source(store, double, platform, x_display, frames=images or resnet_weights is not None)
     with _progress(len(cfg.floorplans), "scraping floorplans") as advance:
         result = scrape_scenes(store, cfg, source, type_map=type_map, force=force, log=echo, progress=advance,
                                resnet_weights=resnet_weights)

@@ -14,24 +14,26 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from kgtool.artifacts import ArtifactStore
+import numpy as np
+
+from kgtool.artifacts import ArtifactStore, Build
 from kgtool.console import ProgressDisplay
 from kgtool.errors import KgtoolError
 from kgtool.figures import BackgroundHeatmap
-from kgtool.graph.aliases import load_aliases
+from kgtool.graph.aliases import AliasTable, load_aliases
 from kgtool.graph.compare import compare_adjacency, load_reference
 from kgtool.graph.config import GraphConfig
 from kgtool.graph.counting import PredicateCanon, count_objects, count_relationships
 from kgtool.graph.imported import import_adjacency
-from kgtool.graph.inputs import check_file, resolve_inputs
-from kgtool.graph.names import NameMapper, load_overrides
+from kgtool.graph.inputs import ResolvedInputs, check_file, resolve_inputs
+from kgtool.graph.names import NameMapper, Overrides, load_overrides
 from kgtool.graph.outputs import assemble, heatmap_style, write_outputs
 from kgtool.graph.result import GraphResult
 from kgtool.graph.words import normalise
-from kgtool.vocab import load_vocabulary
+from kgtool.vocab import Vocabulary, load_vocabulary
 
 __all__ = ["GraphConfig", "GraphResult", "build_graph"]
 
@@ -56,6 +58,43 @@ def build_graph(
         from kgtool.graph.from_scenes import graph_from_scenes  # lazy: the scene store, only for this source
 
         return graph_from_scenes(cfg, store, force=force)
+    loaded = _load_small_inputs(cfg)
+    inputs = loaded.inputs
+    params = _params(cfg, loaded)
+    # the config's own paths are recorded for the reader but must not defeat reuse by themselves
+    fp_params = {k: v for k, v in params.items() if k != "config"}
+    build = store.begin(
+        STAGE, cfg.name, params=fp_params,
+        inputs={
+            "relationships": inputs.relationships, "objects": inputs.objects,
+            "object_aliases": inputs.object_aliases, "predicate_aliases": inputs.predicate_aliases,
+            "vocab": cfg.vocab, "mapping_overrides": cfg.mapping_overrides, "reference": cfg.reference,
+        },
+    )
+    if build.existing is not None and not force:
+        stats = json.loads(build.existing.file("stats.json").read_text(encoding="utf-8"))
+        return GraphResult(build.existing, True, stats, inputs, stats.get("reference"))
+    build.params = params  # the manifest shows the full config; the fingerprint stays as computed
+    return _count_and_write(cfg, loaded, build, progress)
+
+
+@dataclass
+class _SmallInputs:
+    """The resolved input paths and the small inputs loaded and checked before any counting."""
+
+    inputs: ResolvedInputs
+    vocab: Vocabulary
+    obj_aliases: AliasTable
+    pred_aliases: AliasTable
+    overrides: Overrides
+    reference: np.ndarray | None
+    canon: PredicateCanon
+    predicate_filter: frozenset[str] | None
+
+
+def _load_small_inputs(cfg: GraphConfig) -> _SmallInputs:
+    """Resolve the input paths and load the vocabulary, aliases, overrides and reference, checking each (in this
+    order, so that the first bad input is the one reported)."""
     inputs = resolve_inputs(cfg)
     assert inputs.relationships is not None  # resolve_inputs always gives one (at least the demo corpus)
     check_file(inputs.relationships, "relationships file")
@@ -71,8 +110,13 @@ def build_graph(
     predicate_filter = frozenset(canon(p) for p in cfg.predicates if normalise(p)) if cfg.predicates else None
     if cfg.predicates and not predicate_filter:
         raise KgtoolError("--predicates: no predicate given")
+    return _SmallInputs(inputs, vocab, obj_aliases, pred_aliases, overrides, reference, canon, predicate_filter)
 
-    params = {
+
+def _params(cfg: GraphConfig, loaded: _SmallInputs) -> dict:
+    """The version's parameters; all but ``config`` make its fingerprint."""
+    vocab, predicate_filter = loaded.vocab, loaded.predicate_filter
+    return {
         "threshold": cfg.threshold,
         "symmetric": cfg.symmetric,
         "self_loops": cfg.self_loops,
@@ -82,48 +126,32 @@ def build_graph(
         "vocabulary": vocab.source,
         "vocabulary_types": len(vocab),
         "vocabulary_sha256": _sha_text("\n".join(vocab.types)),
-        "source": inputs.source,
+        "source": loaded.inputs.source,
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
     }
-    # the config's own paths are recorded for the reader but must not defeat reuse by themselves
-    fp_params = {k: v for k, v in params.items() if k != "config"}
-    build = store.begin(
-        STAGE, cfg.name, params=fp_params,
-        inputs={
-            "relationships": inputs.relationships, "objects": inputs.objects,
-            "object_aliases": inputs.object_aliases, "predicate_aliases": inputs.predicate_aliases,
-            "vocab": cfg.vocab, "mapping_overrides": cfg.mapping_overrides, "reference": cfg.reference,
-        },
-    )
-    if build.existing is not None and not force:
-        stats = json.loads(build.existing.file("stats.json").read_text(encoding="utf-8"))
-        return GraphResult(build.existing, True, stats, inputs, stats.get("reference"))
-    build.params = params  # the manifest shows the full config; the fingerprint stays as computed
 
-    mapper = NameMapper(vocab.types, obj_aliases, overrides, fuzzy=cfg.fuzzy, head_nouns=cfg.head_nouns)
+
+def _count_and_write(cfg: GraphConfig, loaded: _SmallInputs, build: Build, progress: bool) -> GraphResult:
+    """The streaming count of the relationships (and objects), then every output written into the build."""
+    inputs, vocab = loaded.inputs, loaded.vocab
+    assert inputs.relationships is not None
+    mapper = NameMapper(vocab.types, loaded.obj_aliases, loaded.overrides, fuzzy=cfg.fuzzy,
+                        head_nouns=cfg.head_nouns)
     # the heatmap's process imports matplotlib and lays out the figure on another core while VG is counted
     with BackgroundHeatmap((len(vocab), len(vocab)), vocab.types, vocab.types, **heatmap_style()) as painter:
         with ProgressDisplay(progress) as bar:
             task = bar.bytes_task(f"reading {inputs.relationships.name}")
-            counts = count_relationships(inputs.relationships, mapper, canon, predicate_filter, on_progress=task)
+            counts = count_relationships(inputs.relationships, mapper, loaded.canon, loaded.predicate_filter,
+                                         on_progress=task)
             if inputs.objects is not None:
                 task = bar.bytes_task(f"reading {inputs.objects.name}")
                 counts.object_occurrences, _ = count_objects(inputs.objects, on_progress=task)
 
         result = assemble(counts, vocab, mapper, cfg)
+        reference = loaded.reference
         comparison = compare_adjacency(result["adjacency"], reference, vocab.types) if reference is not None else None
         stats = result["stats"]
-        stats["inputs"] = {
-            "source": inputs.source,
-            "relationships": str(inputs.relationships),
-            "objects": str(inputs.objects) if inputs.objects else None,
-            "object_aliases": str(inputs.object_aliases) if inputs.object_aliases else None,
-            "object_alias_groups": len(obj_aliases),
-            "predicate_aliases": str(inputs.predicate_aliases) if inputs.predicate_aliases else None,
-            "predicate_alias_groups": len(pred_aliases),
-            "mapping_overrides": str(cfg.mapping_overrides) if cfg.mapping_overrides else None,
-            "demo": inputs.is_demo,
-        }
+        stats["inputs"] = _input_stats(cfg, loaded)
         if comparison is not None:
             stats["reference"] = {"path": str(cfg.reference), **{k: v for k, v in comparison.items()
                                                                  if k != "rows_differing_most"}}
@@ -134,6 +162,22 @@ def build_graph(
                 build.extra["demo"] = "built from kgtool's bundled synthetic demo corpus, not from Visual Genome"
     assert build.artifact is not None
     return GraphResult(build.artifact, False, stats, inputs, comparison)
+
+
+def _input_stats(cfg: GraphConfig, loaded: _SmallInputs) -> dict:
+    """stats.json's ``inputs``: which files were read, and the alias groups they held."""
+    inputs = loaded.inputs
+    return {
+        "source": inputs.source,
+        "relationships": str(inputs.relationships),
+        "objects": str(inputs.objects) if inputs.objects else None,
+        "object_aliases": str(inputs.object_aliases) if inputs.object_aliases else None,
+        "object_alias_groups": len(loaded.obj_aliases),
+        "predicate_aliases": str(inputs.predicate_aliases) if inputs.predicate_aliases else None,
+        "predicate_alias_groups": len(loaded.pred_aliases),
+        "mapping_overrides": str(cfg.mapping_overrides) if cfg.mapping_overrides else None,
+        "demo": inputs.is_demo,
+    }
 
 
 def _sha_text(text: str) -> str:

@@ -21,7 +21,26 @@ UNMATCHED_NAMES_KEPT = 1000
 
 def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphConfig) -> dict:
     """Matrices, mapping rows and statistics from the counts (pure; no files)."""
-    v = len(vocab)
+    weighted, adjacency = _matrices(counts, len(vocab), cfg)
+    rows, unmatched, object_unmatched = _mapping_rows(counts, mapper)
+    mapping = sorted(
+        ((vocab.types[i], name, rule, occ, obj, detail) for (i, name, rule), (occ, obj, detail) in rows.items()),
+        key=lambda r: (vocab.index(r[0]), -r[3], -r[4], r[1]),
+    )
+    matched_types = {r[0] for r in mapping if r[3] > 0 or r[4] > 0}
+    unmatched_types = [t for t in vocab.types if t not in matched_types]
+    stats = _stats(counts, cfg, weighted, adjacency, vocab, mapping, len(unmatched), unmatched_types)
+    top_unmatched = sorted(unmatched.items(), key=lambda kv: (-kv[1], kv[0]))[:UNMATCHED_NAMES_KEPT]
+    return {
+        "weighted": weighted, "adjacency": adjacency, "mapping": mapping, "stats": stats,
+        "unmatched_names": top_unmatched, "object_unmatched": object_unmatched, "counts": counts,
+        "unmatched_types": unmatched_types,
+    }
+
+
+def _matrices(counts: Counts, v: int, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The counts summed over predicates (made symmetric, diagonal zeroed as configured) and the thresholded
+    binary adjacency."""
     weighted = np.zeros((v, v), dtype=np.int64)
     for (si, _pid, oi), n in counts.triples.items():
         weighted[si, oi] += n
@@ -29,9 +48,14 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
         weighted = weighted + weighted.T - np.diag(np.diag(weighted))
     if not cfg.self_loops:
         np.fill_diagonal(weighted, 0)
-    adjacency = (weighted >= cfg.threshold).astype(np.int64)
+    return weighted, (weighted >= cfg.threshold).astype(np.int64)
 
-    # mapping rows: (type, normalised VG name, rule) -> occurrences, objects occurrences, detail
+
+def _mapping_rows(
+    counts: Counts, mapper: NameMapper,
+) -> tuple[dict[tuple[int, str, str], list], dict[str, int], dict[str, int]]:
+    """Mapping rows, (type, normalised VG name, rule) -> [occurrences, objects occurrences, detail], with the
+    relationship ends and the object names that matched nothing."""
     rows: dict[tuple[int, str, str], list] = {}
     unmatched: dict[str, int] = {}
     synset_hits: dict[str, int] = {}
@@ -63,17 +87,16 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
             row[1] += n
         else:
             object_unmatched[name] = object_unmatched.get(name, 0) + n
-    mapping = sorted(
-        ((vocab.types[i], name, rule, occ, obj, detail) for (i, name, rule), (occ, obj, detail) in rows.items()),
-        key=lambda r: (vocab.index(r[0]), -r[3], -r[4], r[1]),
-    )
-    matched_types = {r[0] for r in mapping if r[3] > 0 or r[4] > 0}
-    unmatched_types = [t for t in vocab.types if t not in matched_types]
+    return rows, unmatched, object_unmatched
 
+
+def _stats(counts: Counts, cfg: GraphConfig, weighted: np.ndarray, adjacency: np.ndarray, vocab: Vocabulary,
+           mapping: list, unmatched_distinct: int, unmatched_types: list[str]) -> dict:
+    """stats.json's body: the graph's structure, what was read and matched, and the rules that matched."""
     rule_counts: dict[str, int] = {}
     for r in mapping:
         rule_counts[r[2]] = rule_counts.get(r[2], 0) + r[3]
-    stats = {
+    return {
         **structure_stats(adjacency, vocab.types),
         "weighted_total": int(weighted.sum()),
         "threshold": cfg.threshold,
@@ -90,14 +113,8 @@ def assemble(counts: Counts, vocab: Vocabulary, mapper: NameMapper, cfg: GraphCo
             "distinct_raw": len(counts.name_occurrences),
             "mapped_rows": len(mapping),
             "occurrences_by_rule": dict(sorted(rule_counts.items(), key=lambda kv: -kv[1])),
-            "unmatched_distinct": len(unmatched),
+            "unmatched_distinct": unmatched_distinct,
         },
-        "unmatched_types": unmatched_types,
-    }
-    top_unmatched = sorted(unmatched.items(), key=lambda kv: (-kv[1], kv[0]))[:UNMATCHED_NAMES_KEPT]
-    return {
-        "weighted": weighted, "adjacency": adjacency, "mapping": mapping, "stats": stats,
-        "unmatched_names": top_unmatched, "object_unmatched": object_unmatched, "counts": counts,
         "unmatched_types": unmatched_types,
     }
 
