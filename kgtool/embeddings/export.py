@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kgtool import __version__
-from kgtool.artifacts import Artifact, ArtifactStore
+from kgtool.artifacts import Artifact, ArtifactStore, Build
 from kgtool.console import byte_progress
 from kgtool.embeddings.config import ExportConfig
 from kgtool.embeddings.lookup import (
@@ -100,10 +100,7 @@ def export_embeddings(
     vocab = _vocabulary(cfg)
     aliases = load_aliases(cfg.aliases) if cfg.aliases is not None else {}
     cands: dict[str, list[Candidate]] = {t: candidates_for(t, aliases.get(t)) for t in vocab.types}
-    wanted: set[str] = set().union(*(tokens_needed(c) for c in cands.values()))
     unused_aliases = sorted(set(aliases) - set(vocab.types))
-    name = cfg.artifact_name
-
     params = {
         "source": "glove" if cfg.glove is not None else "offline",
         "types": list(vocab.types),
@@ -115,70 +112,136 @@ def export_embeddings(
         "lookup_version": LOOKUP_VERSION,
     }
     inputs: dict[str, Path | None] = {"vocab": cfg.vocab, "aliases": cfg.aliases}
-
+    begin = _Begin(store, cfg.artifact_name, params, inputs, force)
     if cfg.glove is None:
-        src = locate_offline()
-        inputs.update({"offline_vectors": src.vectors, "offline_index": src.index})
-        build = store.begin(STAGE, name, params=params, inputs=inputs)
-        if build.existing is not None and not force:
-            return _reused(build.existing)
-        found, facts = lookup_offline(src, wanted)
-        dim = facts["dim"]
-        vectors = {t: v for t, (_row, v) in found.items()}
-        where = {t: f"row {row}" for t, (row, _v) in found.items()}
-        source = {**src.describe(), "dim": dim}
-        stats: dict[str, Any] = {"rows": facts["rows"], "lines_read": None, "malformed_lines": 0,
-                                 "duplicates": 0}
-        source_label = f"offline:{source['package']}"
+        got = _offline_vectors(begin, cands)
     else:
-        path = Path(cfg.glove)
-        if not path.is_file():
-            raise KgtoolError(f"{path}: GloVe file not found" if not path.exists() else f"{path}: not a file")
-        st = path.stat()
-        inputs["glove"] = path
-        digest = store.known_sha256(path)
-        inline = digest is None and st.st_size >= INLINE_HASH_MIN_BYTES
-        build = None
-        if not inline:
-            if st.st_size == 0:
-                raise KgtoolError(f"{path}: empty file (no vectors)")
-            build = store.begin(STAGE, name, params=params, inputs=inputs)
-            if build.existing is not None and not force:
-                return _reused(build.existing)
-        with byte_progress(progress, f"reading {path.name}") as update:
-            scan = scan_glove(path, wanted, dim=cfg.dim, member=cfg.member, compute_sha256=inline,
-                              progress=update)
-        if inline and scan.sha256:
-            store.remember_sha256(path, scan.sha256, stat=st)
-        if build is None:
-            build = store.begin(STAGE, name, params=params, inputs=inputs)
-            if build.existing is not None and not force:
-                return _reused(build.existing)
-        dim = scan.dim
-        used: set[str] = set()
-        for t in vocab.types:
-            r = resolve(cands[t], scan.hits)
-            if r is not None:
-                used.update(r[1])
-        vectors = {t: scan.vector(t) for t in sorted(used, key=lambda u: scan.hits[u].lineno)}
-        where = {t: f"line {scan.hits[t].lineno}" for t in used}
-        source = {"kind": "glove", "path": str(path), "size": st.st_size, "sha256": build.inputs["glove"]["sha256"],
-                  "compression": scan.compression, "member": scan.member, "dim": dim, "header_line": scan.header}
-        stats = {
-            "lines_read": scan.lines_read, "vectors_read": scan.vectors_read,
-            "malformed_lines": scan.malformed, "malformed_line_examples": scan.malformed_examples,
-            "duplicates": scan.duplicates,
-            "duplicates_of_used_tokens": {t: scan.duplicate_hits[t] for t in sorted(used) if scan.duplicate_hits[t]},
-        }
-        source_label = f"glove:{path.name}"
-        if scan.duplicates:
-            log(f"{path}: {scan.duplicates} duplicate tokens; the first line of each was kept")
-        if scan.malformed:
-            log(f"{path}: {scan.malformed} malformed lines skipped (first at line {scan.malformed_examples[0]})")
+        got = _glove_vectors(begin, Path(cfg.glove), cfg, vocab, cands, progress, log)
+    if isinstance(got, ExportResult):
+        return got
+    table64, rules, missing = _resolve_types(cfg, vocab, cands, got, log)
+    table = table64.astype(np.float32)
+    cosine = cosine_matrix(table)
+    rule_counts = dict(Counter(rules[t]["rule"] for t in vocab.types))
+    n, dim, build = len(vocab.types), got.dim, got.build
+    with build as workdir:
+        _write_files(workdir, vocab, rules, table, table64, cosine, got)
+        build.extra.update({
+            "source": got.source, "vocabulary": vocab.source, "dim": dim, "types": n, "stats": got.stats,
+            "rule_counts": rule_counts, "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
+            "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
+        })
+    assert build.artifact is not None
+    return ExportResult(build.artifact, False, vocab.types, dim, rule_counts, missing, got.source, got.stats)
 
-    # ----- resolve every type -----
+
+@dataclass
+class _Begin:
+    """What opening the artifact build needs; ``open`` begins it, or gives the version to reuse."""
+
+    store: ArtifactStore
+    name: str
+    params: dict[str, Any]
+    inputs: dict[str, Path | None]
+    force: bool
+
+    def open(self) -> Build | ExportResult:
+        build = self.store.begin(STAGE, self.name, params=self.params, inputs=self.inputs)
+        if build.existing is not None and not self.force:
+            return _reused(build.existing)
+        return build
+
+
+@dataclass
+class _Vectors:
+    """The vectors of the tokens the types use, where each was read, and the source's description."""
+
+    build: Build
+    dim: int
+    vectors: dict[str, np.ndarray]
+    where: dict[str, str]
+    source: dict[str, Any]
+    stats: dict[str, Any]
+    label: str
+
+
+def _offline_vectors(begin: _Begin, cands: dict[str, list[Candidate]]) -> _Vectors | ExportResult:
+    """The wanted tokens' vectors from the embedded offline source."""
+    wanted: set[str] = set().union(*(tokens_needed(c) for c in cands.values()))
+    src = locate_offline()
+    begin.inputs.update({"offline_vectors": src.vectors, "offline_index": src.index})
+    build = begin.open()
+    if isinstance(build, ExportResult):
+        return build
+    found, facts = lookup_offline(src, wanted)
+    source = {**src.describe(), "dim": facts["dim"]}
+    return _Vectors(
+        build, facts["dim"], {t: v for t, (_row, v) in found.items()},
+        {t: f"row {row}" for t, (row, _v) in found.items()}, source,
+        {"rows": facts["rows"], "lines_read": None, "malformed_lines": 0, "duplicates": 0},
+        f"offline:{source['package']}",
+    )
+
+
+def _glove_vectors(begin: _Begin, path: Path, cfg: ExportConfig, vocab: Vocabulary,
+                   cands: dict[str, list[Candidate]], progress: bool,
+                   log: Callable[[str], None]) -> _Vectors | ExportResult:
+    """The vectors of the tokens the types resolve to, from one scan of the GloVe file at ``path``.
+
+    A large file the store has not hashed yet is hashed during the scan (one read instead of two), so the
+    build begins after it; any other begins first, and a reusable version skips the scan."""
+    wanted: set[str] = set().union(*(tokens_needed(c) for c in cands.values()))
+    if not path.is_file():
+        raise KgtoolError(f"{path}: GloVe file not found" if not path.exists() else f"{path}: not a file")
+    st = path.stat()
+    begin.inputs["glove"] = path
+    digest = begin.store.known_sha256(path)
+    inline = digest is None and st.st_size >= INLINE_HASH_MIN_BYTES
+    build: Build | ExportResult | None = None
+    if not inline:
+        if st.st_size == 0:
+            raise KgtoolError(f"{path}: empty file (no vectors)")
+        build = begin.open()
+        if isinstance(build, ExportResult):
+            return build
+    with byte_progress(progress, f"reading {path.name}") as update:
+        scan = scan_glove(path, wanted, dim=cfg.dim, member=cfg.member, compute_sha256=inline, progress=update)
+    if inline and scan.sha256:
+        begin.store.remember_sha256(path, scan.sha256, stat=st)
+    if build is None:
+        build = begin.open()
+    if isinstance(build, ExportResult):
+        return build
+    used: set[str] = set()
+    for t in vocab.types:
+        r = resolve(cands[t], scan.hits)
+        if r is not None:
+            used.update(r[1])
+    source = {"kind": "glove", "path": str(path), "size": st.st_size, "sha256": build.inputs["glove"]["sha256"],
+              "compression": scan.compression, "member": scan.member, "dim": scan.dim, "header_line": scan.header}
+    stats = {
+        "lines_read": scan.lines_read, "vectors_read": scan.vectors_read,
+        "malformed_lines": scan.malformed, "malformed_line_examples": scan.malformed_examples,
+        "duplicates": scan.duplicates,
+        "duplicates_of_used_tokens": {t: scan.duplicate_hits[t] for t in sorted(used) if scan.duplicate_hits[t]},
+    }
+    if scan.duplicates:
+        log(f"{path}: {scan.duplicates} duplicate tokens; the first line of each was kept")
+    if scan.malformed:
+        log(f"{path}: {scan.malformed} malformed lines skipped (first at line {scan.malformed_examples[0]})")
+    return _Vectors(
+        build, scan.dim, {t: scan.vector(t) for t in sorted(used, key=lambda u: scan.hits[u].lineno)},
+        {t: f"line {scan.hits[t].lineno}" for t in used}, source, stats, f"glove:{path.name}",
+    )
+
+
+def _resolve_types(cfg: ExportConfig, vocab: Vocabulary, cands: dict[str, list[Candidate]], got: _Vectors,
+                   log: Callable[[str], None]) -> tuple[np.ndarray, dict[str, dict[str, Any]], list[str]]:
+    """Every type's vector (the mean of its rule's tokens) and rule; a type without one is an error unless
+    --allow-missing, which gives it a zero vector."""
     n = len(vocab.types)
-    table64 = np.zeros((n, dim), dtype=np.float64)
+    vectors, where = got.vectors, got.where
+    table64 = np.zeros((n, got.dim), dtype=np.float64)
     rules: dict[str, dict[str, Any]] = {}
     missing: list[str] = []
     for i, t in enumerate(vocab.types):
@@ -199,31 +262,23 @@ def export_embeddings(
                           "to an --aliases file, or pass --allow-missing for zero vectors")
     if missing:
         log(f"no vector for {len(missing)} types (zero vectors, rule 'missing'): {', '.join(missing)}")
-    table = table64.astype(np.float32)
-    cosine = cosine_matrix(table)
-    rule_counts = dict(Counter(rules[t]["rule"] for t in vocab.types))
+    return table64, rules, missing
 
-    assert build is not None  # begun on either path above
-    with build as workdir:
-        (workdir / "vocab.txt").write_text("".join(f"{t}\n" for t in vocab.types), encoding="utf-8")
-        np.save(workdir / "embeddings.npy", table)
-        np.save(workdir / "cosine.npy", cosine)
-        _write_csv(workdir / "embeddings.csv", vocab.types, rules, table, source_label)
-        _write_hdf5(workdir / "embeddings.hdf5", vocab.types, table64, source_label, dim)
 
-        with warnings.catch_warnings():  # a type name in a script the font lacks is drawn as boxes
-            warnings.filterwarnings("ignore", message="Glyph .* missing from font")
-            heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
-                    title=f"cosine similarity of the type vectors ({source_label}, D={dim})",
-                    annotate=n <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0, colorbar_label="cosine similarity",
-                    mesh=True)
-        build.extra.update({
-            "source": source, "vocabulary": vocab.source, "dim": dim, "types": n, "stats": stats,
-            "rule_counts": rule_counts, "missing": missing, "unused_aliases": unused_aliases, "rules": rules,
-            "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()},
-        })
-    assert build.artifact is not None
-    return ExportResult(build.artifact, False, vocab.types, dim, rule_counts, missing, source, stats)
+def _write_files(workdir: Path, vocab: Vocabulary, rules: dict[str, dict[str, Any]], table: np.ndarray,
+                 table64: np.ndarray, cosine: np.ndarray, got: _Vectors) -> None:
+    """The version's files: vocab.txt, embeddings.npy / .csv / .hdf5, cosine.npy and its heatmap."""
+    (workdir / "vocab.txt").write_text("".join(f"{t}\n" for t in vocab.types), encoding="utf-8")
+    np.save(workdir / "embeddings.npy", table)
+    np.save(workdir / "cosine.npy", cosine)
+    _write_csv(workdir / "embeddings.csv", vocab.types, rules, table, got.label)
+    _write_hdf5(workdir / "embeddings.hdf5", vocab.types, table64, got.label, got.dim)
+    with warnings.catch_warnings():  # a type name in a script the font lacks is drawn as boxes
+        warnings.filterwarnings("ignore", message="Glyph .* missing from font")
+        heatmap(cosine, vocab.types, vocab.types, workdir / "cosine.png",
+                title=f"cosine similarity of the type vectors ({got.label}, D={got.dim})",
+                annotate=len(vocab.types) <= 12, cmap="coolwarm", vmin=-1.0, vmax=1.0,
+                colorbar_label="cosine similarity", mesh=True)
 
 
 def _reused(a: Artifact) -> ExportResult:
