@@ -11,6 +11,16 @@ def bathroom(L: Layout) -> None:
     rng = L.rng
     walls = list("NSEW")
     rng.shuffle(walls)
+    _bath_or_shower(L, walls)
+    _toilet(L, walls)
+    _vanity(L)
+    _drawers_and_cabinet(L)
+    _towels_shelf_window(L)
+    _fixtures_and_small_objects(L)
+
+
+def _bath_or_shower(L: Layout, walls: list[str]) -> None:
+    """A bathtub against one of the first two walls (perhaps with a shower door), else a corner shower stall."""
     tub = None
     if L.chance(0.7):
         tub = L.against_wall("Bathtub", walls=walls[0] + walls[1], gap=0.0)
@@ -42,6 +52,10 @@ def bathroom(L: Layout) -> None:
                 L.add("ShowerGlass", (cx, 1.0, cz - 0.45), (0.85, 1.85, 0.04))
             L.surfaces.append(Surface(L.objects[-2].object_id, frozenset({"shower"}), cx - 0.35, cx + 0.35,
                                        cz - 0.35, cz + 0.35, 0.05))
+
+
+def _toilet(L: Layout, walls: list[str]) -> None:
+    """The toilet, with toilet paper on a holder beside it (else on the toilet)."""
     toilet = L.against_wall("Toilet", walls="".join(walls), gap=0.15)
     if toilet is not None:
         t, wall = toilet
@@ -52,9 +66,12 @@ def bathroom(L: Layout) -> None:
         tp = L.mount("ToiletPaper", 0.7, wall=wall, along=a)
         if tp is None:
             L.put("ToiletPaper", ["toilet"])
-    # vanity
+
+
+def _vanity(L: Layout) -> None:
+    """A counter with a sink, cabinet, perhaps a drawer, and a mirror above; else a standing sink."""
     if L.chance(0.85):
-        w = rng.uniform(0.9, 1.5)
+        w = L.rng.uniform(0.9, 1.5)
         res = L.against_wall("CounterTop", (w, 0.04, 0.55), y_bottom=0.83, gap=0.1)
         if res is not None:
             ctr, wall = res
@@ -91,6 +108,10 @@ def bathroom(L: Layout) -> None:
             L.surface_of(s[0], {"sink"}, inset=0.1)
             if L.chance(0.9):
                 L.mount("Mirror", 1.5, wall=s[1], along=s[0].center[0] if s[1] in "NS" else s[0].center[2])
+
+
+def _drawers_and_cabinet(L: Layout) -> None:
+    """Perhaps a chest of drawers and a cabinet against the walls."""
     if L.chance(0.3):
         d = L.against_wall("Drawer", (0.45, 0.8, 0.4))
         if d is not None:
@@ -99,6 +120,10 @@ def bathroom(L: Layout) -> None:
         c = L.against_wall("Cabinet", (0.6, 0.85, 0.4))
         if c is not None:
             L.surface_of(c[0], {"cabinet_top"})
+
+
+def _towels_shelf_window(L: Layout) -> None:
+    """The towel on its holder, perhaps a hand towel, a shelf and a window."""
     # towels
     th = L.mount("TowelHolder", 1.2)
     if th is not None:
@@ -117,6 +142,10 @@ def bathroom(L: Layout) -> None:
             L.surface_of(shelf, {"shelf"}, height_limit=0.3)
     if L.chance(0.6):
         L.mount("Window", 1.6)
+
+
+def _fixtures_and_small_objects(L: Layout) -> None:
+    """Light switch, garbage can, plunger and brush, then the small objects on their surfaces and in the cabinets."""
     L.mount("LightSwitch", 1.25)
     L.against_wall("GarbageCan", gap=0.02)
     for t, p in (("Plunger", 0.9), ("ScrubBrush", 0.9)):

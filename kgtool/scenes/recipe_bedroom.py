@@ -8,7 +8,15 @@ from kgtool.scenes.layout import Layout
 
 def bedroom(L: Layout) -> None:
     """The bedroom recipe: bed, night stands, dresser, desk and shelves, then the small objects."""
-    rng = L.rng
+    _bed_and_night_stands(L)
+    _desk(L)
+    _dresser_and_shelves(L)
+    _windows_and_wall_things(L)
+    _small_objects(L)
+
+
+def _bed_and_night_stands(L: Layout) -> None:
+    """The bed against a wall, with one or two night stands beside its head."""
     bed = L.against_wall("Bed", gap=0.1)
     if bed is not None:
         b, wall = bed
@@ -21,6 +29,10 @@ def bedroom(L: Layout) -> None:
             if ns is not None:
                 L.surface_of(ns[0], {"nightstand"})
                 with_drawers(L, ns[0], 1 if L.chance(0.7) else 2, wall)
+
+
+def _desk(L: Layout) -> None:
+    """Perhaps a desk, with drawers and a chair pulled up to it."""
     if L.chance(0.8):
         dk = L.against_wall("Desk", tries=80)
         if dk is not None:
@@ -36,17 +48,25 @@ def bedroom(L: Layout) -> None:
                 rect = (px - w / 2, px + w / 2, pz - d / 2, pz + d / 2)
                 L.blocks.append(rect)
                 L.add("Chair", (px, h / 2, pz), (w, h, d))
+
+
+def _dresser_and_shelves(L: Layout) -> None:
+    """Perhaps a dresser with two or three drawers, and one or two shelves."""
     if L.chance(0.8):
         dr = L.against_wall("Dresser", tries=80)
         if dr is not None:
             L.surface_of(dr[0], {"dresser"})
-            with_drawers(L, dr[0], int(rng.integers(2, 4)), dr[1])
+            with_drawers(L, dr[0], int(L.rng.integers(2, 4)), dr[1])
     if L.chance(0.8):
-        for k in range(int(rng.integers(1, 3))):
+        for k in range(int(L.rng.integers(1, 3))):
             s = L.mount("Shelf", 0.8 + 0.4 * k)
             if s is not None:
                 L.surface_of(s, {"shelf"}, height_limit=0.35)
-    for _ in range(int(rng.integers(1, 3))):
+
+
+def _windows_and_wall_things(L: Layout) -> None:
+    """Windows with blinds, mirror, light switch, garbage can, pictures, an armchair and a safe."""
+    for _ in range(int(L.rng.integers(1, 3))):
         window = L.mount("Window", 1.45)
         if window is not None and L.chance(0.9):
             wall = L.last_wall
@@ -66,6 +86,10 @@ def bedroom(L: Layout) -> None:
         L.against_wall("ArmChair")
     if L.chance(0.15):
         L.against_wall("Safe")
+
+
+def _small_objects(L: Layout) -> None:
+    """The small objects on their surfaces, the sports things on the floor, and what goes in the drawers."""
     for t, p, tags in (
         ("Pillow", 0.97, ["bed"]), ("Pillow", 0.5, ["bed"]),
         ("AlarmClock", 0.95, ["nightstand", "desk", "dresser", "shelf"]),

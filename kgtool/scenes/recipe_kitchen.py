@@ -84,7 +84,18 @@ def kitchen(L: Layout) -> None:
     rng = L.rng
     walls = list("NSEW")
     rng.shuffle(walls)
-    # the main run (stove and sink) on the wall with the longest free span
+    main, lo, fridge_first = _main_run(L, walls)
+    _side_run(L, main)
+    _fridge(L, main, lo, fridge_first)
+    missing = _counter_appliances(L, main)
+    _table_shelves_wall_things(L)
+    _small_objects(L, missing)
+    _hidden_extras(L)
+
+
+def _main_run(L: Layout, walls: list[str]) -> tuple[str, float, bool]:
+    """The main counter run (stove and sink) on the wall with the longest free span, leaving room at its start
+    when the fridge comes first; gives that wall, the span's start and whether the fridge comes first."""
     spans = sorted(((b - a, a, b, w) for w in walls for a, b in L.free_spans(w, 0.6)), reverse=True)
     fridge_first = L.chance(0.5)
     main = walls[0]
@@ -92,30 +103,41 @@ def kitchen(L: Layout) -> None:
     if spans:
         span, a, b, main = spans[0]
         lo = a
-        length = snap(max(1.8, min(span - 0.1, rng.uniform(0.6, 0.9) * span)))
+        length = snap(max(1.8, min(span - 0.1, L.rng.uniform(0.6, 0.9) * span)))
         start = a + 0.05 if not fridge_first or span - length < 0.95 else a + 0.9
         length = min(length, b - start - 0.05)
         if length >= 1.2:
             counter_run(L, main, length, start, stove=True, sink=True)
-    # second run on an adjacent wall in half the kitchens
+    return main, lo, fridge_first
+
+
+def _side_run(L: Layout, main: str) -> None:
+    """In about half the kitchens, a second run on a wall adjacent to the main one."""
     if L.chance(0.55):
         side_walls = [w for w in "NSEW" if (w in "NS") != (main in "NS")]
         side_spans = sorted(((b - a, a, b, w) for w in side_walls for a, b in L.free_spans(w, 0.6)), reverse=True)
         if side_spans:
             span, a, b, side = side_spans[0]
-            slen = snap(rng.uniform(0.4, 0.7) * span)
+            slen = snap(L.rng.uniform(0.4, 0.7) * span)
             if slen >= 1.2:
                 sstart = a + 0.05 if L.chance(0.5) else b - 0.05 - slen
                 counter_run(L, side, slen, sstart, stove=False, sink=False)
+
+
+def _fridge(L: Layout, main: str, lo: float, fridge_first: bool) -> None:
+    """The fridge: at the main run's start when it comes first (else, or if that fails, against any wall)."""
     fr = ((L.against_wall("Fridge", walls=main, along=lo + 0.45, tries=1) if fridge_first else None)
           or L.against_wall("Fridge"))
     if fr is not None:
         f = fr[0]
         L.surface_of(f, {"fridge_in"}, inside=True, y=f.center[1] - 0.3, height_limit=0.35)
-    # appliances and targets on the counter
+
+
+def _counter_appliances(L: Layout, main: str) -> list[str]:
+    """Coffee machine, toaster and microwave; gives the target appliances no counter had room for."""
     # the target appliances before the microwave, so that a short counter still has room for them (the
     # microwave then hangs on the wall), as in iTHOR's small kitchens
-    missing = []
+    missing: list[str] = []
     if L.put("CoffeeMachine", ["counter", "near_sink"]) is None:
         missing.append("CoffeeMachine")
     if L.chance(0.95) and L.put("Toaster", ["near_stove", "counter"]) is None:
@@ -125,15 +147,20 @@ def kitchen(L: Layout) -> None:
         mw = L.mount("Microwave", 1.6, walls=main)
     if mw is not None:
         L.surface_of(mw, {"microwave_in"}, inside=True, y=mw.center[1] - mw.size[1] / 2 + 0.03, height_limit=0.2)
+    return missing
+
+
+def _table_shelves_wall_things(L: Layout) -> None:
+    """Dining table and chairs, shelves, garbage can, window, blinds and light switch."""
     # dining table
     if L.chance(0.85):
         t = L.in_room("TableTop", margin=0.75)
         if t is not None:
             L.surface_of(t, {"table"})
-            chairs(L, t, int(rng.integers(1, 5)))
+            chairs(L, t, int(L.rng.integers(1, 5)))
     # shelves
     if L.chance(0.85):
-        for k in range(int(rng.integers(1, 3))):
+        for k in range(int(L.rng.integers(1, 3))):
             s = L.mount("Shelf", 0.95 + 0.35 * k)
             if s is not None:
                 L.surface_of(s, {"shelf"}, height_limit=0.3)
@@ -143,6 +170,11 @@ def kitchen(L: Layout) -> None:
     if L.chance(0.12):
         L.mount("Blinds", 2.0)
     L.mount("LightSwitch", 1.25)
+
+
+def _small_objects(L: Layout, missing: list[str]) -> None:
+    """The small objects on their surfaces (a target without room on any open surface), then the appliances
+    ``missing`` on the table."""
     # small objects: (type, probability, receptacle tags in preference order)
     for t, p, tags in (
         ("Bread", 0.95, ["counter", "table"]), ("Mug", 0.95, ["counter", "table", "near_sink", "shelf"]),
@@ -167,7 +199,10 @@ def kitchen(L: Layout) -> None:
             L.put(t, KITCHEN_FALLBACK)  # a full counter: any open surface, rather than no target
     for t in missing:
         L.put(t, ["table"])
-    # hidden extras inside closed receptacles
+
+
+def _hidden_extras(L: Layout) -> None:
+    """Hidden extras inside the fridge, cabinets and drawers."""
     for t in ("Egg", "Apple", "Tomato", "Lettuce", "Bread", "Potato", "Cup", "WineBottle"):
         if L.chance(0.3):
             L.put(t, ["fridge_in"])
