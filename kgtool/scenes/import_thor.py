@@ -40,7 +40,36 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
     path = Path(path)
     if path.is_dir():
         raise KgtoolError(f"{path}: expected a JSON file of AI2-THOR metadata, got a folder")
-    data = read_json(path)
+    scenes = []
+    for fp, objs, meta in _groups(read_json(path), path, floorplan):
+        room = room_name(fp)
+        objects, floor_box, blocks = _objects(objs, path, fp, room, mapper, sizes)
+        extras: dict[str, Any] = {}
+        if floor_box is not None:
+            extras["floor_y"] = round(floor_box[0][1] + floor_box[1][1] / 2, 4)
+        reach, how = None, None
+        if layouts is not None:
+            lf = Path(layouts) / f"FloorPlan{fp}-layout.npy"
+            if not lf.is_file():
+                raise KgtoolError(f"{layouts}: missing required file {lf.name} for FloorPlan{fp}")
+            reach, how = read_npy(lf, "reachable grid"), f"layout {lf}"
+        elif isinstance(meta.get("reachablePositions"), list):
+            reach = np.array([finite((q.get("x"), q.get("z")), f"{path}: reachablePositions")
+                              for q in (json_object(q, f"{path}: reachablePositions")
+                                        for q in meta["reachablePositions"])
+                              ]).reshape(-1, 2)
+            how = "reachablePositions"
+        else:
+            reach, how = _derive_reachable(floor_box, objects, blocks), "derived from the floor and furniture boxes"
+            warnings.append(f"FloorPlan{fp}: no reachable grid in the metadata; {how} ({len(reach)} cells)")
+        extras["reachable_source"] = how
+        scenes.append(checked_scene(fp, room, reach, dedupe(objects), "thor-metadata", path, extras))
+    return scenes
+
+
+def _groups(data: Any, path: Path, floorplan: int | None) -> list[tuple[int, list, dict]]:
+    """(floorplan, object records, the scene's metadata) for each scene the dump holds, in any of its three
+    layouts."""
     groups: list[tuple[int, list, dict]] = []
     if isinstance(data, dict) and "objects" in data and isinstance(data["objects"], list):
         fp = floorplan if floorplan is not None else _floorplan_from(data.get("sceneName"), path)
@@ -63,73 +92,63 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
         groups.append((fp, data, {}))
     else:
         raise KgtoolError(f"{path}: expected {{floorplan: [objects]}}, a list of objects or event.metadata")
-    scenes = []
-    for fp, objs, meta in groups:
-        room = room_name(fp)
-        objects, floor_box, blocks = [], None, []
-        for i, o in enumerate(objs):
-            where = f"{path}: floorplan {fp}, object {i}"
-            if not isinstance(o, dict):
-                raise KgtoolError(f"{where}: not an object record")
-            src_type = o.get("objectType")
-            oid = o.get("objectId")
-            if not isinstance(src_type, str) and isinstance(oid, str):
-                src_type = oid.split("|")[0]
-            if not isinstance(src_type, str) or not src_type:
-                raise KgtoolError(f"{where}: no objectType")
-            if isinstance(oid, str) and "|" in oid and src_type != "Floor":
-                try:
-                    parse_object_id(oid)
-                except KgtoolError as exc:
-                    raise KgtoolError(f"{where}: {exc}") from None
-            box = json_object(o.get("axisAlignedBoundingBox"), f"{where}: axisAlignedBoundingBox")
-            if box.get("center") and box.get("size"):
-                bc, bs = (json_object(box["center"], f"{where}: box center"),
-                          json_object(box["size"], f"{where}: box size"))
-                c = finite((bc.get("x"), bc.get("y"), bc.get("z")), where)
-                s = finite((bs.get("x"), bs.get("y"), bs.get("z")), where)
-            else:
-                p = json_object(o.get("position"), f"{where}: position")
-                c = finite((p.get("x"), p.get("y"), p.get("z")), where)
-                s = None
-            if src_type == "Floor":
-                if s is not None:
-                    floor_box = (c, s)
-                continue
-            t = mapper(src_type, room)
-            floor0 = floor_box[0][1] + floor_box[1][1] / 2 if floor_box is not None else 0.0
-            if s is not None and c[1] - s[1] / 2 < floor0 + 1.8 and c[1] + s[1] / 2 > floor0 + 0.05:
-                # anything between the ankles and the head of the agent's body blocks its footprint
-                blocks.append((c[0] - s[0] / 2, c[0] + s[0] / 2, c[2] - s[2] / 2, c[2] + s[2] / 2))
-            if t is None:
-                continue
-            size = s if s is not None else size_of(t, sizes)
-            center = c if s is not None else (c[0], c[1] + size[1] / 2, c[2])
-            parents = o.get("parentReceptacles")
-            parent = parents[0] if isinstance(parents, list) and parents and isinstance(parents[0], str) else None
-            objects.append(SceneObject(oid if isinstance(oid, str) and t == src_type else make_object_id(t, center),
-                                       t, tuple(center), tuple(size), parent))  # type: ignore[arg-type]
-        extras: dict[str, Any] = {}
-        if floor_box is not None:
-            extras["floor_y"] = round(floor_box[0][1] + floor_box[1][1] / 2, 4)
-        reach, how = None, None
-        if layouts is not None:
-            lf = Path(layouts) / f"FloorPlan{fp}-layout.npy"
-            if not lf.is_file():
-                raise KgtoolError(f"{layouts}: missing required file {lf.name} for FloorPlan{fp}")
-            reach, how = read_npy(lf, "reachable grid"), f"layout {lf}"
-        elif isinstance(meta.get("reachablePositions"), list):
-            reach = np.array([finite((q.get("x"), q.get("z")), f"{path}: reachablePositions")
-                              for q in (json_object(q, f"{path}: reachablePositions")
-                                        for q in meta["reachablePositions"])
-                              ]).reshape(-1, 2)
-            how = "reachablePositions"
-        else:
-            reach, how = _derive_reachable(floor_box, objects, blocks), "derived from the floor and furniture boxes"
-            warnings.append(f"FloorPlan{fp}: no reachable grid in the metadata; {how} ({len(reach)} cells)")
-        extras["reachable_source"] = how
-        scenes.append(checked_scene(fp, room, reach, dedupe(objects), "thor-metadata", path, extras))
-    return scenes
+    return groups
+
+
+def _objects(objs: list, path: Path, fp: int, room: str, mapper: TypeMapper,
+             sizes: dict[str, tuple[float, float, float]]) -> tuple[list[SceneObject], Any, list]:
+    """One scene's objects of the vocabulary, its Floor box (None without one) and the footprints that block
+    the agent (boxes between its ankles and its head, whatever their type)."""
+    objects: list[SceneObject] = []
+    floor_box = None
+    blocks = []
+    for i, o in enumerate(objs):
+        where = f"{path}: floorplan {fp}, object {i}"
+        if not isinstance(o, dict):
+            raise KgtoolError(f"{where}: not an object record")
+        src_type = o.get("objectType")
+        oid = o.get("objectId")
+        if not isinstance(src_type, str) and isinstance(oid, str):
+            src_type = oid.split("|")[0]
+        if not isinstance(src_type, str) or not src_type:
+            raise KgtoolError(f"{where}: no objectType")
+        if isinstance(oid, str) and "|" in oid and src_type != "Floor":
+            try:
+                parse_object_id(oid)
+            except KgtoolError as exc:
+                raise KgtoolError(f"{where}: {exc}") from None
+        c, s = _box(o, where)
+        if src_type == "Floor":
+            if s is not None:
+                floor_box = (c, s)
+            continue
+        t = mapper(src_type, room)
+        floor0 = floor_box[0][1] + floor_box[1][1] / 2 if floor_box is not None else 0.0
+        if s is not None and c[1] - s[1] / 2 < floor0 + 1.8 and c[1] + s[1] / 2 > floor0 + 0.05:
+            # anything between the ankles and the head of the agent's body blocks its footprint
+            blocks.append((c[0] - s[0] / 2, c[0] + s[0] / 2, c[2] - s[2] / 2, c[2] + s[2] / 2))
+        if t is None:
+            continue
+        size = s if s is not None else size_of(t, sizes)
+        center = c if s is not None else (c[0], c[1] + size[1] / 2, c[2])
+        parents = o.get("parentReceptacles")
+        parent = parents[0] if isinstance(parents, list) and parents and isinstance(parents[0], str) else None
+        objects.append(SceneObject(oid if isinstance(oid, str) and t == src_type else make_object_id(t, center),
+                                   t, tuple(center), tuple(size), parent))  # type: ignore[arg-type]
+    return objects, floor_box, blocks
+
+
+def _box(o: dict, where: str) -> tuple[tuple[float, ...], tuple[float, ...] | None]:
+    """An object record's box centre and size from ``axisAlignedBoundingBox``; without one, its ``position``
+    and no size."""
+    box = json_object(o.get("axisAlignedBoundingBox"), f"{where}: axisAlignedBoundingBox")
+    if box.get("center") and box.get("size"):
+        bc, bs = (json_object(box["center"], f"{where}: box center"),
+                  json_object(box["size"], f"{where}: box size"))
+        return (finite((bc.get("x"), bc.get("y"), bc.get("z")), where),
+                finite((bs.get("x"), bs.get("y"), bs.get("z")), where))
+    p = json_object(o.get("position"), f"{where}: position")
+    return finite((p.get("x"), p.get("y"), p.get("z")), where), None
 
 
 def _floorplan_from(scene_name, path: Path) -> int:
