@@ -2,7 +2,7 @@
 sources, and partial rewards budget by budget.
 
 A results file belongs to budget N when every trained run in it recorded ``episodes`` N and no ``minutes``
-(results.json's ``budget_episodes`` and ``budget_minutes``, kgtool.evaluate.report.budget_of). Files from
+(results.json's ``budget_episodes`` and ``budget_minutes``, kgtool.evaluate.report_files.budget_of). Files from
 before those fields, runs on a wall-clock budget and files mixing budgets give the page's other rows
 (kgtool.evaluate.verdicts), as they always did.
 

@@ -23,9 +23,6 @@ Files written into the eval artifact:
 
 from __future__ import annotations
 
-import csv
-import json
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -38,16 +35,18 @@ from kgtool.evaluate.graph_controls import graph_control_blocks
 from kgtool.evaluate.metrics import (
     END_KINDS,
     aggregate,
-    aggregate_to_json,
     episodes_ended_otherwise,
     paired_difference,
 )
-from kgtool.evaluate.models import holdout_of
-from kgtool.evaluate.order import order_blocks, variant_key
+from kgtool.evaluate.order import order_blocks
 from kgtool.evaluate.plots import pick_trajectories, plot_learning_curves, plot_room_bars, plot_trajectories
-from kgtool.evaluate.savn_format import savn_summary
+from kgtool.evaluate.report_files import (
+    results_json,
+    write_episode_rows,
+    write_json_results,
+    write_trajectories,
+)
 from kgtool.evaluate.versus_random import versus_random
-from kgtool.jsonio import jsonable
 from kgtool.train.curve import read_run_curves
 
 
@@ -81,18 +80,48 @@ def write_report(
     aggs = {stop: aggregate([t.result for t in traces[stop]], room_order, n_resamples=cfg.bootstrap,
                             seed=cfg.seed) for stop in cfg.stop}
     agg = aggs[main_stop]
-    by_label = {m.label: m for m in models}
 
-    _write_episode_rows(folder / "episodes.csv", cfg.stop, traces)
+    write_episode_rows(folder / "episodes.csv", cfg.stop, traces)
     if control_traces:
-        _write_episode_rows(folder / "graph_controls.csv", cfg.stop[:1], {cfg.stop[0]: list(control_traces)})
-    worlds = _write_trajectories(folder, traces[main_stop], main_stop, cfg.seed, scene_set)
+        write_episode_rows(folder / "graph_controls.csv", cfg.stop[:1], {cfg.stop[0]: list(control_traces)})
+    worlds = write_trajectories(folder, traces[main_stop], main_stop, cfg.seed, scene_set)
     figures, traj_model = _plot_figures(figs, cfg, models, agg, room_order, traces[main_stop], worlds, scene_set,
                                         {r: tuple(rooms[r].parents) if r in rooms else () for r in present_rooms})
 
     blocks = _intro_blocks(cfg, episodes, room_order, episodes_artifact, scene_set)
+    table_blocks, sections = _tables(cfg, models, traces, aggs, room_order, graph_controls)
+    blocks += table_blocks
+    conv_blocks, sections["convergence"] = convergence_section(models, figs, figures)  # kgtool.evaluate.convergence
+    blocks += conv_blocks
+    blocks += _per_target(agg, traces[main_stop], room_order, main_stop, cfg.seeds)
+    blocks += _endings(cfg.stop, aggs)
+    fail_blocks, fails = _failures(folder, cfg.stop, traces, room_order, figures)
+    blocks += fail_blocks
+    blocks += _figure_blocks(figures, traj_model)
+    blocks += _artifact_blocks(models, episodes_artifact, scene_set, m_artifacts)
+    blocks += _paper_blocks()
+
+    (folder / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
+    if cfg.report == "html":
+        (folder / "report.html").write_text(render_html(blocks, "kgtool evaluation report"), encoding="utf-8")
+
+    results = results_json(cfg, models=models, episodes=episodes, episode_targets=episode_targets,
+                           episodes_artifact=episodes_artifact, scene_set=scene_set, sections=sections,
+                           graph_controls=graph_controls, aggs=aggs, fails=fails, figures=figures)
+    write_json_results(folder, results, cfg.stop, traces, aggs)
+    return results
+
+
+def _tables(cfg, models: Sequence[Any], traces: dict[str, list[Any]], aggs: dict[str, dict[str, Any]],
+            room_order: Sequence[str], graph_controls: dict[str, Any] | None
+            ) -> tuple[list[Block], dict[str, Any]]:
+    """Tables 1-3, the paired differences, the comparison with Random, the graph controls and Table 3's claims
+    under each stopping rule: their blocks, and their rows for results.json."""
+    main_stop = cfg.stop[0]
+    agg = aggs[main_stop]
+    by_label = {m.label: m for m in models}
     table1_blocks, table1 = _table1(agg, by_label, main_stop)
-    blocks += table1_blocks
+    blocks = table1_blocks
     blocks += _table2(agg, by_label, room_order, main_stop)
     table3_blocks, table3_rows = _table3(cfg, aggs, models, by_label)
     blocks += table3_blocks
@@ -106,99 +135,25 @@ def write_report(
         stop_blocks, rows = order_blocks(models, [t.result for t in traces[stop]], stop, cfg.bootstrap, cfg.seed)
         blocks += stop_blocks
         order_rows += [{"stop": stop, **r} for r in rows]
-    conv_blocks, convergence = convergence_section(models, figs, figures)  # kgtool.evaluate.convergence
-    blocks += conv_blocks
-    blocks += _per_target(agg, traces[main_stop], room_order, main_stop, cfg.seeds)
-    blocks += _endings(cfg.stop, aggs)
+    return blocks, {"table1": table1, "table3": table3_rows, "paired": paired_rows, "versus_random": random_rows,
+                    "table3_order": order_rows}
 
-    # where episodes fail
-    fails = {stop: failures.failure_summary(traces[stop], room_order) for stop in cfg.stop}
+
+def _failures(folder: Path, stops: Sequence[str], traces: dict[str, list[Any]], room_order: Sequence[str],
+              figures: dict[str, str]) -> tuple[list[Block], dict[str, Any]]:
+    """Where episodes fail: failures.csv, the action-mix figure (added to ``figures``), the section's blocks
+    and the summary per stopping rule."""
+    main_stop = stops[0]
+    fails = {stop: failures.failure_summary(traces[stop], room_order) for stop in stops}
     failures.write_failures_csv(folder / "failures.csv", traces)
-    failures.plot_action_mix(fails[main_stop], figs / "action_mix.png")
+    failures.plot_action_mix(fails[main_stop], folder / "figures" / "action_mix.png")
     figures["action_mix"] = "figures/action_mix.png"
-    blocks += failures.failure_blocks(fails[main_stop], main_stop, room_title, figures["action_mix"])
-
-    blocks += _figure_blocks(figures, traj_model)
-    blocks += _artifact_blocks(models, episodes_artifact, scene_set, m_artifacts)
-    blocks += _paper_blocks()
-
-    (folder / "report.md").write_text(render_markdown(blocks), encoding="utf-8")
-    if cfg.report == "html":
-        (folder / "report.html").write_text(render_html(blocks, "kgtool evaluation report"), encoding="utf-8")
-
-    evaluated = sorted({e.target for e in episodes})
-    results = {
-        "config": {**asdict(cfg), "stop": list(cfg.stop), "runs": list(cfg.runs)},
-        "episodes": episodes_artifact.ref,
-        "episode_targets": list(episode_targets) if episode_targets is not None else None,
-        "scenes": scene_set.artifact.ref,
-        "models": [{"label": m.label, "model": m.model_name, "run": m.run.ref if m.run else None,
-                    "checkpoint": str(m.checkpoint) if m.checkpoint else None, "episodes_trained": m.episodes_trained,
-                    **budget_of(m),
-                    "variant": variant_key(m.model_name, m.config if isinstance(m.config, dict) else None),
-                    "holdout_targets": list(holdout_of(m)),
-                    "evaluated_held_out": [t for t in evaluated if t in holdout_of(m)]}
-                   for m in models],
-        "table1": table1,
-        "table3": table3_rows,
-        "paired": paired_rows,
-        "versus_random": random_rows,
-        **({"graph_controls": graph_controls} if graph_controls is not None else {}),
-        "table3_order": order_rows,
-        "convergence": convergence,
-        "results": {stop: aggregate_to_json(a) for stop, a in aggs.items()},
-        "failures": fails,
-        "figures": figures,
-        "paper_source": paper.PAPER_SOURCE,
-    }
-    (folder / "results.json").write_text(json.dumps(jsonable(results), indent=1) + "\n", encoding="utf-8")
-    # the released SAVN / MJOLNIR evaluation's layout, one object per stopping rule and model
-    savn = {stop: {label: savn_summary([t.result for t in traces[stop] if t.result.model == label],
-                                       seconds=sum(t.seconds for t in traces[stop] if t.result.model == label))
-                   for label in aggs[stop]} for stop in cfg.stop}
-    (folder / "savn_results.json").write_text(json.dumps(jsonable(savn), indent=1) + "\n", encoding="utf-8")
-    return results
+    return failures.failure_blocks(fails[main_stop], main_stop, room_title, figures["action_mix"]), fails
 
 
 # ----------------------------------------------------------------------------------------------------------
-# the files beside the report
+# the figures
 # ----------------------------------------------------------------------------------------------------------
-def budget_of(model: Any) -> dict[str, Any]:
-    """A trained model's budget as its run recorded it: ``{"budget_episodes": N or None, "budget_minutes": M or
-    None}``; nothing for Random (no run) or a run without a config."""
-    cfg = model.config if isinstance(model.config, dict) else None
-    if model.run is None or cfg is None:
-        return {}
-    return {"budget_episodes": cfg.get("episodes"), "budget_minutes": cfg.get("minutes")}
-
-
-def _write_episode_rows(path: Path, stops: Sequence[str], traces: dict[str, list[Any]]) -> None:
-    """One row per (stopping rule, model, seed, episode) of ``traces``, written to ``path``."""
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        fields = ["stop", "model", "seed", "episode_id", "room", "floorplan", "target", "optimal_length", "success",
-                  "length", "spl", "reward", "ended_by", "parents_seen"]
-        w = csv.DictWriter(fh, fieldnames=fields)
-        w.writeheader()
-        for stop in stops:
-            for t in traces[stop]:
-                w.writerow({"stop": stop, **t.result.row()})
-
-
-def _write_trajectories(folder: Path, traces: Sequence[Any], stop: str, seed: int, scene_set) -> dict[int, Any]:
-    """``trajectories.json``: the visited state keys of every episode of ``stop`` and ``seed``; returns the
-    worlds it opened (by floorplan)."""
-    traj: dict[str, dict[str, list[str]]] = {}
-    worlds: dict[int, Any] = {}
-    for t in traces:
-        if t.result.seed != seed:
-            continue
-        w_ = worlds.setdefault(t.result.floorplan, scene_set.world(t.result.floorplan))
-        traj.setdefault(t.result.model, {})[t.result.episode_id] = [w_.states[s] for s in t.states]
-    (folder / "trajectories.json").write_text(json.dumps({"stop": stop, "seed": seed, "states": traj}),
-                                              encoding="utf-8")
-    return worlds
-
-
 def _plot_figures(figs: Path, cfg, models: Sequence[Any], agg: dict[str, Any], room_order: Sequence[str],
                   traces: Sequence[Any], worlds: dict[int, Any], scene_set,
                   parents: dict[str, Sequence[str]]) -> tuple[dict[str, str], str]:
