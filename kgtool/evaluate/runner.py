@@ -94,82 +94,123 @@ def run_episodes(
 
     check_stop_rules((stop,))
     reward_cfg = reward_cfg or RewardConfig()
-    n = len(episodes)
     lookup = StateLookup(world.states)
     starts = np.array([lookup.get(e.start) for e in episodes], dtype=np.int64)
-    builder = model.builder
-    types = list(builder.types)
+    types = list(model.builder.types)
     tgt_idx = np.array([types.index(e.target) if e.target in types else 0 for e in episodes], dtype=np.int64)
     goal_by_type = {t: world.goal_mask(t) for t in {e.target for e in episodes}}
     goal = np.stack([goal_by_type[e.target] for e in episodes])  # (n, S) bool
-    feats = builder.features(world)  # (S, V, 4) tensor
+    feats = model.builder.features(world)  # (S, V, 4) tensor
     visible_all = (feats[..., 0] > 0).numpy()  # (S, V)
     probs_table = reward_probs if reward_probs is not None else np.zeros((len(types), len(types)))
-    parent_probs = probs_table[tgt_idx]  # (n, V)
-
     gen = torch.Generator().manual_seed(seed)
-    state = starts.copy()
-    prev = np.full(n, NO_ACTION, dtype=np.int64)
-    length = np.zeros(n, dtype=np.int64)
-    success = np.zeros(n, dtype=bool)
-    ended = np.array([END_LIMIT] * n, dtype=object)
-    reward = np.zeros(n, dtype=np.float64)
-    seen = np.zeros((n, len(types)), dtype=bool)
-    traces: list[list[int]] = [[int(s)] for s in starts]
-    actions: list[list[int]] = [[] for _ in range(n)]
-    alive = np.arange(n)
-    h = model.model.initial_state(n)
+    batch = _Batch.at(starts, len(types))
+    _step_until_done(model, world, batch, _Targets(tgt_idx, goal, visible_all, probs_table[tgt_idx]), stop,
+                     max_steps, gen, reward_cfg)
+    return _episode_traces(model, world, episodes, batch, goal, parent_types, eval_seed)
+
+
+@dataclass
+class _Targets:
+    """Per episode (row): its target's index, the states that see it, and the reward's inputs."""
+
+    index: np.ndarray  # (n,) target type index
+    goal: np.ndarray  # (n, S) bool: the target is visible from the state
+    visible_all: np.ndarray  # (S, V) bool: the types visible from each state
+    parent_probs: np.ndarray  # (n, V) Pr(target | type) of the episode's target
+
+
+@dataclass
+class _Batch:
+    """The running episodes' per-row state: where each is, what it did, how it ended."""
+
+    state: np.ndarray
+    prev: np.ndarray
+    length: np.ndarray
+    success: np.ndarray
+    ended: np.ndarray
+    reward: np.ndarray
+    seen: np.ndarray
+    traces: list[list[int]]
+    actions: list[list[int]]
+
+    @classmethod
+    def at(cls, starts: np.ndarray, n_types: int) -> _Batch:
+        """``len(starts)`` episodes at their start states, none ended (a step limit until one ends otherwise)."""
+        n = len(starts)
+        return cls(
+            state=starts.copy(), prev=np.full(n, NO_ACTION, dtype=np.int64), length=np.zeros(n, dtype=np.int64),
+            success=np.zeros(n, dtype=bool), ended=np.array([END_LIMIT] * n, dtype=object),
+            reward=np.zeros(n, dtype=np.float64), seen=np.zeros((n, n_types), dtype=bool),
+            traces=[[int(s)] for s in starts], actions=[[] for _ in range(n)],
+        )
+
+
+def _step_until_done(model: EvalModel, world, b: _Batch, tg: _Targets, stop: str, max_steps: int, gen,
+                     reward_cfg) -> None:
+    """Step every episode with sampled actions until each has ended or ``max_steps`` have been taken; the
+    finished rows leave the batch (and their recurrent state) as they end."""
+    import torch  # lazy: torch
+
+    builder = model.builder
+    alive = np.arange(len(b.state))
+    h = model.model.initial_state(len(b.state))
     trans = world.transitions
     cache = getattr(model.model, "rollout_cache", None)
-
     with torch.no_grad(), (cache() if cache is not None else contextlib.nullcontext()):
         for _ in range(max_steps):
             if alive.size == 0:
                 break
-            obs = builder.build(world, state[alive], torch.from_numpy(tgt_idx[alive]), prev[alive])
+            obs = builder.build(world, b.state[alive], torch.from_numpy(tg.index[alive]), b.prev[alive])
             logits, _, h = model.model(obs, h)
             p = torch.softmax(logits.float(), dim=-1)
             a = torch.multinomial(p, 1, generator=gen).squeeze(1).numpy().astype(np.int64)
-            length[alive] += 1
-            nxt = trans[state[alive], a].astype(np.int64)
+            b.length[alive] += 1
+            nxt = trans[b.state[alive], a].astype(np.int64)
             is_done = a == DONE
-            vis = goal[alive, nxt]
+            vis = tg.goal[alive, nxt]
             env_hit = (~is_done & vis) if stop == "sampled+env" else np.zeros(len(alive), dtype=bool)
             ends = is_done | env_hit
-            r, new_seen = batch_step_reward(reward_cfg, ends, vis, visible_all[nxt], seen[alive], parent_probs[alive])
-            reward[alive] += r
-            seen[alive] = new_seen
-            state[alive] = nxt
+            r, new_seen = batch_step_reward(reward_cfg, ends, vis, tg.visible_all[nxt], b.seen[alive],
+                                            tg.parent_probs[alive])
+            b.reward[alive] += r
+            b.seen[alive] = new_seen
+            b.state[alive] = nxt
             for row, s, d, act in zip(alive.tolist(), nxt.tolist(), is_done.tolist(), a.tolist()):
-                actions[row].append(act)
+                b.actions[row].append(act)
                 if not d:
-                    traces[row].append(s)
-            prev[alive] = a
+                    b.traces[row].append(s)
+            b.prev[alive] = a
             good = ends & vis
-            success[alive[good]] = True
-            ended[alive[is_done & vis]] = END_DONE
-            ended[alive[is_done & ~vis]] = END_DONE_EARLY
-            ended[alive[env_hit]] = END_ENV
+            b.success[alive[good]] = True
+            b.ended[alive[is_done & vis]] = END_DONE
+            b.ended[alive[is_done & ~vis]] = END_DONE_EARLY
+            b.ended[alive[env_hit]] = END_ENV
             keep = ~ends
             if not keep.all():
                 alive = alive[keep]
                 h = _select_state(h, torch.from_numpy(keep))
+
+
+def _episode_traces(model: EvalModel, world, episodes: Sequence[Episode], b: _Batch, goal: np.ndarray,
+                    parent_types: Sequence[str], eval_seed: int) -> list[EpisodeTrace]:
+    """One trace per episode from the finished batch, with the parents it saw and when it first saw its target."""
     out = []
     parent_set = set(parent_types)
     for i, e in enumerate(episodes):
         seen_parents: list[str] = []
         if parent_set:
-            for s in traces[i]:
+            for s in b.traces[i]:
                 for t in world.visible_types(s):
                     if t in parent_set and t not in seen_parents:
                         seen_parents.append(t)
         res = EpisodeResult(
             model=model.label, seed=eval_seed, episode_id=e.id, room=e.room, floorplan=e.floorplan, target=e.target,
-            optimal_length=e.optimal_length, success=bool(success[i]), length=int(length[i]),
-            reward=float(reward[i]), ended_by=str(ended[i]), parents_seen=tuple(seen_parents),
+            optimal_length=e.optimal_length, success=bool(b.success[i]), length=int(b.length[i]),
+            reward=float(b.reward[i]), ended_by=str(b.ended[i]), parents_seen=tuple(seen_parents),
         )
-        in_view = np.flatnonzero(goal[i, traces[i]])
-        out.append(EpisodeTrace(res, traces[i], actions=actions[i],
+        in_view = np.flatnonzero(goal[i, b.traces[i]])
+        out.append(EpisodeTrace(res, b.traces[i], actions=b.actions[i],
                                 target_seen_step=int(in_view[0]) if in_view.size else -1))
     return out
 
