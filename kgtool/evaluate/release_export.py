@@ -159,55 +159,20 @@ def export_mjolnir(store: ArtifactStore, cfg: MjolnirExportConfig, force: bool =
     types = graph.types
     emb_art = store.resolve(cfg.embeddings, "embeddings")
     vectors = read_embeddings(emb_art, types, graph_art.ref)
-    rooms, m_arts = {}, []
-    for room in DEFAULT_ROOMS:
-        try:
-            m = load_partial_reward_matrix(store, room)
-        except KgtoolError:
-            raise KgtoolError(f"no m/{room} artifact under {store.root}: the release reads one data/c2p_prob.json "
-                              f"with every room; run `kgtool build-m --room {room}` first") from None
-        rooms.update(m.to_c2p())
-        if m.artifact is not None:
-            m_arts.append(m.artifact)
+    rooms, m_arts = _c2p_rooms(store)
     fs = _features(store, cfg, scene_set.artifact)
-    try:
-        test_art, test_eps = load_episodes(store, cfg.episodes)
-    except KgtoolError as exc:
-        raise KgtoolError(f"{exc}; the export writes test_val_split/ from a kgtool episode list: run `kgtool episodes "
-                          f"--floorplans ...` over the exported floorplans, or pass --episodes") from None
-    lists = {"test": (test_art, test_eps)}
-    if cfg.val_episodes is not None:
-        lists["val"] = load_episodes(store, cfg.val_episodes)
-    notes = []
-    if vectors.shape[1] != RELEASE_DIM:
-        notes.append(f"{emb_art.ref} has {vectors.shape[1]}-d word vectors; the release's network is built for "
-                     f"{RELEASE_DIM}-d (torch.zeros(n, 300) in models/mjolnir_o.py): export a 300-d GloVe table "
-                     f"(`kgtool export-glove --glove glove.840B.300d.txt`) and pass it as --embeddings")
-    if fs is None:
-        notes.append("no features artifact for this scene set, so no resnet18_featuremap.hdf5: the release's offline "
-                     f"controller opens it for every floorplan; run `kgtool features build --scenes "
-                     f"{scene_set.artifact.name}` and export again (or pass --features)")
+    lists = _episode_lists(store, cfg)
+    notes = _input_notes(emb_art, vectors, fs, scene_set.artifact.name)
     worlds = {fp: scene_set.world(fp) for fp in plans}
     vis_ids = {fp: {w.objects[int(i)].object_id for i in np.unique(w.visible_obj)} for fp, w in worlds.items()}
     agent_y = {fp: round(float(w.scene.extras.get("floor_y", 0.0)) + AGENT_Y, 4) for fp, w in worlds.items()}
-    by_type = dict(zip(types, vectors))
-    split_records, counts = {}, {}
-    for split, (art, eps) in lists.items():  # every episode checked before anything is written
-        per_room, dropped = episode_records(eps, scene_set, vis_ids, agent_y, by_type, art.ref)
-        split_records[split] = per_room
-        counts[split] = {room: len(recs) for room, recs in per_room.items()}
-        if dropped:
-            notes.append(f"{art.ref}: {dropped} episodes whose target is never visible left out of the {split} lists")
-        short = [f"{room} ({n})" for room, n in counts[split].items() if n < RELEASE_EVAL_EPISODES]
-        if short and split == "test":
-            notes.append(f"the release's main_eval.py runs {RELEASE_EVAL_EPISODES} episodes per room in list order "
-                         f"and stops with an IndexError on a shorter list: {', '.join(short)}")
+    split_records, counts = _split_records(lists, scene_set, vis_ids, agent_y, dict(zip(types, vectors)), notes)
     feature_files = {}
     if fs is not None:
         for fp in plans:
             feature_files[fp] = fs.path(fp)
             _check_feature_keys(feature_files[fp], worlds[fp].states)
-    upstream = [a for a in (scene_set.artifact, graph_art, emb_art, *m_arts, test_art,
+    upstream = [a for a in (scene_set.artifact, graph_art, emb_art, *m_arts, lists["test"][0],
                             lists.get("val", (None,))[0], fs.artifact if fs is not None else None) if a is not None]
     build = store.begin(STAGE, cfg.name or scene_set.artifact.name,
                         params={"floorplans": plans, "lists": sorted(lists), "features": fs is not None,
@@ -222,11 +187,7 @@ def export_mjolnir(store: ArtifactStore, cfg: MjolnirExportConfig, force: bool =
                 _link(feature_files[fp], folder / FEATURES_FILE)
             if progress is not None:
                 progress(1)
-        (workdir / OBJECTS_FILE).parent.mkdir(parents=True, exist_ok=True)
-        (workdir / OBJECTS_FILE).write_text("".join(f"{t}\n" for t in types), encoding="utf-8")
-        _write_adjacency(workdir / ADJ_FILE, graph.adjacency)
-        _write_glove(workdir / GLOVE_FILE, types, vectors)
-        (workdir / C2P_FILE).write_text(json.dumps(rooms, indent=1) + "\n", encoding="utf-8")
+        _write_data_files(workdir, types, graph.adjacency, vectors, rooms)
         (workdir / SPLIT_DIR).mkdir()
         for split, per_room in split_records.items():
             for room, recs in per_room.items():
@@ -235,3 +196,75 @@ def export_mjolnir(store: ArtifactStore, cfg: MjolnirExportConfig, force: bool =
                             "word_vector_dim": int(vectors.shape[1]), "notes": notes})
     assert build.artifact is not None
     return MjolnirExport(build.artifact, False, notes)
+
+
+def _c2p_rooms(store: ArtifactStore) -> tuple[dict[str, Any], list[Artifact]]:
+    """Every room's partial-reward table in the release's c2p_prob.json layout, and the m artifacts read."""
+    rooms: dict[str, Any] = {}
+    m_arts = []
+    for room in DEFAULT_ROOMS:
+        try:
+            m = load_partial_reward_matrix(store, room)
+        except KgtoolError:
+            raise KgtoolError(f"no m/{room} artifact under {store.root}: the release reads one data/c2p_prob.json "
+                              f"with every room; run `kgtool build-m --room {room}` first") from None
+        rooms.update(m.to_c2p())
+        if m.artifact is not None:
+            m_arts.append(m.artifact)
+    return rooms, m_arts
+
+
+def _episode_lists(store: ArtifactStore, cfg: MjolnirExportConfig) -> dict[str, tuple[Artifact, list[Episode]]]:
+    """The test episode list (and the validation one when given), as (artifact, episodes) by split."""
+    try:
+        test_art, test_eps = load_episodes(store, cfg.episodes)
+    except KgtoolError as exc:
+        raise KgtoolError(f"{exc}; the export writes test_val_split/ from a kgtool episode list: run `kgtool episodes "
+                          f"--floorplans ...` over the exported floorplans, or pass --episodes") from None
+    lists = {"test": (test_art, test_eps)}
+    if cfg.val_episodes is not None:
+        lists["val"] = load_episodes(store, cfg.val_episodes)
+    return lists
+
+
+def _input_notes(emb_art: Artifact, vectors: np.ndarray, fs, scenes_name: str) -> list[str]:
+    """What the release will lack from these inputs: 300-d word vectors, the feature maps."""
+    notes = []
+    if vectors.shape[1] != RELEASE_DIM:
+        notes.append(f"{emb_art.ref} has {vectors.shape[1]}-d word vectors; the release's network is built for "
+                     f"{RELEASE_DIM}-d (torch.zeros(n, 300) in models/mjolnir_o.py): export a 300-d GloVe table "
+                     f"(`kgtool export-glove --glove glove.840B.300d.txt`) and pass it as --embeddings")
+    if fs is None:
+        notes.append("no features artifact for this scene set, so no resnet18_featuremap.hdf5: the release's offline "
+                     f"controller opens it for every floorplan; run `kgtool features build --scenes "
+                     f"{scenes_name}` and export again (or pass --features)")
+    return notes
+
+
+def _split_records(lists: dict[str, tuple[Artifact, list[Episode]]], scene_set, vis_ids: dict[int, set[str]],
+                   agent_y: dict[int, float], by_type: dict[str, np.ndarray], notes: list[str]
+                   ) -> tuple[dict[str, dict[str, list[dict[str, Any]]]], dict[str, dict[str, int]]]:
+    """Every split's records per room and their counts, every episode checked before anything is written; the
+    episodes left out and the lists too short for the release's evaluation are added to ``notes``."""
+    split_records, counts = {}, {}
+    for split, (art, eps) in lists.items():
+        per_room, dropped = episode_records(eps, scene_set, vis_ids, agent_y, by_type, art.ref)
+        split_records[split] = per_room
+        counts[split] = {room: len(recs) for room, recs in per_room.items()}
+        if dropped:
+            notes.append(f"{art.ref}: {dropped} episodes whose target is never visible left out of the {split} lists")
+        short = [f"{room} ({n})" for room, n in counts[split].items() if n < RELEASE_EVAL_EPISODES]
+        if short and split == "test":
+            notes.append(f"the release's main_eval.py runs {RELEASE_EVAL_EPISODES} episodes per room in list order "
+                         f"and stops with an IndexError on a shorter list: {', '.join(short)}")
+    return split_records, counts
+
+
+def _write_data_files(workdir: Path, types: Sequence[str], adjacency: np.ndarray, vectors: np.ndarray,
+                      rooms: dict[str, Any]) -> None:
+    """data/'s shared files: the object list, the adjacency, the word vectors and c2p_prob.json."""
+    (workdir / OBJECTS_FILE).parent.mkdir(parents=True, exist_ok=True)
+    (workdir / OBJECTS_FILE).write_text("".join(f"{t}\n" for t in types), encoding="utf-8")
+    _write_adjacency(workdir / ADJ_FILE, adjacency)
+    _write_glove(workdir / GLOVE_FILE, types, vectors)
+    (workdir / C2P_FILE).write_text(json.dumps(rooms, indent=1) + "\n", encoding="utf-8")
