@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -100,11 +101,7 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
     cells, agent_y = reachable_cells(ev, floorplan, grid)
     rotations = tuple(range(0, 360, rotation_step))
     poses = [(x, z, r, h) for x, z in cells for r in rotations for h in horizons]
-    objects: dict[str, dict[str, Any] | None] = {}
-    visible: dict[str, list[str]] = {}
-    boxes: dict[str, dict[str, list[float]]] = {}
-    keys: list[str] = []
-    failed: list[str] = []
+    rec = _Recording()
     h5 = None
     meta_out = None
     try:
@@ -119,34 +116,13 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
             key = format_state_key(x, z, r, h)
             ev = _call(controller, floorplan, f"TeleportFull to {key}", action="TeleportFull", x=x, y=agent_y, z=z,
                        rotation=dict(x=0, y=r, z=0), horizon=h, standing=True)
-            meta = ev.metadata
-            agent = meta.get("agent") or {}
-            ok = bool(meta.get("lastActionSuccess"))
-            if ok and agent:  # a teleport that lands elsewhere (snapped, blocked) is not this state
-                p, rot = agent.get("position") or {}, (agent.get("rotation") or {}).get("y", r)
-                ok = (abs(float(p.get("x", x)) - x) < 0.01 and abs(float(p.get("z", z)) - z) < 0.01
-                      and round(float(rot)) % 360 == r and round(float(agent.get("cameraHorizon", h))) == h)
-            if not ok:
-                failed.append(key)
+            if not _landed(ev.metadata, x, z, r, h):
+                rec.failed.append(key)
             else:
-                keys.append(key)
-                det = getattr(ev, "instance_detections2D", None) or {}
-                row: dict[str, list[float]] = {}
-                for o in meta.get("objects") or []:
-                    oid = o.get("objectId")
-                    if not isinstance(oid, str):
-                        continue
-                    if oid not in objects:
-                        objects[oid] = _object_info(o)  # None without a box: the importer's size table
-                    if o.get("visible"):
-                        visible.setdefault(oid, []).append(key)
-                        if oid in det:
-                            row[oid] = [round(float(v), 3) for v in np.asarray(det[oid]).reshape(-1)[:4]]
-                if row:
-                    boxes[key] = row
+                rec.add(key, ev)
                 if meta_out is not None:
-                    meta_out.write(("," if len(keys) > 1 else "") + "\n" + json.dumps(key) + ":"
-                                   + json.dumps(jsonable(meta), separators=(",", ":")))
+                    meta_out.write(("," if len(rec.keys) > 1 else "") + "\n" + json.dumps(key) + ":"
+                                   + json.dumps(jsonable(ev.metadata), separators=(",", ":")))
                 if h5 is not None and getattr(ev, "frame", None) is not None:
                     h5.create_dataset(key, data=np.asarray(ev.frame, dtype=np.uint8))
             if on_state is not None:
@@ -158,8 +134,58 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
             h5.close()
         if meta_out is not None:
             meta_out.close()
-    if not keys:
+    if not rec.keys:
         raise KgtoolError(f"FloorPlan{floorplan}: every TeleportFull failed; is gridSize {grid:g} the controller's?")
+    links = _links(rec.keys, grid, rotation_step, horizons)
+    _write_folder(folder, floorplan, grid, cells, agent_y, rec, links, scene_info)
+    return {"states": len(rec.keys), "failed_teleports": len(rec.failed), "links": len(links), "cells": len(cells),
+            "objects": len(rec.objects), "visible_objects": len(rec.visible)}
+
+
+def _landed(meta: dict[str, Any], x: float, z: float, r: int, h: int) -> bool:
+    """Whether a TeleportFull succeeded at the pose asked for (one that lands elsewhere, snapped or blocked, is
+    not this state)."""
+    agent = meta.get("agent") or {}
+    ok = bool(meta.get("lastActionSuccess"))
+    if ok and agent:
+        p, rot = agent.get("position") or {}, (agent.get("rotation") or {}).get("y", r)
+        ok = (abs(float(p.get("x", x)) - x) < 0.01 and abs(float(p.get("z", z)) - z) < 0.01
+              and round(float(rot)) % 360 == r and round(float(agent.get("cameraHorizon", h))) == h)
+    return ok
+
+
+@dataclass
+class _Recording:
+    """What the recorded states saw: objects (first record of each), visibility, boxes, the states themselves
+    and the teleports that failed."""
+
+    objects: dict[str, dict[str, Any] | None] = field(default_factory=dict)
+    visible: dict[str, list[str]] = field(default_factory=dict)
+    boxes: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    keys: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+
+    def add(self, key: str, ev) -> None:
+        """Record state ``key`` from its event: the objects it sees and their instance boxes."""
+        self.keys.append(key)
+        det = getattr(ev, "instance_detections2D", None) or {}
+        row: dict[str, list[float]] = {}
+        for o in ev.metadata.get("objects") or []:
+            oid = o.get("objectId")
+            if not isinstance(oid, str):
+                continue
+            if oid not in self.objects:
+                self.objects[oid] = _object_info(o)  # None without a box: the importer's size table
+            if o.get("visible"):
+                self.visible.setdefault(oid, []).append(key)
+                if oid in det:
+                    row[oid] = [round(float(v), 3) for v in np.asarray(det[oid]).reshape(-1)[:4]]
+        if row:
+            self.boxes[key] = row
+
+
+def _links(keys: list[str], grid: float, rotation_step: int, horizons: tuple[int, ...]) -> list[dict[str, str]]:
+    """The state graph's links: from each recorded state, the recorded state each action leads to."""
     node_set = set(keys)
     links = []
     for key in keys:
@@ -171,18 +197,22 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
             target = format_state_key(*nxt)
             if target != key and target in node_set:
                 links.append({"source": key, "target": target, "action": action})
+    return links
+
+
+def _write_folder(folder: Path, floorplan: int, grid: float, cells: list[tuple[float, float]], agent_y: float,
+                  rec: _Recording, links: list[dict[str, str]], scene_info: dict[str, Any] | None) -> None:
+    """graph.json, grid.json, visible_object_map.json, objects_bb.json and metadata.json."""
     scene_id = f"FloorPlan{floorplan}"
     graph = {"directed": True, "multigraph": False, "graph": {"scene": scene_id},
-             "nodes": [{"id": k} for k in keys], "links": links}
+             "nodes": [{"id": k} for k in rec.keys], "links": links}
     _write(folder / "graph.json", graph)
     _write(folder / "grid.json", [{"x": x, "y": round(agent_y, 4), "z": z} for x, z in cells])
-    _write(folder / "visible_object_map.json", {oid: visible[oid] for oid in objects if oid in visible})
-    _write(folder / "objects_bb.json", boxes)
+    _write(folder / "visible_object_map.json", {oid: rec.visible[oid] for oid in rec.objects if oid in rec.visible})
+    _write(folder / "objects_bb.json", rec.boxes)
     info = {"floorplan": floorplan, "scene": scene_id, "floor_y": round(agent_y - AGENT_Y, 4), "grid_size": grid,
-            "objects": [o for o in objects.values() if o is not None], **(scene_info or {})}
+            "objects": [o for o in rec.objects.values() if o is not None], **(scene_info or {})}
     (folder / "metadata.json").write_text(json.dumps(info, indent=1), encoding="utf-8")
-    return {"states": len(keys), "failed_teleports": len(failed), "links": len(links), "cells": len(cells),
-            "objects": len(objects), "visible_objects": len(visible)}
 
 
 def _object_info(o: dict[str, Any]) -> dict[str, Any] | None:
