@@ -37,7 +37,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -277,51 +277,14 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
                    objects: Path | str | None = None, graph: Path | str | None = None,
                    force: bool = False) -> ImportResult:
     """Map a released checkpoint onto kgtool's released-forward model and write ``runs/<name>/vN``."""
-    import torch  # lazy: torch
-
-    from kgtool.agents.registry import make_model  # lazy: torch
-
     checkpoint = Path(checkpoint)
     sd = read_state_dict(checkpoint)
     types = read_types(Path(objects) if objects else None)
     notes: list[str] = []
     if cfg.format in ("savn", "nonadaptive-a3c"):
-        if glove is None:
-            raise KgtoolError(f"--format {cfg.format} needs --glove (SAVN's thor_glove/glove_map300d.hdf5 or a text "
-                              f"table): its checkpoint holds no word vectors")
-        wv, absent = read_vectors(Path(glove), types)
-        if absent:
-            notes.append(f"{len(absent)} of {len(types)} types have no vector in {glove} (they cannot be targets): "
-                         f"{', '.join(absent[:8])}{', ...' if len(absent) > 8 else ''}")
-        h = check_state_dict(checkpoint, sd, cfg.format, len(types), wv.shape[1])
-        adjacency = np.zeros((len(types), len(types)), dtype=np.float32)
+        wv, h, adjacency = _savn_inputs(checkpoint, sd, cfg.format, glove, types, notes)
     else:
-        a = sd.get("A")
-        v = int(a.shape[0]) if a is not None and a.ndim == 2 else len(types)
-        ag = sd.get("all_glove")
-        d = int(ag.shape[1]) if ag is not None and ag.ndim == 2 else 300
-        if v != len(types):
-            raise KgtoolError(f"{checkpoint}: the checkpoint's graph has {v} nodes, the node list has {len(types)}; "
-                              f"pass the release's objects.txt as --objects")
-        h = check_state_dict(checkpoint, sd, cfg.format, v, d)
-        wv = sd["all_glove"].to(torch.float32).numpy()
-        if glove is not None:  # the release's table must be this file's vectors in this node order
-            ref, absent = read_vectors(Path(glove), types)
-            have = [i for i, t in enumerate(types) if t not in absent]
-            if ref.shape[1] != d:
-                raise KgtoolError(f"{glove}: {ref.shape[1]}-d vectors, the checkpoint's all_glove is {d}-d")
-            bad = [types[i] for i in have if not np.allclose(ref[i], wv[i], atol=1e-4)]
-            if bad:
-                raise KgtoolError(f"{checkpoint}: all_glove differs from {glove} for {len(bad)} types (first: "
-                                  f"{bad[0]}); the node order (--objects) or the GloVe file is not the release's")
-        adjacency = (sd["A"].to(torch.float32).numpy() != 0).astype(np.float32)
-        if graph is not None:
-            adjacency = read_adjacency(Path(graph), v)
-            from kgtool.agents.mjolnir import normalize_adjacency  # lazy: torch
-
-            diff = float(np.abs(normalize_adjacency(adjacency) - sd["A"].to(torch.float32).numpy()).max())
-            notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to "
-                         f"{diff:.3g} (the release trains A); the checkpoint's A is used")
+        wv, h, adjacency = _mjolnir_inputs(checkpoint, sd, cfg.format, glove, graph, types, notes)
     unused = unused_modules(sd)
     if unused:
         notes.append(f"not used (saved, but outside the released forward pass): {', '.join(unused)}")
@@ -336,13 +299,7 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
         inputs.update(adapt, dropout=RELEASE_DROPOUT)
         notes.append(f"test-time adaptation as the release's evaluation: an SGD step of {inner_lr:g} on the learned "
                      f"loss after every {adapt['k']} actions, at most {limit} per episode")
-    model = make_model(model_name, **inputs)
-    mapped = kgtool_state_dict(cfg.format, sd, wv)
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(mapped))
-    if missing:  # a kgtool model change the mapping does not know: a bug, said plainly
-        raise KgtoolError(f"internal: the mapping gives no value for {', '.join(missing)} of {model_name}")
-    model.load_state_dict({k: mapped[k] for k in expected}, strict=True)
+    model = _loaded_model(model_name, inputs, cfg.format, sd, wv)
     name = cfg.name or cfg.format
     params = {"import": asdict(cfg) | {"name": name, "box_rule": cfg.observation_box_rule()} | adapt,
               "model": model_name}
@@ -367,3 +324,66 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
     assert build.artifact is not None
     return ImportResult(build.artifact, False, model_name, notes)
 
+
+def _savn_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | str | None, types: Sequence[str],
+                 notes: list[str]) -> tuple[np.ndarray, int, np.ndarray]:
+    """A SAVN-family checkpoint's word vectors (from ``glove``: it holds none), hidden size and (empty) graph."""
+    if glove is None:
+        raise KgtoolError(f"--format {fmt} needs --glove (SAVN's thor_glove/glove_map300d.hdf5 or a text "
+                          f"table): its checkpoint holds no word vectors")
+    wv, absent = read_vectors(Path(glove), types)
+    if absent:
+        notes.append(f"{len(absent)} of {len(types)} types have no vector in {glove} (they cannot be targets): "
+                     f"{', '.join(absent[:8])}{', ...' if len(absent) > 8 else ''}")
+    h = check_state_dict(checkpoint, sd, fmt, len(types), wv.shape[1])
+    return wv, h, np.zeros((len(types), len(types)), dtype=np.float32)
+
+
+def _mjolnir_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | str | None,
+                    graph: Path | str | None, types: Sequence[str],
+                    notes: list[str]) -> tuple[np.ndarray, int, np.ndarray]:
+    """A MJOLNIR checkpoint's own word vectors (checked against ``glove`` when given), hidden size and graph
+    (its A, binarised; ``graph`` read for the note on how far the trained A moved from it)."""
+    import torch  # lazy: torch
+
+    a = sd.get("A")
+    v = int(a.shape[0]) if a is not None and a.ndim == 2 else len(types)
+    ag = sd.get("all_glove")
+    d = int(ag.shape[1]) if ag is not None and ag.ndim == 2 else 300
+    if v != len(types):
+        raise KgtoolError(f"{checkpoint}: the checkpoint's graph has {v} nodes, the node list has {len(types)}; "
+                          f"pass the release's objects.txt as --objects")
+    h = check_state_dict(checkpoint, sd, fmt, v, d)
+    wv = sd["all_glove"].to(torch.float32).numpy()
+    if glove is not None:  # the release's table must be this file's vectors in this node order
+        ref, absent = read_vectors(Path(glove), types)
+        have = [i for i, t in enumerate(types) if t not in absent]
+        if ref.shape[1] != d:
+            raise KgtoolError(f"{glove}: {ref.shape[1]}-d vectors, the checkpoint's all_glove is {d}-d")
+        bad = [types[i] for i in have if not np.allclose(ref[i], wv[i], atol=1e-4)]
+        if bad:
+            raise KgtoolError(f"{checkpoint}: all_glove differs from {glove} for {len(bad)} types (first: "
+                              f"{bad[0]}); the node order (--objects) or the GloVe file is not the release's")
+    adjacency = (sd["A"].to(torch.float32).numpy() != 0).astype(np.float32)
+    if graph is not None:
+        adjacency = read_adjacency(Path(graph), v)
+        from kgtool.agents.mjolnir import normalize_adjacency  # lazy: torch
+
+        diff = float(np.abs(normalize_adjacency(adjacency) - sd["A"].to(torch.float32).numpy()).max())
+        notes.append(f"the checkpoint's adjacency A differs from the normalised {Path(graph).name} by up to "
+                     f"{diff:.3g} (the release trains A); the checkpoint's A is used")
+    return wv, h, adjacency
+
+
+def _loaded_model(model_name: str, inputs: dict[str, Any], fmt: str, sd: dict[str, Any], wv: np.ndarray):
+    """kgtool's released-forward model built from ``inputs``, with the checkpoint's weights mapped onto it."""
+    from kgtool.agents.registry import make_model  # lazy: torch
+
+    model = make_model(model_name, **inputs)
+    mapped = kgtool_state_dict(fmt, sd, wv)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(mapped))
+    if missing:  # a kgtool model change the mapping does not know: a bug, said plainly
+        raise KgtoolError(f"internal: the mapping gives no value for {', '.join(missing)} of {model_name}")
+    model.load_state_dict({k: mapped[k] for k in expected}, strict=True)
+    return model
