@@ -142,65 +142,23 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
 
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
-    n_val = cfg.val_frames if cfg.val_frames > 0 else 0
     t0 = time.perf_counter()
     with Progress(show_progress) as prog:
-        task = prog.task("rendering pretraining frames", cfg.frames + n_val)
-        frames, labels = sample_frames(scene_set, train_fps, cfg.frames, cfg.input_size, sim_config, types, rng,
-                                       lambda k: prog.advance(task, k))
-        if n_val and val_fps:
-            val_frames, val_labels = sample_frames(scene_set, val_fps, n_val, cfg.input_size, sim_config, types,
-                                                   rng, lambda k: prog.advance(task, k))
-            val_source = f"floorplans {val_fps}"
-        elif n_val:  # no validation floorplans in this set: hold out part of the training frames
-            n_val = min(n_val, max(1, len(frames) // 5))
-            val_frames, val_labels = frames[-n_val:], labels[-n_val:]
-            frames, labels = frames[:-n_val], labels[:-n_val]
-            val_source = "held-out frames of the training floorplans (the set has no validation floorplans)"
-            prog.advance(task, n_val)
+        fs = _frame_sets(scene_set, cfg, train_fps, val_fps, sim_config, types, rng, prog)
         render_s = time.perf_counter() - t0
-        model = ResNet18(num_classes=len(types))
-        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-        model.train()
-        losses = []
-        t1 = time.perf_counter()
-        task = prog.task("pretraining the encoder", cfg.steps)
-        x_all = torch.from_numpy(frames)
-        y_all = torch.from_numpy(labels)
-        for _step in range(cfg.steps):
-            idx = torch.from_numpy(rng.integers(0, len(frames), size=cfg.batch_size))
-            logits = model(normalise(x_all[idx]))
-            loss = F.binary_cross_entropy_with_logits(logits, y_all[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-            prog.advance(task, 1, description=f"pretraining the encoder (loss {losses[-1]:.4f})")
-        train_s = time.perf_counter() - t1
+        model, losses, train_s = _train(fs.frames, fs.labels, cfg, len(types), rng, prog)
         model.eval()
-        stats: dict[str, Any] = {"train_frames": int(len(frames)), "train_floorplans": train_fps,
-                                 "positive_rate": float(labels.mean()), "final_loss": float(np.mean(losses[-10:])),
+        stats: dict[str, Any] = {"train_frames": int(len(fs.frames)), "train_floorplans": train_fps,
+                                 "positive_rate": float(fs.labels.mean()), "final_loss": float(np.mean(losses[-10:])),
                                  "render_seconds": round(render_s, 2), "train_seconds": round(train_s, 2),
                                  "steps_per_second": round(cfg.steps / max(train_s, 1e-9), 3)}
-        if n_val:
-            with torch.no_grad():
-                scores = torch.cat([model(normalise(torch.from_numpy(val_frames[i:i + 64]))).sigmoid()
-                                    for i in range(0, len(val_frames), 64)]).numpy()
-            m_ap, n_cls = average_precision(scores, val_labels)
-            prior_ap, _ = average_precision(np.broadcast_to(labels.mean(axis=0), val_labels.shape).copy(),
-                                            val_labels)
-            pred = scores > 0.5
-            tp = float((pred & (val_labels > 0.5)).sum())
-            f1 = 2 * tp / max(float(pred.sum() + (val_labels > 0.5).sum()), 1.0)
-            stats.update({"val_frames": int(len(val_frames)), "val_source": val_source,
-                          "val_mean_average_precision": round(m_ap, 4), "val_classes": n_cls,
-                          "val_map_of_class_frequency_prior": round(prior_ap, 4), "val_micro_f1": round(f1, 4)})
+        if fs.val_frames is not None:
+            stats.update(_validation_stats(model, fs))
     encoder_info = {
         "kind": "pretrained-builtin", "architecture": "resnet18", "classes": types, "activation": "sigmoid",
         "input_size": cfg.input_size, "scenes": scene_set.artifact.ref, "note":
         "multi-label visible-type stand-in for ImageNet pretraining (kgtool.vision.pretrain)", **stats,
     }
-
     with build as work:
         torch.save(model.state_dict(), work / "encoder.pt")
         (work / "encoder.json").write_text(json.dumps(encoder_info, indent=2) + "\n", encoding="utf-8")
@@ -213,6 +171,79 @@ def pretrain_encoder(store: ArtifactStore, cfg: PretrainConfig = PretrainConfig(
         build.extra["encoder"] = {k: v for k, v in encoder_info.items() if k != "classes"}
     assert build.artifact is not None
     return PretrainResult(build.artifact, False, stats)
+
+
+@dataclass
+class _FrameSets:
+    """The rendered training frames and their visible-type labels, and the validation ones (None without)."""
+
+    frames: np.ndarray
+    labels: np.ndarray
+    val_frames: np.ndarray | None = None
+    val_labels: np.ndarray | None = None
+    val_source: str = ""
+
+
+def _frame_sets(scene_set, cfg: PretrainConfig, train_fps: list[int], val_fps: list[int], sim_config: SimConfig,
+                types: list[str], rng: np.random.Generator, prog: Progress) -> _FrameSets:
+    """Render the training frames, then the validation frames from the validation floorplans, or, when the set
+    has none, hold out the last training frames."""
+    n_val = cfg.val_frames if cfg.val_frames > 0 else 0
+    task = prog.task("rendering pretraining frames", cfg.frames + n_val)
+    frames, labels = sample_frames(scene_set, train_fps, cfg.frames, cfg.input_size, sim_config, types, rng,
+                                   lambda k: prog.advance(task, k))
+    if n_val and val_fps:
+        val_frames, val_labels = sample_frames(scene_set, val_fps, n_val, cfg.input_size, sim_config, types,
+                                               rng, lambda k: prog.advance(task, k))
+        return _FrameSets(frames, labels, val_frames, val_labels, f"floorplans {val_fps}")
+    if n_val:  # no validation floorplans in this set: hold out part of the training frames
+        n_val = min(n_val, max(1, len(frames) // 5))
+        held_out = _FrameSets(frames[:-n_val], labels[:-n_val], frames[-n_val:], labels[-n_val:],
+                              "held-out frames of the training floorplans (the set has no validation floorplans)")
+        prog.advance(task, n_val)
+        return held_out
+    return _FrameSets(frames, labels)
+
+
+def _train(frames: np.ndarray, labels: np.ndarray, cfg: PretrainConfig, n_types: int, rng: np.random.Generator,
+           prog: Progress) -> tuple[ResNet18, list[float], float]:
+    """Adam on the multi-label loss over random batches of the frames; (model, batch losses, seconds)."""
+    model = ResNet18(num_classes=n_types)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    model.train()
+    losses = []
+    t1 = time.perf_counter()
+    task = prog.task("pretraining the encoder", cfg.steps)
+    x_all = torch.from_numpy(frames)
+    y_all = torch.from_numpy(labels)
+    for _step in range(cfg.steps):
+        idx = torch.from_numpy(rng.integers(0, len(frames), size=cfg.batch_size))
+        logits = model(normalise(x_all[idx]))
+        loss = F.binary_cross_entropy_with_logits(logits, y_all[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+        prog.advance(task, 1, description=f"pretraining the encoder (loss {losses[-1]:.4f})")
+    return model, losses, time.perf_counter() - t1
+
+
+def _validation_stats(model: ResNet18, fs: _FrameSets) -> dict[str, Any]:
+    """The encoder's mean average precision and micro F1 on the validation frames, beside the class-frequency
+    prior's mean average precision."""
+    assert fs.val_frames is not None and fs.val_labels is not None
+    val_frames, val_labels = fs.val_frames, fs.val_labels
+    with torch.no_grad():
+        scores = torch.cat([model(normalise(torch.from_numpy(val_frames[i:i + 64]))).sigmoid()
+                            for i in range(0, len(val_frames), 64)]).numpy()
+    m_ap, n_cls = average_precision(scores, val_labels)
+    prior_ap, _ = average_precision(np.broadcast_to(fs.labels.mean(axis=0), val_labels.shape).copy(), val_labels)
+    pred = scores > 0.5
+    tp = float((pred & (val_labels > 0.5)).sum())
+    f1 = 2 * tp / max(float(pred.sum() + (val_labels > 0.5).sum()), 1.0)
+    return {"val_frames": int(len(val_frames)), "val_source": fs.val_source,
+            "val_mean_average_precision": round(m_ap, 4), "val_classes": n_cls,
+            "val_map_of_class_frequency_prior": round(prior_ap, 4), "val_micro_f1": round(f1, 4)}
 
 
 def _loss_plot(losses: list[float], path: Path, stats: dict[str, Any]) -> None:
