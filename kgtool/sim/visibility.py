@@ -16,6 +16,7 @@ Its box is the projection of its whole 3-D box, clipped to the near plane and to
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,26 +33,89 @@ CLOSED_CONTAINERS = frozenset({"Fridge", "Cabinet", "Drawer", "Microwave", "Safe
 
 
 def compute_visibility(world: Any) -> None:
-    """Fill ``world.visible_ptr/obj/box`` from the scene's boxes (the rule in the module docstring)."""
+    """Fill ``world.visible_ptr/obj/box`` from the scene's boxes (the rule in the module docstring).
+
+    One call per cell of the agent, each a few array operations over the points near it
+    (benchmarks/scenes_generate.py times it against a naive per-state baseline)."""
     cfg = world.config
-    camera = cfg.camera
     n_obj = len(world.objects)
     S = world.n_states
     centers, sizes = world._object_arrays()
     box_min, box_max = centers - sizes / 2, centers + sizes / 2
-    corners = cam.box_corners(centers, sizes) if n_obj else np.zeros((0, 8, 3))
     types = [o.type for o in world.objects]
+    points, owner = _visibility_points(centers, sizes, cfg.sample_spacing)
+    occ_min, occ_max, occ_obj = _occluders(world, types, sizes, box_min, box_max)
+    bases = cam.camera_bases(
+        np.repeat(np.array(cfg.rotations, dtype=np.float64), len(cfg.horizons)),
+        np.tile(np.array(cfg.horizons, dtype=np.float64), len(cfg.rotations)),
+    )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
+    g = _Geometry(
+        points=points, owner=owner, box_min=box_min, box_max=box_max,
+        container_of=_containers(types, centers, sizes, box_min, box_max),
+        occ_min=occ_min, occ_max=occ_max, occ_obj=occ_obj,
+        dist=(cam.horizontal_distance_to_boxes(world.cell_xz, box_min, box_max) if n_obj
+              else np.zeros((len(world.cell_xz), 0))),
+        occ_dist=cam.horizontal_distance_to_boxes(world.cell_xz, occ_min, occ_max) if len(occ_min) else None,
+        bases_t=np.ascontiguousarray(bases.transpose(0, 2, 1)), n_orient=world.n_orientations, cy=world.camera_y,
+    )
+    out_state: list[np.ndarray] = []
+    out_obj: list[np.ndarray] = []
+    for k in range(len(world.cell_xz)):
+        seen = _visible_from_cell(world, g, k)
+        if seen is not None:
+            out_state.append(seen[0])
+            out_obj.append(seen[1])
+    if out_state:
+        st = np.concatenate(out_state).astype(np.int64)
+        ob = np.concatenate(out_obj).astype(np.int32)
+        order = np.lexsort((ob, st))
+        st, ob = st[order], ob[order]
+        corners = cam.box_corners(centers, sizes) if n_obj else np.zeros((0, 8, 3))
+        bx = _boxes(world, st, ob, corners, g)
+    else:
+        st, ob, bx = np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 4), np.float32)
+    world.visible_ptr = np.zeros(S + 1, dtype=np.int64)
+    np.cumsum(np.bincount(st, minlength=S), out=world.visible_ptr[1:])
+    world.visible_obj = ob
+    world.visible_box = bx
 
-    # visibility points of every object
+
+@dataclass
+class _Geometry:
+    """The scene's arrays every cell's visibility test reads."""
+
+    points: np.ndarray  # (P, 3) visibility points of every object
+    owner: np.ndarray  # (P,) the object each point belongs to
+    box_min: np.ndarray  # (N, 3) object boxes
+    box_max: np.ndarray
+    container_of: list[list[int]]  # per object, the closed containers that hold it
+    occ_min: np.ndarray  # (M, 3) occluder boxes: opaque objects, then walls
+    occ_max: np.ndarray
+    occ_obj: np.ndarray  # (M,) the object of each occluder (-1: a wall)
+    dist: np.ndarray  # (cells, N) floor-plane distance from each cell to each object's box
+    occ_dist: np.ndarray | None  # (cells, M) the same to each occluder (None without occluders)
+    bases_t: np.ndarray  # (O, 3, 3) camera bases, transposed, one per orientation
+    n_orient: int
+    cy: float  # the camera's height
+
+
+def _visibility_points(centers: np.ndarray, sizes: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every object's visibility points, concatenated, and the index of the object each belongs to."""
     pts_list, owner_list = [], []
-    for i in range(n_obj):
-        p = cam.sample_points(centers[i], sizes[i], spacing=cfg.sample_spacing)
+    for i in range(len(centers)):
+        p = cam.sample_points(centers[i], sizes[i], spacing=spacing)
         pts_list.append(p)
         owner_list.append(np.full(len(p), i, dtype=np.int64))
     points = np.concatenate(pts_list) if pts_list else np.zeros((0, 3))
     owner = np.concatenate(owner_list) if owner_list else np.zeros(0, dtype=np.int64)
+    return points, owner
 
-    # occluders: objects that are not see-through, plus wall boxes of the room shell
+
+def _occluders(world: Any, types: list[str], sizes: np.ndarray, box_min: np.ndarray,
+               box_max: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The boxes that block the line of sight: objects that are not see-through (and not too small), plus the
+    room shell's wall boxes; with the object of each (-1 for a wall)."""
+    cfg = world.config
     occ_obj = np.array([i for i, t in enumerate(types)
                         if t not in SEE_THROUGH and max(sizes[i]) >= cfg.occluder_min_size], dtype=np.int64)
     occ_min, occ_max = box_min[occ_obj], box_max[occ_obj]
@@ -62,8 +126,13 @@ def compute_visibility(world: Any) -> None:
         occ_min = np.concatenate([occ_min, wc - ws / 2])
         occ_max = np.concatenate([occ_max, wc + ws / 2])
         occ_obj = np.concatenate([occ_obj, np.full(len(wc), -1, dtype=np.int64)])
+    return occ_min, occ_max, occ_obj
 
-    # objects hidden inside closed containers: (object, container) pairs
+
+def _containers(types: list[str], centers: np.ndarray, sizes: np.ndarray, box_min: np.ndarray,
+                box_max: np.ndarray) -> list[list[int]]:
+    """Per object, the closed containers whose box holds its centre (and which are larger than it)."""
+    n_obj = len(types)
     container_of: list[list[int]] = [[] for _ in range(n_obj)]
     vol = sizes.prod(axis=1) if n_obj else np.zeros(0)
     for j in range(n_obj):
@@ -73,87 +142,70 @@ def compute_visibility(world: Any) -> None:
         for inner in np.flatnonzero(inside):
             if inner != j and types[inner] not in CLOSED_CONTAINERS and vol[inner] < vol[j]:
                 container_of[inner].append(j)
+    return container_of
 
-    bases = cam.camera_bases(
-        np.repeat(np.array(cfg.rotations, dtype=np.float64), len(cfg.horizons)),
-        np.tile(np.array(cfg.horizons, dtype=np.float64), len(cfg.rotations)),
-    )  # (O, 3, 3), orientation o = rot_index * n_hor + hor_index
-    bases_t = np.ascontiguousarray(bases.transpose(0, 2, 1))
+
+def _visible_from_cell(world: Any, g: _Geometry, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(state, object) pairs visible from cell ``k``'s orientations, as two arrays; None when there are none."""
+    cfg = world.config
+    cand = np.flatnonzero(g.dist[k] <= cfg.visibility_distance)
+    if cand.size == 0:
+        return None
+    origin = np.array([world.cell_xz[k, 0], g.cy, world.cell_xz[k, 1]])
+    in_cand = np.zeros(len(g.dist[k]), dtype=bool)
+    in_cand[cand] = True
+    sel = in_cand[g.owner]
+    # points outside every frustum's vertical range (elevation beyond the pitch +- half the field of
+    # view) can never be seen from this cell: drop them before the line-of-sight test
+    rel_all = g.points[sel] - origin
+    elev = np.degrees(np.arctan2(rel_all[:, 1], np.hypot(rel_all[:, 0], rel_all[:, 2])))
     h_min, h_max = min(cfg.horizons), max(cfg.horizons)
-    n_orient = world.n_orientations  # O in the shapes below
-    cy = world.camera_y
-    dist = (cam.horizontal_distance_to_boxes(world.cell_xz, box_min, box_max) if n_obj
-            else np.zeros((len(world.cell_xz), 0)))
-    occ_dist = cam.horizontal_distance_to_boxes(world.cell_xz, occ_min, occ_max) if len(occ_min) else None
+    sel[sel] = (elev < -h_min + cfg.fov / 2) & (elev > -h_max - cfg.fov / 2)
+    q, q_owner = g.points[sel], g.owner[sel]
+    if len(q) == 0:
+        return None
+    ok = np.ones(len(q), dtype=bool)
+    # contents of closed containers: hidden unless the camera is inside the container
+    for ci in cand:
+        for j in g.container_of[ci]:
+            if not np.all((origin >= g.box_min[j]) & (origin <= g.box_max[j])):
+                ok[q_owner == ci] = False
+    if cfg.occlusion and g.occ_dist is not None and ok.any():
+        reach = np.sqrt(((q[:, [0, 2]] - origin[[0, 2]]) ** 2).sum(axis=1)).max()
+        near_occ = np.flatnonzero(g.occ_dist[k] <= reach)
+        if near_occ.size:
+            idx_ok = np.flatnonzero(ok)
+            blocked = cam.segments_blocked(origin, q[idx_ok], g.occ_min[near_occ], g.occ_max[near_occ])
+            # an object never occludes itself
+            blocked &= g.occ_obj[near_occ][None, :] != q_owner[idx_ok][:, None]
+            ok[idx_ok[blocked.any(axis=1)]] = False
+    if not ok.any():
+        return None
+    q, q_owner = q[ok], q_owner[ok]
+    local = np.searchsorted(cand, q_owner)
+    rel = q - origin
+    cam_pts = np.matmul(rel[None], g.bases_t)  # (O, P, 3)
+    inview = cam.in_frustum(cam_pts, cfg.camera)  # (O, P)
+    vis = np.zeros((g.n_orient, len(cand)), dtype=bool)
+    oi, pi = np.nonzero(inview)
+    vis[oi, local[pi]] = True
+    vo, vc = np.nonzero(vis)
+    if vo.size == 0:
+        return None
+    return k * g.n_orient + vo, cand[vc]
 
-    out_state: list[np.ndarray] = []
-    out_obj: list[np.ndarray] = []
-    for k in range(len(world.cell_xz)):
-        cand = np.flatnonzero(dist[k] <= cfg.visibility_distance)
-        if cand.size == 0:
-            continue
-        origin = np.array([world.cell_xz[k, 0], cy, world.cell_xz[k, 1]])
-        in_cand = np.zeros(n_obj, dtype=bool)
-        in_cand[cand] = True
-        sel = in_cand[owner]
-        # points outside every frustum's vertical range (elevation beyond the pitch +- half the field of
-        # view) can never be seen from this cell: drop them before the line-of-sight test
-        rel_all = points[sel] - origin
-        elev = np.degrees(np.arctan2(rel_all[:, 1], np.hypot(rel_all[:, 0], rel_all[:, 2])))
-        sel[sel] = (elev < -h_min + cfg.fov / 2) & (elev > -h_max - cfg.fov / 2)
-        q, q_owner = points[sel], owner[sel]
-        if len(q) == 0:
-            continue
-        ok = np.ones(len(q), dtype=bool)
-        # contents of closed containers: hidden unless the camera is inside the container
-        for ci in cand:
-            for j in container_of[ci]:
-                if not np.all((origin >= box_min[j]) & (origin <= box_max[j])):
-                    ok[q_owner == ci] = False
-        if cfg.occlusion and occ_dist is not None and ok.any():
-            reach = np.sqrt(((q[:, [0, 2]] - origin[[0, 2]]) ** 2).sum(axis=1)).max()
-            near_occ = np.flatnonzero(occ_dist[k] <= reach)
-            if near_occ.size:
-                idx_ok = np.flatnonzero(ok)
-                blocked = cam.segments_blocked(origin, q[idx_ok], occ_min[near_occ], occ_max[near_occ])
-                # an object never occludes itself
-                blocked &= occ_obj[near_occ][None, :] != q_owner[idx_ok][:, None]
-                ok[idx_ok[blocked.any(axis=1)]] = False
-        if not ok.any():
-            continue
-        q, q_owner = q[ok], q_owner[ok]
-        local = np.searchsorted(cand, q_owner)
-        rel = q - origin
-        cam_pts = np.matmul(rel[None], bases_t)  # (O, P, 3)
-        inview = cam.in_frustum(cam_pts, camera)  # (O, P)
-        vis = np.zeros((n_orient, len(cand)), dtype=bool)
-        oi, pi = np.nonzero(inview)
-        vis[oi, local[pi]] = True
-        vo, vc = np.nonzero(vis)
-        if vo.size == 0:
-            continue
-        out_state.append(k * n_orient + vo)
-        out_obj.append(cand[vc])
 
-    if out_state:
-        st = np.concatenate(out_state).astype(np.int64)
-        ob = np.concatenate(out_obj).astype(np.int32)
-        order = np.lexsort((ob, st))
-        st, ob = st[order], ob[order]
-        # boxes of all visible (state, object) pairs at once: corners in each state's camera frame
-        cell = st // n_orient
-        origins = np.stack([world.cell_xz[cell, 0], np.full(len(st), cy), world.cell_xz[cell, 1]], axis=1)
-        bx = np.empty((len(st), 4), dtype=np.float32)
-        for a in range(0, len(st), 65536):  # bounded memory for very large scenes
-            b = slice(a, a + 65536)
-            cc = np.matmul(corners[ob[b]] - origins[b, None, :], bases_t[st[b] % n_orient])  # (n, 8, 3)
-            bx[b] = cam.project_box_corners(cc, camera)[0]
-    else:
-        st, ob, bx = np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros((0, 4), np.float32)
-    world.visible_ptr = np.zeros(S + 1, dtype=np.int64)
-    np.cumsum(np.bincount(st, minlength=S), out=world.visible_ptr[1:])
-    world.visible_obj = ob
-    world.visible_box = bx
+def _boxes(world: Any, st: np.ndarray, ob: np.ndarray, corners: np.ndarray, g: _Geometry) -> np.ndarray:
+    """The image boxes of all visible (state, object) pairs at once: corners in each state's camera frame,
+    projected and clipped."""
+    cell = st // g.n_orient
+    origins = np.stack([world.cell_xz[cell, 0], np.full(len(st), g.cy), world.cell_xz[cell, 1]], axis=1)
+    bx = np.empty((len(st), 4), dtype=np.float32)
+    for a in range(0, len(st), 65536):  # bounded memory for very large scenes
+        b = slice(a, a + 65536)
+        cc = np.matmul(corners[ob[b]] - origins[b, None, :], g.bases_t[st[b] % g.n_orient])  # (n, 8, 3)
+        bx[b] = cam.project_box_corners(cc, world.config.camera)[0]
+    return bx
 
 
 def apply_offline(world: Any, offline: dict[str, Any]) -> None:
