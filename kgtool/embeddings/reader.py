@@ -25,7 +25,7 @@ from array import array
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -157,8 +157,6 @@ def scan_glove(
     for t in wanted:
         if " " in t:
             raise KgtoolError(f"internal: wanted token {t!r} contains a space")
-    wanted_b = {t.encode("utf-8"): t for t in wanted}
-    wanted_set = frozenset(wanted_b)
     hasher = Hasher() if compute_sha256 else None
     try:
         read, close, compression, member_name, total, position = open_stream(path, member, hasher)
@@ -167,22 +165,116 @@ def scan_glove(
         if hasher is not None:
             hasher.abandon()
         raise
-    hits: dict[str, RawHit] = {}
-    dup_hits: Counter = Counter()
-    token_hashes = array("q")
-    malformed = 0
-    malformed_examples: list[int] = []
-    lines_read = 0
-    d = -1
-    header = False
-    spaces_per_line = 0
-    rest = b""
-    first_block = True
-    eq = np.empty(BLOCK, dtype=bool)  # reused: no fresh 4 MiB array per block
+    scan = _Scan(path, dim, {t.encode("utf-8"): t for t in wanted})
+    try:
+        while True:
+            chunk = read(BLOCK)
+            # a block without a line end (a line longer than a block) is kept for the next: no progress yet
+            if (scan.block(chunk) if chunk else scan.last_line()) and progress is not None:
+                progress(position(), total)
+            if not chunk:
+                break
+    except BaseException:
+        if hasher is not None:
+            hasher.abandon()
+        raise
+    finally:
+        close()
+    if scan.lines_read == 0 or scan.d < 0:
+        raise KgtoolError(f"{path}: empty file (no vectors)")
+    digest = hasher.close() if hasher is not None else None
+    return scan.result(member_name, compression, digest)
 
-    def look_at_each_line(lines, base: int, skip_first: bool) -> tuple[list[bytes], list[bytes]]:
+
+class _Scan:
+    """One pass over a GloVe file, block by block: the wanted tokens' first lines, the malformed lines and a
+    hash of every well-formed line's token (for the duplicate count).
+
+    The per-line work stays in list comprehensions and local variables inside :meth:`block` (a call per 4 MiB
+    block, not per line); benchmarks/glove_export.py times the whole reader against a bare line loop."""
+
+    def __init__(self, path: Path, dim: int | None, wanted_b: dict[bytes, str]):
+        self.path, self.dim = path, dim
+        self.wanted_b = wanted_b
+        self.wanted_set = frozenset(wanted_b)
+        self.hits: dict[str, RawHit] = {}
+        self.dup_hits: Counter = Counter()
+        self.token_hashes = array("q")
+        self.malformed = 0
+        self.malformed_examples: list[int] = []
+        self.lines_read = 0
+        self.d = -1
+        self.header = False
+        self.spaces_per_line = 0
+        self.rest = b""  # the partial last line of the previous block
+        self.first_block = True
+        self.eq = np.empty(BLOCK, dtype=bool)  # reused: no fresh 4 MiB array per block
+
+    def block(self, chunk: bytes) -> bool:
+        """Take in one block; False when it holds no line end (the line goes on in the next block)."""
+        tail_start = chunk.rfind(b"\n") + 1
+        if tail_start == 0:
+            self.rest += chunk  # a line longer than a block: keep reading
+            return False
+        rest = self.rest
+        skip_first = False
+        if self.first_block:
+            self.first_block = False
+            sample = (rest + chunk[: 1 << 20]).split(b"\n", SAMPLE_LINES + 1)[: SAMPLE_LINES + 1]
+            self.d, self.header, trailing = _detect(self.path, sample, self.dim)
+            self.spaces_per_line = self.d + trailing
+            skip_first = self.header
+        # the cheap pass: each line's first field; lines are made one at a time (cache-friendly)
+        bio = io.BytesIO(chunk)
+        first = bio.readline()
+        first_end = len(first)
+        if rest:
+            first = rest + first
+        heads = [first[: first.find(b" ")]]
+        heads += [ln[: ln.find(b" ")] for ln in bio]
+        new_rest = chunk[tail_start:]
+        if new_rest:
+            heads.pop()  # the partial last line, completed by the next block
+        n = len(heads)
+        base = self.lines_read  # the line number of the block's first line is base + 1
+        self.lines_read += n
+        view = np.frombuffer(chunk, np.uint8)
+        eq = self.eq
+        np.equal(view, 32, out=eq[: view.size])
+        nspaces = int(np.count_nonzero(eq[: view.size])) + rest.count(b" ") - new_rest.count(b" ")
+        if skip_first or nspaces != self.spaces_per_line * n:
+            # not every line has exactly D values: look at each line
+            heads, good_heads = self._look_at_each_line(_block_lines(first, chunk, first_end, n), base, skip_first)
+        else:
+            good_heads = heads
+        self.rest = new_rest
+        self._keep_hits(heads, lambda k: _block_lines(first, chunk, first_end, k), base)
+        self.token_hashes.extend(map(hash, good_heads))
+        return True
+
+    def last_line(self) -> bool:
+        """Take in the file's last line when it has no newline; False when there is none."""
+        if not self.rest:
+            return False
+        lines = [self.rest]
+        skip_first = False
+        if self.first_block:
+            self.first_block = False
+            self.d, self.header, _trailing = _detect(self.path, lines, self.dim)
+            skip_first = self.header
+        base = self.lines_read
+        self.lines_read += 1
+        heads, good_heads = self._look_at_each_line(lines, base, skip_first)
+        self.rest = b""
+        self._keep_hits(heads, lambda _k: lines, base)
+        self.token_hashes.extend(map(hash, good_heads))
+        return True
+
+    def _look_at_each_line(self, lines, base: int, skip_first: bool) -> tuple[list[bytes], list[bytes]]:
         """Heads (first fields, or whole tokens with spaces) of every line, and those of well-formed lines."""
-        nonlocal malformed
+        d = self.d
+        malformed_examples = self.malformed_examples
+        malformed = 0
         heads, good = [], []
         for j, ln in enumerate(lines):
             stripped = ln.rstrip(b"\r\n").rstrip(b" ")
@@ -200,104 +292,44 @@ def scan_glove(
             h = stripped.rsplit(b" ", d)[0] if c > d else stripped[: stripped.find(b" ")]
             heads.append(h)
             good.append(h)
+        self.malformed += malformed
         return heads, good
 
-    try:
-        while True:
-            chunk = read(BLOCK)
-            final = not chunk
-            if final:
-                if not rest:
-                    break
-                lines = [rest]  # the last line has no newline
-                skip_first = False
-                if first_block:
-                    first_block = False
-                    d, header, trailing = _detect(path, lines, dim)
-                    skip_first = header
-                base = lines_read
-                lines_read += 1
-                heads, good_heads = look_at_each_line(lines, base, skip_first)
-                rest = b""
+    def _keep_hits(self, heads: list[bytes], lines_upto: Callable[[int], Any], base: int) -> None:
+        """Keep the first line of every wanted token among ``heads`` (``lines_upto(k)``: the block's first
+        ``k`` lines); later ones are counted as duplicates."""
+        found = self.wanted_set.intersection(heads)
+        if not found:
+            return
+        last = max(j for j, h in enumerate(heads) if h in found)
+        d = self.d
+        for j, (h, ln) in enumerate(zip(heads[: last + 1], lines_upto(last + 1))):
+            if h not in found:
+                continue
+            stripped = ln.rstrip(b"\r\n").rstrip(b" ")
+            parts = stripped.rsplit(b" ", d)
+            if len(parts) == d + 1 and parts[0] != h:
+                continue  # a longer token with spaces that starts with a wanted word
+            token = self.wanted_b[h]
+            if token in self.hits:
+                self.dup_hits[token] += 1
             else:
-                tail_start = chunk.rfind(b"\n") + 1
-                if tail_start == 0:
-                    rest += chunk  # a line longer than a block: keep reading
-                    continue
-                skip_first = False
-                if first_block:
-                    first_block = False
-                    sample = (rest + chunk[: 1 << 20]).split(b"\n", SAMPLE_LINES + 1)[: SAMPLE_LINES + 1]
-                    d, header, trailing = _detect(path, sample, dim)
-                    spaces_per_line = d + trailing
-                    skip_first = header
-                # the cheap pass: each line's first field; lines are made one at a time (cache-friendly)
-                bio = io.BytesIO(chunk)
-                first = bio.readline()
-                first_end = len(first)
-                if rest:
-                    first = rest + first
-                heads = [first[: first.find(b" ")]]
-                heads += [ln[: ln.find(b" ")] for ln in bio]
-                new_rest = chunk[tail_start:]
-                if new_rest:
-                    heads.pop()  # the partial last line, completed by the next block
-                n = len(heads)
-                base = lines_read  # the line number of the block's first line is base + 1
-                lines_read += n
-                view = np.frombuffer(chunk, np.uint8)
-                np.equal(view, 32, out=eq[: view.size])
-                nspaces = int(np.count_nonzero(eq[: view.size])) + rest.count(b" ") - new_rest.count(b" ")
-                lines = None
-                if skip_first or nspaces != spaces_per_line * n:
-                    # not every line has exactly D values: look at each line
-                    heads, good_heads = look_at_each_line(_block_lines(first, chunk, first_end, n), base,
-                                                          skip_first)
-                else:
-                    good_heads = heads
-                rest = new_rest
-            found = wanted_set.intersection(heads)
-            if found:
-                last = max(j for j, h in enumerate(heads) if h in found)
-                if lines is None:
-                    lines = _block_lines(first, chunk, first_end, last + 1)
-                for j, (h, ln) in enumerate(zip(heads[: last + 1], lines)):
-                    if h not in found:
-                        continue
-                    stripped = ln.rstrip(b"\r\n").rstrip(b" ")
-                    parts = stripped.rsplit(b" ", d)
-                    if len(parts) == d + 1 and parts[0] != h:
-                        continue  # a longer token with spaces that starts with a wanted word
-                    token = wanted_b[h]
-                    if token in hits:
-                        dup_hits[token] += 1
-                    else:
-                        hits[token] = RawHit(base + j + 1, stripped)
-            token_hashes.extend(map(hash, good_heads))
-            if progress is not None:
-                progress(position(), total)
-            if final:
-                break
-    except BaseException:
-        if hasher is not None:
-            hasher.abandon()
-        raise
-    finally:
-        close()
-    if lines_read == 0 or d < 0:
-        raise KgtoolError(f"{path}: empty file (no vectors)")
-    digest = hasher.close() if hasher is not None else None
-    valid = len(token_hashes)
-    if valid == 0:
-        first_bad = malformed_examples[0] if malformed_examples else 1
-        raise KgtoolError(f"{path}: no well-formed vector lines (line {first_bad})")
-    ordered = np.sort(np.frombuffer(token_hashes, dtype=np.int64))
-    duplicates = int(np.count_nonzero(ordered[1:] == ordered[:-1]))
-    return ScanResult(
-        path=path, member=member_name, compression=compression, dim=d, header=header,
-        lines_read=lines_read, vectors_read=valid, malformed=malformed, malformed_examples=malformed_examples,
-        duplicates=duplicates, hits=hits, duplicate_hits=dup_hits, sha256=digest,
-    )
+                self.hits[token] = RawHit(base + j + 1, stripped)
+
+    def result(self, member_name: str | None, compression: str, digest: str | None) -> ScanResult:
+        """The scan's result; an error when no line was well-formed."""
+        valid = len(self.token_hashes)
+        if valid == 0:
+            first_bad = self.malformed_examples[0] if self.malformed_examples else 1
+            raise KgtoolError(f"{self.path}: no well-formed vector lines (line {first_bad})")
+        ordered = np.sort(np.frombuffer(self.token_hashes, dtype=np.int64))
+        duplicates = int(np.count_nonzero(ordered[1:] == ordered[:-1]))
+        return ScanResult(
+            path=self.path, member=member_name, compression=compression, dim=self.d, header=self.header,
+            lines_read=self.lines_read, vectors_read=valid, malformed=self.malformed,
+            malformed_examples=self.malformed_examples, duplicates=duplicates, hits=self.hits,
+            duplicate_hits=self.dup_hits, sha256=digest,
+        )
 
 
 __all__ = ["scan_glove", "ScanResult", "RawHit", "parse_vector"]
