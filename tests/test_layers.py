@@ -144,3 +144,54 @@ def test_every_function_level_import_says_why_it_is_lazy():
                     if "# lazy: " not in text:
                         unmarked.append(f"{path.relative_to(ROOT.parent)}:{node.lineno}")
     assert sorted(set(unmarked)) == []
+
+
+LONGEST_FUNCTION = 80  # lines, from ``def`` to the last line of the body
+KEPT_WHOLE = "Kept whole"  # the docstring marker of a longer function, with the reason and its benchmark
+# functions still over the limit, each owned by an open issue (remove the line when it is split)
+ALLOWED_LONG: set[str] = {
+    "kgtool/train/loop.py:_loop",  # issue 37 item 2: split along its jobs on its own branch
+    "kgtool/train/runs.py:_train_as_writer",  # issue 37 item 2: the same
+}
+
+
+def _unexplained_long_functions(source: str, where: str) -> list[str]:
+    """``where:name (N lines)`` of every function (methods and nested ones included) in ``source`` longer than
+    LONGEST_FUNCTION lines whose docstring lacks KEPT_WHOLE or a benchmarks/ script."""
+    out = []
+    for fn in ast.walk(ast.parse(source)):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        assert fn.end_lineno is not None
+        lines = fn.end_lineno - fn.lineno + 1
+        doc = ast.get_docstring(fn) or ""
+        if lines > LONGEST_FUNCTION and (KEPT_WHOLE not in doc or "benchmarks/" not in doc):
+            out.append(f"{where}:{fn.name} ({lines} lines)")
+    return out
+
+
+def test_no_function_runs_over_80_lines_without_its_reason():
+    """Issue 37: a function over 80 lines is split into functions with one job each, or its docstring says
+    "Kept whole" with the reason (a hot loop kept whole for speed) and names the benchmarks/ script that times
+    it."""
+    unexplained = []
+    for _name, path in sorted(_modules().items()):
+        where = path.relative_to(ROOT.parent).as_posix()
+        unexplained += [u for u in _unexplained_long_functions(path.read_text(encoding="utf-8"), where)
+                        if u.rsplit(" (", 1)[0] not in ALLOWED_LONG]
+    assert unexplained == []
+
+
+def _function(lines: int, doc: str = "", indent: str = "") -> str:
+    body = "".join(f"{indent}    x{i} = {i}\n" for i in range(lines - 1 - (1 if doc else 0)))
+    return f"{indent}def f():\n" + (f'{indent}    """{doc}"""\n' if doc else "") + body
+
+
+def test_the_long_function_rule_flags_what_it_should():
+    assert _unexplained_long_functions(_function(80), "m.py") == []
+    assert _unexplained_long_functions(_function(81), "m.py") == ["m.py:f (81 lines)"]
+    assert _unexplained_long_functions(_function(81, "A loop."), "m.py") == ["m.py:f (81 lines)"]
+    assert _unexplained_long_functions(_function(81, "Kept whole for speed."), "m.py") == ["m.py:f (81 lines)"]
+    assert _unexplained_long_functions(_function(81, "Kept whole for speed: benchmarks/b.py."), "m.py") == []
+    method = "class C:\n" + _function(81, indent="    ")
+    assert _unexplained_long_functions(method, "m.py") == ["m.py:f (81 lines)"]

@@ -89,6 +89,15 @@ def count_relationships(
 
 
 def _count(path, mapper, canon, predicate_filter, on_progress, decode) -> Counts:
+    """The counting pass: the fast path's loop over msgspec structs when ``decode`` is given, else the exact
+    path's over dicts; raises _FastPathFailed when the fast path meets what it does not handle.
+
+    Kept whole for speed: its loops run once per relationship (tens of millions on Visual Genome), reading the
+    name, synset and predicate tables through local variables and local closures, and they are written out
+    twice (structs, dicts) so that no relationship pays a function call. Splitting the body would turn those
+    locals into attribute or argument lookups on every relationship. Timed by benchmarks/vg_benchmark.py (its
+    "counting pass alone" contender), figures in BENCHMARKS.md's "build-graph" section.
+    """
     v = len(mapper.types)
     names: dict[str, list] = {}  # raw VG name -> [type index (-1: none), occurrences, Match]
     synset_idx: dict[str, int] = {}  # synset -> type index of its lemma (-1: none)

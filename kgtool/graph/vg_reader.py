@@ -140,6 +140,12 @@ def iter_records(
     it, or a top level that is not a list of objects, is "not Visual Genome's schema". ``on_progress(done,
     total)`` is called after each chunk. ``position`` (optional) is updated so that callers can name the
     record in their own error messages.
+
+    Kept whole for speed: the buffer, its position and the chunk reader are locals shared with two local
+    closures (``fill``, ``skip_ws``), so that the per-record and per-whitespace steps read no attributes; a
+    reader object with methods would pay an attribute lookup on each. It reads objects.json and every file the
+    fast path gives up on; benchmarks/vg_benchmark.py timed it as the whole counting pass before the fast path
+    existed (BENCHMARKS.md, "build-graph": "with only the exact reader").
     """
     path = Path(path)
     src = open_source(path, member_hint=f"{kind}.json")
