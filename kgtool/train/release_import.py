@@ -37,7 +37,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -325,7 +325,7 @@ def import_release(store: ArtifactStore, cfg: ImportConfig, checkpoint: Path | s
     return ImportResult(build.artifact, False, model_name, notes)
 
 
-def _savn_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | str | None, types: Sequence[str],
+def _savn_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | str | None, types: tuple[str, ...],
                  notes: list[str]) -> tuple[np.ndarray, int, np.ndarray]:
     """A SAVN-family checkpoint's word vectors (from ``glove``: it holds none), hidden size and (empty) graph."""
     if glove is None:
@@ -340,7 +340,7 @@ def _savn_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | s
 
 
 def _mjolnir_inputs(checkpoint: Path, sd: dict[str, Any], fmt: str, glove: Path | str | None,
-                    graph: Path | str | None, types: Sequence[str],
+                    graph: Path | str | None, types: tuple[str, ...],
                     notes: list[str]) -> tuple[np.ndarray, int, np.ndarray]:
     """A MJOLNIR checkpoint's own word vectors (checked against ``glove`` when given), hidden size and graph
     (its A, binarised; ``graph`` read for the note on how far the trained A moved from it)."""
