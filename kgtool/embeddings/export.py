@@ -217,6 +217,8 @@ def _glove_vectors(begin: _Begin, path: Path, cfg: ExportConfig, vocab: Vocabula
         r = resolve(cands[t], scan.hits)
         if r is not None:
             used.update(r[1])
+    # parsed before the notes below: a malformed used line is the one error line, without them
+    vectors = {t: scan.vector(t) for t in sorted(used, key=lambda u: scan.hits[u].lineno)}
     source = {"kind": "glove", "path": str(path), "size": st.st_size, "sha256": build.inputs["glove"]["sha256"],
               "compression": scan.compression, "member": scan.member, "dim": scan.dim, "header_line": scan.header}
     stats = {
@@ -229,10 +231,8 @@ def _glove_vectors(begin: _Begin, path: Path, cfg: ExportConfig, vocab: Vocabula
         log(f"{path}: {scan.duplicates} duplicate tokens; the first line of each was kept")
     if scan.malformed:
         log(f"{path}: {scan.malformed} malformed lines skipped (first at line {scan.malformed_examples[0]})")
-    return _Vectors(
-        build, scan.dim, {t: scan.vector(t) for t in sorted(used, key=lambda u: scan.hits[u].lineno)},
-        {t: f"line {scan.hits[t].lineno}" for t in used}, source, stats, f"glove:{path.name}",
-    )
+    return _Vectors(build, scan.dim, vectors, {t: f"line {scan.hits[t].lineno}" for t in used}, source, stats,
+                    f"glove:{path.name}")
 
 
 def _resolve_types(cfg: ExportConfig, vocab: Vocabulary, cands: dict[str, list[Candidate]], got: _Vectors,
