@@ -29,16 +29,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.graph_activity import ActivityTally
-from kgtool.agents.lstm_sequence import lstm_over_steps
+from kgtool.agents.policy_head import LstmActorCritic
 from kgtool.errors import KgtoolError
 
-ACTION_EMBED = 10
 CONTEXT_DIM = 5
 FEATURE_ALIGN = 8  # node-feature width padded to a multiple of this (MjolnirO.graph_embedding)
-PREV_ACTION_MODES = ("index", "probs")
 GRAPH_UNITS = ("relu", "leaky", "norm")
 """The unit of the graph stages: the release's ReLU, a leaky ReLU (slope :data:`LEAKY_SLOPE`), or a ReLU of the
 narrow stages' pre-activations standardised over each state's nodes and units (:meth:`MjolnirO.unit`)."""
@@ -66,35 +63,9 @@ def normalize_adjacency(adjacency: np.ndarray) -> np.ndarray:
     return (inv[:, None] * a.T * inv[None, :]).astype(np.float32)
 
 
-def _norm_col_init(weight: torch.Tensor, std: float) -> None:
-    """Columns of unit norm scaled by ``std`` (the A3C actor/critic initialisation of the released code)."""
-    with torch.no_grad():
-        w = torch.randn_like(weight)
-        w *= std / torch.sqrt((w**2).sum(1, keepdim=True))
-        weight.copy_(w)
-
-
-def initial_recurrent_state(batch: int, hidden_size: int, prev_action: str) -> tuple[torch.Tensor, ...]:
-    """Zero (h, c) of an LSTM head; with ``prev_action="probs"`` also zero previous action probabilities."""
-    z = torch.zeros(batch, hidden_size)
-    if prev_action == "probs":
-        return z, z.clone(), torch.zeros(batch, NUM_ACTIONS)
-    return z, z.clone()
-
-
-def init_policy_head(lstm: nn.LSTMCell, actor: nn.Linear, critic: nn.Linear) -> None:
-    """The released code's initialisation of the LSTM + actor-critic head shared by every A3C model."""
-    _norm_col_init(actor.weight, 0.01)
-    _norm_col_init(critic.weight, 1.0)
-    for lin in (actor, critic):
-        nn.init.zeros_(lin.bias)
-    for name, p in lstm.named_parameters():
-        if "bias" in name:
-            nn.init.zeros_(p)
-
-
-class MjolnirO(nn.Module):
-    """MJOLNIR-o (``use_context_layer=True``) or its no-g ablation (``False``)."""
+class MjolnirO(LstmActorCritic):
+    """MJOLNIR-o (``use_context_layer=True``) or its no-g ablation (``False``); the recurrent head is
+    :class:`~kgtool.agents.policy_head.LstmActorCritic`."""
 
     a_hat: torch.Tensor  # a buffer, or a Parameter with train_adjacency
     word_vectors: torch.Tensor  # buffers
@@ -148,35 +119,13 @@ class MjolnirO(nn.Module):
             g = graph_embedding
         else:
             g = v * CONTEXT_DIM
-        if prev_action not in PREV_ACTION_MODES:
-            raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
-        self.prev_action = prev_action
         if graph_unit not in GRAPH_UNITS:
             raise KgtoolError(f"graph_unit must be {', '.join(GRAPH_UNITS[:-1])} or {GRAPH_UNITS[-1]}, "
                               f"not {graph_unit!r}")
         self.graph_unit = graph_unit
         self.activity: ActivityTally | None = None  # set by record_graph_activity (validation only)
-        self.embed_action: nn.Embedding | nn.Linear
-        if prev_action == "index":
-            self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
-        else:  # the release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
-            self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
-        self.dropout_p = float(dropout)
-        self.dropout = nn.Dropout(dropout)
-        self.lstm = nn.LSTMCell(ACTION_EMBED + v * CONTEXT_DIM + g, hidden_size)
-        self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
-        self.critic = nn.Linear(hidden_size, 1)
-        init_policy_head(self.lstm, self.actor, self.critic)
+        self.build_head(v * CONTEXT_DIM + g, hidden_size, dropout, prev_action)
         self._cache: torch.Tensor | None = None
-
-    # ----- recurrent state -----
-    def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
-        """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
-        return initial_recurrent_state(batch, self.hidden_size, self.prev_action)
-
-    @property
-    def lstm_input_size(self) -> int:
-        return self.lstm.input_size
 
     # ----- the per-rollout cache -----
     @property
@@ -270,55 +219,9 @@ class MjolnirO(nn.Module):
         if self.activity is not None:
             self.activity.add(stage, values, repeats)
 
-    def _action_input(self, obs: ObsBatch, prev_probs: torch.Tensor | None) -> torch.Tensor:
-        if self.prev_action == "index":
-            return self.embed_action(obs.prev_action)
-        return F.relu(self.embed_action(prev_probs))
-
-    def _lstm_input(self, obs: ObsBatch, graph: torch.Tensor, prev_probs: torch.Tensor | None) -> torch.Tensor:
-        joint = torch.cat([self._action_input(obs, prev_probs), obs.context.flatten(1), graph], dim=1)
-        if not self.training:
-            return joint
-        if obs.dropout_mask is not None:  # the trainer's own mask, so that its learning pass reuses it
-            return joint * obs.dropout_mask
-        return self.dropout(joint)
-
-    def _head(self, obs: ObsBatch, graph: torch.Tensor, state):
-        h, c = state[0], state[1]
-        prev_probs = state[2] if self.prev_action == "probs" else None
-        h, c = self.lstm(self._lstm_input(obs, graph, prev_probs), (h, c))
-        logits = self.actor(h)
-        if self.prev_action == "probs":
-            # detached: the release also back-propagates through the previous step's probabilities, which
-            # would tie every step of the learning pass to the one before (docs/train.md)
-            return logits, self.critic(h), (h, c, F.softmax(logits, dim=1).detach())
-        return logits, self.critic(h), (h, c)
-
-    def forward(self, obs: ObsBatch, state=None):
-        if state is None:
-            state = self.initial_state(obs.batch_size)
-        return self._head(obs, self.graph_embedding(obs.context), state)
-
-    # ----- the trainer's learning pass -----
-    def sequence_extra(self, state) -> torch.Tensor | None:
-        """What the learning pass needs from the acting pass's recurrent state at a step (previous probs)."""
-        return state[2] if self.prev_action == "probs" else None
-
-    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None,
-                         keep: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (N, 6) and values (N,) of a whole rollout in one pass.
-
-        ``obs`` holds the N valid steps in time-major order (step t's active rows in ascending order, then
-        step t + 1's), ``valid`` (T, B) marks them, ``state0`` is the recurrent state at the rollout's start
-        and ``extra`` the concatenated :meth:`sequence_extra` of each step. Equal to calling :meth:`forward`
-        step by step with the same dropout masks (tested); with ``prev_action="probs"`` the previous
-        probabilities are the ones recorded while acting (detached in both). ``keep`` (T, B) bool: False where
-        a row starts a new episode at step t (its recurrent state restarts from zeros; kgtool.train.refill).
-        """
-        graph = self.graph_embedding(obs.context)  # every step at once: one batch of N
-        x = self._lstm_input(obs, graph, extra)
-        h = lstm_over_steps(self.lstm, x, valid, state0, keep)
-        return self.actor(h), self.critic(h).squeeze(1)
+    def lstm_parts(self, obs: ObsBatch) -> list[torch.Tensor]:
+        """The LSTM input after the action embedding: the flattened context matrix and the graph embedding."""
+        return [obs.context.flatten(1), self.graph_embedding(obs.context)]
 
     def forward_reference(self, obs: ObsBatch, state=None):
         """The straightforward computation (one sample at a time, X built and multiplied in full)."""
@@ -337,4 +240,4 @@ class MjolnirO(nn.Module):
                 graphs.append(self.final_mapping(x))
             else:
                 graphs.append(x.reshape(1, -1))
-        return self._head(obs, torch.cat(graphs, dim=0), state)
+        return self.step(obs, [obs.context.flatten(1), torch.cat(graphs, dim=0)], state)

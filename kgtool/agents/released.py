@@ -31,7 +31,7 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.mjolnir import ACTION_EMBED
+from kgtool.agents.policy_head import ACTION_EMBED
 from kgtool.agents.registry import register_model
 from kgtool.agents.visual import (
     EMBED_DIM,

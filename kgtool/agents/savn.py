@@ -40,7 +40,7 @@ from torch import nn
 
 from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.fastops import deferred_linear
-from kgtool.agents.mjolnir import init_policy_head
+from kgtool.agents.policy_head import init_policy_head
 from kgtool.agents.registry import register_model
 from kgtool.errors import KgtoolError
 

@@ -32,7 +32,8 @@ from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
 from kgtool.agents.fastops import lstm_cell
 from kgtool.agents.lstm_sequence import lstm_over_steps
-from kgtool.agents.mjolnir import MjolnirO, init_policy_head, normalize_adjacency
+from kgtool.agents.mjolnir import MjolnirO, normalize_adjacency
+from kgtool.agents.policy_head import init_policy_head
 from kgtool.agents.registry import register_model
 from kgtool.agents.scene_gcn import SceneGCN
 from kgtool.errors import KgtoolError

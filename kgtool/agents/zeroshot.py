@@ -28,7 +28,8 @@ therefore runs only on weights trained on other targets: what carries it is its 
 what is in view and its place in the graph.
 
 The recurrent head (previous action, dropout on the LSTM input, actor, critic, the batched learning pass) is
-MJOLNIR-o's, so the trainer, the evaluator and resume treat it as they treat MJOLNIR-o.
+MJOLNIR-o's, :class:`~kgtool.agents.policy_head.LstmActorCritic`, so the trainer, the evaluator and resume
+treat it as they treat MJOLNIR-o.
 """
 
 from __future__ import annotations
@@ -40,17 +41,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from kgtool.actions import NUM_ACTIONS
 from kgtool.agents.base import ObsBatch
-from kgtool.agents.lstm_sequence import lstm_over_steps
-from kgtool.agents.mjolnir import (
-    ACTION_EMBED,
-    CONTEXT_DIM,
-    PREV_ACTION_MODES,
-    init_policy_head,
-    initial_recurrent_state,
-    normalize_adjacency,
-)
+from kgtool.agents.mjolnir import CONTEXT_DIM, normalize_adjacency
+from kgtool.agents.policy_head import LstmActorCritic
 from kgtool.errors import KgtoolError
 
 NODE_SIZE = 64
@@ -64,7 +57,7 @@ QUERIES = ("target", "learned")
 """The attention's query: from the target's word vector, or one learnt vector per head for every target."""
 
 
-class MjolnirZS(nn.Module):
+class MjolnirZS(LstmActorCritic):
     """The zero-shot model: shared per-node layers, attention over the nodes keyed by the target, an LSTM."""
 
     a_hat: torch.Tensor  # buffers (register_buffer)
@@ -88,10 +81,8 @@ class MjolnirZS(nn.Module):
             raise KgtoolError(f"node_input must be one of {', '.join(NODE_INPUTS)}, not {node_input!r}")
         if query not in QUERIES:
             raise KgtoolError(f"query must be one of {', '.join(QUERIES)}, not {query!r}")
-        if prev_action not in PREV_ACTION_MODES:
-            raise KgtoolError(f"prev_action must be one of {', '.join(PREV_ACTION_MODES)}, not {prev_action!r}")
         self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
-        self.prev_action, self.node_input, self.query_mode = prev_action, node_input, query
+        self.node_input, self.query_mode = node_input, query
         self.target_row = bool(target_row)
         a_hat = torch.from_numpy(normalize_adjacency(adjacency))
         linked = torch.from_numpy((adjacency > 0).astype(np.float32))
@@ -113,26 +104,7 @@ class MjolnirZS(nn.Module):
             self.query_vector = nn.Parameter(torch.randn(node_size) / math.sqrt(node_size))
         self.key = nn.Linear(node_size, node_size)
         self.value = nn.Linear(node_size, node_size)
-        self.embed_action: nn.Embedding | nn.Linear
-        if prev_action == "index":
-            self.embed_action = nn.Embedding(NUM_ACTIONS + 1, ACTION_EMBED)
-        else:  # as MJOLNIR-o's release: ReLU(Linear(6 -> 10)) of the previous step's action probabilities
-            self.embed_action = nn.Linear(NUM_ACTIONS, ACTION_EMBED)
-        self.dropout_p = float(dropout)
-        self.dropout = nn.Dropout(dropout)
-        self.lstm = nn.LSTMCell(ACTION_EMBED + 2 * node_size + (CONTEXT_DIM if target_row else 0), hidden_size)
-        self.actor = nn.Linear(hidden_size, NUM_ACTIONS)
-        self.critic = nn.Linear(hidden_size, 1)
-        init_policy_head(self.lstm, self.actor, self.critic)
-
-    # ----- recurrent state -----
-    def initial_state(self, batch: int) -> tuple[torch.Tensor, ...]:
-        """(h, c); with ``prev_action="probs"`` also the previous step's action probabilities (zeros first)."""
-        return initial_recurrent_state(batch, self.hidden_size, self.prev_action)
-
-    @property
-    def lstm_input_size(self) -> int:
-        return self.lstm.input_size
+        self.build_head(2 * node_size + (CONTEXT_DIM if target_row else 0), hidden_size, dropout, prev_action)
 
     # ----- the per-node layers -----
     def relations(self, target: torch.Tensor) -> torch.Tensor:
@@ -173,36 +145,6 @@ class MjolnirZS(nn.Module):
             pooled.append(obs.context[torch.arange(b), obs.target])
         return torch.cat(pooled, dim=-1)
 
-    # ----- the recurrent head (as MJOLNIR-o's) -----
-    def _lstm_input(self, obs: ObsBatch, pooled: torch.Tensor, prev_probs: torch.Tensor | None) -> torch.Tensor:
-        if self.prev_action == "index":
-            action = self.embed_action(obs.prev_action)
-        else:
-            action = F.relu(self.embed_action(prev_probs))
-        joint = torch.cat([action, pooled], dim=1)
-        if not self.training:
-            return joint
-        if obs.dropout_mask is not None:  # the trainer's own mask, so that its learning pass reuses it
-            return joint * obs.dropout_mask
-        return self.dropout(joint)
-
-    def forward(self, obs: ObsBatch, state=None):
-        if state is None:
-            state = self.initial_state(obs.batch_size)
-        prev_probs = state[2] if self.prev_action == "probs" else None
-        h, c = self.lstm(self._lstm_input(obs, self.pooled(obs), prev_probs), (state[0], state[1]))
-        logits = self.actor(h)
-        if self.prev_action == "probs":
-            return logits, self.critic(h), (h, c, F.softmax(logits, dim=1).detach())
-        return logits, self.critic(h), (h, c)
-
-    def sequence_extra(self, state) -> torch.Tensor | None:
-        """What the learning pass needs from the acting pass's recurrent state at a step (previous probs)."""
-        return state[2] if self.prev_action == "probs" else None
-
-    def forward_sequence(self, obs: ObsBatch, valid: torch.Tensor, state0, extra: torch.Tensor | None = None,
-                         keep: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (N, 6) and values (N,) of a whole rollout in one pass (as :meth:`MjolnirO.forward_sequence`)."""
-        x = self._lstm_input(obs, self.pooled(obs), extra)
-        h = lstm_over_steps(self.lstm, x, valid, state0, keep)
-        return self.actor(h), self.critic(h).squeeze(1)
+    def lstm_parts(self, obs: ObsBatch) -> list[torch.Tensor]:
+        """The LSTM input after the action embedding: the pooled nodes (and the target's row)."""
+        return [self.pooled(obs)]
