@@ -33,6 +33,25 @@ def test_budgets():
         budget_from("0")
 
 
+def test_a_budgets_training_fields_are_the_trainers_options():
+    """Each training field of a budget names a TrainConfig option, defaults to its value and sets it in
+    every run the pipeline trains."""
+    from dataclasses import fields
+
+    from kgtool.pipeline.budgets import Budget, train_options
+    from kgtool.train.config import TrainConfig
+
+    assert train_options(BUDGETS["tiny"]) == {
+        "episodes": 48, "minutes": None, "envs_per_worker": 4, "val_episodes_per_room": 2, "checkpoint_every": 24,
+        "checkpoint_minutes": 5.0, "lr": None, "train_sr_episodes_per_room": 0}
+    repro = train_options(BUDGETS["repro"])
+    assert (repro["episodes"], repro["minutes"], repro["train_sr_episodes_per_room"]) == (None, 60.0, 250)
+    defaults = {f.name: f.default for f in fields(TrainConfig)}
+    plain = train_options(Budget("plain", eval_per_room=1, eval_seeds=1))
+    assert plain == {name: defaults[name] for name in plain}
+    assert plain["val_episodes_per_room"] == 250 and plain["checkpoint_every"] == 50_000
+
+
 @pytest.mark.parametrize("args, message", [
     (["--budget", "huge"],
      "error: unknown budget 'huge'; use tiny, small, repro, paper or a number of training episodes"),

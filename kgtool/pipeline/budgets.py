@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
+from typing import Any
 
 from kgtool.artifacts import Artifact
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.order import NO_PARTIAL_REWARD  # "<model>:no-pr": trained without partial rewards
+from kgtool.train.config import TrainConfig
+from kgtool.train.options import options
 
 DEFAULT_MODELS: tuple[str, ...] = ("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w")
 #: ``--models all``: every trained row of the paper's Table 1 (Random is evaluated beside them by default)
@@ -30,25 +33,38 @@ def split_variant(entry: str) -> tuple[str, bool, str]:
         return base, False, f"{base}-no-pr"
     return entry, True, entry
 ROOMS: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")
+_TRAIN_OPTIONS = {f.name: f for f, _ in options(TrainConfig)}
+
+
+def _train_option(name: str) -> Any:
+    """A Budget field that sets the training option ``name`` of every run: its meaning is that option's
+    (docs/train.md's option table) and its default the option's own."""
+    default = _TRAIN_OPTIONS[name].default
+    assert default is not MISSING, f"{name}: a budget field needs an option with a plain default"
+    return field(default=default, metadata={"train_option": name})
 
 
 @dataclass(frozen=True)
 class Budget:
-    """How much work each stage of the pipeline does."""
+    """How much work each stage of the pipeline does.
+
+    The training fields are TrainConfig's options (:func:`train_options`), named for the pipeline (the
+    option's name in the comment), defaulting to the trainer's own values.
+    """
 
     name: str  # preset name (or "N episodes")
-    train_episodes: int  # training episodes per model
-    envs_per_worker: int | None  # episodes each A3C worker steps together; None: the trainer's default
-    val_episodes_per_room: int  # validation episodes per room (checkpoint choice)
-    checkpoint_every: int  # training episodes between checkpoints (and validations)
     eval_per_room: int  # evaluation episodes per room type
     eval_seeds: int  # evaluation seeds
+    train_episodes: int | None = _train_option("episodes")  # per model
+    train_minutes: float | None = _train_option("minutes")  # a wall-clock budget per model instead of episodes
+    envs_per_worker: int | None = _train_option("envs_per_worker")
+    val_episodes_per_room: int = _train_option("val_episodes_per_room")  # the checkpoint choice's
+    checkpoint_every: int = _train_option("checkpoint_every")
+    checkpoint_minutes: float = _train_option("checkpoint_minutes")
+    lr: float | None = _train_option("lr")
+    train_sr_episodes_per_room: int = _train_option("train_sr_episodes_per_room")  # the convergence figure's
     bootstrap: int = 2000  # bootstrap resamples of the intervals
-    lr: float | None = None  # learning rate; None = the trainer's default (TrainConfig)
-    train_minutes: float | None = None  # a wall-clock budget per model instead of train_episodes
-    checkpoint_minutes: float | None = None  # minutes between checkpoints (None: the trainer's default)
     models: tuple[str, ...] | None = None  # the models this budget trains when --models is not given
-    train_sr_episodes_per_room: int = 0  # episodes per room on training floorplans at each validation (0: off)
     # visual models only: the features stage (kgtool features build) and the stand-in encoder's pretraining
     feature_resolution: int = 112  # rendered frame side (pixels)
     feature_input_size: int = 112  # encoder input side (224 gives a native 7 x 7 map)
@@ -75,7 +91,7 @@ BUDGETS: dict[str, Budget] = {
     # Validation as in the hour-long run (250 per room every 5 minutes): the rule whose chosen checkpoint's
     # validation interval held its test SR (BENCHMARKS.md, checkpoint choice).
     # It also plays 250 episodes per room on the training floorplans at each validation (the convergence figure).
-    "repro": Budget("repro", train_episodes=0, envs_per_worker=None, val_episodes_per_room=250,
+    "repro": Budget("repro", train_episodes=None, envs_per_worker=None, val_episodes_per_room=250,
                     checkpoint_every=50_000, eval_per_room=250, eval_seeds=1, train_minutes=60.0,
                     checkpoint_minutes=5.0, train_sr_episodes_per_room=250,
                     models=("mjolnir-o", "mjolnir-o-no-g", "mjolnir-o-w",
@@ -84,6 +100,12 @@ BUDGETS: dict[str, Budget] = {
                     checkpoint_every=5000, eval_per_room=250, eval_seeds=3, feature_resolution=300,
                     feature_input_size=224, feature_dtype="float32"),
 }
+
+
+def train_options(budget: Budget) -> dict[str, Any]:
+    """The TrainConfig options the budget sets, by their TrainConfig names (``episodes``, ``minutes``, ...)."""
+    return {f.metadata["train_option"]: getattr(budget, f.name) for f in fields(budget)
+            if "train_option" in f.metadata}
 
 
 def budget_from(text: str) -> Budget:

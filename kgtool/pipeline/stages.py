@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
@@ -19,6 +19,7 @@ from kgtool.pipeline.budgets import (
     budget_from,
     expand_models,
     split_variant,
+    train_options,
 )
 
 
@@ -153,18 +154,14 @@ def _train_config(r: _Run, entry: str):
 
     assert r.graph is not None and r.embeddings is not None
     model, partial, run_name = split_variant(entry)
-    budget = r.budget
+    budgeted = train_options(r.budget)
     own_lr = model_spec(model).default_lr  # a model's own default learning rate before the budget's
-    optional: dict[str, Any] = {"lr": budget.lr if own_lr is None else own_lr,
-                                "checkpoint_minutes": budget.checkpoint_minutes,
-                                "envs_per_worker": budget.envs_per_worker}
+    if own_lr is not None:
+        budgeted["lr"] = own_lr
     return TrainConfig(
-        model=model, name=None if run_name == model else run_name, partial_reward=partial,
-        episodes=None if budget.train_minutes else budget.train_episodes, minutes=budget.train_minutes,
-        workers=r.workers, seed=r.cfg.seed, val_episodes_per_room=budget.val_episodes_per_room,
-        train_sr_episodes_per_room=budget.train_sr_episodes_per_room, checkpoint_every=budget.checkpoint_every,
-        graph=str(r.graph.path), embeddings=str(r.embeddings.path), scenes=r.scenes_ref,
-        **{k: v for k, v in optional.items() if v is not None},
+        model=model, name=None if run_name == model else run_name, partial_reward=partial, workers=r.workers,
+        seed=r.cfg.seed, graph=str(r.graph.path), embeddings=str(r.embeddings.path), scenes=r.scenes_ref,
+        **budgeted,
     )
 
 
