@@ -87,7 +87,8 @@ def truncate_csv(path: Path, fields: list[str], max_episode: int) -> None:
     os.replace(tmp, path)
 
 
-def _upstream_refs(upstream: list[dict[str, Any]]) -> dict[str, Any]:
+def upstream_refs(upstream: list[dict[str, Any]]) -> dict[str, Any]:
+    """The refs (``name/vN``) of a run's recorded upstream artifacts by stage; the ``m`` stage's by room name."""
     refs: dict[str, Any] = {"m": {}}
     for u in upstream:
         ref = f"{u['name']}/v{u['version']}"
@@ -103,11 +104,12 @@ def session_seeds(seed: int, session: int, workers: int) -> list[int]:
     return [int(s) for s in ss.generate_state(workers, dtype=np.uint32)]
 
 
-def _inprogress_dir(store: ArtifactStore, name: str) -> Path:
+def inprogress_dir(store: ArtifactStore, name: str) -> Path:
+    """The folder of run ``name`` while it trains, ``<out>/runs/<name>/.inprogress``."""
     return store.root / STAGE / name / INPROGRESS
 
 
-def _check_not_running(run_dir: Path) -> dict[str, Any]:
+def check_not_running(run_dir: Path) -> dict[str, Any]:
     """The run's state; refuses a run that an older kgtool (no writer lock) is training right now. Called by the
     holder of the run's writer lock (kgtool.train.writer), so a run with a ``writer`` record has no other writer."""
     state_path = run_dir / "state.json"

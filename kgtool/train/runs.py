@@ -56,12 +56,12 @@ from kgtool.train.run_folder import (
     INPROGRESS,
     STAGE,
     VAL_FIELDS,
-    _check_not_running,
-    _inprogress_dir,
-    _upstream_refs,
+    check_not_running,
+    inprogress_dir,
     link_or_copy_run,
     read_run_json,
     truncate_csv,
+    upstream_refs,
     write_run_json,
 )
 from kgtool.train.writer import RunWriter
@@ -88,12 +88,6 @@ class TrainResult:
     @property
     def reused(self) -> bool:
         return self.status == "reused"
-
-
-# ----------------------------------------------------------------------------------------------- learning curve
-
-
-# ----------------------------------------------------------------------------------------------- entry point
 
 
 def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, force: bool = False,
@@ -124,7 +118,7 @@ def train(store: ArtifactStore, cfg: TrainConfig, *, resume: str | None = None, 
     if backend == "ray":
         require_ray()
     say = log or (lambda m: None)
-    if finish and (resume is None or not _inprogress_dir(store, str(resume).strip("/").split("/")[-1]).is_dir()):
+    if finish and (resume is None or not inprogress_dir(store, str(resume).strip("/").split("/")[-1]).is_dir()):
         raise KgtoolError(f"--finish needs --resume NAME of an unfinished run ({resume or 'none given'} is not one)")
     if resume is not None:
         refuse_fixed_on_resume(resume, overrides or {}, features=features, force=force)
@@ -143,28 +137,75 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
                      progress: bool, inputs: TrainingInputs | None, overrides: dict[str, Any] | None,
                      say: Callable[[str], None], backend: str, ray_options: Any, features: str | None,
                      finish: bool) -> TrainResult:
+    """:func:`train` once ``writer`` is taken (or, for a run of a new name, is taken before its first write)."""
     from kgtool.agents.registry import model_spec  # lazy: torch
 
-    messages: list[str] = []
-    checkpoint = None
-    resumed_from = None
+    cfg, run_dir, state, checkpoint, resumed_from = _open_run(store, cfg, writer, resume, force, overrides or {},
+                                                              finish)
+    spec = model_spec(cfg.model)
+    inputs = _run_inputs(store, cfg, state, inputs, spec.needs_features, features, progress, say)
+    params = cfg.to_dict()
+    if resumed_from:
+        params["resumed_from"] = resumed_from
+    if resume is None and not force:
+        reused = _reused(store, cfg, params, inputs, say)
+        if reused is not None:
+            return reused
+    if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
+        connect(ray_options or RayOptions(), cfg.workers)
+    if not writer.held:  # a fresh run of a new name: the lock first, then the folder is looked at again
+        writer.acquire()
+        _clear_for_fresh(run_dir, cfg.run_name, force)
+    _start_folder(run_dir, cfg, state, inputs, writer, resumed_from)
+    run = TrainingRun(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
+    run.backend, run.ray_options = backend, ray_options
+    status, session_eps, wall = ("interrupted", 0, 0.0) if finish else _train_session(run)
+    if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
+        run.state["status"] = "interrupted"
+        write_run_json(run_dir / "state.json", run.state)
+        return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
+                           run.last_validation, [f"interrupted: {run.episodes:,} episodes, {run.frames:,} frames; "
+                                                 f"the run stays unfinished in {run_dir}"])
+    random_sr = random_success_rate(inputs.val_worlds, run.validator.episodes)
+    weak = not_above_random(run.best, random_sr)
+    art = _finalize(store, cfg, run, status, params, inputs, random_sr)
+    messages = [*run.warnings, *([weak] if weak else []),
+                f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}"]
+    return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
+                       run.last_validation, messages)
+
+
+def _open_run(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, resume: str | None, force: bool,
+              overrides: dict[str, Any], finish: bool
+              ) -> tuple[TrainConfig, Path, dict[str, Any], dict[str, Any] | None, str | None]:
+    """:func:`_open_resume`'s (config, folder, state, checkpoint, resumed_from) of ``resume``, or a fresh run's
+    (an unfinished run of the name refused, or discarded with ``force``)."""
+    from kgtool.agents.registry import model_spec  # lazy: torch
+
     if resume is not None:
         if not writer.held:  # train() found no folder of the run: nothing to resume, unless it appeared since
             if not writer.name_dir.is_dir():
                 store.resolve(writer.name, STAGE)  # no such run: its one-line error
             writer.acquire()
-        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, writer.name, overrides or {})
+        cfg, run_dir, state, checkpoint, resumed_from = _open_resume(store, resume, writer.name, overrides)
         if finish and checkpoint is None:
             raise KgtoolError(f"{run_dir}: the unfinished run has no checkpoint to keep; --resume trains it")
-        spec = model_spec(cfg.model)
-    else:
-        spec = model_spec(cfg.model)
-        run_dir = _inprogress_dir(store, cfg.run_name)
-        if run_dir.exists() and not writer.held:  # appeared since train() looked: never judged without the lock
-            writer.acquire()
-        _clear_for_fresh(run_dir, cfg.run_name, force)
-        state = {}
-    refs = _upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
+        return cfg, run_dir, state, checkpoint, resumed_from
+    model_spec(cfg.model)  # an unknown model is refused before an unfinished run of the name is discarded
+    run_dir = inprogress_dir(store, cfg.run_name)
+    if run_dir.exists() and not writer.held:  # appeared since train() looked: never judged without the lock
+        writer.acquire()
+    _clear_for_fresh(run_dir, cfg.run_name, force)
+    return cfg, run_dir, {}, None, None
+
+
+def _run_inputs(store: ArtifactStore, cfg: TrainConfig, state: dict[str, Any], inputs: TrainingInputs | None,
+                needs_features: bool, features: str | None, progress: bool,
+                say: Callable[[str], None]) -> TrainingInputs:
+    """The run's inputs: the upstream versions its state records (a resumed run), else the config's, or the
+    given ``inputs``; with the config's word vectors, graph control and held-out targets, and the feature maps
+    of a visual model."""
+    refs = upstream_refs(state.get("upstream", [])) if state.get("upstream") else {}
     if inputs is None:
         inputs = resolve_inputs(store, graph=refs.get("graph", cfg.graph),
                                 embeddings=refs.get("embeddings", cfg.embeddings),
@@ -179,28 +220,29 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
         if missing:
             say(missing)
     inputs = hold_out_targets(inputs, cfg.holdout_targets)  # no episode of theirs, in training or validation
-    if spec.needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
+    if needs_features and not inputs.extra_model_inputs:  # visual models: ResNet features per state
         from kgtool.vision.visual_inputs import attach_visual_inputs  # lazy: torch
 
         attach_visual_inputs(store, inputs, refs.get("features", features))
-    params = cfg.to_dict()
-    if resumed_from:
-        params["resumed_from"] = resumed_from
-    if resume is None and not force:
-        build = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream)
-        ex = build.existing
-        if ex is not None and ex.manifest.get("status") == "finished":
-            msg = reusing_message(ex.ref, "retrains")
-            say(msg)
-            m = ex.manifest
-            return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0,
-                               0.0, m.get("best"), m.get("validation"), [msg])
-    if backend == "ray":  # join the cluster before anything is written (a bad --address leaves nothing behind)
+    return inputs
 
-        connect(ray_options or RayOptions(), cfg.workers)
-    if not writer.held:  # a fresh run of a new name: the lock first, then the folder is looked at again
-        writer.acquire()
-        _clear_for_fresh(run_dir, cfg.run_name, force)
+
+def _reused(store: ArtifactStore, cfg: TrainConfig, params: dict[str, Any], inputs: TrainingInputs,
+            say: Callable[[str], None]) -> TrainResult | None:
+    """The finished version of the same parameters and inputs, reused rather than retrained (None: there is none)."""
+    ex = store.begin(STAGE, cfg.run_name, params=params, upstream=inputs.upstream).existing
+    if ex is None or ex.manifest.get("status") != "finished":
+        return None
+    msg = reusing_message(ex.ref, "retrains")
+    say(msg)
+    m = ex.manifest
+    return TrainResult(ex, ex.path, "reused", int(m.get("episodes_trained", 0)), int(m.get("frames", 0)), 0, 0.0,
+                       m.get("best"), m.get("validation"), [msg])
+
+
+def _start_folder(run_dir: Path, cfg: TrainConfig, state: dict[str, Any], inputs: TrainingInputs,
+                  writer: RunWriter, resumed_from: str | None) -> None:
+    """The in-progress folder with the session's config; the state's name, inputs, host and writer."""
     run_dir.mkdir(parents=True, exist_ok=True)
     write_run_json(run_dir / "config.json", cfg.to_dict())
     state.setdefault("name", cfg.run_name)
@@ -209,33 +251,16 @@ def _train_as_writer(store: ArtifactStore, cfg: TrainConfig, writer: RunWriter, 
     state["writer"] = writer.record
     if resumed_from:
         state["resumed_from"] = resumed_from
-    run = TrainingRun(store, cfg, inputs, run_dir, state, checkpoint, progress, params)
-    run.backend, run.ray_options = backend, ray_options
-    if finish:
-        status, session_eps, wall = "interrupted", 0, 0.0
-    else:
-        try:
-            status, session_eps, wall = run.train()
-        except NonFiniteWeights:  # the run stays unfinished: its latest checkpoint is the last finite one
-            run.state["status"] = "diverged"
-            write_run_json(run_dir / "state.json", run.state)
-            raise
-    if status == "interrupted" and not finish:  # stays resumable, never the latest version of the name
-        run.state["status"] = "interrupted"
-        write_run_json(run_dir / "state.json", run.state)
-        messages.append(f"interrupted: {run.episodes:,} episodes, {run.frames:,} frames; the run stays unfinished "
-                        f"in {run_dir}")
-        return TrainResult(None, run_dir, status, run.episodes, run.frames, session_eps, wall, run.best,
-                           run.last_validation, messages)
-    random_sr = random_success_rate(inputs.val_worlds, run.validator.episodes)
-    weak = not_above_random(run.best, random_sr)
-    art = _finalize(store, cfg, run, status, params, inputs, random_sr)
-    messages.extend(run.warnings)
-    if weak:
-        messages.append(weak)
-    messages.append(f"{status}: {run.episodes:,} episodes, {run.frames:,} frames -> {art.ref}")
-    return TrainResult(art, art.path, status, run.episodes, run.frames, session_eps, wall, run.best,
-                       run.last_validation, messages)
+
+
+def _train_session(run: TrainingRun) -> tuple[str, int, float]:
+    """:meth:`TrainingRun.train`; on non-finite weights the run stays unfinished, marked diverged."""
+    try:
+        return run.train()
+    except NonFiniteWeights:
+        run.state["status"] = "diverged"
+        write_run_json(run.run_dir / "state.json", run.state)
+        raise
 
 
 def _resume_name(store: ArtifactStore, ref: str) -> str:
@@ -254,7 +279,7 @@ def _clear_for_fresh(run_dir: Path, name: str, force: bool) -> None:
     process holds the run's writer lock, so its writer is gone)."""
     if not run_dir.exists():
         return
-    _check_not_running(run_dir)
+    check_not_running(run_dir)
     if not force:
         raise KgtoolError(f"{run_dir}: an unfinished run named {name!r} exists; "
                           f"continue it with --resume {name} or discard it with --force")
@@ -320,12 +345,12 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
     parts = [p for p in text.split("/") if p]
     if parts and parts[0] == STAGE:
         parts = parts[1:]
-    inprog = _inprogress_dir(store, name)
+    inprog = inprogress_dir(store, name)
     allowed = {k: v for k, v in overrides.items() if v is not None}
     if len(parts) == 1 and inprog.is_dir() and _is_finalized_leftover(store, name, inprog):
         discard(inprog)  # a kill came after its version was made, before the folder's removal
     if len(parts) == 1 and inprog.is_dir():
-        state = _check_not_running(inprog)
+        state = check_not_running(inprog)
         cfg_path = inprog / "config.json"
         if not cfg_path.is_file():
             raise KgtoolError(f"{inprog}: unfinished run without config.json; discard it with --force")
