@@ -24,6 +24,7 @@ from kgtool.train.envs import BatchedEnv, TaskSampler
 from kgtool.train.guards import SKIPS_IN_A_ROW, NonFiniteWeights, clip_finite_gradient
 from kgtool.train.loss import LossConfig, a3c_loss
 from kgtool.train.optim import SharedAdam
+from kgtool.train.pool import Diverged, Episodes, Exit, Skipped, WorkerError
 from kgtool.train.refill import RefillStepper, can_refill
 from kgtool.train.rollout import cat_obs, has_parameters, run_batch
 
@@ -82,6 +83,8 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
                 budget: int | None, queue, stop, lr=None) -> None:
     """One A3C worker: claim a batch of episodes, run them with updates, report their records; repeat.
 
+    Its reports are ``kgtool.train.pool`` messages on ``queue``, an ``Exit`` last.
+
     ``lr``: a shared value holding the learning rate of the moment (the main process moves it along the
     run's schedule); each update reads it. None: the optimiser's own, constant.
     """
@@ -108,7 +111,7 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
             bad = clip_finite_gradient(named_params, spec.grad_clip, loss)
             if bad is not None:  # never applied: the shared weights stay finite
                 skips[0] += 1
-                queue.put(("skipped", rank, bad, 0, 0.0))
+                queue.put(Skipped(rank, bad))
                 if skips[0] >= SKIPS_IN_A_ROW:
                     raise NonFiniteWeights(f"training diverged: {skips[0]} updates in a row had a {bad}")
                 return
@@ -136,13 +139,13 @@ def worker_main(rank: int, spec: WorkerSpec, shared_model: nn.Module, optimizer:
                 rollout_steps=spec.rollout_steps, update=update if trainable else None,
                 before_rollout=sync if trainable else None, sequence=spec.sequence_learning,
             )
-            queue.put(("episodes", rank, records, steps, time.perf_counter() - t0))
+            queue.put(Episodes(rank, records, steps, time.perf_counter() - t0))
     except NonFiniteWeights as exc:  # the main process stops the run as diverged
-        queue.put(("diverged", rank, str(exc), 0, 0.0))
+        queue.put(Diverged(rank, str(exc)))
     except BaseException as exc:  # reported to the main process, which fails with one line
-        queue.put(("error", rank, f"{type(exc).__name__}: {exc}", 0, 0.0))
+        queue.put(WorkerError(rank, f"{type(exc).__name__}: {exc}"))
     finally:
-        queue.put(("exit", rank, None, 0, 0.0))
+        queue.put(Exit(rank))
 
 
 def _refill_loop(rank: int, spec: WorkerSpec, local, env, sampler, gen, sync, update, claimed, budget, queue,
@@ -165,4 +168,4 @@ def _refill_loop(rank: int, spec: WorkerSpec, local, env, sampler, gen, sync, up
         records, steps = stepper.rollout(next_episodes)
         if steps == 0:
             return
-        queue.put(("episodes", rank, records, steps, time.perf_counter() - t0))
+        queue.put(Episodes(rank, records, steps, time.perf_counter() - t0))

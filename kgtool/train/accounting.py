@@ -1,10 +1,11 @@
-"""What a run has cost and how sure its validation is: CPU seconds of its processes, Wilson intervals."""
+"""What a run has cost and how sure its validation is: wall and CPU seconds (:class:`RunCost`), Wilson intervals."""
 
 from __future__ import annotations
 
 import math
 import os
 import resource
+import time
 from pathlib import Path
 from typing import Any
 
@@ -43,3 +44,42 @@ def process_cpu_seconds(pid: int) -> float | None:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, ValueError, IndexError):
         return None
+
+
+class RunCost:
+    """The wall and CPU seconds of a run, all its sessions: those before this process (from its ``state.json``)
+    and this session's, of this process and of the local backend's worker processes (:attr:`worker_pids`).
+
+    Made when the run is opened: this process's CPU seconds count from then.
+    """
+
+    def __init__(self, prior_wall_s: float, prior_cpu_s: float):
+        self.worker_pids: list[int] = []  # the local backend's worker processes
+        self.session_t0: float | None = None  # time.monotonic() at the start of the session's loop
+        self._prior_wall, self._prior_cpu = prior_wall_s, prior_cpu_s
+        self._worker_cpu: dict[int, float] = {}  # the last figure read of each worker
+        self._cpu0 = time.process_time()
+        self._children0 = children_cpu()
+
+    def so_far(self, count_cpu: bool) -> tuple[float, float | None]:
+        """(wall seconds, CPU seconds) so far; CPU None unless ``count_cpu`` (the Ray backend's workers' time is
+        not known here)."""
+        now = time.monotonic()
+        wall = self._prior_wall + (now - self.session_t0 if self.session_t0 is not None else 0.0)
+        if not count_cpu:
+            return wall, None
+        for pid in self.worker_pids:
+            c = process_cpu_seconds(pid)
+            if c is not None:
+                self._worker_cpu[pid] = c
+        workers = self._workers()
+        return wall, self._prior_cpu + time.process_time() - self._cpu0 + workers
+
+    def split(self, validation_cpu_s: float) -> dict[str, float]:
+        """Where this session's CPU went: the main process (logs, validation), validation, the workers."""
+        return {"main_cpu_s": round(time.process_time() - self._cpu0, 2),
+                "validation_cpu_s": round(validation_cpu_s, 2), "workers_cpu_s": round(self._workers(), 2)}
+
+    def _workers(self) -> float:
+        reaped = children_cpu() - self._children0  # workers that were joined
+        return max(sum(self._worker_cpu.values()), reaped)

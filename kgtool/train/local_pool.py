@@ -5,18 +5,18 @@ from __future__ import annotations
 import queue as queue_mod
 from typing import Any
 
+from kgtool.train.pool import Exit, Fatal, Message
+
 
 class LocalWorkers:
     """The local backend: ``cfg.workers`` processes (torch.multiprocessing) updating the shared model (Hogwild).
 
-    The training loop of ``kgtool.train.runs.TrainingRun.train`` talks to a worker pool through ``start``, ``running``,
-    ``poll`` (one message ``(kind, rank, body, steps, wall_s)`` or None), ``stop``, ``stopping``, ``set_lr``,
-    ``sync`` (bring the run's model and optimiser up to date before a checkpoint), ``close`` and ``summary`` (extra
-    fields of the session record); ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
+    A ``kgtool.train.pool.WorkerPool``; the workers (``kgtool.train.a3c.worker_main``) send their messages through
+    one queue. ``kgtool.train.ray_backend.RayWorkers`` is the other implementation.
     """
 
     def __init__(self, run: Any, spec: Any, budget: int | None):
-        """``run``: the training run (``kgtool.train.runs.TrainingRun``: its config, model, optimiser, episodes)."""
+        """``run``: the training run (``kgtool.train.loop.TrainingRun``: its config, model, optimiser, episodes)."""
         import torch.multiprocessing as mp  # lazy: torch
 
         from kgtool.train.a3c import worker_main  # lazy: torch
@@ -46,7 +46,8 @@ class LocalWorkers:
     def stop(self) -> None:
         self.stop_event.set()
 
-    def poll(self, timeout: float):
+    def poll(self, timeout: float) -> Message | None:
+        msg: Message | None
         try:
             msg = self.q.get(timeout=timeout)
         except queue_mod.Empty:
@@ -60,10 +61,10 @@ class LocalWorkers:
                         self.exited.add(k)
                         if p.exitcode != 0:
                             self.stop_event.set()
-                            return ("fatal", k, f"worker {k} died (exit code {p.exitcode})", 0, 0.0)
+                            return Fatal(k, f"worker {k} died (exit code {p.exitcode})")
                     break
-        if msg is not None and msg[0] == "exit":
-            self.exited.add(msg[1])
+        if isinstance(msg, Exit):
+            self.exited.add(msg.rank)
         return msg
 
     def set_lr(self, lr: float) -> None:
@@ -81,6 +82,10 @@ class LocalWorkers:
             p.join(timeout=10)
             if p.is_alive():
                 p.terminate()
+
+    def pids(self) -> list[int]:
+        """The worker processes started so far."""
+        return [p.pid for p in self.procs if p.pid is not None]
 
     def summary(self) -> dict[str, Any]:
         return {}

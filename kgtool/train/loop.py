@@ -7,13 +7,13 @@ interrupt, writing ``episodes.csv``, ``validation.csv``, ``best.json``, checkpoi
 
 from __future__ import annotations
 
-import csv
 import os
 import signal
 import time
 from collections import deque
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -21,24 +21,17 @@ from kgtool.agents.graph_activity import dead_stage_warning, smallest_stage
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.rewards.shaping import RewardConfig
-from kgtool.train.accounting import children_cpu, collapse_warning, process_cpu_seconds, wilson_interval
+from kgtool.train.accounting import RunCost, collapse_warning, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, prune_checkpoints, save_checkpoint
 from kgtool.train.config import TrainConfig, lr_scale
 from kgtool.train.guards import NonFiniteGuard, NonFiniteWeights
 from kgtool.train.inputs import TrainingInputs
 from kgtool.train.local_pool import LocalWorkers
+from kgtool.train.pool import Diverged, Episodes, Exit, Fatal, Log, Message, Scalars, Skipped, WorkerError, WorkerPool
 from kgtool.train.progress import TrainProgress
 from kgtool.train.ray_backend import RayWorkers
-from kgtool.train.run_folder import (
-    EPISODE_FIELDS,
-    VAL_FIELDS,
-    graph_active_columns,
-    read_run_json,
-    session_seeds,
-    train_sr_columns,
-    truncate_csv,
-    write_run_json,
-)
+from kgtool.train.recorder import Recorder
+from kgtool.train.run_folder import read_run_json, session_seeds, write_run_json
 
 
 class TrainingRun:
@@ -91,16 +84,11 @@ class TrainingRun:
         self.last_validation: dict[str, Any] | None = None
         self.warnings: list[str] = []  # validation SR falls (collapse_warning), repeated in the result
         self.guard = NonFiniteGuard(cfg.run_name, run_dir / CHECKPOINT_DIR)  # no checkpoint of NaN weights
+        self.recorder = Recorder(run_dir, inputs.types)  # episodes.csv, validation.csv, TensorBoard
         self._last_saved: tuple[int, bool] | None = None
         self.progress = progress
         self.torch = torch
-        self.worker_pids: list[int] = []  # the local backend's worker processes (CPU accounting)
-        self._worker_cpu: dict[int, float] = {}
-        self._cpu0 = time.process_time()
-        self._children0 = children_cpu()
-        self._prior_wall = float(state.get("wall_s", 0.0))
-        self._prior_cpu = float(state.get("cpu_s", 0.0))
-        self._session_t0: float | None = None
+        self.spent = RunCost(float(state.get("wall_s", 0.0)), float(state.get("cpu_s", 0.0)))
         self._budget_wall_s: float | None = None  # the run's wall-clock budget (prior sessions + --minutes)
 
     # ----- cost so far -----
@@ -108,17 +96,7 @@ class TrainingRun:
         """(wall seconds, CPU seconds of this process and its local workers) of the run so far, all sessions.
 
         CPU: None with the Ray backend (its workers' time is not known here)."""
-        now = time.monotonic()
-        wall = self._prior_wall + (now - self._session_t0 if self._session_t0 is not None else 0.0)
-        if self.backend != "local":
-            return wall, None
-        for pid in self.worker_pids:
-            c = process_cpu_seconds(pid)
-            if c is not None:
-                self._worker_cpu[pid] = c
-        reaped = children_cpu() - self._children0  # workers that were joined
-        workers = max(sum(self._worker_cpu.values()), reaped)
-        return wall, self._prior_cpu + time.process_time() - self._cpu0 + workers
+        return self.spent.so_far(self.backend == "local")
 
     # ----- checkpoints and validation -----
     def payload(self, validation: dict[str, Any] | None) -> dict[str, Any]:
@@ -152,20 +130,9 @@ class TrainingRun:
                 write_run_json(self.run_dir / "best.json", self.best)
                 is_best = True
             self.last_validation = {"episodes_trained": self.episodes, **val}
-            val_csv = self.run_dir / "validation.csv"
-            if val_csv.is_file() and val_csv.read_text(encoding="utf-8").split("\n", 1)[0] != ",".join(VAL_FIELDS):
-                truncate_csv(val_csv, VAL_FIELDS, 10**15)  # a run from before the cost columns
             wall, cpu = self.cost()
-            with open(val_csv, "a", newline="", encoding="utf-8") as fh:
-                w = csv.DictWriter(fh, fieldnames=VAL_FIELDS)
-                if fh.tell() == 0:
-                    w.writeheader()
-                w.writerow({"episode": self.episodes, "sr": f"{val['sr']:.4f}", "spl": f"{val['spl']:.4f}",
-                            "length": f"{val['length']:.2f}", "reward": f"{val['reward']:.4f}",
-                            "episodes": val["episodes"], "checkpoint": path.name, "best": int(is_best),
-                            "frames": self.frames, "wall_s": f"{wall:.1f}",
-                            "cpu_s": "" if cpu is None else f"{cpu:.1f}", **train_sr_columns(val),
-                            **graph_active_columns(val)})
+            self.recorder.validation(val, episode=self.episodes, checkpoint=path.name, best=is_best, frames=self.frames,
+                                     wall_s=wall, cpu_s=cpu)
         self._last_saved = (self.episodes, validate)
         protect = {self.run_dir / CHECKPOINT_DIR / self.best["checkpoint"]} if self.best else set()
         prune_checkpoints(self.run_dir / CHECKPOINT_DIR, self.cfg.keep_checkpoints, protect | {path})
@@ -206,7 +173,7 @@ class TrainingRun:
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
 
-    def _start_pool(self, budget: int | None, seeds: list[int]) -> Any:
+    def _start_pool(self, budget: int | None, seeds: list[int]) -> WorkerPool | None:
         """The first checkpoint, then the worker pool (None when the budget is already trained)."""
         from kgtool.train.a3c import WorkerSpec  # lazy: torch
 
@@ -224,163 +191,160 @@ class TrainingRun:
             return RayWorkers(self, spec, budget, self.ray_options)
         return LocalWorkers(self, spec, budget)
 
-    def _loop(self, pool: Any, budget: int | None) -> tuple[str, int, float]:
+    def _loop(self, pool: WorkerPool, budget: int | None) -> tuple[str, int, float]:
+        """Start the pool and handle its messages until it stops; then the session's end (:meth:`_end_session`)."""
         cfg = self.cfg
         assert cfg.lr is not None  # TrainConfig fills in the model's default
-        prog = TrainProgress(self.progress, budget, cfg.minutes, self.episodes)
-        csv_path = self.run_dir / "episodes.csv"
-        new_file = not csv_path.is_file()
-        fh = open(csv_path, "a", newline="", encoding="utf-8")
-        writer = csv.DictWriter(fh, fieldnames=EPISODE_FIELDS)
-        if new_file:
-            writer.writeheader()
-        tb = self._tensorboard()
-        prior_wall = float(self.state.get("wall_s", 0.0))
-        t0 = time.monotonic()
-        start_ep, start_frames = self.episodes, self.frames
-        last_ckpt_t, last_ckpt_ep = t0, self.episodes
-        recent_s: deque = deque(maxlen=200)
-        recent_r: deque = deque(maxlen=200)
-        rate_t, rate_ep, rate_fr = t0, self.episodes, self.frames
-        eps_rate = fps_rate = 0.0
-        lr_t = t0 - 1.0  # the schedule moves the learning rate once a second
-        self._budget_wall_s = prior_wall + cfg.minutes * 60 if cfg.minutes is not None else None
-        errors: list[str] = []
-        diverged: list[str] = []  # NonFiniteWeights of the workers (their own message kind)
-        interrupted = False
-        self._session_t0 = t0
+        s = self._open_session(budget)
         try:
             if cfg.lr_schedule != "constant":  # resumed mid-budget: the first updates already take their rate
-                pool.set_lr(cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(prior_wall)))
+                pool.set_lr(cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(s.prior_wall)))
             started = True
             try:
                 pool.start()
             except KeyboardInterrupt:  # the workers were still starting: no loop, close() stops those started
-                started, interrupted = False, True
-                prog.log("interrupted while the workers started: stopping them and writing a checkpoint ...")
-            self.worker_pids = [p.pid for p in getattr(pool, "procs", []) if p.pid is not None]
+                started, s.interrupted = False, True
+                s.prog.log("interrupted while the workers started: stopping them and writing a checkpoint ...")
+            self.spent.worker_pids = pool.pids()
             while started and pool.running:
                 try:
                     msg = pool.poll(0.25)
                     now = time.monotonic()
                     if msg is not None:
-                        kind, rank, body, steps, _dt = msg
-                        if kind == "error":
-                            errors.append(f"worker {rank}: {body}")
-                            pool.stop()
-                        elif kind == "diverged":
-                            diverged.append(body)
-                            pool.stop()
-                        elif kind == "fatal":  # the pool's own words, e.g. a worker process that died
-                            errors.append(body)
-                            pool.stop()
-                        elif kind == "log":
-                            prog.log(body)
-                        elif kind == "skipped":  # a worker's update with a non-finite gradient, not applied
-                            self._note_skipped(prog, rank, body)
-                        elif kind == "scalars":
-                            if tb is not None:
-                                for tag, value in body.items():
-                                    tb.add_scalar(tag, value, self.episodes)
-                        elif kind == "episodes":
-                            for rec in body:
-                                self.episodes += 1
-                                self.frames += rec["length"]
-                                recent_s.append(rec["success"])
-                                recent_r.append(rec["reward"])
-                                writer.writerow({
-                                    "episode": self.episodes, "worker": rank, "room": rec["room"],
-                                    "floorplan": rec["floorplan"], "target": self.inputs.types[rec["target"]],
-                                    "start": rec["start"], "success": int(rec["success"]), "length": rec["length"],
-                                    "optimal_length": rec["optimal_length"], "spl": f"{rec['spl']:.4f}",
-                                    "reward": f"{rec['reward']:.4f}", "frames": self.frames,
-                                    "wall_s": f"{prior_wall + now - t0:.2f}",
-                                })
-                            fh.flush()
-                            self.guard.check(self.model, self.optimizer, self.episodes, force=False)
-                            if tb is not None and body:
-                                tb.add_scalar("train/success", float(np.mean([r["success"] for r in body])),
-                                              self.episodes)
-                                tb.add_scalar("train/reward", float(np.mean([r["reward"] for r in body])),
-                                              self.episodes)
-                                tb.add_scalar("train/length", float(np.mean([r["length"] for r in body])),
-                                              self.episodes)
-                                tb.add_scalar("train/success_moving", float(np.mean(recent_s)), self.episodes)
-                    if now - rate_t >= 5.0:
-                        eps_rate = (self.episodes - rate_ep) / (now - rate_t)
-                        fps_rate = (self.frames - rate_fr) / (now - rate_t)
-                        if tb is not None:
-                            tb.add_scalar("throughput/episodes_per_s", eps_rate, self.episodes)
-                            tb.add_scalar("throughput/frames_per_s", fps_rate, self.episodes)
-                        rate_t, rate_ep, rate_fr = now, self.episodes, self.frames
-                    elif now - t0 > 0.5 and eps_rate == 0.0:
-                        eps_rate = (self.episodes - start_ep) / (now - t0)
-                        fps_rate = (self.frames - start_frames) / (now - t0)
-                    if cfg.minutes is not None and now - t0 >= cfg.minutes * 60:
-                        pool.stop()
-                    if cfg.lr_schedule != "constant" and now - lr_t >= 1.0:
-                        lr_now = cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(prior_wall + now - t0))
-                        pool.set_lr(lr_now)
-                        lr_t = now
-                        if tb is not None:
-                            tb.add_scalar("train/lr", lr_now, self.episodes)
-                    if not pool.stopping and (self.episodes - last_ckpt_ep >= cfg.checkpoint_every
-                                              or now - last_ckpt_t >= cfg.checkpoint_minutes * 60):
-                        pool.sync()  # the ray backend: the parameter server's weights and Adam state
-                        path = self.checkpoint()
-                        self._log_validation(tb, prog, path)
-                        last_ckpt_t, last_ckpt_ep = time.monotonic(), self.episodes
-                        self.state["wall_s"] = prior_wall + time.monotonic() - t0
-                        cpu_now = self.cost()[1]
-                        if cpu_now is not None:
-                            self.state["cpu_s"] = cpu_now
-                        write_run_json(self.run_dir / "state.json", self.state)
-                    sr = float(np.mean(recent_s)) if recent_s else 0.0
-                    rw = float(np.mean(recent_r)) if recent_r else 0.0
-                    prog.update(f"{self.episodes:,} ep  {self.frames:,} frames  {eps_rate:.1f} ep/s  "
-                                f"{fps_rate:.0f} fps  SR(200) {sr:.1%}  reward {rw:+.2f}", self.episodes, now - t0)
+                        self._handle(msg, pool, s, now)
+                    self._between_messages(pool, s, now)
                 except KeyboardInterrupt:
-                    if not interrupted:
-                        interrupted = True
-                        prog.log("interrupted: stopping the workers and writing a checkpoint ...")
+                    if not s.interrupted:
+                        s.interrupted = True
+                        s.prog.log("interrupted: stopping the workers and writing a checkpoint ...")
                     pool.stop()
         finally:
             pool.close()  # stops the workers (the ray backend: syncs the model first)
-            fh.close()
-            prog.stop()
-        wall = time.monotonic() - t0
-        total_wall, total_cpu = self.cost()
-        self.state["wall_s"] = prior_wall + wall
+            self.recorder.close_episodes()
+            s.prog.stop()
+        return self._end_session(pool, s)
+
+    def _open_session(self, budget: int | None) -> _Session:
+        """The session's progress display, logs and clocks, from now."""
+        cfg = self.cfg
+        prog = TrainProgress(self.progress, budget, cfg.minutes, self.episodes)
+        self.recorder.open(self.episodes)
+        prior_wall = float(self.state.get("wall_s", 0.0))
+        t0 = time.monotonic()
+        self._budget_wall_s = prior_wall + cfg.minutes * 60 if cfg.minutes is not None else None
+        self.spent.session_t0 = t0
+        return _Session(prog, t0, prior_wall, self.episodes, self.frames)
+
+    def _handle(self, msg: Message, pool: WorkerPool, s: _Session, now: float) -> None:
+        """One message of the pool: episodes counted and recorded, a line logged, or a failure that stops it."""
+        match msg:
+            case Episodes():
+                self._count(msg, s, now)
+            case WorkerError(rank=rank, text=text):
+                s.errors.append(f"worker {rank}: {text}")
+                pool.stop()
+            case Diverged(text=text):
+                s.diverged.append(text)
+                pool.stop()
+            case Fatal(text=text):  # the pool's own words, e.g. a worker process that died
+                s.errors.append(text)
+                pool.stop()
+            case Log(text=text):
+                s.prog.log(text)
+            case Skipped(rank=rank, what=what):  # a worker's update with a non-finite gradient, not applied
+                self._note_skipped(s.prog, rank, what)
+            case Scalars(values=values):
+                self.recorder.scalars(values, self.episodes)
+            case Exit():  # the pool keeps count of its workers' exits
+                pass
+
+    def _count(self, msg: Episodes, s: _Session, now: float) -> None:
+        """A batch of finished episodes: the run's counts, their rows of episodes.csv, the weights' check."""
+        for rec in msg.records:
+            self.episodes += 1
+            self.frames += rec["length"]
+            s.recent_s.append(rec["success"])
+            s.recent_r.append(rec["reward"])
+            self.recorder.episode(msg.rank, rec, self.episodes, self.frames, s.prior_wall + now - s.t0)
+        self.recorder.flush()
+        self.guard.check(self.model, self.optimizer, self.episodes, force=False)
+        self.recorder.batch(msg.records, s.recent_s, self.episodes)
+
+    def _between_messages(self, pool: WorkerPool, s: _Session, now: float) -> None:
+        """After each poll: the throughput, the ``--minutes`` limit, the lr schedule, a checkpoint when one is
+        due, the progress line."""
+        cfg = self.cfg
+        assert cfg.lr is not None  # TrainConfig fills in the model's default
+        self._throughput(s, now)
+        if cfg.minutes is not None and now - s.t0 >= cfg.minutes * 60:
+            pool.stop()
+        if cfg.lr_schedule != "constant" and now - s.lr_t >= 1.0:
+            lr_now = cfg.lr * lr_scale(cfg.lr_schedule, self._budget_progress(s.prior_wall + now - s.t0))
+            pool.set_lr(lr_now)
+            s.lr_t = now
+            self.recorder.scalars({"train/lr": lr_now}, self.episodes)
+        if not pool.stopping and (self.episodes - s.last_ckpt_ep >= cfg.checkpoint_every
+                                  or now - s.last_ckpt_t >= cfg.checkpoint_minutes * 60):
+            pool.sync()  # the ray backend: the parameter server's weights and Adam state
+            path = self.checkpoint()
+            self._log_validation(s.prog, path)
+            s.last_ckpt_t, s.last_ckpt_ep = time.monotonic(), self.episodes
+            self.state["wall_s"] = s.prior_wall + time.monotonic() - s.t0
+            cpu_now = self.cost()[1]
+            if cpu_now is not None:
+                self.state["cpu_s"] = cpu_now
+            write_run_json(self.run_dir / "state.json", self.state)
+        sr = float(np.mean(s.recent_s)) if s.recent_s else 0.0
+        rw = float(np.mean(s.recent_r)) if s.recent_r else 0.0
+        s.prog.update(f"{self.episodes:,} ep  {self.frames:,} frames  {s.eps_rate:.1f} ep/s  "
+                      f"{s.fps_rate:.0f} fps  SR(200) {sr:.1%}  reward {rw:+.2f}", self.episodes, now - s.t0)
+
+    def _throughput(self, s: _Session, now: float) -> None:
+        """Episodes and frames per second: over the last 5 s, a first figure over the session after 0.5 s."""
+        if now - s.rate_t >= 5.0:
+            s.eps_rate = (self.episodes - s.rate_ep) / (now - s.rate_t)
+            s.fps_rate = (self.frames - s.rate_fr) / (now - s.rate_t)
+            self.recorder.scalars({"throughput/episodes_per_s": s.eps_rate, "throughput/frames_per_s": s.fps_rate},
+                                  self.episodes)
+            s.rate_t, s.rate_ep, s.rate_fr = now, self.episodes, self.frames
+        elif now - s.t0 > 0.5 and s.eps_rate == 0.0:
+            s.eps_rate = (self.episodes - s.start_ep) / (now - s.t0)
+            s.fps_rate = (self.frames - s.start_frames) / (now - s.t0)
+
+    def _end_session(self, pool: WorkerPool, s: _Session) -> tuple[str, int, float]:
+        """After the loop: the session's cost; a worker's failure stops the run (:meth:`_stop_failed`), else a last
+        validated checkpoint and the session's record; (status, episodes of the session, its wall seconds)."""
+        wall = time.monotonic() - s.t0
+        _, total_cpu = self.cost()
+        self.state["wall_s"] = s.prior_wall + wall
         if total_cpu is not None:
             self.state["cpu_s"] = total_cpu
-        if errors or diverged:
-            self.checkpoint(validate=False)  # finite: a worker never applies a non-finite gradient
-            self.state["status"] = "diverged" if diverged else "crashed"
-            write_run_json(self.run_dir / "state.json", self.state)
-            if diverged:
-                raise NonFiniteWeights(f"{diverged[0]} at episode {self.episodes:,}; the run stopped with a last "
-                                       f"finite checkpoint; try a smaller --lr, then `kgtool train --resume "
-                                       f"{self.cfg.run_name}` continues from it")
-            raise RuntimeError("; ".join(errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
+        if s.errors or s.diverged:
+            self._stop_failed(s)
         if self._last_saved != (self.episodes, True):
             path = self.checkpoint()
-            self._log_validation(tb, prog, path)
+            self._log_validation(s.prog, path)
             cpu_now = self.cost()[1]  # the run's CPU seconds count its final validation too
             if cpu_now is not None:
                 self.state["cpu_s"] = cpu_now
-        if tb is not None:
-            tb.close()
-        cpu_split = {}
-        if self.backend == "local":  # where this session's CPU went: the main process (logs, validation), workers
-            main_s = time.process_time() - self._cpu0
-            cpu_split = {"main_cpu_s": round(main_s, 2), "validation_cpu_s": round(self.validator.cpu_s, 2),
-                         "workers_cpu_s": round(max(sum(self._worker_cpu.values()), children_cpu() - self._children0),
-                                                2)}
+        self.recorder.close()
+        cpu_split = self.spent.split(self.validator.cpu_s) if self.backend == "local" else {}
         self.state["sessions"][-1].update(end_episode=self.episodes, wall_s=wall, **cpu_split, **pool.summary())
         write_run_json(self.run_dir / "state.json", self.state)
-        return ("interrupted" if interrupted else "finished"), self.episodes - start_ep, wall
+        return ("interrupted" if s.interrupted else "finished"), self.episodes - s.start_ep, wall
 
-    def _note_skipped(self, prog: Any, rank: int, what: str) -> None:
+    def _stop_failed(self, s: _Session) -> NoReturn:
+        """A worker failed: a last checkpoint, the run marked diverged or crashed, and the error that says so."""
+        self.checkpoint(validate=False)  # finite: a worker never applies a non-finite gradient
+        self.state["status"] = "diverged" if s.diverged else "crashed"
+        write_run_json(self.run_dir / "state.json", self.state)
+        if s.diverged:
+            raise NonFiniteWeights(f"{s.diverged[0]} at episode {self.episodes:,}; the run stopped with a last "
+                                   f"finite checkpoint; try a smaller --lr, then `kgtool train --resume "
+                                   f"{self.cfg.run_name}` continues from it")
+        raise RuntimeError("; ".join(s.errors[:3]) + f" (run kept in {self.run_dir}; --resume continues it)")
+
+    def _note_skipped(self, prog: TrainProgress, rank: int, what: str) -> None:
         """Count a skipped update in the run's state; say the first and every hundredth."""
         n = self.state["skipped_updates"] = int(self.state.get("skipped_updates", 0)) + 1
         if n == 1 or n % 100 == 0:
@@ -393,26 +357,17 @@ class TrainingRun:
         budget = self.cfg.episode_budget
         return self.episodes / budget if budget else 0.0
 
-    def _tensorboard(self):
-        try:
-            from torch.utils.tensorboard import SummaryWriter  # lazy: torch
-        except ImportError:  # pragma: no cover - tensorboard is a dependency
-            return None
-        return SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes or None)
-
-    def _log_validation(self, tb, prog, path: Path) -> None:
+    def _log_validation(self, prog: TrainProgress, path: Path) -> None:
         v = self.last_validation
         if v is None or v.get("episodes_trained") != self.episodes:
             return
-        if tb is not None:
-            tb.add_scalar("val/sr", v["sr"], self.episodes)
-            tb.add_scalar("val/spl", v["spl"], self.episodes)
+        self.recorder.scalars({"val/sr": v["sr"], "val/spl": v["spl"]}, self.episodes)
         lo, hi = wilson_interval(v["sr"], v["episodes"])
         tr = f"  training floorplans SR {v['train_floorplans']['sr']:.1%}" if v.get("train_floorplans") else ""
         low = smallest_stage(v.get("graph_activity") or {})
         graph = f"  graph active {low[1]:.1%} ({low[0]})" if low else ""
-        if low and tb is not None:
-            tb.add_scalar("val/graph_active", low[1], self.episodes)
+        if low:
+            self.recorder.scalars({"val/graph_active": low[1]}, self.episodes)
         prog.log(f"validation at {self.episodes:,} episodes: SR {v['sr']:.1%} [{lo:.1%}, {hi:.1%}]  "
                  f"SPL {v['spl']:.1%}{tr}{graph}  ({path.name})")
         dead = dead_stage_warning(v.get("graph_activity") or {}, self.episodes, self.cfg.graph_unit)
@@ -422,6 +377,29 @@ class TrainingRun:
             if warning:
                 prog.log(warning)
                 self.warnings.append(warning)
+
+
+@dataclass
+class _Session:
+    """The clocks and tallies of one session's loop (:meth:`TrainingRun._loop`)."""
+
+    prog: TrainProgress
+    t0: float  # time.monotonic() at the session's start
+    prior_wall: float  # the run's wall seconds before this session
+    start_ep: int
+    start_frames: int
+    recent_s: deque[bool] = field(default_factory=lambda: deque(maxlen=200))  # success of the last 200 episodes
+    recent_r: deque[float] = field(default_factory=lambda: deque(maxlen=200))  # and their reward
+    errors: list[str] = field(default_factory=list)  # the workers' and the pool's failures
+    diverged: list[str] = field(default_factory=list)  # NonFiniteWeights of the workers
+    interrupted: bool = False
+    eps_rate: float = 0.0
+    fps_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.last_ckpt_t, self.last_ckpt_ep = self.t0, self.start_ep
+        self.rate_t, self.rate_ep, self.rate_fr = self.t0, self.start_ep, self.start_frames
+        self.lr_t = self.t0 - 1.0  # the schedule moves the learning rate once a second
 
 
 def _raise_interrupt(signum, frame):  # SIGTERM -> the same clean stop as Ctrl-C

@@ -11,10 +11,10 @@ The actors are :mod:`kgtool.train.ray_actors`, joining Ray is :mod:`kgtool.train
 * :class:`RolloutWorker` ``k`` builds its model, batched environment and task sampler with
   ``kgtool.train.a3c.worker_parts`` (the local workers' code, seeded the same way) and runs a batch of episodes
   with ``kgtool.train.rollout.run_batch``: before each rollout it pulls the weights, after it pushes the gradient.
-* :class:`RayWorkers` (the driver side) is the worker pool of ``kgtool.train.runs.TrainingRun.train``: the same loop
-  as the local backend writes the same ``episodes.csv``, TensorBoard logs, checkpoints (in the same format,
-  on the same schedule, pulled from the parameter server first), validation and run artifact, so a run started
-  on one backend resumes on the other.
+* :class:`RayWorkers` (the driver side) is the worker pool (``kgtool.train.pool.WorkerPool``) of
+  ``kgtool.train.loop.TrainingRun.train``: the same loop as the local backend writes the same ``episodes.csv``,
+  TensorBoard logs, checkpoints (in the same format, on the same schedule, pulled from the parameter server
+  first), validation and run artifact, so a run started on one backend resumes on the other.
 
 Fault tolerance: a worker actor whose process dies is restarted by Ray (``max_restarts``) or, when that is
 spent, replaced by the driver; the episodes of its unfinished batch go back to the budget and training goes
@@ -36,6 +36,7 @@ from typing import Any
 from kgtool.errors import KgtoolError
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.guards import NonFiniteWeights
+from kgtool.train.pool import Diverged, Episodes, Fatal, Log, Message, Scalars, WorkerError
 from kgtool.train.ray_actors import ParameterServer, RolloutWorker
 from kgtool.train.ray_connect import NAMESPACE, RayOptions, connect, first_line, release, require_ray
 
@@ -43,7 +44,7 @@ STATS_EVERY_S = 5.0
 
 
 class RayWorkers:
-    """The worker pool of ``TrainingRun.train`` for ``--backend ray`` (see ``kgtool.train.local_pool.LocalWorkers``)."""
+    """The ``kgtool.train.pool.WorkerPool`` of ``--backend ray`` (the local one: ``kgtool.train.local_pool``)."""
 
     backend = "ray"
 
@@ -78,7 +79,7 @@ class RayWorkers:
             raise
         self.pending: dict[Any, tuple[int, int, int]] = {}
         self.idle: set[int] = set(range(self.n))
-        self.out: deque = deque()
+        self.out: deque[Message] = deque()
         self._stop = False
         self.worker_failures = 0
         self.ps_restarts = 0
@@ -156,7 +157,7 @@ class RayWorkers:
             self.pending[ref] = (k, n, self.incarnation)
             self.idle.discard(k)
 
-    def poll(self, timeout: float):
+    def poll(self, timeout: float) -> Message | None:
         if self.out:
             return self.out.popleft()
         self._fill()
@@ -187,10 +188,10 @@ class RayWorkers:
             self.idle.add(k)
             self._stop = True
             if isinstance(cause, NonFiniteWeights):  # the main process stops the run as diverged
-                self.out.append(("diverged", k, str(cause), 0, 0.0))
+                self.out.append(Diverged(k, str(cause)))
             else:
                 text = first_line(cause) if isinstance(cause, BaseException) else first_line(exc)
-                self.out.append(("error", k, text, 0, 0.0))
+                self.out.append(WorkerError(k, text))
             return
         except ex.RayActorError as exc:  # the worker's process died (killed, node lost, out of memory)
             self.claimed -= n
@@ -199,7 +200,7 @@ class RayWorkers:
         self.idle.add(k)
         for key in self.totals:
             self.totals[key] += st.get(key, 0)
-        self.out.append(("episodes", k, records, steps, dt))
+        self.out.append(Episodes(k, records, steps, dt))
 
     def _recover_worker(self, k: int, exc: BaseException) -> None:
         ex = self.ray.exceptions
@@ -207,8 +208,8 @@ class RayWorkers:
         reason = type(exc).__name__
         if self.worker_failures > self.options.max_restarts * self.n + self.n:
             self._stop = True
-            self.out.append(("fatal", k, f"rollout worker {k} died ({reason}); {self.worker_failures} worker "
-                             "failures in this session, giving up", 0, 0.0))
+            self.out.append(Fatal(k, f"rollout worker {k} died ({reason}); {self.worker_failures} worker "
+                                  "failures in this session, giving up"))
             return
         try:
             self.ray.get(self.workers[k].ping.remote(), timeout=120)
@@ -222,7 +223,7 @@ class RayWorkers:
             self.workers[k] = self._new_worker(k)
             how = "replaced by a new actor"
         self.idle.add(k)
-        self.out.append(("log", k, f"ray: rollout worker {k} died ({reason}); {how}, training goes on", 0, 0.0))
+        self.out.append(Log(k, f"ray: rollout worker {k} died ({reason}); {how}, training goes on"))
 
     def _recover_ps(self, exc: BaseException) -> None:
         ex = self.ray.exceptions
@@ -234,8 +235,8 @@ class RayWorkers:
         self.ps_restarts += 1
         if self.ps_restarts > self.options.max_restarts:
             self._stop = True
-            self.out.append(("fatal", -1, f"the parameter server died {self.ps_restarts} times "
-                             f"({type(exc).__name__}); giving up", 0, 0.0))
+            self.out.append(Fatal(-1, f"the parameter server died {self.ps_restarts} times "
+                                      f"({type(exc).__name__}); giving up"))
             return
         found = list_checkpoints(self.run.run_dir / CHECKPOINT_DIR)
         source = "the start of this session"
@@ -251,8 +252,8 @@ class RayWorkers:
             self._prior[key] += int(self.ps_stats.get(key, 0))
         self.ps_stats = {}
         self.ps = self._new_ps(*self._run_state())
-        self.out.append(("log", -1, f"ray: parameter server lost ({type(exc).__name__}); recreated from {source}, "
-                         "the updates since are lost, training goes on", 0, 0.0))
+        self.out.append(Log(-1, f"ray: parameter server lost ({type(exc).__name__}); recreated from {source}, "
+                                "the updates since are lost, training goes on"))
 
     def _report(self) -> None:
         self._stats_t = time.monotonic()
@@ -263,15 +264,15 @@ class RayWorkers:
         self.ps_stats = s
         dropped = self._dropped()
         u = max(1, self.totals["updates"])
-        self.out.append(("scalars", -1, {
+        self.out.append(Scalars(-1, {
             "ray/stale_dropped": dropped, "ray/updates_applied": int(s["applied"]) + self._prior["applied"],
             "ray/staleness_mean": float(s["staleness_mean"]),
             "ray/pull_ms": 1000.0 * self.totals["pull_s"] / max(1, self.totals["pulls"]),
             "ray/push_ms": 1000.0 * self.totals["push_s"] / u,
-        }, 0, 0.0))
+        }))
         if dropped > self._dropped_logged:
-            self.out.append(("log", -1, f"ray: dropped {dropped - self._dropped_logged} stale gradient(s) computed on "
-                             f"weights more than {self.max_staleness} versions old ({dropped} so far)", 0, 0.0))
+            self.out.append(Log(-1, f"ray: dropped {dropped - self._dropped_logged} stale gradient(s) computed on "
+                                    f"weights more than {self.max_staleness} versions old ({dropped} so far)"))
             self._dropped_logged = dropped
 
     def _dropped(self) -> int:
@@ -288,6 +289,10 @@ class RayWorkers:
         self.run.model.load_state_dict(state)
         if self.run.optimizer is not None and opt is not None:
             self.run.optimizer.load_state_dict(opt)
+
+    def pids(self) -> list[int]:
+        """None here: the actors' processes are Ray's, their CPU seconds not counted (``TrainingRun.cost``)."""
+        return []
 
     def summary(self) -> dict[str, Any]:
         s = self.ps_stats

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 import _train_world as tw
 from kgtool.errors import KgtoolError
+from kgtool.train.pool import Diverged, WorkerError
 from kgtool.train.ray_actors import VERSION_STRIDE, ParameterServer
 from kgtool.train.ray_connect import RayOptions, backend_options, require_ray
 
@@ -168,11 +169,10 @@ def test_a_workers_divergence_reaches_the_main_process_as_its_own_message():
     from kgtool.train.guards import NonFiniteWeights
 
     pool = _collecting(NonFiniteWeights("training diverged: 20 updates in a row had a non-finite gradient"))
-    assert list(pool.out) == [("diverged", 1, "training diverged: 20 updates in a row had a non-finite gradient",
-                               0, 0.0)]
+    assert list(pool.out) == [Diverged(1, "training diverged: 20 updates in a row had a non-finite gradient")]
     assert pool._stop and pool.idle == {1}
 
 
 def test_a_workers_other_error_stays_an_error_of_one_line():
     pool = _collecting(ValueError("bad value\nsecond line"))
-    assert list(pool.out) == [("error", 1, "ValueError: bad value", 0, 0.0)]
+    assert list(pool.out) == [WorkerError(1, "ValueError: bad value")]
