@@ -149,10 +149,7 @@ def test_every_function_level_import_says_why_it_is_lazy():
 LONGEST_FUNCTION = 80  # lines, from ``def`` to the last line of the body
 KEPT_WHOLE = "Kept whole"  # the docstring marker of a longer function, with the reason and its benchmark
 # functions still over the limit, each owned by an open issue (remove the line when it is split)
-ALLOWED_LONG: set[str] = {
-    "kgtool/train/loop.py:_loop",  # issue 37 item 2: split along its jobs on its own branch
-    "kgtool/train/runs.py:_train_as_writer",  # issue 37 item 2: the same
-}
+ALLOWED_LONG: set[str] = set()
 
 
 def _unexplained_long_functions(source: str, where: str) -> list[str]:

@@ -126,13 +126,19 @@ def pooled_difference(files: Sequence[dict[str, Any]], a: str, b: str, stop: str
                       metric: str = "success", thr: int = 1, held_out_only: bool = False,
                       stop_b: str | None = None) -> tuple[float, float, float, int, int] | None:
     """(mean, low, high, episodes, files) of a - b over the files holding both (``stop_b``: b's stopping
-    rule, for a model against itself under another rule); None where no file holds both."""
+    rule, for a model against itself under another rule); None where no file holds both. A file whose runs
+    of a and of b were both already compared on the same episodes in an earlier file is skipped."""
     diffs: list[float] = []
     used = 0
+    seen: set[tuple[tuple[tuple[str, str, str], ...], ...]] = set()
     for f in files:
         la, lb = _labels(f, a, held_out_only), _labels(f, b, held_out_only)
         if not la or not lb:
             continue
+        pair = tuple(tuple(sorted(_evaluated_once(f, lab) for lab in labels)) for labels in (la, lb))
+        if pair in seen:  # the same runs on the same episodes in an earlier file: count them once
+            continue
+        seen.add(pair)
         ea, eb = _per_episode(f, la, stop, metric, thr), _per_episode(f, lb, stop_b or stop, metric, thr)
         common = sorted(set(ea) & set(eb))
         if common:

@@ -120,3 +120,12 @@ def test_mjolnir_zs_beside_mjolnir_o_at_a_budget():
     assert relies.figure.startswith("+25.0 [")  # e0 only
     assert rows["40,000 episodes: mjolnir-zs relies on its graph: own − rewired graph at test time (SR L>=1)"
                 ].figure.startswith("+0.0 [+0.0, +0.0]")
+
+
+def test_the_same_runs_in_two_files_are_compared_once():
+    f = _file([("o", "mjolnir-o")], {"o": [1, 1, 0, 0]}, {"o [empty]": [0, 1, 0, 0]})
+    again = _file([("o", "mjolnir-o"), ("z", "mjolnir-zs")], {"o": [1, 1, 0, 0], "z": [1, 1, 1, 1]},
+                  {"o [empty]": [0, 1, 0, 0]})
+    rows = {r.claim: r for r in budget_rows([f, again])}
+    relies = rows["40,000 episodes: MJOLNIR-o relies on its graph: own − empty graph at test time (SR L>=1)"]
+    assert "(4 episodes, 1 file(s))" in relies.figure  # not 8 episodes from 2 files
