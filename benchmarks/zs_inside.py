@@ -12,14 +12,12 @@ reported apart: a model that learnt what each type is for may ignore a type that
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from kgtool.actions import DONE
-from kgtool.agents.zeroshot import HEADS
 from kgtool.artifacts import ArtifactStore
 from kgtool.evaluate.graph_controls import with_graph
 from kgtool.graph.controls import control_adjacency
@@ -30,16 +28,8 @@ from kgtool.vocab import DEFAULT_ROOMS
 
 def target_attention(model, obs) -> torch.Tensor:
     """(B,) attention weight on each state's target node, mean over the heads."""
-    nodes = model.node_features(obs.context, obs.target)
-    b, v, n = nodes.shape
-    d = n // HEADS
-    if model.query_mode == "target":
-        q = model.query(model.word_vectors[obs.target]).view(b, HEADS, 1, d)
-    else:
-        q = model.query_vector.view(1, HEADS, 1, d).expand(b, -1, -1, -1)
-    k = model.key(nodes).view(b, v, HEADS, d).transpose(1, 2)
-    w = torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)[:, :, 0, :]  # (B, H, V)
-    return w.mean(dim=1)[torch.arange(b), obs.target]
+    w = model.attention(model.node_features(obs.context, obs.target), obs.target)[:, :, 0, :]  # (B, H, V)
+    return w.mean(dim=1)[torch.arange(len(obs.target)), obs.target]
 
 
 def visible_target_states(agent, scene_set):

@@ -126,20 +126,24 @@ class MjolnirZS(LstmActorCritic):
         h = F.relu(self.gcn2(torch.matmul(self.a_hat, h)))
         return F.relu(self.node(torch.cat([context, self.relations(target), h], dim=-1)))
 
+    def attention(self, nodes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(B, H, 1, V): each head's attention weights over the nodes (B, V, n) of states with ``target``."""
+        b, v, n = nodes.shape
+        d = n // HEADS
+        if self.query_mode == "target":
+            q = self.query(self.word_vectors[target]).view(b, HEADS, 1, d)
+        else:
+            q = self.query_vector.view(1, HEADS, 1, d).expand(b, -1, -1, -1)
+        k = self.key(nodes).view(b, v, HEADS, d).transpose(1, 2)  # (B, H, V, d)
+        return torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)
+
     def pooled(self, obs: ObsBatch) -> torch.Tensor:
         """(B, 2 * node_size): attention over the nodes keyed by the target's word vector, and a max over them;
         with ``target_row`` also the target's own context row (B, 5 more)."""
         nodes = self.node_features(obs.context, obs.target)  # (B, V, n)
         b, v, n = nodes.shape
-        d = n // HEADS
-        if self.query_mode == "target":
-            q = self.query(self.word_vectors[obs.target]).view(b, HEADS, 1, d)
-        else:
-            q = self.query_vector.view(1, HEADS, 1, d).expand(b, -1, -1, -1)
-        k = self.key(nodes).view(b, v, HEADS, d).transpose(1, 2)  # (B, H, V, d)
-        val = self.value(nodes).view(b, v, HEADS, d).transpose(1, 2)
-        weights = torch.softmax(torch.matmul(q, k.transpose(-1, -2)) / math.sqrt(d), dim=-1)  # (B, H, 1, V)
-        attended = torch.matmul(weights, val).reshape(b, n)
+        val = self.value(nodes).view(b, v, HEADS, n // HEADS).transpose(1, 2)
+        attended = torch.matmul(self.attention(nodes, obs.target), val).reshape(b, n)
         pooled = [attended, nodes.max(dim=1).values]
         if self.target_row:  # whether the target is in view, its box and cosine (1): the same for every target
             pooled.append(obs.context[torch.arange(b), obs.target])
