@@ -73,6 +73,8 @@ def episodes_cmd(
     else:
         echo(f"wrote {res.artifact.ref}: {len(res.episodes)} episodes "
              f"({', '.join(f'{n} {r}' for r, n in res.counts.items())})")
+    for room_name, reason in res.skipped.items():
+        echo(f"  skipped {room_name}: {reason}")
     echo(f"  {res.artifact.path / 'episodes.json'}")
 
 @handle_errors

@@ -62,6 +62,7 @@ class EpisodesResult:
     episodes: list[Episode]
     reused: bool
     counts: dict[str, int] = field(default_factory=dict)  # episodes per room
+    skipped: dict[str, str] = field(default_factory=dict)  # room -> why it has no episodes (with --targets)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -184,15 +185,37 @@ def check_episode_targets(targets: Sequence[str] | None, room_names: Sequence[st
                           f"rooms drawn ({', '.join(r.name for r in drawn)})")
 
 
+def _reachable_targets(scene_set, fps: Sequence[int], room_targets: Sequence[str]
+                       ) -> tuple[dict[int, list[str]], dict[tuple[int, str], np.ndarray]]:
+    """The (floorplan -> targets present and reachable) table and each such target's distance field."""
+    valid: dict[int, list[str]] = {}
+    dist: dict[tuple[int, str], np.ndarray] = {}
+    for fp in fps:
+        world = scene_set.world(fp)
+        present = set(scene_set.scenes[fp].types)
+        for t in room_targets:
+            if t not in present:
+                continue
+            d = np.asarray(world.distance_to(t))
+            if (d >= 1).any():
+                valid.setdefault(fp, []).append(t)
+                dist[(fp, t)] = d
+    return valid, dist
+
+
 def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | None = None,
-                  progress=None) -> list[Episode]:
+                  progress=None, skipped: dict[str, str] | None = None) -> list[Episode]:
     """Draw ``cfg.per_room`` episodes per room: floorplan, then a target present and reachable, then a start.
 
     Every random choice is uniform; each room has its own seeded stream, so a room's episodes do not change
     when another room is added or dropped. A start state is redrawn when it cannot reach the target. With
-    ``cfg.targets`` only those target types are drawn, and rooms with none of them are skipped.
+    ``cfg.targets`` only those target types are drawn; a room with none of them among its targets, or with
+    none of them reachable in its floorplans (ALFRED's layouts have no Toaster), is skipped, and when
+    ``skipped`` is given the reason is recorded there under the room's name. Without ``cfg.targets`` a room
+    with no reachable target is an error: the scene set is broken.
     """
     rooms = DEFAULT_ROOMS if rooms is None else rooms
+    skipped = {} if skipped is None else skipped
     check_episode_targets(cfg.targets, cfg.rooms, rooms)
     if cfg.per_room < 1:
         raise KgtoolError(f"--per-room must be at least 1, got {cfg.per_room}")
@@ -210,21 +233,16 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
         fps = _room_floorplans(scene_set, room, wanted)
         if not fps:
             continue
-        # the valid (floorplan -> targets) table and each target's distance field
-        valid: dict[int, list[str]] = {}
-        dist: dict[tuple[int, str], np.ndarray] = {}
-        for fp in fps:
-            world = scene_set.world(fp)
-            present = set(scene_set.scenes[fp].types)
-            for t in room_targets:
-                if t not in present:
-                    continue
-                d = np.asarray(world.distance_to(t))
-                if (d >= 1).any():
-                    valid.setdefault(fp, []).append(t)
-                    dist[(fp, t)] = d
+        valid, dist = _reachable_targets(scene_set, fps, room_targets)
         if not valid:
-            raise KgtoolError(f"no {room.name} floorplan among {fps} has a reachable target of {tuple(room_targets)}")
+            reason = f"no {room.name} floorplan among {fps} has a reachable target of {tuple(room_targets)}"
+            if cfg.targets is None:
+                raise KgtoolError(reason)
+            skipped[room.name] = reason
+            if progress is not None:
+                for _ in range(cfg.per_room):
+                    progress()
+            continue
         rng = np.random.default_rng([cfg.seed, zlib.crc32(room.name.encode())])
         fp_list = sorted(valid)
         for i in range(cfg.per_room):
@@ -244,6 +262,8 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
             if progress is not None:
                 progress()
     if not episodes:
+        if skipped:
+            raise KgtoolError("no episodes drawn: " + "; ".join(skipped.values()))
         raise KgtoolError("no episodes drawn: none of the floorplans given belongs to the rooms given")
     return episodes
 
@@ -267,15 +287,19 @@ def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig
     build = store.begin("episodes", cfg.name, params=params, upstream=[scene_set.artifact])
     if build.existing is not None and not force:
         episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
-        return EpisodesResult(build.existing, episodes, True, _counts(episodes))
+        skipped = dict(build.existing.manifest.get("stats", {}).get("skipped_rooms", {}))
+        return EpisodesResult(build.existing, episodes, True, _counts(episodes), skipped)
     drawn = [r for r in cfg.rooms if cfg.targets is None or set(room_by_name(r, rooms).targets) & set(cfg.targets)]
+    skipped: dict[str, str] = {}
     with progress_bar(True, "drawing episodes", cfg.per_room * len(drawn), unit="episodes") as advance:
-        episodes = draw_episodes(scene_set, cfg, rooms, advance)
+        episodes = draw_episodes(scene_set, cfg, rooms, advance, skipped)
     with build as workdir:
         write_episodes(workdir, episodes)
         build.extra["stats"] = _stats(episodes)
+        if skipped:
+            build.extra["stats"]["skipped_rooms"] = skipped
     assert build.artifact is not None
-    return EpisodesResult(build.artifact, episodes, False, _counts(episodes))
+    return EpisodesResult(build.artifact, episodes, False, _counts(episodes), skipped)
 
 
 def _counts(episodes: Iterable[Episode]) -> dict[str, int]:

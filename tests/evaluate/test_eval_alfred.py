@@ -35,3 +35,20 @@ def test_alfred_second_test_set(tmp_path):
     fails = results["failures"]["sampled"]["Random"]
     assert fails["overall"]["n"] == 6 and set(fails["rooms"]) == {"kitchen", "bathroom"}
     assert "## Where episodes fail (stop: sampled)" in (folder / "report.md").read_text()
+
+
+def test_a_target_alfred_lacks_skips_its_room_and_says_why(tmp_path):
+    root = shared_path("alfred")
+    out = str(tmp_path / "o")
+    r = runner.invoke(app, ["scenes", "import", "--from", "alfred", str(root), "--floorplans", "21,421", "--out", out])
+    assert r.exit_code == 0, r.output
+    args = ["episodes", "--scenes", "alfred", "--name", "split", "--rooms", "kitchen,bathroom",
+            "--per-room", "3", "--targets", "Toaster,ToiletPaper", "--out", out]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    why = "  skipped kitchen: no kitchen floorplan among [21] has a reachable target of ('Toaster',)"
+    assert why in r.output.splitlines()
+    eps = json.loads((tmp_path / "o" / "episodes" / "split" / "v1" / "episodes.json").read_text())
+    assert [(e["room"], e["target"]) for e in eps] == [("bathroom", "ToiletPaper")] * 3
+    again = runner.invoke(app, args)  # reusing the list says the same
+    assert again.exit_code == 0 and why in again.output.splitlines()

@@ -35,6 +35,29 @@ def test_all_episodes_are_of_the_targets_given(scene_set):
     assert {(e.floorplan, e.target) for e in two} == {(25, "Apple"), (221, "Painting")}
 
 
+def test_a_room_whose_given_targets_are_in_none_of_its_floorplans_is_skipped_with_the_reason(scene_set):
+    skipped: dict[str, str] = {}
+    eps = draw_episodes(scene_set, EpisodesConfig(per_room=5, seed=3, rooms=("kitchen", "living_room"),
+                                                  targets=("Toaster", "Painting")), skipped=skipped)
+    assert [(e.room, e.floorplan, e.target) for e in eps] == [("living_room", 221, "Painting")] * 5
+    assert skipped == {"kitchen": "no kitchen floorplan among [21, 25] has a reachable target of ('Toaster',)"}
+
+
+def test_no_room_left_to_draw_is_refused_with_each_rooms_reason(scene_set):
+    with pytest.raises(KgtoolError) as exc:
+        draw_episodes(scene_set, EpisodesConfig(per_room=5, rooms=("kitchen",), targets=("Toaster",)))
+    assert str(exc.value) == "no episodes drawn: no kitchen floorplan among [21, 25] has a reachable target of " \
+                             "('Toaster',)"
+
+
+def test_without_targets_a_room_with_no_reachable_target_is_an_error():
+    no_kitchen_target = FakeSceneSet([corridor_scene(21, target="Painting")])  # a living-room target
+    with pytest.raises(KgtoolError) as exc:
+        draw_episodes(no_kitchen_target, EpisodesConfig(per_room=2, rooms=("kitchen",), floorplans=(21,)))
+    assert str(exc.value) == ("no kitchen floorplan among [21] has a reachable target of "
+                              "('Toaster', 'Spatula', 'Bread', 'Mug', 'CoffeeMachine', 'Apple')")
+
+
 @pytest.mark.parametrize("targets, message", [
     (("Fridge",), "--targets: Fridge is not a target of the rooms drawn (kitchen, living_room)"),
     (("Mug", "CD", "Gizmo"), "--targets: CD, Gizmo are not a target of the rooms drawn (kitchen, living_room)"),
