@@ -287,8 +287,8 @@ def generate_episodes(store: ArtifactStore, cfg: EpisodesConfig = EpisodesConfig
     build = store.begin("episodes", cfg.name, params=params, upstream=[scene_set.artifact])
     if build.existing is not None and not force:
         episodes = read_episodes_file(build.existing.file(EPISODES_FILE))
-        skipped = dict(build.existing.manifest.get("stats", {}).get("skipped_rooms", {}))
-        return EpisodesResult(build.existing, episodes, True, _counts(episodes), skipped)
+        before = dict(build.existing.manifest.get("stats", {}).get("skipped_rooms", {}))
+        return EpisodesResult(build.existing, episodes, True, _counts(episodes), before)
     drawn = [r for r in cfg.rooms if cfg.targets is None or set(room_by_name(r, rooms).targets) & set(cfg.targets)]
     skipped: dict[str, str] = {}
     with progress_bar(True, "drawing episodes", cfg.per_room * len(drawn), unit="episodes") as advance:
