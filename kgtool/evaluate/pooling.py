@@ -94,13 +94,22 @@ def kind_of(model: dict[str, Any]) -> str:
     return model.get("variant") or model.get("model", "")
 
 
+def held_out_everything(results: dict[str, Any], model: dict[str, Any]) -> bool:
+    """True when ``model`` (one of ``results``' models) held out every target type its episodes have.
+
+    The types are those the episodes have (``evaluated_targets``), not those the list was asked for: ALFRED's
+    list for ssnet-18-4 has no Toaster. Files written before ``evaluated_targets`` use ``episode_targets``.
+    """
+    targets = results.get("evaluated_targets") or results.get("episode_targets")
+    return bool(targets) and set(model.get("evaluated_held_out") or ()) >= set(targets)
+
+
 def _labels(results: dict[str, Any], kind: str, held_out_only: bool) -> list[str]:
     out = []
     for m in results.get("models", []):
         if kind_of(m) != kind:
             continue
-        if held_out_only and not (results.get("episode_targets") and m.get("evaluated_held_out")
-                                  and set(m["evaluated_held_out"]) >= set(results["episode_targets"])):
+        if held_out_only and not held_out_everything(results, m):
             continue
         out.append(m["label"])
     return out

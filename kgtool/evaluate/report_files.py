@@ -63,6 +63,7 @@ def results_json(cfg, *, models: Sequence[Any], episodes: Sequence[Any], episode
         "config": {**asdict(cfg), "stop": list(cfg.stop), "runs": list(cfg.runs)},
         "episodes": episodes_artifact.ref,
         "episode_targets": list(episode_targets) if episode_targets is not None else None,
+        "evaluated_targets": evaluated,
         "scenes": scene_set.artifact.ref,
         "models": [{"label": m.label, "model": m.model_name, "run": m.run.ref if m.run else None,
                     "checkpoint": str(m.checkpoint) if m.checkpoint else None, "episodes_trained": m.episodes_trained,

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 from kgtool.evaluate.budget_rows import BEYOND, with_controls
 from kgtool.evaluate.order import GRAPH_CONTROL
-from kgtool.evaluate.pooling import Row, eval_command_for, kind_of, order_row, pct, pooled_value
+from kgtool.evaluate.pooling import Row, eval_command_for, held_out_everything, kind_of, order_row, pct, pooled_value
 from kgtool.graph.controls import CONTROLS
 from kgtool.vocab import TARGET_SPLITS
 
@@ -31,14 +31,19 @@ def split_name(targets: Sequence[str]) -> str:
     return "/".join(sorted(targets))
 
 
+def split_of(result: dict[str, Any]) -> str:
+    """The split a results file measures: :func:`split_name` of its episodes' targets, and the scene set when
+    it is not the built-in one (``ssnet-18-4 on scenes alfred``), so that two scene sets never pool."""
+    split = split_name(result["episode_targets"])
+    parts = str(result.get("scenes", "")).split("/")
+    scenes = parts[1] if len(parts) > 1 and parts[0] == "scenes" else ""
+    return split if scenes in ("", "builtin") else f"{split} on scenes {scenes}"
+
+
 def held_out_kinds(result: dict[str, Any]) -> dict[str, Any]:
     """``result`` with the kind of every run that held out all the episodes' targets suffixed by :data:`HELD`."""
-    targets = set(result.get("episode_targets") or ())
-
-    def held(m: dict[str, Any]) -> bool:
-        return bool(targets) and set(m.get("evaluated_held_out") or ()) >= targets
-
-    models = [{**m, "variant": kind_of(m) + HELD} if held(m) else m for m in result.get("models", [])]
+    models = [{**m, "variant": kind_of(m) + HELD} if held_out_everything(result, m) else m
+              for m in result.get("models", [])]
     return {**result, "models": models}
 
 
@@ -95,5 +100,5 @@ def zeroshot_rows(files: Sequence[dict[str, Any]]) -> list[Row]:
     by_split: dict[str, list[dict[str, Any]]] = {}
     for f in files:
         if any(kind_of(m) == ZS + HELD for m in held_out_kinds(f)["models"]):
-            by_split.setdefault(split_name(f["episode_targets"]), []).append(f)
+            by_split.setdefault(split_of(f), []).append(f)
     return [r for split, fs in by_split.items() for r in rows_of_split(split, fs)]

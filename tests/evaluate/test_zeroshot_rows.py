@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from kgtool.evaluate.verdicts import build_rows
-from kgtool.evaluate.zeroshot_rows import held_out_kinds, split_name, zeroshot_rows
+from kgtool.evaluate.zeroshot_rows import held_out_kinds, split_name, split_of, zeroshot_rows
 
 SPLIT = ["Laptop", "Pillow", "Toaster", "ToiletPaper"]  # ssnet-18-4
 
@@ -67,3 +67,22 @@ def test_held_out_files_stay_out_of_the_budget_rows_and_files_without_a_held_out
     assert "zero-shot, ssnet-18-4 held out: mjolnir-zs SR L>=1" in claims
     assert not any(c.startswith("40,000 episodes") for c in claims)  # MJOLNIR-o here ran on held-out targets only
     assert zeroshot_rows([_file([("o", "mjolnir-o", False)], {"o": [1]})]) == []
+
+
+def test_a_run_holding_out_every_type_the_episodes_have_is_held_out_when_the_list_lacks_one():
+    present = ["Laptop", "Pillow", "ToiletPaper"]  # ALFRED's layouts have no Toaster
+    f = _file([("ho", "mjolnir-zs", True)], {})
+    f["models"][0]["evaluated_held_out"] = present
+    f["evaluated_targets"] = present
+    assert [m["variant"] for m in held_out_kinds(f)["models"]] == ["mjolnir-zs held out", "random"]
+    del f["evaluated_targets"]  # a file from before the field: every type asked for must be held out
+    assert [m["variant"] for m in held_out_kinds(f)["models"]] == ["mjolnir-zs", "random"]
+
+
+def test_another_scene_set_is_its_own_split_and_never_pools_with_the_builtin_one():
+    builtin = _file([("ho", "mjolnir-zs", True)], {"ho": [1, 1, 1, 1]})
+    alfred = {**_file([("al", "mjolnir-zs", True)], {"al": [0, 0, 0, 1]}), "scenes": "scenes/alfred/v1"}
+    assert [split_of(f) for f in (builtin, alfred)] == ["ssnet-18-4", "ssnet-18-4 on scenes alfred"]
+    rows = {r.claim: r.figure for r in zeroshot_rows([builtin, alfred])}
+    assert rows["zero-shot, ssnet-18-4 held out: mjolnir-zs SR L>=1"].startswith("100.0 [")
+    assert rows["zero-shot, ssnet-18-4 on scenes alfred held out: mjolnir-zs SR L>=1"].startswith("25.0 [")
