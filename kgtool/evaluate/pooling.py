@@ -100,8 +100,8 @@ def held_out_everything(results: dict[str, Any], model: dict[str, Any]) -> bool:
     The types are those the episodes have (``evaluated_targets``), not those the list was asked for: ALFRED's
     list for ssnet-18-4 has no Toaster. Files written before ``evaluated_targets`` use ``episode_targets``.
     """
-    targets = results.get("evaluated_targets") or results.get("episode_targets")
-    return bool(targets) and set(model.get("evaluated_held_out") or ()) >= set(targets)
+    targets = set(results.get("evaluated_targets") or results.get("episode_targets") or ())
+    return bool(targets) and set(model.get("evaluated_held_out") or ()) >= targets
 
 
 def _labels(results: dict[str, Any], kind: str, held_out_only: bool) -> list[str]:
