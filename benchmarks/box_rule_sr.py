@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kgtool.jsonio import load_json
+
 
 def write_run(store, name: str, data: dict, source: Path, rule: str):
     from kgtool.train.checkpoints import CHECKPOINT_DIR, save_checkpoint
@@ -30,7 +32,7 @@ def write_run(store, name: str, data: dict, source: Path, rule: str):
     build = store.begin("runs", name, params={"source": str(source), "box_rule": rule})
     if build.existing is not None:
         return build.existing
-    config = json.loads((source / "config.json").read_text())
+    config = load_json(source / "config.json")
     with build as w:
         path = save_checkpoint(w / CHECKPOINT_DIR, data)
         (w / "config.json").write_text(json.dumps(config | {"box_rule": rule}, indent=1) + "\n")

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import platform
 import re
@@ -41,6 +40,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from kgtool.jsonio import load_json
 
 RELEASE_EPISODES = 250  # main_eval.py: 250 episodes per room
 _TORCHVISION = re.compile(r"^(\s*)((?:import torchvision\S*|from torchvision\S* import .*?)(?: as \w+)?)\s*$", re.M)
@@ -96,7 +97,7 @@ def run_release(copy: Path, ckpt: Path, room: str, python: str, log: Path) -> tu
     seconds = time.time() - t0
     if p.returncode != 0 or not results.is_file():
         raise SystemExit(f"the release's evaluation of {room} failed (exit {p.returncode}); see {log}")
-    return parse_action_log(copy / f"saved_action_{room}.log"), json.loads(results.read_text()), seconds
+    return parse_action_log(copy / f"saved_action_{room}.log"), load_json(results), seconds
 
 
 def kgtool_rows(eval_path: Path, model: str) -> dict[str, dict]:

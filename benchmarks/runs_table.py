@@ -13,15 +13,16 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from pathlib import Path
+
+from kgtool.jsonio import load_json
 
 
 def run_row(folder: Path) -> dict:
     """The figures of one finished run folder (``runs/<name>/vN``)."""
-    m = json.loads((folder / "manifest.json").read_text())
-    cfg = json.loads((folder / "config.json").read_text())
+    m = load_json(folder / "manifest.json")
+    cfg = load_json(folder / "config.json")
     curve = []
     val = folder / "validation.csv"
     if val.is_file():

@@ -11,8 +11,9 @@ stages the demo builds: graph, embeddings, scenes, m) and prints one line per di
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from kgtool.jsonio import load_json
 
 
 def outputs(store: Path, stages: list[str]) -> dict[str, dict[str, str]]:
@@ -20,7 +21,7 @@ def outputs(store: Path, stages: list[str]) -> dict[str, dict[str, str]]:
     found = {}
     for stage in stages:
         for manifest in sorted((store / stage).glob("*/v*/manifest.json")):
-            data = json.loads(manifest.read_text(encoding="utf-8"))
+            data = load_json(manifest)
             ref = manifest.parent.relative_to(store).as_posix()
             found[ref] = {f: o["sha256"] for f, o in data.get("outputs", {}).items()}
     return found

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import torch
 
+from kgtool.jsonio import load_json
+
 
 class CpuMeter:
     """CPU seconds (user + sys) of this process and all its descendants (worker processes; for Ray the GCS,
@@ -243,7 +245,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     if args.reproject:
-        saved = json.loads(Path(args.reproject).read_text())
+        saved = load_json(args.reproject)
         print_projection(projection(saved["local"], saved["overhead"], saved["envs"], GBIT, WORKERS))
         return
 

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+from kgtool.jsonio import load_json
 
 
 def train_once(tree: Path, store: Path, name: str, minutes: float, workers: int, extra: list[str]) -> dict:
@@ -34,7 +35,7 @@ def train_once(tree: Path, store: Path, name: str, minutes: float, workers: int,
     load0 = os.getloadavg()[0]
     subprocess.run(cmd, env=env, cwd=tree.resolve(), check=True, stdout=subprocess.DEVNULL)
     versions = sorted((store / "runs" / name).glob("v*"), key=lambda p: int(p.name[1:]))
-    manifest = json.loads((versions[-1] / "manifest.json").read_text())
+    manifest = load_json(versions[-1] / "manifest.json")
     cpu_s = float(manifest["cpu_s"])
     with open(versions[-1] / "validation.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))

@@ -37,6 +37,7 @@ from kgtool import __version__
 from kgtool.builds import OWNER, build_prefix, remove_stale, write_owner
 from kgtool.errors import KgtoolError
 from kgtool.hashes import HashCache, sha256_file
+from kgtool.jsonio import load_json
 
 MANIFEST = "manifest.json"
 DEFAULT_ROOT = Path("outputs")
@@ -77,7 +78,7 @@ class Artifact:
 def read_manifest(version_dir: Path) -> dict[str, Any]:
     path = Path(version_dir) / MANIFEST
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return load_json(path)
     except FileNotFoundError:
         raise KgtoolError(f"{version_dir}: not an artifact version (no {MANIFEST})") from None
     except json.JSONDecodeError as exc:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from kgtool.jsonio import load_json
+
 OWNER = ".kgtool-build-owner.json"
 BUILD_PREFIX = ".building-"
 STALE_PREFIX = ".stale-"
@@ -91,7 +93,7 @@ def write_owner(folder: Path) -> None:
 
 def read_owner(folder: Path) -> dict[str, Any] | None:
     try:
-        data = json.loads((Path(folder) / OWNER).read_text(encoding="utf-8"))
+        data = load_json(Path(folder) / OWNER)
     except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) else None

@@ -9,6 +9,8 @@ import os
 import threading
 from pathlib import Path
 
+from kgtool.jsonio import load_json
+
 CACHE_FILE = ".hash-cache.json"
 LARGE = 1 << 20  # files of at least this many bytes are remembered
 _lock = threading.Lock()
@@ -36,7 +38,7 @@ class HashCache:
 
     def _read(self) -> dict[str, str]:
         try:
-            return json.loads(self.path.read_text()) if self.path.is_file() else {}
+            return load_json(self.path) if self.path.is_file() else {}
         except (json.JSONDecodeError, OSError):
             return {}
 

@@ -1,4 +1,5 @@
-"""Reading a user's text, JSON or ``.npy`` file with the one-line errors every stage gives."""
+"""Reading a user's text, JSON or ``.npy`` file with the one-line errors every stage gives, and kgtool's own
+JSON files."""
 
 from __future__ import annotations
 
@@ -59,12 +60,26 @@ def rule_lines(text: str, strip: str | None = None) -> Iterator[tuple[int, str]]
 
 
 def read_json(path: Path | str, what: str = "file") -> Any:
-    """Parse a JSON file; a missing file, non-UTF-8 bytes or bad JSON become one KgtoolError line."""
+    """Parse a JSON file; a missing file, non-UTF-8 bytes or bad JSON become one KgtoolError line.
+
+    For a file the user gives (a byte-order mark is dropped); a file kgtool wrote itself is read with
+    :func:`load_json`.
+    """
     path = Path(path)
     try:
         return json.loads(read_text(path, what))
     except json.JSONDecodeError as exc:
         raise KgtoolError(f"{path}: invalid JSON: {exc.msg} (line {exc.lineno})") from None
+
+
+def load_json(path: Path | str) -> Any:
+    """Parse a JSON file kgtool wrote itself (a manifest, a run's config, a cache, a lock record): UTF-8,
+    with Python's own exceptions, so that each caller words its error or falls back on its default.
+
+    Raises ``OSError`` (``FileNotFoundError`` among them) when the file cannot be read, ``ValueError``
+    (``UnicodeDecodeError``, ``json.JSONDecodeError``) when it is not UTF-8 JSON.
+    """
+    return json.loads(Path(path).read_text(encoding="utf-8"))
 
 
 def read_npy(path: Path | str, what: str = "array"):

@@ -21,6 +21,7 @@ from pathlib import Path, PurePosixPath
 from kgtool.artifacts import MANIFEST, Artifact, ArtifactStore, sha256_file
 from kgtool.builds import BuildFolder, build_folders, folder_size, owner_alive, remove_stale
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 
 _TMP_CACHE = re.compile(r"^\.hash-cache\.json\.(\d+)\.tmp$")
 
@@ -57,7 +58,7 @@ def _safe_relative(rel: str) -> bool:
 def verify_version(path: Path, ref: str) -> tuple[list[Finding], int]:
     """Findings of one version folder and the number of its files that were re-hashed."""
     try:
-        manifest = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
+        manifest = load_json(path / MANIFEST)
     except FileNotFoundError:
         return [Finding("corrupt", ref, "", f"{path} has no {MANIFEST}")], 0
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -179,7 +180,7 @@ def _resolve_any(store: ArtifactStore, ref: str) -> Artifact:
     """A reference as ``kgtool artifacts show`` takes it: stage, stage/name, stage/name/vN or a version folder."""
     if (Path(ref) / MANIFEST).is_file():
         try:
-            stage = json.loads((Path(ref) / MANIFEST).read_text(encoding="utf-8"))["stage"]
+            stage = load_json(Path(ref) / MANIFEST)["stage"]
         except (OSError, ValueError, KeyError, TypeError):
             return Artifact("?", "?", 0, Path(ref))  # verify reports the corrupt manifest
         return store.resolve(ref, stage)
@@ -210,7 +211,7 @@ def verify_store(store: ArtifactStore, ref: str | None = None) -> VerifyReport:
             inprog = name_dir / ".inprogress"
             if inprog.is_dir() and (ref is None or name_dir == versions[0].path.parent):
                 try:
-                    status = json.loads((inprog / "state.json").read_text(encoding="utf-8")).get("status", "?")
+                    status = load_json(inprog / "state.json").get("status", "?")
                 except (OSError, ValueError, AttributeError):
                     status = "?"
                 report.unfinished.append((inprog, str(status)))

@@ -276,6 +276,8 @@ def format_ranges(numbers) -> str:
 
 
 def floorplan_id(number: int) -> str:
+    """AI2-THOR's name of a floorplan, ``12`` -> ``FloorPlan12`` (the inverse of :func:`floorplan_number`): a
+    scene id, a folder or file name of the SAVN and ALFRED layouts, and how messages name a floorplan."""
     return f"FloorPlan{number}"
 
 

@@ -7,6 +7,7 @@ from kgtool.errors import KgtoolError
 from kgtool.vocab import (
     DEFAULT_ROOMS,
     DEFAULT_VOCABULARY,
+    floorplan_id,
     floorplan_number,
     load_rooms,
     load_vocabulary,
@@ -38,6 +39,12 @@ def test_rooms_and_splits():
     for room in DEFAULT_ROOMS.values():
         for t in room.targets + room.parents:
             assert t in DEFAULT_VOCABULARY
+
+
+def test_floorplan_id_is_thors_name_and_floorplan_numbers_inverse():
+    assert floorplan_id(12) == "FloorPlan12"
+    assert floorplan_id(301) == "FloorPlan301"
+    assert [floorplan_number(floorplan_id(n)) for n in (1, 30, 201, 430)] == [1, 30, 201, 430]
 
 
 def test_bad_room_and_floorplan():
@@ -103,6 +110,24 @@ def test_read_json_errors(tmp_path):
         read_json(p)
     p.write_text('[1, 2]')
     assert read_json(p) == [1, 2]
+
+
+def test_load_json_leaves_the_error_to_its_caller(tmp_path):
+    """kgtool's own files: Python's exceptions, which each caller turns into its message or its default."""
+    from kgtool.jsonio import load_json
+
+    p = tmp_path / "manifest.json"
+    with pytest.raises(FileNotFoundError):
+        load_json(p)
+    p.write_text('{"a": 1,}', encoding="utf-8")
+    with pytest.raises(json.JSONDecodeError):
+        load_json(p)
+    p.write_bytes(b'{"a": "\xff"}')
+    with pytest.raises(UnicodeDecodeError):
+        load_json(p)
+    p.write_text('{"stage": "runs", "n": [1, 2.5, null]}', encoding="utf-8")
+    assert load_json(p) == {"stage": "runs", "n": [1, 2.5, None]}
+    assert load_json(str(p)) == load_json(p)
 
 
 def test_rule_lines_trim_any_whitespace_unless_told():

@@ -21,6 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from kgtool.jsonio import load_json
 from kgtool.train.config import TrainConfig, train_command
 
 FILES = ("results.json", "episodes.csv")
@@ -36,7 +37,7 @@ def run_commands(manifest: dict) -> list[dict]:
             continue
         run_manifest = Path(up["path"]) / "manifest.json"
         try:
-            run = json.loads(run_manifest.read_text())
+            run = load_json(run_manifest)
             cfg = TrainConfig.from_dict(run["params"])
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise SystemExit(f"error: {run_manifest}: cannot read the run's parameters ({exc})") from None
@@ -62,7 +63,7 @@ def keep(eval_dir: Path, name: str, into: Path) -> Path:
                 with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as out:
                     shutil.copyfileobj(src, out)
         shutil.copyfile(eval_dir / "manifest.json", tmp / "manifest.json")
-        runs = run_commands(json.loads((eval_dir / "manifest.json").read_text()))
+        runs = run_commands(load_json(eval_dir / "manifest.json"))
         (tmp / "runs.json").write_text(json.dumps({"runs": runs}, indent=1) + "\n")
         if target.exists():
             shutil.rmtree(target)

@@ -12,6 +12,7 @@ import typer
 
 from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
 from kgtool.errors import KgtoolError
+from kgtool.vocab import floorplan_id
 
 features_app = typer.Typer(help="ResNet-18 feature maps per state (SAVN's resnet18_featuremap.hdf5).",
                            no_args_is_help=True)
@@ -69,7 +70,7 @@ def _render(out: Path, scenes: str | None, floorplan: list[str] | None, resoluti
             raise KgtoolError("--view STATE and --png FILE go together, with exactly one --floorplan")
         RenderConfig(resolution=resolution, horizons=hz)  # validates the resolution
         path = render_view(_store(out), fps[0], view, png, resolution, scenes, hz)
-        echo(f"wrote {path} (FloorPlan{fps[0]}, state {view}, {resolution}x{resolution})")
+        echo(f"wrote {path} ({floorplan_id(fps[0])}, state {view}, {resolution}x{resolution})")
         return
     cfg = RenderConfig(resolution=resolution, horizons=hz, floorplans=fps)
     res = render_scenes(_store(out), cfg, scenes, name, force, show_progress=not quiet)
@@ -227,5 +228,5 @@ def features_check(
     world = scene_set.world(fp, sim_config(_horizons(horizons)))
     wf = open_savn_features(path, world)
     sample = wf.numpy([0, len(wf) - 1])
-    echo(f"ok: {len(wf)} states of FloorPlan{fp}, maps {tuple(sample.shape[1:])}, "
+    echo(f"ok: {len(wf)} states of {floorplan_id(fp)}, maps {tuple(sample.shape[1:])}, "
          f"values in [{float(sample.min()):.3g}, {float(sample.max()):.3g}]")

@@ -28,7 +28,7 @@ from kgtool.evaluate.release_pickle import StateRecord, read_release_pickle
 from kgtool.jsonio import read_json
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.world import format_state_key, parse_state_key
-from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_number, room_by_name, room_of_floorplan
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_id, floorplan_number, room_by_name, room_of_floorplan
 
 EPISODES_FILE = "episodes.json"
 EPISODES_CSV = "episodes.csv"
@@ -388,7 +388,8 @@ def import_savn_episodes(
         for r in recs:
             if r["floorplan"] not in present:
                 raise KgtoolError(
-                    f"{p}: record {r['index']}: FloorPlan{r['floorplan']} is not in scenes {scene_set.artifact.ref}"
+                    f"{p}: record {r['index']}: {floorplan_id(r['floorplan'])} is not in scenes "
+                    f"{scene_set.artifact.ref}"
                 )
     build = store.begin("episodes", name, params={"source": "savn", "files": [p.name for p, _ in raw]},
                         inputs={f"savn_{i}": p for i, (p, _) in enumerate(raw)}, upstream=[scene_set.artifact])
@@ -407,7 +408,7 @@ def import_savn_episodes(
                 lookups[fp] = StateLookup(world.states)
             s = lookups[fp].get(r["start"])
             if s is None:
-                raise KgtoolError(f"{p}: record {r['index']}: start {r['start']} is not a state of FloorPlan{fp}")
+                raise KgtoolError(f"{p}: record {r['index']}: start {r['start']} is not a state of {floorplan_id(fp)}")
             key = (fp, r["target"])
             if key not in dists:
                 dists[key] = np.asarray(world.distance_to(r["target"]))

@@ -16,7 +16,7 @@ from kgtool.evaluate.episodes import Episode, StateLookup
 from kgtool.rewards.matrix import load_partial_reward_matrix
 from kgtool.train.checkpoints import load_trained_agent
 from kgtool.vision.feature_set import load_features
-from kgtool.vocab import DEFAULT_VOCABULARY
+from kgtool.vocab import DEFAULT_VOCABULARY, floorplan_id
 
 RANDOM_LABEL = "Random"
 
@@ -108,7 +108,7 @@ def check_inputs(models: Sequence[EvalModel], episodes: Sequence[Episode], scene
     present = set(scene_set.scenes)
     missing = sorted({e.floorplan for e in episodes} - present)
     if missing:
-        listed = ", ".join(f"FloorPlan{f}" for f in missing[:6]) + (" ..." if len(missing) > 6 else "")
+        listed = ", ".join(floorplan_id(f) for f in missing[:6]) + (" ..." if len(missing) > 6 else "")
         raise KgtoolError(
             f"{source}: the episode list uses floorplans not in scenes {scene_set.artifact.ref}: {listed}"
         )
@@ -130,7 +130,7 @@ def check_inputs(models: Sequence[EvalModel], episodes: Sequence[Episode], scene
         lookup = StateLookup(scene_set.world(fp).states)
         for e in eps:
             if lookup.get(e.start) is None:
-                raise KgtoolError(f"{source}: episode {e.id}: start {e.start} is not a state of FloorPlan{fp} "
+                raise KgtoolError(f"{source}: episode {e.id}: start {e.start} is not a state of {floorplan_id(fp)} "
                                   f"in scenes {scene_set.artifact.ref}")
 
 

@@ -13,6 +13,7 @@ import numpy as np
 from kgtool.evaluate.blocks import room_title
 from kgtool.evaluate.metrics import Metric, Summary
 from kgtool.figures import pyplot
+from kgtool.vocab import floorplan_id
 
 
 def plot_learning_curves(curves: dict[str, dict[str, tuple[list[float], list[float]]]], path: Path) -> Path:
@@ -172,8 +173,8 @@ def plot_trajectories(picked: Sequence[tuple[Any, Any]], scene_set, parents: dic
         ax.arrow(pts[-1, 0], pts[-1, 1], 0.2 * math.sin(math.radians(rot)), 0.2 * math.cos(math.radians(rot)),
                  head_width=0.08, color="black", zorder=5)
         verdict = "success" if r.success else f"failure ({r.ended_by})"
-        ax.set_title(f"FloorPlan{r.floorplan}, {r.target}: {verdict}\nlength {r.length}, optimal {r.optimal_length}",
-                     fontsize=8)
+        ax.set_title(f"{floorplan_id(r.floorplan)}, {r.target}: {verdict}\n"
+                     f"length {r.length}, optimal {r.optimal_length}", fontsize=8)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=6)
         ax.set_xlabel("x (m)", fontsize=7)

@@ -21,6 +21,7 @@ import numpy as np
 from kgtool.errors import KgtoolError
 from kgtool.evaluate.metrics import bootstrap_ci
 from kgtool.evaluate.order import GRAPH_CONTROL, NO_PARTIAL_REWARD
+from kgtool.jsonio import load_json
 
 NAMES = {"mjolnir-o": "MJOLNIR-o", "mjolnir-r": "MJOLNIR-r", "savn": "SAVN", "scene-priors": "Scene Priors",
          "baseline": "baseline", "mjolnir-o-no-g": "no-g", "mjolnir-o-w": "w",
@@ -83,7 +84,7 @@ def load_results(path: Path | str) -> dict[str, Any]:
     runs_path = path.parent / "runs.json"  # tools/keep_results.py: each run's kgtool train line
     if runs_path.is_file():
         try:
-            data["train_commands"] = [r["train"] for r in json.loads(runs_path.read_text())["runs"]]
+            data["train_commands"] = [r["train"] for r in load_json(runs_path)["runs"]]
         except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
             raise KgtoolError(f"{runs_path}: cannot read the runs' train commands ({exc})") from None
     data["source"] = str(path)

@@ -37,7 +37,7 @@ from kgtool.sim.scene import AGENT_Y
 from kgtool.train.inputs import read_embeddings, read_graph
 from kgtool.vision.feature_set import load_features
 from kgtool.vision.savn_io import FEATURES_FILE
-from kgtool.vocab import DEFAULT_ROOMS
+from kgtool.vocab import DEFAULT_ROOMS, floorplan_id
 
 STAGE = "mjolnir"
 OFFLINE_DIR, SPLIT_DIR = "data/thor_v1_offline_data", "test_val_split"
@@ -124,12 +124,14 @@ def episode_records(episodes: Sequence[Episode], scene_set, vis_ids: dict[int, s
     lookups: dict[int, StateLookup] = {}
     for e in episodes:
         if e.floorplan not in vis_ids:
-            raise KgtoolError(f"{source}: episode {e.id}: FloorPlan{e.floorplan} is not among the exported floorplans")
+            raise KgtoolError(f"{source}: episode {e.id}: {floorplan_id(e.floorplan)} is not among the exported "
+                              "floorplans")
         world = scene_set.world(e.floorplan)
         lookup = lookups.setdefault(e.floorplan, StateLookup(world.states))
         s = lookup.get(e.start)
         if s is None:
-            raise KgtoolError(f"{source}: episode {e.id}: start {e.start} is not a state of FloorPlan{e.floorplan}")
+            raise KgtoolError(f"{source}: episode {e.id}: start {e.start} is not a state of "
+                              f"{floorplan_id(e.floorplan)}")
         if e.target not in vectors:
             raise KgtoolError(f"{source}: episode {e.id}: target {e.target} is not a node of the graph")
         ids = sorted(o.object_id for o in world.objects if o.type == e.target and o.object_id in vis_ids[e.floorplan])
@@ -138,7 +140,7 @@ def episode_records(episodes: Sequence[Episode], scene_set, vis_ids: dict[int, s
             continue
         x, z, rot, hor = (float(v) for v in world.states[s].split("|"))
         out.setdefault(e.room, []).append({
-            "scene": f"FloorPlan{e.floorplan}", "state": StateRecord(x, agent_y[e.floorplan], z, int(rot), int(hor)),
+            "scene": floorplan_id(e.floorplan), "state": StateRecord(x, agent_y[e.floorplan], z, int(rot), int(hor)),
             "task_data": ids, "goal_object_type": e.target, "room": c2p_room_key(e.room),
             "glove_embedding": [float(v) for v in vectors[e.target]]})
     return out, dropped

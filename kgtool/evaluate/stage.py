@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from kgtool.evaluate.models import (
 )
 from kgtool.evaluate.report import write_report
 from kgtool.evaluate.runner import run_all
+from kgtool.jsonio import load_json
 from kgtool.scenes.store import load_scene_set
 from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
 
@@ -82,7 +82,7 @@ def evaluate(store: ArtifactStore, cfg: EvalConfig, force: bool = False,
     build = store.begin("eval", cfg.name, params=params, inputs=inputs, upstream=upstream)
     report_name = "report.html" if cfg.report == "html" else "report.md"
     if build.existing is not None and not force:
-        done = json.loads(build.existing.file("results.json").read_text())
+        done = load_json(build.existing.file("results.json"))
         return EvalResult(build.existing, True, build.existing.file(report_name), done["table1"], ep_artifact,
                           len(episodes), notes, done.get("versus_random", []), done.get("graph_controls") or {})
 

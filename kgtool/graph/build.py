@@ -13,7 +13,6 @@ their own modules: ``config`` (GraphConfig), ``inputs`` (which files), ``countin
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from kgtool.graph.names import NameMapper, Overrides, load_overrides
 from kgtool.graph.outputs import assemble, heatmap_style, write_outputs
 from kgtool.graph.result import GraphResult
 from kgtool.graph.words import normalise
+from kgtool.jsonio import load_json
 from kgtool.vocab import Vocabulary, load_vocabulary
 
 __all__ = ["GraphConfig", "GraphResult", "build_graph"]
@@ -72,7 +72,7 @@ def build_graph(
         },
     )
     if build.existing is not None and not force:
-        stats = json.loads(build.existing.file("stats.json").read_text(encoding="utf-8"))
+        stats = load_json(build.existing.file("stats.json"))
         return GraphResult(build.existing, True, stats, inputs, stats.get("reference"))
     build.params = params  # the manifest shows the full config; the fingerprint stays as computed
     return _count_and_write(cfg, loaded, build, progress)

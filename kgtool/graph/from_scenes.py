@@ -17,7 +17,6 @@ adjacency.csv, edges.csv, graph.graphml, stats.json and adjacency.png.
 from __future__ import annotations
 
 import hashlib
-import json
 from typing import Sequence
 
 import numpy as np
@@ -29,6 +28,7 @@ from kgtool.graph.config import GraphConfig
 from kgtool.graph.imported import matrix_stats, write_matrix_version
 from kgtool.graph.inputs import ResolvedInputs
 from kgtool.graph.result import GraphResult
+from kgtool.jsonio import load_json
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.scene import Scene
 from kgtool.vocab import load_vocabulary
@@ -93,7 +93,7 @@ def graph_from_scenes(cfg: GraphConfig, store: ArtifactStore, force: bool = Fals
                         upstream=upstream)
     inputs = ResolvedInputs(None, None, None, None, SOURCE)
     if build.existing is not None and not force:
-        stats = json.loads(build.existing.file("stats.json").read_text(encoding="utf-8"))
+        stats = load_json(build.existing.file("stats.json"))
         return GraphResult(build.existing, True, stats, inputs, stats.get("reference"))
     counts = count_related([scene_set.scenes[fp] for fp in floorplans], vocab.types, cfg.radius)
     if not cfg.self_loops:

@@ -23,6 +23,7 @@ from kgtool.graph.config import GraphConfig
 from kgtool.graph.inputs import ResolvedInputs
 from kgtool.graph.outputs import structure_stats, write_matrices
 from kgtool.graph.result import GraphResult
+from kgtool.jsonio import load_json
 from kgtool.vocab import Vocabulary, load_vocabulary
 
 STAGE = "graph"
@@ -55,7 +56,7 @@ def import_adjacency(cfg: GraphConfig, store: ArtifactStore, force: bool = False
                         inputs={"adjacency": cfg.adjacency, "adjacency_weighted": cfg.adjacency_weighted,
                                 "vocab": cfg.vocab, "reference": cfg.reference})
     if build.existing is not None and not force:
-        stats = json.loads(build.existing.file("stats.json").read_text(encoding="utf-8"))
+        stats = load_json(build.existing.file("stats.json"))
         return GraphResult(build.existing, True, stats, inputs, stats.get("reference"))
     comparison = compare_adjacency(binary, reference, vocab.types) if reference is not None else None
     stats = matrix_stats(binary, weighted, vocab)

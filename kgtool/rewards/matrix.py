@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +21,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
-from kgtool.jsonio import read_text
+from kgtool.jsonio import read_json
 from kgtool.vocab import room_by_name
 
 STAGE = "m"
@@ -188,11 +187,7 @@ def read_c2p_json(path: Path, room: str) -> dict[str, dict[str, float]]:
     Room keys match without regard to case, ``_`` and ``-`` (``Living_Room`` is ``living_room``).
     """
     path = Path(path)
-    text = read_text(path)
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise KgtoolError(f"{path}: invalid JSON: {exc.msg} (line {exc.lineno})") from None
+    data = read_json(path)
     if not isinstance(data, dict) or not data:
         raise KgtoolError(f"{path}: expected the c2p_prob layout {{room: {{child: {{parent: p}}}}}} (line 1)")
     wanted = _norm_room_key(room)

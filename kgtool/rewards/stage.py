@@ -29,7 +29,7 @@ from kgtool.rewards.markdown import matrix_markdown
 from kgtool.rewards.matrix import STAGE, PartialRewardMatrix, normalise_rows, read_matrix_folder
 from kgtool.scenes.model import Scene
 from kgtool.scenes.sources import SceneSource
-from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, Vocabulary, room_by_name
+from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, Vocabulary, floorplan_id, room_by_name
 
 __all__ = ["MConfig", "MResult", "build_partial_reward_matrices", "build_partial_reward_matrix", "check_types",
            "plan_rooms", "resolve_config", "rooms_to_build"]
@@ -109,11 +109,11 @@ def resolve_config(cfg: MConfig, source: SceneSource, vocab: Vocabulary = DEFAUL
         plans = list(dict.fromkeys(int(f) for f in cfg.floorplans))
         absent = [f for f in plans if f not in source.scenes]
         if absent:
-            raise KgtoolError(f"{source.label}: has no floorplan {', '.join(f'FloorPlan{f}' for f in absent)}")
+            raise KgtoolError(f"{source.label}: has no floorplan {', '.join(floorplan_id(f) for f in absent)}")
         for f in plans:
             rt = source.scenes[f].room_type
             if rt != room.name:
-                raise KgtoolError(f"{source.label}: FloorPlan{f} is a {rt} floorplan, not a {room.name} one")
+                raise KgtoolError(f"{source.label}: {floorplan_id(f)} is a {rt} floorplan, not a {room.name} one")
     else:
         wanted = list(room.split(cfg.split))
         plans = [f for f in wanted if f in source.scenes]
@@ -121,7 +121,7 @@ def resolve_config(cfg: MConfig, source: SceneSource, vocab: Vocabulary = DEFAUL
         if not plans:
             raise KgtoolError(
                 f"{source.label}: no {cfg.split} floorplans of {room.name} "
-                f"(FloorPlan{wanted[0]}-{wanted[-1]}) in this scene source" if wanted else
+                f"({floorplan_id(wanted[0])}-{wanted[-1]}) in this scene source" if wanted else
                 f"{source.label}: room {room.name} has no {cfg.split} floorplans"
             )
         if missing:
@@ -130,7 +130,7 @@ def resolve_config(cfg: MConfig, source: SceneSource, vocab: Vocabulary = DEFAUL
     for f in plans:
         scene = source.scenes[f]
         if not scene.objects or scene.extras.get("positions") is False:
-            raise KgtoolError(f"{source.label}: FloorPlan{f} has no object positions (the source lists no "
+            raise KgtoolError(f"{source.label}: {floorplan_id(f)} has no object positions (the source lists no "
                               f"objects with a 3-D centre), so nothing can be counted")
     resolved = MConfig(room.name, float(cfg.radius), cfg.distance, cfg.count, targets, parents, tuple(plans),
                        cfg.split)
@@ -160,7 +160,7 @@ def _write_outputs(folder: Path, m: PartialRewardMatrix, counts: Counts, cfg: MC
         for i, t in enumerate(m.targets):
             for j, p in enumerate(m.parents):
                 per = counts.by_floorplan[:, i, j]
-                where = ";".join(f"FloorPlan{fp}:{int(c)}" for fp, c in zip(counts.floorplans, per) if c)
+                where = ";".join(f"{floorplan_id(fp)}:{int(c)}" for fp, c in zip(counts.floorplans, per) if c)
                 w.writerow([t, p, int(counts.total[i, j]), int((per > 0).sum()), where])
     with open(folder / "counts_by_floorplan.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)

@@ -41,7 +41,7 @@ from kgtool.scenes.layout import WALL_HEIGHT, G, Layout, largest_component, snap
 from kgtool.scenes.model import Scene
 from kgtool.scenes.recipes import RECIPES
 from kgtool.sim.world import World
-from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, room_of_floorplan
+from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, floorplan_id, room_of_floorplan
 
 __all__ = ["GENERATOR_VERSION", "GeneratorConfig", "generate_scene", "generate_scenes", "largest_component"]
 
@@ -138,7 +138,7 @@ def _generate(floorplan: int, seed: int, visibility_check: bool, rooms: dict[str
         _, L, reach = best
         scene = _scene(L, floorplan, room.name, reach, seed)
         return _ensure_visible(L, scene, floorplan, room.name, reach, seed) if visibility_check else (scene, None)
-    raise KgtoolError(f"FloorPlan{floorplan}: the generator found no layout with {min_cells}+ reachable cells")
+    raise KgtoolError(f"{floorplan_id(floorplan)}: the generator found no layout with {min_cells}+ reachable cells")
 
 
 def _extra_instances(L: Layout, room: RoomType, rng: np.random.Generator) -> None:

@@ -13,7 +13,7 @@ from kgtool.scenes.import_common import AGENT_Y, checked_scene, dedupe, finite, 
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
-from kgtool.vocab import floorplan_number
+from kgtool.vocab import floorplan_id, floorplan_number
 
 _FLOORPLAN_FILE = re.compile(r"^FloorPlan(\d+)(?:_physics)?-layout\.npy$")
 
@@ -105,11 +105,11 @@ def _layout_scene(f: Path, fp: int, layouts: Path, poses: list[_Pose], agent_y: 
     reach = read_npy(f, "reachable grid")
     if reach.ndim != 2 or reach.shape[1] != 2:
         raise KgtoolError(f"{f}: the reachable grid must be a (K, 2) array of (x, z), got shape {reach.shape}")
-    objects_file = f.with_name(f"FloorPlan{fp}-objects.json")
-    openable_file = f.with_name(f"FloorPlan{fp}-openable.json")
+    objects_file = f.with_name(f"{floorplan_id(fp)}-objects.json")
+    openable_file = f.with_name(f"{floorplan_id(fp)}-openable.json")
     for req in (objects_file, openable_file):
         if not req.is_file():
-            raise KgtoolError(f"{layouts}: missing required file {req.name} for FloorPlan{fp}")
+            raise KgtoolError(f"{layouts}: missing required file {req.name} for {floorplan_id(fp)}")
     present = read_json(objects_file)
     if not isinstance(present, list):
         raise KgtoolError(f"{objects_file}: expected a list of object types")
@@ -130,7 +130,7 @@ def _layout_scene(f: Path, fp: int, layouts: Path, poses: list[_Pose], agent_y: 
     missing = sorted({str(t) for t in present} - positioned)
     if missing:
         mapped_missing = sorted({mapper.table.get(t, t) or t for t in missing})
-        warnings.append(f"FloorPlan{fp}: {len(missing)} types listed without positions: "
+        warnings.append(f"{floorplan_id(fp)}: {len(missing)} types listed without positions: "
                         f"{', '.join(mapped_missing)}")
     extras = {"agent_y": agent_y.get(fp, AGENT_Y), "floor_y": round(agent_y.get(fp, AGENT_Y) - AGENT_Y, 4),
               "source_files": [f.name, objects_file.name, openable_file.name]}

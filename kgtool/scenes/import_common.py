@@ -19,7 +19,7 @@ import numpy as np
 
 from kgtool.errors import KgtoolError
 from kgtool.scenes.model import AGENT_Y, Scene, SceneObject
-from kgtool.vocab import room_of_floorplan
+from kgtool.vocab import floorplan_id, room_of_floorplan
 
 # AGENT_Y is re-exported: the importers take it from here with the rest
 __all__ = ["AGENT_Y", "FALLBACK_SIZE", "checked_scene", "dedupe", "finite", "json_object", "room_name", "size_of"]
@@ -32,7 +32,7 @@ def room_name(floorplan: int) -> str:
     try:
         return room_of_floorplan(floorplan).name
     except KgtoolError:
-        raise KgtoolError(f"FloorPlan{floorplan}: unknown floorplan (not in any room type: kitchens 1-30, "
+        raise KgtoolError(f"{floorplan_id(floorplan)}: unknown floorplan (not in any room type: kitchens 1-30, "
                           f"living rooms 201-230, bedrooms 301-330, bathrooms 401-430)") from None
 
 

@@ -17,7 +17,7 @@ from kgtool.scenes.objects_bb import key_kind, read_boxes
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
 from kgtool.sim.world import parse_state_key
-from kgtool.vocab import DEFAULT_ROOMS, floorplan_number
+from kgtool.vocab import DEFAULT_ROOMS, floorplan_id, floorplan_number
 
 SAVN_REQUIRED = ("graph.json", "grid.json", "visible_object_map.json")
 
@@ -251,6 +251,6 @@ def _with_graph_positions(reach: np.ndarray, nodes: list[str], g: float, fp: int
         if c not in cells:
             extra_cells.add(c)
     if extra_cells:
-        warnings.append(f"FloorPlan{fp}: {len(extra_cells)} graph positions not in grid.json were added")
+        warnings.append(f"{floorplan_id(fp)}: {len(extra_cells)} graph positions not in grid.json were added")
         reach = np.concatenate([reach, np.array(sorted(extra_cells), dtype=float) * g])
     return reach

@@ -17,7 +17,7 @@ from kgtool.scenes.layout import largest_component
 from kgtool.scenes.model import Scene, SceneObject, make_object_id, parse_object_id
 from kgtool.scenes.sizes import DEFAULT_SIZES
 from kgtool.scenes.typemap import TypeMapper
-from kgtool.vocab import floorplan_number
+from kgtool.vocab import floorplan_id, floorplan_number
 
 
 def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
@@ -49,9 +49,9 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
             extras["floor_y"] = round(floor_box[0][1] + floor_box[1][1] / 2, 4)
         reach, how = None, None
         if layouts is not None:
-            lf = Path(layouts) / f"FloorPlan{fp}-layout.npy"
+            lf = Path(layouts) / f"{floorplan_id(fp)}-layout.npy"
             if not lf.is_file():
-                raise KgtoolError(f"{layouts}: missing required file {lf.name} for FloorPlan{fp}")
+                raise KgtoolError(f"{layouts}: missing required file {lf.name} for {floorplan_id(fp)}")
             reach, how = read_npy(lf, "reachable grid"), f"layout {lf}"
         elif isinstance(meta.get("reachablePositions"), list):
             reach = np.array([finite((q.get("x"), q.get("z")), f"{path}: reachablePositions")
@@ -61,7 +61,7 @@ def import_thor_metadata(path: Path | str, mapper: TypeMapper | None = None,
             how = "reachablePositions"
         else:
             reach, how = _derive_reachable(floor_box, objects, blocks), "derived from the floor and furniture boxes"
-            warnings.append(f"FloorPlan{fp}: no reachable grid in the metadata; {how} ({len(reach)} cells)")
+            warnings.append(f"{floorplan_id(fp)}: no reachable grid in the metadata; {how} ({len(reach)} cells)")
         extras["reachable_source"] = how
         scenes.append(checked_scene(fp, room, reach, dedupe(objects), "thor-metadata", path, extras))
     return scenes

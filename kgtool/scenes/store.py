@@ -27,6 +27,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 from kgtool.scenes.config import GenerateConfig, ImportConfig
 from kgtool.scenes.formats import read_scenes
 from kgtool.scenes.generator import GENERATOR_VERSION, GeneratorConfig, generate_scenes
@@ -38,6 +39,7 @@ from kgtool.sim.world import SimConfig, World, parse_state_key
 from kgtool.vocab import (
     DEFAULT_ROOMS,
     RoomType,
+    floorplan_id,
     floorplan_number,
     format_ranges,
     parse_floorplan_list,  # noqa: F401  (part of this module's interface)
@@ -80,7 +82,7 @@ class SceneSet:
         n = floorplan_number(floorplan)
         if n not in self.scenes:
             where = self.artifact.ref if self.artifact else "this scene set"
-            raise KgtoolError(f"unknown floorplan FloorPlan{n}: not in {where} "
+            raise KgtoolError(f"unknown floorplan {floorplan_id(n)}: not in {where} "
                               f"({len(self.scenes)} floorplans: {format_ranges(sorted(self.scenes))})")
         return self.scenes[n]
 
@@ -148,7 +150,7 @@ def load_scene_folder(path: Path, artifact: Artifact | None = None,
                       rooms: dict[str, RoomType] | None = None) -> SceneSet:
     index_path = Path(path) / INDEX
     try:
-        index = json.loads(index_path.read_text(encoding="utf-8"))
+        index = load_json(index_path)
     except FileNotFoundError:
         raise KgtoolError(f"{path}: not a scenes artifact (no {INDEX})") from None
     except json.JSONDecodeError as exc:
@@ -160,7 +162,7 @@ def load_scene_folder(path: Path, artifact: Artifact | None = None,
     for fp, entry in index["floorplans"].items():
         spath = Path(path) / entry["scene"]
         try:
-            data = json.loads(spath.read_text(encoding="utf-8"))
+            data = load_json(spath)
         except (OSError, json.JSONDecodeError) as exc:
             raise KgtoolError(f"{spath}: cannot read scene ({exc})") from None
         scene = Scene.from_dict(data)

@@ -34,7 +34,7 @@ from gymnasium import spaces
 from kgtool.actions import ACTIONS, DONE, NO_ACTION, NUM_ACTIONS
 from kgtool.errors import KgtoolError
 from kgtool.sim.world import SimConfig, World
-from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, room_of_floorplan
+from kgtool.vocab import DEFAULT_ROOMS, DEFAULT_VOCABULARY, RoomType, floorplan_id, room_of_floorplan
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ class NavEnv(gym.Env):
             if targets:
                 break
             if options.get("floorplan"):
-                raise KgtoolError(f"FloorPlan{fp}: no target of its room type is reachable")
+                raise KgtoolError(f"{floorplan_id(fp)}: no target of its room type is reachable")
         else:
             raise KgtoolError("NavEnv: no floorplan with a reachable target")
         target = targets[int(rng.integers(len(targets)))]
@@ -107,14 +107,14 @@ class NavEnv(gym.Env):
         if options.get("start") is not None:
             key = options["start"]
             if key not in world.state_index:
-                raise KgtoolError(f"start {key!r} is not a state of FloorPlan{fp}")
+                raise KgtoolError(f"start {key!r} is not a state of {floorplan_id(fp)}")
             state = world.state_index[key]
         else:
             cands = world.start_candidates[dist[world.start_candidates] >= self.cfg.min_start_distance]
             if len(cands) == 0:
                 cands = world.start_candidates[dist[world.start_candidates] > 0]
             if len(cands) == 0:
-                raise KgtoolError(f"FloorPlan{fp}: {target} cannot be reached from any start state")
+                raise KgtoolError(f"{floorplan_id(fp)}: {target} cannot be reached from any start state")
             state = int(cands[int(rng.integers(len(cands)))])
         self._world, self._fp, self._target = world, fp, target
         self._features = world.type_features(self.types)

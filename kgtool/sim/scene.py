@@ -16,6 +16,7 @@ from typing import Any, Iterable, cast
 import numpy as np
 
 from kgtool.errors import KgtoolError
+from kgtool.vocab import floorplan_id
 
 GRID_SIZE = 0.25
 AGENT_Y = 0.9009995  # iTHOR's standing agent centre above the floor (metres)
@@ -102,7 +103,7 @@ class Scene:
 
     @property
     def scene_id(self) -> str:
-        return f"FloorPlan{self.floorplan}"
+        return floorplan_id(self.floorplan)
 
     @property
     def types(self) -> list[str]:

@@ -37,6 +37,7 @@ import numpy as np
 
 from kgtool.sim.scene import AGENT_Y, Scene
 from kgtool.sim.world import SimConfig, World, format_state_key
+from kgtool.vocab import floorplan_id
 
 
 @dataclass
@@ -93,7 +94,7 @@ class ThorDouble:
     # ----- AI2-THOR's controller surface -----
     @property
     def scenes_in_build(self) -> set[str]:
-        return {f"FloorPlan{fp}_physics" for fp in self.scenes}
+        return {f"{floorplan_id(fp)}_physics" for fp in self.scenes}
 
     @staticmethod
     def normalize_scene(scene: str) -> str:

@@ -27,6 +27,7 @@ from kgtool.errors import KgtoolError
 from kgtool.jsonio import jsonable
 from kgtool.sim.scene import AGENT_Y
 from kgtool.sim.world import format_state_key
+from kgtool.vocab import floorplan_id
 
 MOVES = ("MoveAhead", "RotateLeft", "RotateRight", "LookUp", "LookDown")
 
@@ -71,16 +72,16 @@ def reachable_cells(event, floorplan: int, grid: float) -> tuple[list[tuple[floa
     """(x, z) of ``GetReachablePositions``'s answer, on the lattice, sorted; and the agent's y."""
     meta = event.metadata
     if not meta.get("lastActionSuccess", True):
-        raise KgtoolError(f"FloorPlan{floorplan}: GetReachablePositions failed ({meta.get('errorMessage', '')})")
+        raise KgtoolError(f"{floorplan_id(floorplan)}: GetReachablePositions failed ({meta.get('errorMessage', '')})")
     pos = meta.get("actionReturn") or meta.get("reachablePositions") or []
     if not pos:
-        raise KgtoolError(f"FloorPlan{floorplan}: the controller returned no reachable positions")
+        raise KgtoolError(f"{floorplan_id(floorplan)}: the controller returned no reachable positions")
     cells, ys = set(), []
     for p in pos:
         x, z = float(p["x"]), float(p["z"])
         i, j = round(x / grid), round(z / grid)
         if abs(x / grid - i) > 1e-3 or abs(z / grid - j) > 1e-3:
-            raise KgtoolError(f"FloorPlan{floorplan}: reachable position ({x:g}, {z:g}) is off the {grid:g} m "
+            raise KgtoolError(f"{floorplan_id(floorplan)}: reachable position ({x:g}, {z:g}) is off the {grid:g} m "
                               f"lattice; pass the controller's gridSize as --grid-size")
         cells.add((i, j))
         ys.append(float(p.get("y", AGENT_Y)))
@@ -135,7 +136,8 @@ def record_floorplan(controller, floorplan: int, folder: Path, *, grid: float, r
         if meta_out is not None:
             meta_out.close()
     if not rec.keys:
-        raise KgtoolError(f"FloorPlan{floorplan}: every TeleportFull failed; is gridSize {grid:g} the controller's?")
+        raise KgtoolError(f"{floorplan_id(floorplan)}: every TeleportFull failed; "
+                          f"is gridSize {grid:g} the controller's?")
     links = _links(rec.keys, grid, rotation_step, horizons)
     _write_folder(folder, floorplan, grid, cells, agent_y, rec, links, scene_info)
     return {"states": len(rec.keys), "failed_teleports": len(rec.failed), "links": len(links), "cells": len(cells),
@@ -203,7 +205,7 @@ def _links(keys: list[str], grid: float, rotation_step: int, horizons: tuple[int
 def _write_folder(folder: Path, floorplan: int, grid: float, cells: list[tuple[float, float]], agent_y: float,
                   rec: _Recording, links: list[dict[str, str]], scene_info: dict[str, Any] | None) -> None:
     """graph.json, grid.json, visible_object_map.json, objects_bb.json and metadata.json."""
-    scene_id = f"FloorPlan{floorplan}"
+    scene_id = floorplan_id(floorplan)
     graph = {"directed": True, "multigraph": False, "graph": {"scene": scene_id},
              "nodes": [{"id": k} for k in rec.keys], "links": links}
     _write(folder / "graph.json", graph)

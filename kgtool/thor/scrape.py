@@ -27,13 +27,14 @@ from typing import Any, Callable
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 from kgtool.scenes.config import ImportConfig
 from kgtool.scenes.store import import_scenes
 from kgtool.scenes.typemap import load_type_map
 from kgtool.sim.world import SimConfig
 from kgtool.thor.features import encode_floorplan
 from kgtool.thor.record import ControllerFailure, record_floorplan
-from kgtool.vocab import room_of_floorplan
+from kgtool.vocab import floorplan_id, room_of_floorplan
 
 STAGE = "savn"
 WORK = ".scrape"
@@ -129,7 +130,7 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
                                build.existing.path, type_map=type_map)
         return ScrapeResult(build.existing, scenes, True, counts=build.existing.manifest.get("scenes", {}))
     work = store.root / WORK / f"{cfg.name}-{build.fingerprint[:16]}"
-    finished = [fp for fp in cfg.floorplans if (work / f"FloorPlan{fp}" / DONE).is_file()]
+    finished = [fp for fp in cfg.floorplans if (work / floorplan_id(fp) / DONE).is_file()]
     todo = [fp for fp in cfg.floorplans if fp not in finished]
     if finished:
         log(f"resuming: {len(finished)} floorplans already recorded in {work}")
@@ -137,8 +138,8 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
     counts = {}
     with build as workdir:
         for fp in cfg.floorplans:
-            src = work / f"FloorPlan{fp}"
-            counts[src.name] = json.loads((src / DONE).read_text(encoding="utf-8"))
+            src = work / floorplan_id(fp)
+            counts[src.name] = load_json(src / DONE)
             _link_tree(src, workdir / src.name)
         build.extra["scenes"] = counts
     assert build.artifact is not None
@@ -151,26 +152,26 @@ def scrape_scenes(store: ArtifactStore, cfg: ScrapeConfig, source, type_map: Pat
 def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, progress, encoder=None) -> list[int]:
     if not todo:
         return []
-    controller = source.start(cfg, f"FloorPlan{todo[0]}")
+    controller = source.start(cfg, floorplan_id(todo[0]))
     done: list[int] = []
     try:
         known = _scenes_in_build(controller)
         unknown = [fp for fp in todo
-                   if known and f"FloorPlan{fp}_physics" not in known and f"FloorPlan{fp}" not in known]
+                   if known and f"{floorplan_id(fp)}_physics" not in known and floorplan_id(fp) not in known]
         if unknown:
             raise KgtoolError(f"the controller does not know scene{'s' if len(unknown) > 1 else ''} "
-                              f"{', '.join(f'FloorPlan{fp}' for fp in unknown)} ({len(known)} scenes in its build)")
+                              f"{', '.join(floorplan_id(fp) for fp in unknown)} ({len(known)} scenes in its build)")
         for i, fp in enumerate(todo):
             t0 = time.perf_counter()
             try:
-                controller.reset(scene=f"FloorPlan{fp}")
+                controller.reset(scene=floorplan_id(fp))
             except ValueError as exc:
-                raise KgtoolError(f"the controller does not know scene FloorPlan{fp} "
+                raise KgtoolError(f"the controller does not know scene {floorplan_id(fp)} "
                                   f"({' '.join(str(exc).split())[:160]})"
                                   ) from None
             except Exception as exc:  # a crash while loading counts as a failure mid-floorplan
                 raise _failure(fp, work, len(done), ControllerFailure(fp, "reset", exc)) from None
-            partial = work / f".FloorPlan{fp}.partial"
+            partial = work / f".{floorplan_id(fp)}.partial"
             shutil.rmtree(partial, ignore_errors=True)
             info = {"room_type": room_of_floorplan(fp).name, "source": "ai2thor-scrape",
                     "scrape": {k: v for k, v in cfg.data_params().items() if k != "floorplans"}}
@@ -189,10 +190,10 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
                 raise
             counts["seconds"] = round(time.perf_counter() - t0, 2)
             (partial / DONE).write_text(json.dumps(counts) + "\n", encoding="utf-8")
-            os.replace(partial, work / f"FloorPlan{fp}")
+            os.replace(partial, work / floorplan_id(fp))
             done.append(fp)
-            log(f"FloorPlan{fp}: {counts['states']} states ({counts['cells']} positions), {counts['links']} links, "
-                f"{counts['visible_objects']} of {counts['objects']} objects seen"
+            log(f"{floorplan_id(fp)}: {counts['states']} states ({counts['cells']} positions), "
+                f"{counts['links']} links, {counts['visible_objects']} of {counts['objects']} objects seen"
                 + (f", {counts['failed_teleports']} teleports failed" if counts["failed_teleports"] else "")
                 + (f", {counts['features']} ResNet-18 maps" if "features" in counts else "")
                 + f", {counts['seconds']:.1f} s  [{i + 1}/{len(todo)}]")
@@ -209,8 +210,8 @@ def _record_all(cfg: ScrapeConfig, source, work: Path, todo: list[int], log, pro
 def _failure(fp: int, work: Path, n_done: int, f: ControllerFailure) -> KgtoolError:
     kept = (f"{n_done} floorplan{'s' if n_done != 1 else ''} finished in this run are kept in {work}; "
             if n_done else "")
-    return KgtoolError(f"FloorPlan{fp}: the controller failed at {f}; {kept}rerun the same command to resume "
-                       f"from FloorPlan{fp}")
+    return KgtoolError(f"{floorplan_id(fp)}: the controller failed at {f}; {kept}rerun the same command to resume "
+                       f"from {floorplan_id(fp)}")
 
 
 def _scenes_in_build(controller) -> set[str]:

@@ -14,7 +14,6 @@ call, a class of another package) is refused with one line before any of it is e
 
 from __future__ import annotations
 
-import json
 import os
 import pickle
 import re
@@ -27,6 +26,7 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 
 try:
     from numpy._core import multiarray  # numpy >= 2
@@ -200,7 +200,7 @@ def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
     if str(checkpoint) == "best":
         best = Path(run_path) / "best.json"
         if best.is_file():
-            name = json.loads(best.read_text())["checkpoint"]
+            name = load_json(best)["checkpoint"]
             return folder / name
         checkpoint = "last"
     if str(checkpoint) == "last":
@@ -219,7 +219,7 @@ def resolve_checkpoint(run_path: Path, checkpoint: str | Path) -> Path:
 def _run_model(run: Artifact) -> str | None:
     path = run.path / "config.json"
     try:
-        return json.loads(path.read_text(encoding="utf-8")).get("model") if path.is_file() else None
+        return load_json(path).get("model") if path.is_file() else None
     except (OSError, ValueError):
         return None
 
@@ -252,7 +252,7 @@ def load_trained_agent(store: ArtifactStore, run_ref: str | Path | None, checkpo
 
         builder = visual_builder(store, builder, upstream)
     config_path = run.path / "config.json"
-    config = json.loads(config_path.read_text()) if config_path.is_file() else dict(data.get("config") or {})
+    config = load_json(config_path) if config_path.is_file() else dict(data.get("config") or {})
     return TrainedAgent(
         model=model, model_name=data["model_name"], config=config, run=run, checkpoint_path=path,
         episodes_trained=int(data["episodes"]), types=types, upstream=upstream,

@@ -21,6 +21,7 @@ from kgtool.actions import DONE, NO_ACTION
 from kgtool.agents.base import ObsBatch, build_context
 from kgtool.rewards.shaping import RewardConfig, batch_step_reward
 from kgtool.vision.feature_set import gather_features
+from kgtool.vocab import floorplan_id
 
 
 @dataclass
@@ -55,7 +56,7 @@ def prepare_world(world: Any, types: Sequence[str], room: str, floorplan: int, t
     feats = np.ascontiguousarray(np.asarray(world.type_features(tuple(types)), dtype=np.float32))
     starts = np.asarray(getattr(world, "start_candidates", np.arange(len(world.transitions))), dtype=np.int64)
     ew = EnvWorld(
-        name=f"FloorPlan{floorplan}", room=room, floorplan=int(floorplan),
+        name=floorplan_id(floorplan), room=room, floorplan=int(floorplan),
         transitions=np.asarray(world.transitions, dtype=np.int64),
         features=torch.from_numpy(feats), visible=feats[..., 0] > 0, starts=starts,
     )

@@ -20,7 +20,7 @@ from kgtool.graph.controls import control_adjacency
 from kgtool.rewards.matrix import load_partial_reward_matrix
 from kgtool.scenes.store import load_scene_set
 from kgtool.train.options import model_options
-from kgtool.vocab import DEFAULT_ROOMS, RoomType, room_by_name
+from kgtool.vocab import DEFAULT_ROOMS, RoomType, floorplan_id, room_by_name
 
 
 @dataclass
@@ -169,7 +169,7 @@ def resolve_inputs(store: ArtifactStore, *, graph: str | None, embeddings: str |
     val_worlds: list[EnvWorld] = []
     for i, (room, fp, kind) in enumerate(jobs):
         if progress is not None:
-            progress(f"preparing FloorPlan{fp}", i, len(jobs))
+            progress(f"preparing {floorplan_id(fp)}", i, len(jobs))
         world = scene_set.world(fp)
         ew = prepare_world(world, g.types, room.name, fp, [t for t in room.targets if t in index])
         if ew.goal:

@@ -13,6 +13,7 @@ import numpy as np
 
 from kgtool.artifacts import ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 
 STAGE = "runs"
 INPROGRESS = ".inprogress"
@@ -62,7 +63,7 @@ def _pid_alive(pid: int) -> bool:
 
 def read_run_json(path: Path) -> dict[str, Any]:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return load_json(path)
     except (OSError, json.JSONDecodeError) as exc:
         raise KgtoolError(f"{path}: unreadable run state ({exc})") from None
 

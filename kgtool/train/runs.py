@@ -24,7 +24,6 @@ at the run's folder and holds it to the end, so a second ``kgtool train`` of the
 
 from __future__ import annotations
 
-import json
 import shutil
 import socket
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.builds import discard
 from kgtool.console import reusing_message
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 from kgtool.train.accounting import collapse_warning, process_cpu_seconds, wilson_interval
 from kgtool.train.checkpoints import CHECKPOINT_DIR, list_checkpoints, load_checkpoint
 from kgtool.train.config import TrainConfig, refuse_fixed_on_resume
@@ -370,7 +370,7 @@ def _open_resume(store: ArtifactStore, ref: str, name: str, overrides: dict[str,
                         STAGE)
     if inprog.exists():
         raise KgtoolError(f"{inprog}: an unfinished run named {name!r} exists; resume it with --resume {name}")
-    cfg = TrainConfig.from_dict({**json.loads((art.path / "config.json").read_text()), **allowed})
+    cfg = TrainConfig.from_dict({**load_json(art.path / "config.json"), **allowed})
     ckpt = _latest_checkpoint(art.path)
     if ckpt is None:
         raise KgtoolError(f"{art.ref}: the run has no checkpoint to resume from")

@@ -30,6 +30,7 @@ from typing import Any
 
 from kgtool.builds import process_identity
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 
 LOCK_NAME = ".writer.lock"
 _HELD: set[str] = set()  # lock files this process holds
@@ -110,7 +111,7 @@ def read_record(path: Path, wait_s: float = 1.0) -> dict[str, Any] | None:
     deadline = time.monotonic() + wait_s
     while True:
         try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
+            data = load_json(path)
             if isinstance(data, dict):
                 return data
         except (OSError, ValueError):

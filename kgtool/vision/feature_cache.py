@@ -23,7 +23,9 @@ from typing import Sequence
 
 import numpy as np
 
+from kgtool.jsonio import load_json
 from kgtool.vision.savn_io import FEATURE_SHAPE, SavnFeatureFile, check_keys, fit_dataset_shape, open_feature_file
+from kgtool.vocab import floorplan_id
 
 CACHE_DIR = ".cache"
 
@@ -37,7 +39,7 @@ def cache_path(artifact_path: Path, floorplan: int) -> Path:
     """Where the cache of ``FloorPlan<floorplan>`` of the features artifact at ``artifact_path`` lives:
     ``<store root>/.cache/features/<name>/vN/FloorPlan<N>.npy`` (artifact_path is ``<root>/features/<name>/vN``)."""
     p = Path(artifact_path).resolve()
-    return p.parents[2] / CACHE_DIR / p.parents[1].name / p.parent.name / p.name / f"FloorPlan{int(floorplan)}.npy"
+    return p.parents[2] / CACHE_DIR / p.parents[1].name / p.parent.name / p.name / f"{floorplan_id(int(floorplan))}.npy"
 
 
 class MemmapFeatureFile:
@@ -92,7 +94,7 @@ def open_cached(source: Path, states: Sequence[str], cache: Path) -> MemmapFeatu
     meta_path = cache.with_suffix(".json")
     if cache.is_file() and meta_path.is_file():
         try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            meta = load_json(meta_path)
         except (OSError, json.JSONDecodeError):
             meta = {}
         if meta.get("states_sha256") == digest and meta.get("source_size") == os.path.getsize(source):

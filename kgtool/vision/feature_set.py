@@ -4,7 +4,6 @@ the evaluator make before using them."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -12,8 +11,10 @@ import numpy as np
 
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
+from kgtool.jsonio import load_json
 from kgtool.vision.feature_cache import cache_path, cache_writable, open_cached
 from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, SavnFeatureFile
+from kgtool.vocab import floorplan_id
 
 FEATURES_STAGE = "features"
 CLASS_HEAD_FILE = "class_head.npz"
@@ -26,8 +27,7 @@ class FeatureSet:
     def __init__(self, artifact: Artifact):
         self.artifact = artifact
         manifest = artifact.manifest
-        self.encoder: dict[str, Any] = manifest.get("encoder") or json.loads(
-            artifact.file(ENCODER_INFO_FILE).read_text(encoding="utf-8"))
+        self.encoder: dict[str, Any] = manifest.get("encoder") or load_json(artifact.file(ENCODER_INFO_FILE))
         self.horizons = tuple(manifest.get("horizons") or manifest.get("params", {}).get("horizons") or ())
         self._open: dict[int, Any] = {}
         self.use_cache = True  # False: read the HDF5 files per step (benchmarks compare the two)
@@ -41,9 +41,9 @@ class FeatureSet:
         return sorted(out)
 
     def path(self, floorplan: int) -> Path:
-        p = self.artifact.path / f"FloorPlan{int(floorplan)}" / FEATURES_FILE
+        p = self.artifact.path / floorplan_id(int(floorplan)) / FEATURES_FILE
         if not p.is_file():
-            raise KgtoolError(f"features {self.artifact.ref} have no FloorPlan{floorplan} (computed for "
+            raise KgtoolError(f"features {self.artifact.ref} have no {floorplan_id(floorplan)} (computed for "
                               f"{len(self.floorplans)} floorplans; rerun `kgtool features build` with it)")
         return p
 

@@ -37,6 +37,7 @@ from kgtool.vision.progress import Progress
 from kgtool.vision.render import Renderer
 from kgtool.vision.resnet import MIN_INPUT_SIZE, ResNet18, load_resnet18_state_dict, normalise
 from kgtool.vision.savn_io import FEATURE_SHAPE, FEATURES_FILE, SavnWriter
+from kgtool.vocab import floorplan_id
 
 DTYPES = ("float32", "float16")
 
@@ -188,7 +189,7 @@ def _extract_floorplan(scene_set, fp: int, cfg: FeaturesConfig, rt: RuntimeConfi
     world = scene_set.world(fp, sim_config(cfg.horizons))
     renderer = Renderer.for_world(world, cfg.resolution)
     render_s = encode_s = 0.0
-    path = out_dir / f"FloorPlan{fp}" / FEATURES_FILE
+    path = out_dir / floorplan_id(fp) / FEATURES_FILE
     attrs = {"kgtool": "resnet18_featuremap", "resolution": cfg.resolution, "input_size": cfg.input_size}
     with SavnWriter(path, FEATURE_SHAPE, cfg.dtype, attrs) as writer:
         for start in range(0, world.n_states, rt.batch_size):

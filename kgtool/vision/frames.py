@@ -18,6 +18,7 @@ from kgtool.vision.features import StageResult, per_second, pick_floorplans, sim
 from kgtool.vision.progress import Progress
 from kgtool.vision.render import MIN_RESOLUTION, Renderer, write_png
 from kgtool.vision.savn_io import IMAGES_FILE, SavnWriter
+from kgtool.vocab import floorplan_id
 
 FRAMES_STAGE = "frames"
 
@@ -57,7 +58,7 @@ def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scen
             task = prog.task(f"rendering {len(fps)} floorplan(s)", sum(w.n_states for w in worlds.values()))
             for fp, world in worlds.items():
                 renderer = Renderer.for_world(world, r)
-                with SavnWriter(work / f"FloorPlan{fp}" / IMAGES_FILE, (r, r, 3), "uint8",
+                with SavnWriter(work / floorplan_id(fp) / IMAGES_FILE, (r, r, 3), "uint8",
                                 {"kgtool": "images", "resolution": r}, compression="gzip") as writer:
                     for start in range(0, world.n_states, 64):
                         states = range(start, min(world.n_states, start + 64))
@@ -65,7 +66,7 @@ def render_scenes(store: ArtifactStore, cfg: RenderConfig = RenderConfig(), scen
                         n += len(states)
                         prog.advance(task, len(states),
                                      rate=f"{n / max(time.perf_counter() - t0, 1e-9):.1f} frames/s")
-                _preview(world, renderer, work / f"FloorPlan{fp}" / "preview.png")
+                _preview(world, renderer, work / floorplan_id(fp) / "preview.png")
         wall = time.perf_counter() - t0
         stats = {"floorplans": len(fps), "frames": n, "wall_seconds": round(wall, 2),
                  "frames_per_second": per_second(n, wall)}
@@ -90,7 +91,7 @@ def render_view(store: ArtifactStore, floorplan: int, state: str, png: Path, res
     world = scene_set.world(int(floorplan), sim_config(horizons))
     if state not in world.state_index:
         example = world.states[0]
-        raise KgtoolError(f"{state!r} is not a state of FloorPlan{floorplan} (states look like {example!r})")
+        raise KgtoolError(f"{state!r} is not a state of {floorplan_id(floorplan)} (states look like {example!r})")
     renderer = Renderer.for_world(world, resolution)
     frame = renderer.render(renderer.pose_of_state(world, world.state_index[state]))
     return write_png(frame, Path(png))

@@ -11,6 +11,7 @@ from kgtool.agents.base import ObsBatch
 from kgtool.agents.observation import ObservationBuilder
 from kgtool.errors import KgtoolError
 from kgtool.vision.feature_set import open_savn_features
+from kgtool.vocab import floorplan_id
 
 
 class VisualObservationBuilder(ObservationBuilder):
@@ -36,7 +37,7 @@ class VisualObservationBuilder(ObservationBuilder):
         if wf is None or wf.states != list(world.states):
             path = world.scene.extras.get("savn_features")
             if not path:
-                raise KgtoolError(f"FloorPlan{fp}: no visual features (no features artifact for its scene set "
+                raise KgtoolError(f"{floorplan_id(fp)}: no visual features (no features artifact for its scene set "
                                   "and no SAVN resnet18_featuremap.hdf5); run `kgtool features build`")
             wf = cache[fp] = open_savn_features(path, world)
         return wf[idx]

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from kgtool.artifacts import Artifact, ArtifactStore
 from kgtool.errors import KgtoolError
 from kgtool.figures import pyplot
+from kgtool.jsonio import load_json
 from kgtool.scenes.store import load_scene_set
 from kgtool.sim.world import SimConfig
 from kgtool.vision.progress import Progress
@@ -269,7 +270,7 @@ def _loss_plot(losses: list[float], path: Path, stats: dict[str, Any]) -> None:
 
 def load_encoder(artifact: Artifact):
     """(ResNet18 in eval mode, encoder.json dict) of an ``encoders`` artifact."""
-    info = json.loads(artifact.file("encoder.json").read_text(encoding="utf-8"))
+    info = load_json(artifact.file("encoder.json"))
     path = artifact.file("encoder.pt")
     state = check_resnet18_state_dict(torch.load(path, map_location="cpu", weights_only=True), str(path))
     model = ResNet18(num_classes=int(state["fc.weight"].shape[0]))
