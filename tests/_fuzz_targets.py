@@ -431,7 +431,7 @@ def targets() -> dict[str, Target]:
         Target("savn-episodes", {"kitchen_test.json": _j([
             {"scene": "FloorPlan22_physics", "goal_object_type": "Box", "task_data": ["Box|-02.27|+00.00|-03.55"],
              "state": {"x": -2.25, "y": 0.9, "z": -0.75, "rotation": 225, "horizon": 0}}])},
-               _call("kgtool.evaluate.episodes", "read_savn_episodes")),
+               _call("kgtool.evaluate.savn_episodes", "read_savn_episodes")),
         Target("episodes-json", {"episodes.json": _j([{"id": "e1", "room": "kitchen", "floorplan": 1, "target": "Mug",
                                                        "start": "0.00|0.00|0|0", "optimal_length": 3,
                                                        "target_ids": ["Mug|1|2|3"]}])},

@@ -81,7 +81,8 @@ def test_embedding_and_reward_inputs(tmp_path):
 
 
 def test_episode_lists_and_results(tmp_path):
-    from kgtool.evaluate.episodes import read_episodes_file, read_savn_episodes
+    from kgtool.evaluate.episodes import read_episodes_file
+    from kgtool.evaluate.savn_episodes import read_savn_episodes
     from kgtool.evaluate.savn_format import read_savn_results
 
     savn = json.dumps([{"scene": "FloorPlan22_physics", "goal_object_type": "Box", "task_data": ["Box|1|2|3"],

@@ -53,7 +53,8 @@ def episodes_cmd(
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
     from kgtool.cli.rewards import parse_floorplans  # lazy: CLI start-up
     from kgtool.errors import KgtoolError  # lazy: CLI start-up
-    from kgtool.evaluate.episodes import generate_episodes, import_savn_episodes  # lazy: CLI start-up
+    from kgtool.evaluate.episodes import generate_episodes  # lazy: CLI start-up
+    from kgtool.evaluate.savn_episodes import import_savn_episodes  # lazy: CLI start-up
     from kgtool.vocab import room_by_name  # lazy: CLI start-up
 
     store = ArtifactStore(out)

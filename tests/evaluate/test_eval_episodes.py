@@ -16,9 +16,9 @@ from kgtool.evaluate.episodes import (
     draw_episodes,
     episodes_from_records,
     read_episodes_file,
-    read_savn_episodes,
     write_episodes,
 )
+from kgtool.evaluate.savn_episodes import read_savn_episodes
 
 
 @pytest.fixture(scope="module")
