@@ -30,6 +30,27 @@ ForceOption = Annotated[bool, typer.Option("--force", help="Rebuild even when an
 DEFAULT_OUT = Path("outputs")
 
 
+def parse_horizons(text: str) -> tuple[int, ...]:
+    """``--horizons "0,30"`` -> (0, 30), camera pitches in degrees; one error line for anything else."""
+    try:
+        values = tuple(int(h) for h in text.split(",") if h.strip())
+    except ValueError:
+        raise KgtoolError(f"--horizons {text!r}: expected integers like 0,30") from None
+    if not values:
+        raise KgtoolError("--horizons: give at least one camera pitch")
+    return values
+
+
+def parse_floorplan_options(values: list[str] | None, label: str = "--floorplan") -> tuple[int, ...]:
+    """A repeatable floorplan option, each value a list like ``1-5,FloorPlan21`` -> the numbers, in order,
+    without repeats (``kgtool.vocab.parse_floorplan_list``); () when the option is not given."""
+    from kgtool.vocab import parse_floorplan_list  # lazy: CLI start-up
+
+    if not values:
+        return ()
+    return parse_floorplan_list(",".join(values), label, known_only=False)
+
+
 def fail(message: str, code: int = 2) -> None:
     """Print ``error: message`` on stderr and exit with ``code``."""
     typer.echo(f"error: {one_line(message)}", err=True)

@@ -7,7 +7,15 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.cli.common import (
+    DEFAULT_OUT,
+    ForceOption,
+    OutOption,
+    echo,
+    echo_reused,
+    handle_errors,
+    parse_horizons,
+)
 from kgtool.scenes.config import FORMATS, GenerateConfig, ImportConfig
 
 scenes_app = typer.Typer(help="Scenes: the built-in floorplans, importers, SAVN export, statistics, maps.",
@@ -118,16 +126,6 @@ def _rendered_frames():
     return frame
 
 
-def _parse_horizons(horizons: str) -> tuple[int, ...]:
-    """--horizons '0,30' -> (0, 30); one error line for anything but integers."""
-    from kgtool.errors import KgtoolError  # lazy: CLI start-up
-
-    try:
-        return tuple(int(h) for h in horizons.split(",") if h.strip())
-    except ValueError:
-        raise KgtoolError(f"--horizons {horizons!r}: expected integers like 0,30") from None
-
-
 def _scrape_source(store: Any, double: str | None, platform: str, x_display: str | None, frames: bool) -> Any:
     """What scrape records from: the simulator double over a scenes artifact (rendering frames when they are
     written or encoded), else a live AI2-THOR."""
@@ -198,7 +196,7 @@ def scrape_cmd(
     from kgtool.scenes.store import parse_floorplan_list  # lazy: CLI start-up
     from kgtool.thor.scrape import ScrapeConfig, scrape_scenes  # lazy: CLI start-up
 
-    hs = _parse_horizons(horizons)
+    hs = parse_horizons(horizons)
     cfg = ScrapeConfig(floorplans=parse_floorplan_list(floorplans), name=name, grid_size=grid_size, fov=fov,
                        visibility_distance=visibility_distance, rotation_step=rotation_step, horizons=hs,
                        image_size=image_size, state_metadata=state_metadata, images=images, precompute=precompute,

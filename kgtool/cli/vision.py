@@ -10,7 +10,16 @@ from typing import Annotated, Optional
 
 import typer
 
-from kgtool.cli.common import DEFAULT_OUT, ForceOption, OutOption, echo, echo_reused, handle_errors
+from kgtool.cli.common import (
+    DEFAULT_OUT,
+    ForceOption,
+    OutOption,
+    echo,
+    echo_reused,
+    handle_errors,
+    parse_floorplan_options,
+    parse_horizons,
+)
 from kgtool.errors import KgtoolError
 from kgtool.vocab import floorplan_id
 
@@ -26,33 +35,6 @@ NameOption = Annotated[Optional[str], typer.Option("--name", help="Artifact name
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")]
 
 
-def _floorplans(values: list[str] | None) -> tuple[int, ...]:
-    from kgtool.vocab import floorplan_number  # lazy: CLI start-up
-
-    out: list[int] = []
-    for v in values or []:
-        for part in str(v).split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "-" in part and not part.startswith("-") and all(p.strip().isdigit() for p in part.split("-", 1)):
-                a, b = (int(p) for p in part.split("-", 1))
-                out.extend(range(a, b + 1))
-            else:
-                out.append(floorplan_number(part))
-    return tuple(out)
-
-
-def _horizons(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(p) for p in text.split(",") if p.strip())
-    except ValueError:
-        raise KgtoolError(f"--horizons {text!r}: give integers in degrees, comma-separated (e.g. 0,30)") from None
-    if not values:
-        raise KgtoolError("--horizons: give at least one camera pitch")
-    return values
-
-
 def _store(out: Path):
     from kgtool.artifacts import ArtifactStore  # lazy: CLI start-up
 
@@ -63,8 +45,8 @@ def _render(out: Path, scenes: str | None, floorplan: list[str] | None, resoluti
             view: str | None, png: Path | None, name: str | None, force: bool, quiet: bool) -> None:
     from kgtool.vision.frames import RenderConfig, render_scenes, render_view  # lazy: torch
 
-    fps = _floorplans(floorplan)
-    hz = _horizons(horizons)
+    fps = parse_floorplan_options(floorplan)
+    hz = parse_horizons(horizons)
     if view is not None or png is not None:
         if view is None or png is None or len(fps) != 1:
             raise KgtoolError("--view STATE and --png FILE go together, with exactly one --floorplan")
@@ -142,8 +124,8 @@ def features_build(
     from kgtool.vision.features import FeaturesConfig, RuntimeConfig, build_features  # lazy: torch
     from kgtool.vision.pretrain import PretrainConfig  # lazy: torch
 
-    cfg = FeaturesConfig(resolution=resolution, input_size=input_size, horizons=_horizons(horizons),
-                         floorplans=_floorplans(floorplan), dtype=dtype)
+    cfg = FeaturesConfig(resolution=resolution, input_size=input_size, horizons=parse_horizons(horizons),
+                         floorplans=parse_floorplan_options(floorplan), dtype=dtype)
     rt = RuntimeConfig(batch_size=batch_size, threads=threads, workers=workers, device=device)
     if device.startswith("cuda"):
         import torch  # lazy: torch
@@ -191,7 +173,7 @@ def features_pretrain(
     from kgtool.vision.pretrain import PretrainConfig, pretrain_encoder  # lazy: torch
 
     cfg = PretrainConfig(steps=steps, batch_size=batch_size, lr=lr, input_size=input_size, frames=frames,
-                         val_frames=val_frames, horizons=_horizons(horizons), seed=seed)
+                         val_frames=val_frames, horizons=parse_horizons(horizons), seed=seed)
     res = pretrain_encoder(_store(out), cfg, scenes, name, vocab, force, threads, show_progress=not quiet)
     if res.reused:
         echo_reused(res.artifact.ref)
@@ -225,7 +207,7 @@ def features_check(
     assert scene_set.artifact is not None  # loaded from the store
     if fp not in scene_set.floorplans():
         raise KgtoolError(f"scene set {scene_set.artifact.ref} has no floorplan {fp}")
-    world = scene_set.world(fp, sim_config(_horizons(horizons)))
+    world = scene_set.world(fp, sim_config(parse_horizons(horizons)))
     wf = open_savn_features(path, world)
     sample = wf.numpy([0, len(wf) - 1])
     echo(f"ok: {len(wf)} states of {floorplan_id(fp)}, maps {tuple(sample.shape[1:])}, "
