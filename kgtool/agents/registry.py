@@ -119,9 +119,10 @@ def _mjolnir(*, adjacency, word_vectors, use_context_layer=True, train_adjacency
              dropout=0.0, prev_action="index", graph_unit="relu", graph_init="default", **_: Any) -> nn.Module:
     if adjacency is None or word_vectors is None:
         raise KgtoolError("MJOLNIR-o needs the graph adjacency and the word vectors")
-    if {"node_size", "node_input", "attention_query", "target_row"} & set(_):
-        raise KgtoolError("--node-size, --node-input, --attention-query and --target-row are mjolnir-zs's (its "
-                          "per-node features, its attention and its LSTM input); MJOLNIR-o has none")
+    if {"node_size", "node_input", "attention_query", "target_row", "node_cosine"} & set(_):
+        raise KgtoolError("--node-size, --node-input, --attention-query, --target-row and --no-node-cosine are "
+                          "mjolnir-zs's (its per-node features, its attention and its LSTM input); MJOLNIR-o has "
+                          "none")
     return MjolnirO(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout,
                     use_context_layer=use_context_layer, train_adjacency=train_adjacency, prev_action=prev_action,
                     graph_unit=graph_unit, graph_init=graph_init)
@@ -152,7 +153,8 @@ def _make_mjolnir_o_w(*, adjacency_weighted=None, word_vectors=None, **kw: Any) 
                             "the target")
 def _make_mjolnir_zs(*, adjacency=None, word_vectors=None, train_adjacency=False, hidden_size=512, dropout=0.0,
                      prev_action="index", graph_unit="relu", graph_init="default", node_size=64,
-                     node_input="words", attention_query="target", target_row=False, **_: Any) -> nn.Module:
+                     node_input="words", attention_query="target", target_row=False, node_cosine=True,
+                     **_: Any) -> nn.Module:
     if adjacency is None or word_vectors is None:
         raise KgtoolError("mjolnir-zs needs the graph adjacency and the word vectors")
     if train_adjacency or graph_unit != "relu" or graph_init != "default":
@@ -160,4 +162,4 @@ def _make_mjolnir_zs(*, adjacency=None, word_vectors=None, train_adjacency=False
                           "(--train-adjacency, --graph-unit and --graph-init are MJOLNIR-o's)")
     return MjolnirZS(adjacency, word_vectors, hidden_size=hidden_size, dropout=dropout, prev_action=prev_action,
                      node_size=node_size, node_input=node_input, query=attention_query,
-                     target_row=target_row)
+                     target_row=target_row, node_cosine=node_cosine)

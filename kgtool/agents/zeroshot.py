@@ -68,7 +68,8 @@ class MjolnirZS(LstmActorCritic):
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index",
-                 node_input: str = "words", query: str = "target", target_row: bool = False) -> None:
+                 node_input: str = "words", query: str = "target", target_row: bool = False,
+                 node_cosine: bool = True) -> None:
         super().__init__()
         adjacency = np.asarray(adjacency, dtype=np.float64)
         word_vectors = np.asarray(word_vectors, dtype=np.float32)
@@ -84,6 +85,7 @@ class MjolnirZS(LstmActorCritic):
         self.num_types, self.word_dim, self.hidden_size = v, word_vectors.shape[1], hidden_size
         self.node_input, self.query_mode = node_input, query
         self.target_row = bool(target_row)
+        self.node_cosine = bool(node_cosine)
         a_hat = torch.from_numpy(normalize_adjacency(adjacency))
         linked = torch.from_numpy((adjacency > 0).astype(np.float32))
         self.register_buffer("a_hat", a_hat)
@@ -91,6 +93,7 @@ class MjolnirZS(LstmActorCritic):
         self.register_buffer("linked", linked)  # i -> j in one hop (either direction is read below)
         self.register_buffer("linked2", ((linked @ linked) > 0).float())
         self.register_buffer("word_vectors", torch.from_numpy(word_vectors))
+        self.register_buffer("no_cosine", torch.tensor([1.0] * (CONTEXT_DIM - 1) + [0.0]), persistent=False)
         if node_input == "words":
             self.word = nn.Linear(self.word_dim, node_size)
             self.gcn1 = nn.Linear(node_size + 1, node_size)
@@ -116,7 +119,12 @@ class MjolnirZS(LstmActorCritic):
         return torch.stack(cols, dim=-1)
 
     def node_features(self, context: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """(B, V, 5) context and (B,) targets -> (B, V, node_size), the same layers at every node."""
+        """(B, V, 5) context and (B,) targets -> (B, V, node_size), the same layers at every node.
+
+        Without ``node_cosine`` the cosine column is zero here: only the graph's relations then say how a node
+        stands to the target."""
+        if not self.node_cosine:
+            context = context * self.no_cosine
         if self.node_input == "words":
             words = self.word(self.word_vectors)  # (V, n)
             x = torch.cat([context[..., :1], words.expand(context.shape[0], -1, -1)], dim=-1)  # (B, V, n + 1)

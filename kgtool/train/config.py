@@ -283,6 +283,13 @@ class TrainConfig:
         doc="mjolnir-zs's LSTM also reads the target's own context row (whether it is in view, its box, its "
             "cosine), beside the pooled nodes, so that stopping has an input that means the same for every "
             "target; read by mjolnir-zs only")
+    node_cosine: bool = option(
+        True, before=True, model_input=True, kind="off", flag="--no-node-cosine",
+        help="mjolnir-zs: the per-node features leave out each node's cosine to the target (the target's own "
+             "row keeps it).",
+        doc="mjolnir-zs's per-node features without the column of each node's word-vector cosine to the target "
+            "(kgtool.agents.zeroshot), so that only the graph relates a node to the target; the target's own row "
+            "(`--target-row`) keeps it; read by mjolnir-zs only")
     scenes: str | None = option(
         None, help="Scene set artifact (default: latest).", doc="scene set artifact reference; M is the latest "
         "`m/<room>` of each room", doc_default="latest")

@@ -142,7 +142,7 @@ def test_node_size_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o2"), "--node-size", "6"])
     assert res.exit_code == 2 and "--node-size must be a whole number > 0 and a multiple of 4 (got 6)" in res.output
     assert not (tmp_path / "o2" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--attention-query and --target-row are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--attention-query, --target-row and --no-node-cosine are mjolnir-zs.s"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_size=8)
 
 
@@ -178,7 +178,7 @@ def test_node_input_is_one_declared_option(tmp_path):
     res = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "o"), "--node-input", "types"])
     assert res.exit_code == 2 and "--node-input must be words or context, not 'types'" in res.output
     assert not (tmp_path / "o" / "runs").exists()
-    with pytest.raises(KgtoolError, match="--attention-query and --target-row are mjolnir-zs's"):
+    with pytest.raises(KgtoolError, match="--attention-query, --target-row and --no-node-cosine are mjolnir-zs.s"):
         make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_input="context")
 
 
@@ -219,3 +219,30 @@ def test_the_target_row_reaches_the_lstm_as_it_is():
     cfg = TrainConfig(model="mjolnir-zs", target_row=True)
     assert cfg.to_dict()["target_row"] is True and "--target-row" in train_command(cfg)
     assert "target_row" not in TrainConfig().to_dict()
+
+
+def test_without_node_cosines_no_node_but_the_target_reads_its_cosine():
+    # --no-node-cosine: the cosine column is zero in every node's features, so changing the cosines changes
+    # nothing; the target's own row (--target-row) still reaches the LSTM as it is, its cosine included
+    a, wv = _graph()
+    obs = _obs(9)
+    changed = obs.context.clone()
+    changed[..., 4] = torch.rand(changed.shape[:2], generator=torch.Generator().manual_seed(5))
+    changed[torch.arange(4), obs.target] = obs.context[torch.arange(4), obs.target]  # the targets' rows as they were
+    other = ObsBatch(context=changed, target=obs.target, prev_action=obs.prev_action)
+    outs = {}
+    for cosine in (True, False):
+        torch.manual_seed(0)
+        model = make_model("mjolnir-zs", adjacency=a, word_vectors=wv, hidden_size=16, node_input="context",
+                           attention_query="learned", target_row=True, node_cosine=cosine).eval()
+        outs[cosine] = (model(obs)[0], model(other)[0])
+        assert "no_cosine" not in model.state_dict()  # earlier checkpoints load as they are
+    assert torch.equal(*outs[False])
+    assert not torch.allclose(*outs[True], atol=1e-4)  # so the check above can fail
+    from kgtool.train.config import TrainConfig, train_command
+
+    cfg = TrainConfig(model="mjolnir-zs", node_cosine=False)
+    assert cfg.to_dict()["node_cosine"] is False and "--no-node-cosine" in train_command(cfg)
+    assert "node_cosine" not in TrainConfig().to_dict()  # earlier runs' parameters stay as they were
+    with pytest.raises(KgtoolError, match="--no-node-cosine are mjolnir-zs's"):
+        make_model("mjolnir-o", adjacency=np.eye(3), word_vectors=np.eye(3, dtype=np.float32), node_cosine=False)
