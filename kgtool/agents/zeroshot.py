@@ -65,6 +65,7 @@ class MjolnirZS(LstmActorCritic):
     linked: torch.Tensor
     linked2: torch.Tensor
     word_vectors: torch.Tensor
+    no_cosine: torch.Tensor
 
     def __init__(self, adjacency: np.ndarray, word_vectors: np.ndarray, hidden_size: int = 512,
                  node_size: int = NODE_SIZE, dropout: float = 0.25, prev_action: str = "index",
