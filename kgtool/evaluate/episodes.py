@@ -239,8 +239,7 @@ def draw_episodes(scene_set, cfg: EpisodesConfig, rooms: dict[str, RoomType] | N
                 raise KgtoolError(reason)
             skipped[room.name] = reason
             if progress is not None:
-                for _ in range(cfg.per_room):
-                    progress()
+                progress(cfg.per_room)  # the room's share of the bar, as if drawn
             continue
         rng = np.random.default_rng([cfg.seed, zlib.crc32(room.name.encode())])
         fp_list = sorted(valid)
